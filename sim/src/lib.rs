@@ -1,0 +1,1 @@
+//! The shovel DEM engine (grows with the DEM issue).
