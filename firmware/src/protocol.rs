@@ -526,7 +526,11 @@ impl Message {
             }
             Message::UploadBlock(b) => encode_block(&mut d, b),
         }
-        Frame { id: make_id(self.pgn(), sa), len: 8, data: d }
+        Frame {
+            id: make_id(self.pgn(), sa),
+            len: 8,
+            data: d,
+        }
     }
 
     /// Decodes a frame; returns the message and its sender's source address.
@@ -551,10 +555,18 @@ impl Message {
             return Err(DecodeError::UnknownId(frame.id));
         }
         if frame.len != 8 {
-            return Err(DecodeError::WrongDlc { pgn, expected: 8, got: frame.len });
+            return Err(DecodeError::WrongDlc {
+                pgn,
+                expected: 8,
+                got: frame.len,
+            });
         }
         let d = &frame.data;
-        let bad = |field, value: u64| DecodeError::BadField { pgn, field, value: value as u32 };
+        let bad = |field, value: u64| DecodeError::BadField {
+            pgn,
+            field,
+            value: value as u32,
+        };
         let msg = match pgn {
             pgn::COMMAND => {
                 let raw = get_bits(d, 0, 8);
@@ -612,7 +624,12 @@ impl Message {
 
 fn encode_meta(d: &mut [u8; 8], m: RunMeta) {
     match m {
-        RunMeta::Ident { session, run, output_rate_hz, filter_kind } => {
+        RunMeta::Ident {
+            session,
+            run,
+            output_rate_hz,
+            filter_kind,
+        } => {
             put_bits(d, 0, 8, 0);
             put_bits(d, 8, 16, session.into());
             put_bits(d, 24, 16, run.into());
@@ -624,19 +641,32 @@ fn encode_meta(d: &mut [u8; 8], m: RunMeta) {
             put_bits(d, 8, 32, calib_hash.into());
             put_bits(d, 40, 24, fw_version.into());
         }
-        RunMeta::Filter { cutoff_centi_hz, adc_rate_hz, decimation } => {
+        RunMeta::Filter {
+            cutoff_centi_hz,
+            adc_rate_hz,
+            decimation,
+        } => {
             put_bits(d, 0, 8, 2);
             put_bits(d, 8, 24, cutoff_centi_hz.into());
             put_bits(d, 32, 24, adc_rate_hz.into());
             put_bits(d, 56, 8, decimation.into());
         }
-        RunMeta::Times { start_time_s, tare_age_s, channels } => {
+        RunMeta::Times {
+            start_time_s,
+            tare_age_s,
+            channels,
+        } => {
             put_bits(d, 0, 8, 3);
             put_bits(d, 8, 32, start_time_s.into());
             put_bits(d, 40, 16, tare_age_s.into());
             put_bits(d, 56, 8, channels.into());
         }
-        RunMeta::Channel { channel, tare_nv_per_v, shunt_dev_centi_pct, shunt_flags } => {
+        RunMeta::Channel {
+            channel,
+            tare_nv_per_v,
+            shunt_dev_centi_pct,
+            shunt_flags,
+        } => {
             put_bits(d, 0, 8, u64::from(META_CHANNEL_PAGE0 + channel));
             put_bits(d, 8, 32, tare_nv_per_v as u32 as u64);
             put_bits(d, 40, 16, shunt_dev_centi_pct as u16 as u64);
@@ -730,8 +760,12 @@ fn decode_block(d: &[u8; 8]) -> Result<UploadBlock, u64> {
             session: get_bits(d, 32, 16) as u16,
             samples: get_bits(d, 48, 16) as u32,
         },
-        3 => UploadBlock::ListEnd { count: get_bits(d, 16, 16) as u16 },
-        4 => UploadBlock::NotFound { run: get_bits(d, 16, 16) as u16 },
+        3 => UploadBlock::ListEnd {
+            count: get_bits(d, 16, 16) as u16,
+        },
+        4 => UploadBlock::NotFound {
+            run: get_bits(d, 16, 16) as u16,
+        },
         other => return Err(other),
     })
 }
@@ -759,10 +793,21 @@ mod tests {
 
     #[test]
     fn sample_frames_round_trip_with_signs() {
-        let a = SampleA { seq: 255, index: 0xBEEF, draft_raw: FORCE_RAW_MIN, vertical_raw: FORCE_RAW_MAX };
+        let a = SampleA {
+            seq: 255,
+            index: 0xBEEF,
+            draft_raw: FORCE_RAW_MIN,
+            vertical_raw: FORCE_RAW_MAX,
+        };
         let f = Message::SampleA(a).encode(UNIT_SA);
         assert_eq!(Message::decode(&f).unwrap(), (Message::SampleA(a), UNIT_SA));
-        let b = SampleB { seq: 1, index: 2, lateral_raw: -3, temp_raw: -2500, flags: 0b1010 };
+        let b = SampleB {
+            seq: 1,
+            index: 2,
+            lateral_raw: -3,
+            temp_raw: -2500,
+            flags: 0b1010,
+        };
         let f = Message::SampleB(b).encode(UNIT_SA);
         assert_eq!(Message::decode(&f).unwrap().0, Message::SampleB(b));
     }
@@ -777,10 +822,18 @@ mod tests {
 
     #[test]
     fn wrong_dlc_and_unknown_ids_are_errors() {
-        let mut f = Message::Command(Command { code: CommandCode::Start, arg: 0 }).encode(HOST_SA);
+        let mut f = Message::Command(Command {
+            code: CommandCode::Start,
+            arg: 0,
+        })
+        .encode(HOST_SA);
         f.len = 7;
         assert!(matches!(Message::decode(&f), Err(DecodeError::WrongDlc { got: 7, .. })));
-        let f = Frame { id: make_id(0xFF55, 0x81), len: 8, data: [0; 8] };
+        let f = Frame {
+            id: make_id(0xFF55, 0x81),
+            len: 8,
+            data: [0; 8],
+        };
         assert!(matches!(Message::decode(&f), Err(DecodeError::UnknownId(_))));
     }
 

@@ -30,7 +30,14 @@ pub struct CanFrame {
 
 impl core::fmt::Debug for CanFrame {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        write!(f, "CanFrame({:X} flags={:02X} len={} data={:02X?})", self.id, self.flags, self.len, self.payload())
+        write!(
+            f,
+            "CanFrame({:X} flags={:02X} len={} data={:02X?})",
+            self.id,
+            self.flags,
+            self.len,
+            self.payload()
+        )
     }
 }
 
@@ -40,7 +47,12 @@ impl CanFrame {
         let n = data.len().min(8);
         let mut d = [0u8; 64];
         d[..n].copy_from_slice(&data[..n]);
-        CanFrame { id, flags: if ext { EXT } else { 0 }, len: n as u8, data: d }
+        CanFrame {
+            id,
+            flags: if ext { EXT } else { 0 },
+            len: n as u8,
+            data: d,
+        }
     }
 
     /// The payload carried (empty for remote frames).
@@ -64,7 +76,11 @@ impl CanFrame {
         }
         let mut data = [0u8; 8];
         data[..usize::from(self.len)].copy_from_slice(&self.data[..usize::from(self.len)]);
-        Some(protocol::Frame { id: self.id, len: self.len, data })
+        Some(protocol::Frame {
+            id: self.id,
+            len: self.len,
+            data,
+        })
     }
 }
 

@@ -1,4 +1,20 @@
-//! The shovel host tool as a library: CAN buses, logging, upload, ingest into HDF5, replay.
+//! The shovel host tool as a library: CAN buses (SocketCAN, SLCAN, virtual), live logging, upload
+//! from a unit's journal, ingest into HDF5 campaign files, replay, the study's soil calculations,
+//! and the demo that runs the whole chain.
 #![deny(missing_docs)]
 
+pub mod bench;
+pub mod bus;
+pub mod candump;
+pub mod decode;
+pub mod demo;
 pub mod frame;
+pub mod fsutil;
+pub mod ingest;
+pub mod logger;
+pub mod replay;
+pub mod runsheet;
+pub mod simulate;
+pub mod soil;
+pub mod store;
+pub mod upload;

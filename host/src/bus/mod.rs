@@ -76,12 +76,16 @@ impl std::str::FromStr for BusSpec {
         let (main, query) = rest.split_once('?').unwrap_or((rest, ""));
         let mut params = std::collections::BTreeMap::new();
         for kv in query.split('&').filter(|p| !p.is_empty()) {
-            let (k, v) = kv.split_once('=').with_context(|| format!("bus `{s}`: bad option `{kv}`"))?;
+            let (k, v) = kv
+                .split_once('=')
+                .with_context(|| format!("bus `{s}`: bad option `{kv}`"))?;
             params.insert(k, v);
         }
         let num = |k: &str, default: u32| -> Result<u32> {
             match params.get(k) {
-                Some(v) => v.parse().with_context(|| format!("bus `{s}`: option {k}=`{v}` is not a number")),
+                Some(v) => v
+                    .parse()
+                    .with_context(|| format!("bus `{s}`: option {k}=`{v}` is not a number")),
                 None => Ok(default),
             }
         };
@@ -102,7 +106,9 @@ impl std::str::FromStr for BusSpec {
                 bitrate: num("bitrate", 250_000)?,
                 baud: num("baud", 115_200)?,
             }),
-            "socketcan" => Ok(BusSpec::SocketCan { iface: main.trim_start_matches("//").to_string() }),
+            "socketcan" => Ok(BusSpec::SocketCan {
+                iface: main.trim_start_matches("//").to_string(),
+            }),
             other => bail!("bus `{s}`: unknown scheme `{other}` (vbus, slcan, socketcan)"),
         }
     }
@@ -123,7 +129,9 @@ impl AnyBus {
     pub async fn open(spec: &BusSpec) -> Result<AnyBus> {
         Ok(match spec {
             BusSpec::Vbus { addr, channel } => AnyBus::Vbus(vbus::VbusClient::connect(addr, channel).await?),
-            BusSpec::Slcan { path, bitrate, baud } => AnyBus::Slcan(slcan::SlcanBus::open(path, *bitrate, *baud).await?),
+            BusSpec::Slcan { path, bitrate, baud } => {
+                AnyBus::Slcan(slcan::SlcanBus::open(path, *bitrate, *baud).await?)
+            }
             BusSpec::SocketCan { iface } => AnyBus::SocketCan(socketcan::SocketCanBus::open(iface)?),
         })
     }
@@ -154,15 +162,25 @@ mod tests {
     fn bus_specs_parse() {
         assert_eq!(
             "vbus:can0".parse::<BusSpec>().unwrap(),
-            BusSpec::Vbus { addr: DEFAULT_VBUS_ADDR.into(), channel: "can0".into() }
+            BusSpec::Vbus {
+                addr: DEFAULT_VBUS_ADDR.into(),
+                channel: "can0".into()
+            }
         );
         assert_eq!(
             "vbus://127.0.0.1:4000/field".parse::<BusSpec>().unwrap(),
-            BusSpec::Vbus { addr: "127.0.0.1:4000".into(), channel: "field".into() }
+            BusSpec::Vbus {
+                addr: "127.0.0.1:4000".into(),
+                channel: "field".into()
+            }
         );
         assert_eq!(
             "slcan:/dev/ttyACM0?bitrate=500000".parse::<BusSpec>().unwrap(),
-            BusSpec::Slcan { path: "/dev/ttyACM0".into(), bitrate: 500_000, baud: 115_200 }
+            BusSpec::Slcan {
+                path: "/dev/ttyACM0".into(),
+                bitrate: 500_000,
+                baud: 115_200
+            }
         );
         assert!("slcan:/dev/x?bitrate=fast".parse::<BusSpec>().is_err());
         assert!("can0".parse::<BusSpec>().is_err());

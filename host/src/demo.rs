@@ -1,0 +1,177 @@
+//! `shovel demo`: the whole field chain on bundled data, in one command. A simulated DAQ unit
+//! streams the bundled force trace over a virtual bus; the logger records it; the run is then
+//! uploaded from the unit's journal; both are ingested with the run sheet into one HDF5 campaign;
+//! and the live and uploaded runs are compared sample for sample.
+
+use crate::bus::{vbus, BusSpec};
+use crate::ingest;
+use crate::logger::{self, LogOptions};
+use crate::simulate::{self, SimOptions};
+use crate::store;
+use anyhow::{bail, Context, Result};
+use serde::Serialize;
+use std::path::Path;
+use std::time::Duration;
+
+/// The bundled synthetic field trace.
+pub const FIELD_TRACE: &str = include_str!("../../data/field-run.csv");
+/// Its run sheet.
+pub const FIELD_SHEET: &str = include_str!("../../data/field-run.toml");
+
+/// What the demo found.
+#[derive(Clone, Debug, Serialize)]
+pub struct DemoSummary {
+    /// The campaign file.
+    pub campaign: String,
+    /// The live candump log.
+    pub log: String,
+    /// The uploaded run file.
+    pub upload: String,
+    /// Live run as ingested.
+    pub live: ingest::Summary,
+    /// Uploaded run as ingested.
+    pub uploaded: ingest::Summary,
+    /// Samples where the live and uploaded runs hold the same values.
+    pub samples_equal: usize,
+    /// Samples compared.
+    pub samples_compared: usize,
+}
+
+impl DemoSummary {
+    /// Prints the human summary.
+    pub fn print(&self) {
+        let l = &self.live;
+        println!("shovel demo: simulated unit → virtual CAN → log → upload → HDF5");
+        println!("  live log      {}", self.log);
+        println!("  uploaded run  {}", self.upload);
+        println!("  campaign      {}", self.campaign);
+        println!(
+            "  samples       {} at {} Hz ({:.1} s)",
+            l.samples, l.rate_hz, l.duration_s
+        );
+        println!(
+            "  losses        live link: {} frame A, {} frame B, {} duplicated, {} reordered; unit dropped {}",
+            l.link.lost_a, l.link.lost_b, l.link.duplicated, l.link.reordered, l.link.unit_dropped
+        );
+        println!(
+            "  mean draft    {:.1} N (live)   {:.1} N (uploaded)",
+            l.mean_draft_n, self.uploaded.mean_draft_n
+        );
+        match (&l.mean_moisture_pct, &l.moisture_basis) {
+            (Some(m), Some(b)) => println!("  moisture      {m:.2} % ({b} basis, mean of the run sheet samples)"),
+            _ => println!("  moisture      (none in the run sheet)"),
+        }
+        println!(
+            "  live = upload {} of {} samples identical",
+            self.samples_equal, self.samples_compared
+        );
+    }
+}
+
+/// Runs the demo in `out` (created if needed); `speed` is the trace's replay speed.
+pub async fn run(out: &Path, speed: f64, progress: bool) -> Result<DemoSummary> {
+    std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
+    let trace = out.join("field-run.csv");
+    let sheet = out.join("field-run-template.toml");
+    std::fs::write(&trace, FIELD_TRACE)?;
+    std::fs::write(&sheet, FIELD_SHEET)?;
+    let log = out.join("field-run.log");
+    let upload_file = out.join("field-run.shr");
+    let campaign = out.join("campaign.h5");
+    let flash = out.join("unit-flash.bin");
+    // A fresh unit and campaign each time, so the demo always tells the same story.
+    for p in [&campaign, &flash, &upload_file] {
+        let _ = std::fs::remove_file(p);
+    }
+
+    let (addr, _stats) = vbus::spawn_hub("127.0.0.1:0").await?;
+    let bus = BusSpec::Vbus {
+        addr: addr.to_string(),
+        channel: "can0".into(),
+    };
+    if progress {
+        eprintln!(
+            "vbus hub on {addr}; the simulated unit streams {} at {speed}× real time",
+            trace.display()
+        );
+    }
+    let log_opts = LogOptions {
+        bus: bus.clone(),
+        out: log.clone(),
+        iface: "can0".into(),
+        sheet_template: Some(sheet.clone()),
+        run_id: Some("demo-live".into()),
+        duration: Some(Duration::from_secs(600)),
+        max_frames: None,
+        until_run_end: true,
+        live: progress,
+    };
+    let logger = tokio::spawn(async move { logger::run(&log_opts).await });
+    // Let the logger join the bus before the unit starts.
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let sim_opts = SimOptions {
+        bus: bus.clone(),
+        trace: trace.clone(),
+        speed,
+        autostart: true,
+        linger: Duration::from_secs(120),
+        flash: Some(flash.clone()),
+        drop_every: 0,
+    };
+    let unit = tokio::spawn(async move { simulate::run(&sim_opts).await });
+    let logged = logger.await.context("logger task")??;
+
+    let runs = crate::upload::list(&bus, Duration::from_millis(500)).await?;
+    let last = runs
+        .iter()
+        .map(|r| r.run)
+        .max()
+        .context("the unit lists no stored run")?;
+    if progress {
+        eprintln!("uploading run {last} from the unit's journal");
+    }
+    let up = crate::upload::fetch(&bus, last, &upload_file, Duration::from_millis(500)).await?;
+    unit.abort();
+
+    let live_sheet = logged.sheet.clone().context("logger wrote no run sheet")?;
+    let live = ingest::ingest(&log, Path::new(&live_sheet), &campaign, false)?;
+    let up_sheet = out.join("field-run-upload.toml");
+    let text = std::fs::read_to_string(&live_sheet)?.replace("run_id = \"demo-live\"", "run_id = \"demo-upload\"");
+    std::fs::write(&up_sheet, text)?;
+    let uploaded = ingest::ingest(Path::new(&up.file), &up_sheet, &campaign, false)?;
+
+    let a = store::read_run(&campaign, "demo-live")?;
+    let b = store::read_run(&campaign, "demo-upload")?;
+    let mut equal = 0;
+    let mut compared = 0;
+    // Live samples are matched to uploaded ones by sample index (the live run may miss some).
+    let mut j = 0;
+    for (i, idx) in a.sample_index.iter().enumerate() {
+        while j < b.sample_index.len() && b.sample_index[j] < *idx {
+            j += 1;
+        }
+        if j < b.sample_index.len() && b.sample_index[j] == *idx {
+            compared += 1;
+            let same = |x: f64, y: f64| x == y || (x.is_nan() && y.is_nan());
+            if same(a.draft_force[i], b.draft_force[j])
+                && same(a.vertical_force[i], b.vertical_force[j])
+                && same(a.lateral_force[i], b.lateral_force[j])
+                && same(a.bridge_temp[i], b.bridge_temp[j])
+            {
+                equal += 1;
+            }
+        }
+    }
+    if compared == 0 {
+        bail!("the live and uploaded runs share no sample");
+    }
+    Ok(DemoSummary {
+        campaign: campaign.display().to_string(),
+        log: log.display().to_string(),
+        upload: up.file,
+        live,
+        uploaded,
+        samples_equal: equal,
+        samples_compared: compared,
+    })
+}

@@ -1,0 +1,197 @@
+//! `shovel replay`: a candump log or an HDF5 run back onto a bus, with canplayer's semantics:
+//! real-time pacing anchored at the first frame, a speed factor, no-timing mode, loops, a cap on
+//! long gaps, and interface mapping `OUT=IN`.
+
+use crate::bus::{AnyBus, BusSpec, CanBus};
+use crate::candump::{self, Line};
+use crate::frame::CanFrame;
+use anyhow::{bail, Context, Result};
+use serde::Serialize;
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+/// A frame to replay: log time and the interface it was logged on.
+#[derive(Clone, Debug)]
+pub struct Item {
+    /// Log time, ns.
+    pub t_ns: i64,
+    /// Interface in the log.
+    pub iface: String,
+    /// The frame.
+    pub frame: CanFrame,
+}
+
+/// Replay options.
+#[derive(Clone, Debug)]
+pub struct ReplayOptions {
+    /// Play this many times faster than recorded (1 = real time).
+    pub speed: f64,
+    /// Ignore timestamps; send back to back with `gap` between frames.
+    pub no_timing: bool,
+    /// Gap between frames in no-timing mode.
+    pub gap: Duration,
+    /// Inter-frame gaps longer than this are cut to zero (canplayer `-s`).
+    pub skip: Option<Duration>,
+    /// Number of passes (`None` = forever).
+    pub loops: Option<u64>,
+    /// `(out, in)` interface mappings; frames of unmapped interfaces are not sent when any mapping is
+    /// given. Without mappings every frame goes to the one bus.
+    pub map: Vec<(String, String)>,
+    /// Stop after this many frames.
+    pub max_frames: Option<u64>,
+}
+
+impl Default for ReplayOptions {
+    fn default() -> Self {
+        ReplayOptions {
+            speed: 1.0,
+            no_timing: false,
+            gap: Duration::ZERO,
+            skip: None,
+            loops: Some(1),
+            map: Vec::new(),
+            max_frames: None,
+        }
+    }
+}
+
+/// What a replay did, with its pacing error.
+#[derive(Clone, Debug, Serialize)]
+pub struct ReplayReport {
+    /// Frames sent.
+    pub frames: u64,
+    /// Wall time, s.
+    pub seconds: f64,
+    /// Pacing error (actual − due send time) percentiles, µs: p50, p99, max.
+    pub pacing_us: [f64; 3],
+}
+
+/// Reads the frames of a candump log (lines not starting with `(` are skipped, as canplayer does).
+pub fn load_candump(path: &Path) -> Result<Vec<Item>> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("{}: cannot read", path.display()))?;
+    let mut out = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        if !line.starts_with('(') {
+            continue;
+        }
+        match candump::parse_line(line) {
+            Ok(Line::Frame { t_ns, iface, frame, .. }) => out.push(Item {
+                t_ns,
+                iface: iface.to_string(),
+                frame,
+            }),
+            Ok(_) => {}
+            Err(e) => bail!("{}:{}: {e}", path.display(), i + 1),
+        }
+    }
+    Ok(out)
+}
+
+/// Reads the raw frames of a run in a campaign file.
+pub fn load_hdf5(path: &Path, run_id: &str) -> Result<Vec<Item>> {
+    let f = hdf5::File::open(path).with_context(|| format!("{}: cannot open as HDF5", path.display()))?;
+    crate::store::check_ours(&f, path)?;
+    let ds = f
+        .dataset(&format!("runs/{run_id}/frames"))
+        .with_context(|| format!("{}: run `{run_id}` has no raw frames", path.display()))?;
+    let rows = ds.read_raw::<crate::store::FrameRow>()?;
+    Ok(rows
+        .iter()
+        .map(|r| {
+            let mut frame = CanFrame::data_frame(r.id, false, &[]);
+            frame.flags = r.flags;
+            frame.len = r.len;
+            let n = usize::from(r.len).min(8);
+            frame.data[..n].copy_from_slice(&r.data[..n]);
+            Item {
+                t_ns: r.t_ns,
+                iface: "can0".into(),
+                frame,
+            }
+        })
+        .collect())
+}
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return 0.0;
+    }
+    sorted[((sorted.len() - 1) as f64 * p).round() as usize]
+}
+
+/// Waits until `due`: sleeps coarsely, then spins the last stretch, because timer wake-ups are only
+/// good to about a millisecond.
+async fn wait_until(due: Instant) {
+    let now = Instant::now();
+    if due > now + Duration::from_micros(1500) {
+        tokio::time::sleep(due - now - Duration::from_micros(1200)).await;
+    }
+    while Instant::now() < due {
+        std::hint::spin_loop();
+    }
+}
+
+/// Replays `items` onto `bus`.
+pub async fn replay(bus: &mut impl CanBus, items: &[Item], opts: &ReplayOptions) -> Result<ReplayReport> {
+    let selected: Vec<&Item> = if opts.map.is_empty() {
+        items.iter().collect()
+    } else {
+        items
+            .iter()
+            .filter(|it| opts.map.iter().any(|(_, i)| *i == it.iface))
+            .collect()
+    };
+    let start = Instant::now();
+    let mut errors = Vec::with_capacity(selected.len().min(1 << 20));
+    let mut sent = 0u64;
+    let mut pass = 0u64;
+    'outer: while opts.loops.is_none_or(|n| pass < n) {
+        pass += 1;
+        let anchor = Instant::now();
+        // Log time elapsed since the first frame, with backwards steps and skipped gaps taken out.
+        let mut virt: i64 = 0;
+        let mut prev_t = selected.first().map(|i| i.t_ns).unwrap_or(0);
+        for it in &selected {
+            if opts.no_timing {
+                if !opts.gap.is_zero() {
+                    tokio::time::sleep(opts.gap).await;
+                }
+            } else {
+                let dt = it.t_ns - prev_t;
+                // Backwards (concatenated logs) or a long pause: re-anchor instead of stalling.
+                let skipped = dt < 0 || opts.skip.is_some_and(|s| dt as u128 > s.as_nanos());
+                virt += if skipped { 0 } else { dt };
+                let due = anchor + Duration::from_nanos(virt as u64).div_f64(opts.speed.max(1e-9));
+                wait_until(due).await;
+                errors.push(Instant::now().duration_since(due).as_secs_f64() * 1e6);
+            }
+            prev_t = it.t_ns;
+            bus.send(&it.frame).await?;
+            sent += 1;
+            if opts.max_frames.is_some_and(|m| sent >= m) {
+                break 'outer;
+            }
+        }
+    }
+    errors.sort_by(f64::total_cmp);
+    Ok(ReplayReport {
+        frames: sent,
+        seconds: start.elapsed().as_secs_f64(),
+        pacing_us: [
+            percentile(&errors, 0.5),
+            percentile(&errors, 0.99),
+            errors.last().copied().unwrap_or(0.0),
+        ],
+    })
+}
+
+/// Opens the bus and replays a file (`.log` candump, `.h5` with `run`).
+pub async fn replay_file(path: &Path, run: Option<&str>, bus: &BusSpec, opts: &ReplayOptions) -> Result<ReplayReport> {
+    let items = match (path.extension().and_then(|e| e.to_str()), run) {
+        (Some("h5" | "hdf5"), Some(r)) => load_hdf5(path, r)?,
+        (Some("h5" | "hdf5"), None) => bail!("{}: replaying an HDF5 campaign needs --run", path.display()),
+        _ => load_candump(path)?,
+    };
+    let mut b = AnyBus::open(bus).await?;
+    replay(&mut b, &items, opts).await
+}

@@ -1,0 +1,221 @@
+//! `shovel upload`: fetches a stored run from a unit's journal with the firmware's block-transfer
+//! client (CRC per block, ack, resume). Verified blocks are appended to `<out>.part`; an interrupted
+//! upload resumes from the blocks already there; the finished file is checked record by record and
+//! only then renamed to `<out>`.
+
+use crate::bus::{AnyBus, BusSpec, CanBus};
+use crate::decode::{DecodedRun, RunDecoder};
+use crate::frame::CanFrame;
+use anyhow::{bail, Context, Result};
+use serde::Serialize;
+use shovel_firmware::journal::{self, RecordKind, RunSummary, Samples};
+use shovel_firmware::protocol::{
+    self, Message, UploadBlock, UploadCode, UploadCtl, HOST_SA, UNIT_SA, UPLOAD_BLOCK_SIZE,
+};
+use shovel_firmware::upload::{ClientEvent, UploadClient};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+/// A stored run as the unit lists it.
+#[derive(Clone, Debug, Serialize, PartialEq, Eq)]
+pub struct StoredRun {
+    /// Run number.
+    pub run: u16,
+    /// Session it was recorded in.
+    pub session: u16,
+    /// Samples stored (saturating at 65535 in the listing).
+    pub samples: u32,
+}
+
+/// Result of an upload.
+#[derive(Clone, Debug, Serialize)]
+pub struct UploadReport {
+    /// Run number.
+    pub run: u16,
+    /// Output file.
+    pub file: String,
+    /// Bytes.
+    pub bytes: u64,
+    /// Blocks transferred in this invocation.
+    pub blocks: u64,
+    /// Re-requests after a timeout or a bad block.
+    pub retries: u64,
+    /// Block the transfer resumed from (0 for a fresh one).
+    pub resumed_from_block: u16,
+}
+
+/// Decodes the bytes of an uploaded run (the concatenated journal records) into a run.
+pub fn decode_run_bytes(bytes: &[u8]) -> Result<DecodedRun> {
+    let mut dec = RunDecoder::new();
+    let mut at = 0usize;
+    let mut run_no = None;
+    while at < bytes.len() {
+        let (h, payload, used) =
+            journal::decode_record(&bytes[at..]).map_err(|e| anyhow::anyhow!("record at byte {at}: {e}"))?;
+        if *run_no.get_or_insert(h.run) != h.run {
+            bail!(
+                "record at byte {at} belongs to run {}, not run {}",
+                h.run,
+                run_no.unwrap_or(0)
+            );
+        }
+        match h.kind {
+            RecordKind::RunStart => {
+                for page in payload.chunks_exact(8) {
+                    let mut data = [0u8; 8];
+                    data.copy_from_slice(page);
+                    let f = protocol::Frame {
+                        id: protocol::make_id(protocol::pgn::RUN_META, UNIT_SA),
+                        len: 8,
+                        data,
+                    };
+                    match Message::decode(&f) {
+                        Ok((Message::RunMeta(m), _)) => dec.meta.apply(m),
+                        _ => bail!("record at byte {at}: run metadata page is not valid"),
+                    }
+                }
+            }
+            RecordKind::Samples => {
+                let s = Samples::parse(payload).map_err(|e| anyhow::anyhow!("record at byte {at}: {e}"))?;
+                for (index, sample) in s {
+                    dec.push_stored(u64::from(index), &sample);
+                }
+            }
+            RecordKind::RunEnd => {
+                let s = RunSummary::decode(payload).map_err(|e| anyhow::anyhow!("record at byte {at}: {e}"))?;
+                dec.stats.unit_dropped = u64::from(s.dropped);
+            }
+            RecordKind::Session => {}
+        }
+        at += used;
+    }
+    Ok(dec.finish())
+}
+
+fn ctl_frame(ctl: UploadCtl) -> CanFrame {
+    Message::UploadCtl(ctl).encode(HOST_SA).into()
+}
+
+/// Waits for the next message from the unit, or `None` on timeout.
+async fn next_msg(bus: &mut AnyBus, timeout: Duration) -> Result<Option<Message>> {
+    let deadline = tokio::time::Instant::now() + timeout;
+    loop {
+        let r = match tokio::time::timeout_at(deadline, bus.recv()).await {
+            Err(_) => return Ok(None),
+            Ok(r) => r?,
+        };
+        let Some(pf) = r.frame.to_protocol() else { continue };
+        if let Ok((m, UNIT_SA)) = Message::decode(&pf) {
+            return Ok(Some(m));
+        }
+    }
+}
+
+/// Lists the runs stored on the unit.
+pub async fn list(bus: &BusSpec, timeout: Duration) -> Result<Vec<StoredRun>> {
+    let mut b = AnyBus::open(bus).await?;
+    b.send(&ctl_frame(UploadCtl {
+        code: UploadCode::List,
+        run: 0,
+        block: 0,
+    }))
+    .await?;
+    let mut runs = Vec::new();
+    loop {
+        match next_msg(&mut b, timeout * 4).await? {
+            None => bail!("the unit did not answer the run list within {:?}", timeout * 4),
+            Some(Message::UploadBlock(UploadBlock::RunEntry { run, session, samples })) => {
+                runs.push(StoredRun { run, session, samples })
+            }
+            Some(Message::UploadBlock(UploadBlock::ListEnd { .. })) => return Ok(runs),
+            Some(_) => {}
+        }
+    }
+}
+
+fn part_path(out: &Path) -> PathBuf {
+    let mut p = out.as_os_str().to_owned();
+    p.push(".part");
+    PathBuf::from(p)
+}
+
+/// Fetches run `run` into `out`, resuming from `<out>.part` if an earlier attempt left one.
+pub async fn fetch(bus: &BusSpec, run: u16, out: &Path, timeout: Duration) -> Result<UploadReport> {
+    let part = part_path(out);
+    let have = std::fs::metadata(&part).map(|m| m.len()).unwrap_or(0);
+    // Only whole blocks are ever appended, so the part's length says where to resume.
+    let resume_block = (have / UPLOAD_BLOCK_SIZE as u64) as u16;
+    if have % UPLOAD_BLOCK_SIZE as u64 != 0 {
+        bail!(
+            "{}: not a partial upload (length {have} is not a whole number of blocks); delete it",
+            part.display()
+        );
+    }
+    let mut file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&part)
+        .with_context(|| format!("{}: cannot open", part.display()))?;
+    let mut b = AnyBus::open(bus).await?;
+    let mut client = if resume_block == 0 {
+        UploadClient::new(run)
+    } else {
+        UploadClient::resume(run, resume_block)
+    };
+    b.send(&ctl_frame(client.start())).await?;
+    let (mut blocks, mut retries, mut quiet) = (0u64, 0u64, 0u32);
+    loop {
+        let ev = match next_msg(&mut b, timeout).await? {
+            Some(m) => {
+                quiet = 0;
+                client.on_message(m)
+            }
+            None => {
+                quiet += 1;
+                if quiet > 40 {
+                    bail!(
+                        "the unit stopped answering (run {run}); `shovel upload` again resumes at block {}",
+                        client.next_block()
+                    );
+                }
+                retries += 1;
+                client.on_timeout()
+            }
+        };
+        match ev {
+            ClientEvent::Nothing => {}
+            ClientEvent::Send(ctl) => {
+                if ctl.code == UploadCode::Start && quiet == 0 {
+                    retries += 1;
+                }
+                b.send(&ctl_frame(ctl)).await?
+            }
+            ClientEvent::Block { bytes, .. } => {
+                file.write_all(bytes)?;
+                file.sync_data()?;
+                blocks += 1;
+                if let Some(ack) = client.ack() {
+                    b.send(&ctl_frame(ack)).await?;
+                }
+                if client.is_done() {
+                    break;
+                }
+            }
+            ClientEvent::Done => break,
+            ClientEvent::Failed(why) => bail!("upload of run {run} failed: {why:?}"),
+        }
+    }
+    drop(file);
+    let bytes = std::fs::read(&part)?;
+    decode_run_bytes(&bytes).with_context(|| format!("{}: the uploaded run does not verify", part.display()))?;
+    std::fs::rename(&part, out).with_context(|| format!("renaming to {}", out.display()))?;
+    Ok(UploadReport {
+        run,
+        file: out.display().to_string(),
+        bytes: bytes.len() as u64,
+        blocks,
+        retries,
+        resumed_from_block: resume_block,
+    })
+}
