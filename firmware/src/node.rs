@@ -117,6 +117,7 @@ pub struct Node<A, F, S> {
     now_s: u32,
     upload: UploadServer,
     warm_outputs: u32,
+    meta_due: bool,
 }
 
 impl<A, F, S> Node<A, F, S>
@@ -168,6 +169,7 @@ where
             now_s: 0,
             upload: UploadServer::new(),
             warm_outputs: 0,
+            meta_due: false,
         })
     }
 
@@ -277,7 +279,7 @@ where
                     };
                 }
             }
-            CommandCode::SendMeta => self.last_meta_ms = 0,
+            CommandCode::SendMeta => self.meta_due = true,
         }
     }
 
@@ -299,7 +301,10 @@ where
             self.last_status_ms = now_ms;
             self.send_status(tx);
         }
-        if self.state == NodeState::Logging && now_ms >= self.last_meta_ms + u64::from(self.cfg.meta_period_ms) {
+        if self.state == NodeState::Logging
+            && (self.meta_due || now_ms >= self.last_meta_ms + u64::from(self.cfg.meta_period_ms))
+        {
+            self.meta_due = false;
             self.last_meta_ms = now_ms;
             for m in self.meta_pages() {
                 self.send(Message::RunMeta(m), tx);
@@ -478,7 +483,7 @@ where
             chunk.copy_from_slice(&Message::RunMeta(m).encode(UNIT_SA).data);
         }
         self.journal_result(|j, run| j.append(RecordKind::RunStart, run, &payload));
-        self.last_meta_ms = 0;
+        self.meta_due = true;
         self.state = NodeState::Logging;
     }
 

@@ -367,7 +367,7 @@ mod tests {
         assert_eq!(parse_line("(1.5) can0 123"), Err(LineError::Separator));
         assert_eq!(parse_line("(1.5) can0 123#00 X"), Err(LineError::Trailing));
         assert_eq!(parse_line("# a comment"), Err(LineError::NotALogLine));
-        assert_eq!(parse_line("(1.5) can0 123##1001122"), Err(LineError::Data));
+        assert_eq!(parse_line("(1.5) can0 123##1001122334455667788"), Err(LineError::Data));
     }
 
     #[test]

@@ -408,10 +408,13 @@ mod tests {
 
     #[test]
     fn loss_duplication_and_reordering_are_counted_exactly() {
-        let mut fs = frames(100);
-        fs.remove(21); // B of sample 10
-        fs.remove(40); // A of sample 20 (index shifted by the first removal)
-        fs.remove(40); // B of sample 20 -> sample 20 missing
+        // Frame 2i is A of sample i, 2i+1 its B: lose B10, and A20 and B20 (sample 20 missing).
+        let mut fs: Vec<CanFrame> = frames(100)
+            .into_iter()
+            .enumerate()
+            .filter(|(i, _)| ![21, 40, 41].contains(i))
+            .map(|(_, f)| f)
+            .collect();
         let dup = fs[10];
         fs.insert(11, dup); // duplicate
         fs.swap(60, 62); // A32 now arrives before B31 and A31: two late frames

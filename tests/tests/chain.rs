@@ -1,0 +1,303 @@
+//! The field chain across separate processes on a virtual bus: simulated unit, logger, replayer,
+//! uploader, ingest; and the HDF5 files read back by h5py.
+
+use shovel_tests::*;
+use std::process::Stdio;
+
+fn ingest(trace: &std::path::Path, sheet: &std::path::Path, campaign: &std::path::Path) -> serde_json::Value {
+    json(&ok(shovel()
+        .arg("ingest")
+        .arg(trace)
+        .arg("--sheet")
+        .arg(sheet)
+        .arg("--campaign")
+        .arg(campaign)
+        .arg("--json")))
+}
+
+fn with_run_id(src: &std::path::Path, dst: &std::path::Path, id: &str) {
+    let text = std::fs::read_to_string(src).unwrap();
+    let mut v: toml::Table = text.parse().unwrap();
+    v.insert("run_id".into(), toml::Value::String(id.into()));
+    std::fs::write(dst, toml::to_string(&v).unwrap()).unwrap();
+}
+
+#[test]
+fn replayed_trace_logs_to_the_same_hdf5_and_upload_matches_live() {
+    let dir = tempdir();
+    let d = dir.path();
+    let hub = Hub::start();
+    // 1. A simulated unit streams a run; the logger records it (the "original trace").
+    let (original, flash) = record_run(&hub, d, 4.0, 4.0);
+    let sheet = original.with_extension("toml");
+    let campaign = d.join("campaign.h5");
+    let s0 = ingest(&original, &sheet, &campaign);
+    let samples = s0["samples"].as_u64().unwrap();
+    assert!(samples >= 790, "{s0}");
+    assert_eq!(s0["link"]["lost_a"], 0);
+
+    // 2. The replayer puts the original trace back on the bus; a second logger records it.
+    let replayed = d.join("replayed.log");
+    let logger = shovel()
+        .args(["log", "--quiet", "--json", "--bus", &hub.bus("can0"), "--out"])
+        .arg(&replayed)
+        .args(["--frames", &s0["link"]["frames_total"].to_string(), "--duration", "60"])
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    ok(shovel()
+        .arg("replay")
+        .arg(&original)
+        .args(["--bus", &hub.bus("can0"), "--speed", "4"]));
+    assert!(logger.wait_with_output().unwrap().status.success());
+    let sheet2 = d.join("replayed.toml");
+    with_run_id(&sheet, &sheet2, "replayed");
+    let s1 = ingest(&replayed, &sheet2, &campaign);
+    assert_eq!(s1["samples"], s0["samples"]);
+
+    // 3. The unit powers up again and serves its journal; the run is uploaded and ingested.
+    let mut unit = shovel()
+        .args([
+            "daq",
+            "simulate",
+            "--linger",
+            "60",
+            "--bus",
+            &hub.bus("can0"),
+            "--trace",
+        ])
+        .arg(d.join("trace.csv"))
+        .arg("--flash")
+        .arg(&flash)
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    let list = json(&ok(shovel().args([
+        "upload",
+        "--list",
+        "--json",
+        "--bus",
+        &hub.bus("can0"),
+    ])));
+    let run = list[0]["run"].as_u64().unwrap();
+    let shr = d.join("run.shr");
+    ok(shovel()
+        .args([
+            "upload",
+            "--json",
+            "--bus",
+            &hub.bus("can0"),
+            "--run",
+            &run.to_string(),
+            "--out",
+        ])
+        .arg(&shr));
+    let _ = unit.kill();
+    let _ = unit.wait();
+    let sheet3 = d.join("run.toml");
+    with_run_id(&sheet, &sheet3, "uploaded");
+    let s2 = ingest(&shr, &sheet3, &campaign);
+    assert_eq!(s2["samples"], s0["samples"]);
+
+    // 4. h5py: every channel equal sample for sample across the three runs; layout as documented.
+    ok(python()
+        .arg(root().join("tests/python/check_hdf5.py"))
+        .arg(&campaign)
+        .args(["original", "replayed", "uploaded"]));
+}
+
+#[test]
+fn ingest_is_idempotent_atomic_and_refuses_duplicates_and_foreign_files() {
+    let dir = tempdir();
+    let d = dir.path();
+    let hub = Hub::start();
+    let (log, _) = record_run(&hub, d, 1.0, 8.0);
+    let sheet = log.with_extension("toml");
+    let campaign = d.join("c.h5");
+    assert_eq!(ingest(&log, &sheet, &campaign)["outcome"], "added");
+    let before = std::fs::read(&campaign).unwrap();
+    assert_eq!(ingest(&log, &sheet, &campaign)["outcome"], "unchanged");
+    assert_eq!(
+        std::fs::read(&campaign).unwrap(),
+        before,
+        "a second identical ingest must not touch the file"
+    );
+
+    // The same run id with other data: refused, file untouched; with --replace: replaced.
+    let other = d.join("other.log");
+    let text = std::fs::read_to_string(&log).unwrap();
+    let cut: String = text
+        .lines()
+        .take(text.lines().count() / 2)
+        .map(|l| format!("{l}\n"))
+        .collect();
+    std::fs::write(&other, cut).unwrap();
+    let err = fails(
+        shovel()
+            .arg("ingest")
+            .arg(&other)
+            .arg("--sheet")
+            .arg(&sheet)
+            .arg("--campaign")
+            .arg(&campaign),
+    );
+    assert!(err.contains("already in the campaign"), "{err}");
+    assert_eq!(std::fs::read(&campaign).unwrap(), before);
+    ok(shovel()
+        .arg("ingest")
+        .arg(&other)
+        .arg("--sheet")
+        .arg(&sheet)
+        .arg("--campaign")
+        .arg(&campaign)
+        .arg("--replace"));
+
+    // An HDF5 file that is not ours is refused and left as it was.
+    let foreign = d.join("foreign.h5");
+    ok(python()
+        .args([
+            "-c",
+            "import h5py,sys; h5py.File(sys.argv[1],'w').create_dataset('x', data=[1,2,3])",
+        ])
+        .arg(&foreign));
+    let fb = std::fs::read(&foreign).unwrap();
+    let err = fails(
+        shovel()
+            .arg("ingest")
+            .arg(&log)
+            .arg("--sheet")
+            .arg(&sheet)
+            .arg("--campaign")
+            .arg(&foreign),
+    );
+    assert!(err.contains("not a shovel campaign file"), "{err}");
+    assert_eq!(std::fs::read(&foreign).unwrap(), fb);
+    // No temporary file is left behind.
+    let leftovers: Vec<_> = std::fs::read_dir(d)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().contains(".tmp-"))
+        .collect();
+    assert!(leftovers.is_empty());
+}
+
+#[test]
+fn injected_loss_duplication_and_reordering_are_counted_exactly() {
+    let dir = tempdir();
+    let d = dir.path();
+    let hub = Hub::start();
+    let (log, _) = record_run(&hub, d, 2.0, 8.0);
+    let sheet = log.with_extension("toml");
+    let lines: Vec<String> = std::fs::read_to_string(&log)
+        .unwrap()
+        .lines()
+        .map(str::to_string)
+        .collect();
+    // Sample frames A are PGN FF10, B FF11.
+    let is = |l: &str, pgn: &str| l.contains(&format!("18{pgn}81#"));
+    let a_lines: Vec<usize> = (0..lines.len()).filter(|&i| is(&lines[i], "FF10")).collect();
+    let b_lines: Vec<usize> = (0..lines.len()).filter(|&i| is(&lines[i], "FF11")).collect();
+    let mut drop = std::collections::BTreeSet::new();
+    for k in [10, 11, 12, 50] {
+        drop.insert(a_lines[k]); // 4 A frames lost
+    }
+    for k in [11, 200] {
+        drop.insert(b_lines[k]); // 2 B frames lost; sample 11 now has no frame: a gap
+    }
+    let dup = [a_lines[100], b_lines[150], a_lines[151]];
+    // Reorder: swap the payloads of two consecutive A frames, keeping the time stamps in order.
+    let (r1, r2) = (a_lines[300], a_lines[301]);
+    let payload = |l: &str| l.split_once(' ').unwrap().1.to_string();
+    let stamp = |l: &str| l.split_once(' ').unwrap().0.to_string();
+    let mut out = Vec::new();
+    for (i, l) in lines.iter().enumerate() {
+        if drop.contains(&i) {
+            continue;
+        }
+        let l = if i == r1 {
+            format!("{} {}", stamp(l), payload(&lines[r2]))
+        } else if i == r2 {
+            format!("{} {}", stamp(l), payload(&lines[r1]))
+        } else {
+            l.clone()
+        };
+        out.push(l.clone());
+        if dup.contains(&i) {
+            out.push(l);
+        }
+    }
+    let bad = d.join("injected.log");
+    std::fs::write(&bad, out.join("\n") + "\n").unwrap();
+    let s = json(&ok(shovel()
+        .arg("ingest")
+        .arg(&bad)
+        .arg("--sheet")
+        .arg(&sheet)
+        .arg("--campaign")
+        .arg(d.join("c.h5"))
+        .arg("--json")));
+    let link = &s["link"];
+    assert_eq!(link["lost_a"], 4, "{link}");
+    assert_eq!(link["lost_b"], 2, "{link}");
+    assert_eq!(link["duplicated"], 3, "{link}");
+    // A301 now arrives before B300 and A300: two late frames.
+    assert_eq!(link["reordered"], 2, "{link}");
+    assert_eq!(link["samples_missing"], 1, "{link}");
+    ok(python()
+        .arg(root().join("tests/python/check_gaps.py"))
+        .arg(d.join("c.h5"))
+        .args(["original", "11", "1"]));
+}
+
+#[test]
+fn a_killed_logger_leaves_only_whole_lines() {
+    let dir = tempdir();
+    let d = dir.path();
+    let hub = Hub::start();
+    let (trace, _) = field_files(d, 3.0);
+    let log = d.join("killed.log");
+    let mut logger = shovel()
+        .args(["log", "--quiet", "--bus", &hub.bus("can0"), "--out"])
+        .arg(&log)
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    let mut unit = shovel()
+        .args([
+            "daq",
+            "simulate",
+            "--autostart",
+            "--speed",
+            "1",
+            "--bus",
+            &hub.bus("can0"),
+            "--trace",
+        ])
+        .arg(&trace)
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(1800));
+    // SIGKILL: no chance to flush.
+    let _ = logger.kill();
+    let _ = logger.wait();
+    let _ = unit.kill();
+    let _ = unit.wait();
+    let text = std::fs::read_to_string(&log).unwrap();
+    assert!(text.ends_with('\n'), "the last line is torn");
+    let n = text.lines().count();
+    assert!(
+        n > 200,
+        "only {n} lines after 1.5 s of logging: more than 100 ms was lost"
+    );
+    for (i, l) in text.lines().enumerate() {
+        assert!(shovel::candump::parse_line(l).is_ok(), "line {} damaged: {l}", i + 1);
+    }
+    // The log stays readable by python-can.
+    ok(python()
+        .args([
+            "-c",
+            "import can,sys; n=sum(1 for _ in can.LogReader(sys.argv[1])); print(n)",
+        ])
+        .arg(&log));
+}
