@@ -837,6 +837,24 @@ mod tests {
         assert!(matches!(Message::decode(&f), Err(DecodeError::UnknownId(_))));
     }
 
+    proptest::proptest! {
+        #[test]
+        fn decode_never_panics_and_reencodes_what_it_accepts(id in 0u32..0x2000_0000, len in 0u8..=15, data in proptest::array::uniform8(0u8..)) {
+            let f = Frame { id, len, data };
+            if let Ok((m, sa)) = Message::decode(&f) {
+                // Whatever decodes re-encodes to a frame that decodes to the same message.
+                let g = m.encode(sa);
+                proptest::prop_assert_eq!(Message::decode(&g).unwrap(), (m, sa));
+            }
+        }
+
+        #[test]
+        fn sample_frames_round_trip(seq: u8, index: u16, d in FORCE_RAW_MIN..=FORCE_RAW_MAX, v in FORCE_RAW_MIN..=FORCE_RAW_MAX) {
+            let a = SampleA { seq, index, draft_raw: d, vertical_raw: v };
+            proptest::prop_assert_eq!(Message::decode(&Message::SampleA(a).encode(UNIT_SA)).unwrap().0, Message::SampleA(a));
+        }
+    }
+
     #[test]
     fn default_bus_load_is_under_half_at_250k() {
         // 200 Hz output, two sample frames per sample, 2 Hz status.

@@ -77,7 +77,7 @@ pub fn ingest(frames: u64) -> Result<()> {
         frames as f64 / parse_s / 1e6
     );
     println!(
-        "  HDF5 write (gzip 4) {:>7.3} s  {:>6.2} M frames/s",
+        "  HDF5 write (gzip 1) {:>7.3} s  {:>6.2} M frames/s",
         write_s,
         frames as f64 / write_s / 1e6
     );
@@ -180,15 +180,18 @@ pub async fn vbus(rate: u64, seconds: f64) -> Result<()> {
 pub async fn replay(rate: u64, seconds: f64) -> Result<()> {
     let (addr, _) = vbus::spawn_hub("127.0.0.1:0").await?;
     let mut rx = vbus::VbusClient::connect(&addr.to_string(), "can0").await?;
+    let n = (rate as f64 * seconds) as u64;
     let sink = tokio::spawn(async move {
-        let mut n = 0u64;
-        while rx.recv().await.is_ok() {
-            n += 1;
+        let mut stamps = Vec::with_capacity(n as usize);
+        while (stamps.len() as u64) < n {
+            match rx.recv().await {
+                Ok(r) => stamps.push(r.t_ns),
+                Err(_) => break,
+            }
         }
-        n
+        stamps
     });
     let mut bus = vbus::VbusClient::connect(&addr.to_string(), "can0").await?;
-    let n = (rate as f64 * seconds) as u64;
     let step = 1_000_000_000 / rate as i64;
     let items: Vec<Item> = synthetic_frames(n)
         .into_iter()
@@ -200,14 +203,33 @@ pub async fn replay(rate: u64, seconds: f64) -> Result<()> {
         })
         .collect();
     let r = replay::replay(&mut bus, &items, &ReplayOptions::default()).await?;
-    sink.abort();
+    let stamps = tokio::time::timeout(Duration::from_secs(10), sink)
+        .await
+        .context("receiver")??;
+    if stamps.len() as u64 != n {
+        bail!("the receiver got {} of {n} frames", stamps.len());
+    }
+    // On the bus: the hub's receive stamps against the ideal schedule anchored at the first frame.
+    let mut bus_err: Vec<f64> = stamps
+        .iter()
+        .enumerate()
+        .map(|(i, t)| ((t - stamps[0]) - i as i64 * step).abs() as f64 / 1000.0)
+        .collect();
+    bus_err.sort_by(f64::total_cmp);
+    let pct = |p: f64| bus_err[((bus_err.len() - 1) as f64 * p).round() as usize];
     println!(
         "replay pacing benchmark: {} frames at {rate} frames/s in {:.2} s (real time)",
         r.frames, r.seconds
     );
     println!(
-        "  pacing error        p50 {:.1} µs   p99 {:.1} µs   max {:.1} µs",
+        "  at the replayer     p50 {:.1} µs   p99 {:.1} µs   max {:.1} µs  (send time − due time)",
         r.pacing_us[0], r.pacing_us[1], r.pacing_us[2]
+    );
+    println!(
+        "  on the bus (hub)    p50 {:.1} µs   p99 {:.1} µs   max {:.1} µs  (|hub stamp − ideal schedule|)",
+        pct(0.5),
+        pct(0.99),
+        pct(1.0)
     );
     Ok(())
 }

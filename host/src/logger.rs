@@ -25,7 +25,8 @@ pub struct LogOptions {
     pub out: PathBuf,
     /// Interface name written in the log.
     pub iface: String,
-    /// Run sheet template to copy beside the log (run_id and date filled in if missing).
+    /// Run sheet template to copy beside the log (run_id filled in); without one an empty sheet is
+    /// written for the operator to complete.
     pub sheet_template: Option<PathBuf>,
     /// Run id to put in the sheet (default: from the unit's session and run numbers).
     pub run_id: Option<String>,
@@ -174,19 +175,31 @@ pub fn sheet_path(log: &Path) -> PathBuf {
 }
 
 fn write_sheet(opts: &LogOptions, meta: &crate::decode::UnitMeta) -> Result<Option<PathBuf>> {
-    let Some(tpl) = &opts.sheet_template else {
-        return Ok(None);
-    };
-    let text = std::fs::read_to_string(tpl).with_context(|| format!("{}: cannot read", tpl.display()))?;
-    let mut v: toml::Table = text.parse().with_context(|| format!("{}: not TOML", tpl.display()))?;
     let id = opts.run_id.clone().or_else(|| match (meta.session, meta.run) {
         (Some(s), Some(r)) => Some(format!("s{s}-r{r}")),
         _ => None,
     });
-    if let Some(id) = id {
-        v.insert("run_id".into(), toml::Value::String(id));
-    }
     let path = sheet_path(&opts.out);
-    crate::fsutil::write_atomic(&path, toml::to_string(&v)?.as_bytes())?;
+    let text = match &opts.sheet_template {
+        Some(tpl) => {
+            let text = std::fs::read_to_string(tpl).with_context(|| format!("{}: cannot read", tpl.display()))?;
+            let mut v: toml::Table = text.parse().with_context(|| format!("{}: not TOML", tpl.display()))?;
+            if let Some(id) = id {
+                v.insert("run_id".into(), toml::Value::String(id));
+            }
+            toml::to_string(&v)?
+        }
+        None => {
+            // No template: a sheet for the operator to complete (site, moisture samples, …).
+            let stem = opts
+                .out
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "run".into());
+            let date = crate::ingest::iso8601(crate::bus::now_ns());
+            crate::runsheet::RunSheet::template(&id.unwrap_or(stem), &date[..10])
+        }
+    };
+    crate::fsutil::write_atomic(&path, text.as_bytes())?;
     Ok(Some(path))
 }

@@ -209,35 +209,9 @@ enum SoilCmd {
         dry_g: f64,
     },
     /// Water to add to bring a sample from one moisture to a higher one (mass balance).
-    Water {
-        /// Sample mass, g.
-        #[arg(long)]
-        mass_g: f64,
-        /// Current moisture, %.
-        #[arg(long)]
-        from_pct: f64,
-        /// Target moisture, %.
-        #[arg(long)]
-        to_pct: f64,
-        /// Moisture basis: wet or dry.
-        #[arg(long, default_value = "wet")]
-        basis: String,
-    },
+    Water(Conditioning),
     /// Target mass when air-drying to a lower moisture (mass balance).
-    DryTarget {
-        /// Sample mass, g.
-        #[arg(long)]
-        mass_g: f64,
-        /// Current moisture, %.
-        #[arg(long)]
-        from_pct: f64,
-        /// Target moisture, %.
-        #[arg(long)]
-        to_pct: f64,
-        /// Moisture basis: wet or dry.
-        #[arg(long, default_value = "wet")]
-        basis: String,
-    },
+    DryTarget(Conditioning),
     /// Bulk density and solid fraction from a core.
     Density {
         /// Core wet mass, g.
@@ -253,6 +227,23 @@ enum SoilCmd {
         #[arg(long, default_value_t = 2500.0)]
         particle_density: f64,
     },
+}
+
+/// A sample brought from one moisture to another.
+#[derive(clap::Args)]
+struct Conditioning {
+    /// Sample mass, g.
+    #[arg(long)]
+    mass_g: f64,
+    /// Current moisture, %.
+    #[arg(long)]
+    from_pct: f64,
+    /// Target moisture, %.
+    #[arg(long)]
+    to_pct: f64,
+    /// Moisture basis: wet or dry.
+    #[arg(long, default_value = "wet")]
+    basis: String,
 }
 
 #[derive(Subcommand)]
@@ -502,18 +493,18 @@ fn soil(cmd: SoilCmd) -> Result<()> {
                 w.value_pct, d.value_pct
             );
         }
-        SoilCmd::Water {
+        SoilCmd::Water(Conditioning {
             mass_g,
             from_pct,
             to_pct,
             basis: b,
-        }
-        | SoilCmd::DryTarget {
+        })
+        | SoilCmd::DryTarget(Conditioning {
             mass_g,
             from_pct,
             to_pct,
             basis: b,
-        } => {
+        }) => {
             let b = basis(&b)?;
             let c = soil::condition(
                 mass_g,

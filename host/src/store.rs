@@ -16,8 +16,9 @@ pub const FORMAT: &str = "shovel-campaign";
 pub const FORMAT_VERSION: i64 = 1;
 /// Elements per chunk of the channel datasets (128 KiB of f64).
 pub const CHUNK: usize = 16_384;
-/// Deflate level (with the shuffle filter).
-pub const DEFLATE: u8 = 4;
+/// Deflate level (with the shuffle filter): 1, because level 4 costs half the ingest speed for
+/// 6 % smaller files (measured with `shovel bench ingest`).
+pub const DEFLATE: u8 = 1;
 
 /// An attribute value.
 #[derive(Clone, Debug, PartialEq)]

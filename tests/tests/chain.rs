@@ -301,3 +301,116 @@ fn a_killed_logger_leaves_only_whole_lines() {
         ])
         .arg(&log));
 }
+
+#[test]
+fn an_hdf5_run_replays_its_raw_frames_exactly() {
+    let dir = tempdir();
+    let d = dir.path();
+    let hub = Hub::start();
+    let (log, _) = record_run(&hub, d, 1.0, 8.0);
+    let campaign = d.join("c.h5");
+    ok(shovel()
+        .arg("ingest")
+        .arg(&log)
+        .arg("--sheet")
+        .arg(log.with_extension("toml"))
+        .arg("--campaign")
+        .arg(&campaign));
+    let original: Vec<String> = std::fs::read_to_string(&log)
+        .unwrap()
+        .lines()
+        .map(|l| l.split_once(' ').unwrap().1.to_string())
+        .collect();
+    let out = d.join("from-h5.log");
+    let logger = shovel()
+        .args(["log", "--quiet", "--bus", &hub.bus("can0"), "--out"])
+        .arg(&out)
+        .args(["--frames", &original.len().to_string(), "--duration", "60"])
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    ok(shovel().arg("replay").arg(&campaign).args([
+        "--run",
+        "original",
+        "--bus",
+        &hub.bus("can0"),
+        "-t",
+        "-g",
+        "0.05",
+    ]));
+    assert!(logger.wait_with_output().unwrap().status.success());
+    let replayed: Vec<String> = std::fs::read_to_string(&out)
+        .unwrap()
+        .lines()
+        .map(|l| l.split_once(' ').unwrap().1.to_string())
+        .collect();
+    assert_eq!(replayed, original, "interface, id and data of every frame in order");
+}
+
+#[test]
+fn ctrl_c_stops_the_logger_cleanly_with_a_run_sheet() {
+    let dir = tempdir();
+    let d = dir.path();
+    let hub = Hub::start();
+    let (trace, _) = field_files(d, 3.0);
+    let log = d.join("stopped.log");
+    let logger = shovel()
+        .args(["log", "--quiet", "--json", "--bus", &hub.bus("can0"), "--out"])
+        .arg(&log)
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    let mut unit = shovel()
+        .args([
+            "daq",
+            "simulate",
+            "--autostart",
+            "--speed",
+            "2",
+            "--bus",
+            &hub.bus("can0"),
+            "--trace",
+        ])
+        .arg(&trace)
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    // SAFETY: sending SIGINT to our own child process.
+    unsafe { libc::kill(logger.id() as i32, libc::SIGINT) };
+    let out = logger.wait_with_output().unwrap();
+    let _ = unit.kill();
+    let _ = unit.wait();
+    assert!(out.status.success(), "Ctrl-C must be a clean stop");
+    let summary = json(&out);
+    let text = std::fs::read_to_string(&log).unwrap();
+    assert_eq!(
+        text.lines().count() as u64,
+        summary["frames"].as_u64().unwrap(),
+        "every frame counted is in the log"
+    );
+    // The sheet beside the log is a template the operator completes; it parses as TOML.
+    let sheet = std::fs::read_to_string(log.with_extension("toml")).unwrap();
+    let v: toml::Table = sheet.parse().unwrap();
+    assert!(v["run_id"].as_str().unwrap().starts_with('s'), "{sheet}");
+}
+
+#[test]
+fn csv_from_another_daq_is_ingested_with_its_own_time_axis() {
+    let dir = tempdir();
+    let d = dir.path();
+    let (trace, sheet) = field_files(d, 1.0);
+    let campaign = d.join("c.h5");
+    let s = json(&ok(shovel()
+        .arg("ingest")
+        .arg(&trace)
+        .arg("--sheet")
+        .arg(&sheet)
+        .arg("--campaign")
+        .arg(&campaign)
+        .arg("--json")));
+    assert_eq!(s["samples"], 501);
+    assert!((s["rate_hz"].as_f64().unwrap() - 500.0).abs() < 1e-6);
+    ok(python().args(["-c", "import h5py,sys,numpy as np; g=h5py.File(sys.argv[1])['runs/demo-field-run']; t=g['time'][:]; assert abs(t[-1]-1.0)<1e-9 and len(t)==501; assert np.isnan(g['rx_time'][:]).all()"]).arg(&campaign));
+}

@@ -1,0 +1,290 @@
+//! Contact laws: Hertz–Mindlin (no slip) as EDEM and LIGGGHTS write it, EDEM's JKR (V1) normal
+//! force, and the magnitude of EDEM's type A rolling-friction torque.
+//!
+//! Conventions: for a contact between bodies *i* and *j*, `n` is the unit vector from *i* towards *j*,
+//! the overlap δ is positive in contact (negative = gap, meaningful only with JKR), the scalar normal
+//! force `f` is positive when repulsive (the force on *i* is `−f n`), and `vrel` is the velocity of
+//! *i*'s contact point minus *j*'s.
+//!
+//! Formulas (reference §1):
+//! * Fn = (4/3) E* √R* δ^{3/2}, Sn = 2E*√(R*δ), St = 8G*√(R*δ);
+//! * normal and tangential dashpots −2√(5/6)·β·√(S m*)·v with β = ln e / √(ln²e + π²);
+//! * tangential spring displacement kept per contact, Ft = −St·ξ with the current St;
+//! * Coulomb limit |Ft| ≤ μs |Fn| (see [`SlidingConvention`] for the sliding branch).
+//!
+//! JKR (reference §2): F = −4√(πγE*) a^{3/2} + 4E*a³/(3R*), δ = a²/R* − √(4πγa/E*), zero below the
+//! cut-off overlap δc of [`jkr_cutoff_overlap`]. With JKR the stiffnesses use the contact radius:
+//! Sn = 2E*a, St = 8G*a (identical to Hertz when γ = 0, finite at negative overlap), and the Coulomb
+//! limit and rolling torque use the repulsive part F + 3πγR* (≥ 0 on the whole curve; EDEM documents
+//! that friction "depends on the positive repulsive part", realised here as μ|F_JKR + 2·F_pullout|
+//! with F_pullout = (3/2)πγR*).
+
+use crate::material::PairParams;
+use crate::vec3::Vec3;
+use core::f64::consts::PI;
+
+/// What the sliding (Coulomb-limited) branch of the tangential force does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum SlidingConvention {
+    /// LIGGGHTS `tangential_model_history`: the *elastic* trial force −St·ξ is compared with μ|Fn|;
+    /// when it exceeds it the force is μ|Fn| along the trial force, the spring is rewritten to
+    /// ξ = −Ft/St and **no** tangential damping is added; while sticking the force is spring + dashpot.
+    #[default]
+    Liggghts,
+    /// Chrono DEM-Engine: the trial force spring + dashpot is capped to μ|Fn| and the spring is
+    /// back-computed from the capped total.
+    DemEngine,
+}
+
+/// How the stored tangential spring is brought into the current tangent plane each step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum HistoryUpdate {
+    /// Remove the normal component and rescale to the previous length (a rotation for small changes of
+    /// the normal; the LAMMPS `gran/*/history` form). Default.
+    #[default]
+    Rotate,
+    /// Remove the normal component only (LIGGGHTS `tangential_model_history`).
+    Project,
+}
+
+/// Options of the contact laws.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ContactOptions {
+    /// Clip the net normal force so damping can never make it more attractive than the elastic
+    /// (Hertz or JKR) force; with plain Hertz this is LIGGGHTS' `limitForce` (Fn ≥ 0). Off by default,
+    /// as in EDEM: then the recovered restitution equals the input exactly.
+    pub clip_attractive_normal: bool,
+    /// Sliding-branch convention.
+    pub sliding: SlidingConvention,
+    /// Tangential history update.
+    pub history: HistoryUpdate,
+}
+
+/// State kept per contact between steps.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ContactHistory {
+    /// Accumulated tangential spring displacement ξ (m), in the tangent plane.
+    pub shear: Vec3,
+}
+
+/// Geometry and kinematics of one contact, as seen from body *i*.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ContactInput {
+    /// Unit normal from *i* towards *j*.
+    pub n: Vec3,
+    /// Overlap δ (m), > 0 in contact.
+    pub overlap: f64,
+    /// Effective radius R* (m).
+    pub r_eff: f64,
+    /// Effective mass m* (kg); `f64::INFINITY` when both bodies are kinematic (no damping then).
+    pub m_eff: f64,
+    /// Velocity of *i*'s contact point minus that of *j* (m/s).
+    pub vrel: Vec3,
+}
+
+/// Result of one contact evaluation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ContactOutput {
+    /// Total force on *i* (N); *j* receives the opposite.
+    pub force: Vec3,
+    /// Tangential part of `force` (N), for torques: τi = arm_i n × Ft, τj = arm_j n × Ft.
+    pub tangential: Vec3,
+    /// Net scalar normal force (N), positive = repulsive.
+    pub normal: f64,
+    /// Normal force used by the Coulomb limit and rolling friction (N, ≥ 0): |net| for Hertz,
+    /// |net + 3πγR*| for JKR.
+    pub friction_normal: f64,
+    /// True when the Coulomb limit was active this step.
+    pub sliding: bool,
+}
+
+/// Elastic Hertz normal force (4/3) E* √R* δ^{3/2} (N); 0 for δ ≤ 0.
+#[inline]
+pub fn hertz_normal_force(overlap: f64, r_eff: f64, e_eff: f64) -> f64 {
+    if overlap <= 0.0 {
+        0.0
+    } else {
+        4.0 / 3.0 * e_eff * r_eff.sqrt() * overlap * overlap.sqrt()
+    }
+}
+
+/// Overlap δ(a) = a²/R* − √(4πγa/E*) of the JKR curve for contact radius `a` (m).
+#[inline]
+pub fn jkr_overlap(a: f64, r_eff: f64, e_eff: f64, gamma: f64) -> f64 {
+    a * a / r_eff - (4.0 * PI * gamma * a / e_eff).sqrt()
+}
+
+/// JKR normal force F(a) = −4√(πγE*) a^{3/2} + 4E*a³/(3R*) (N, positive repulsive).
+#[inline]
+pub fn jkr_force_from_radius(a: f64, r_eff: f64, e_eff: f64, gamma: f64) -> f64 {
+    -4.0 * (PI * gamma * e_eff).sqrt() * a * a.sqrt() + 4.0 * e_eff * a * a * a / (3.0 * r_eff)
+}
+
+/// EDEM's JKR cut-off: the overlap δc (m, < 0) at a_c = [(9πγR*²/(2E*))(3/4 − 1/√2)]^{1/3}; no force
+/// for δ < δc. Returns 0 for γ = 0.
+pub fn jkr_cutoff_overlap(r_eff: f64, e_eff: f64, gamma: f64) -> f64 {
+    if gamma <= 0.0 {
+        return 0.0;
+    }
+    let ac = (9.0 * PI * gamma * r_eff * r_eff / (2.0 * e_eff) * (0.75 - core::f64::consts::FRAC_1_SQRT_2)).cbrt();
+    jkr_overlap(ac, r_eff, e_eff, gamma)
+}
+
+/// The stable (larger) JKR contact radius `a` (m) for overlap δ, or `None` when δ is below the
+/// smallest overlap the curve reaches (≈ −1.19 δ_u, beyond EDEM's cut-off).
+///
+/// Solves x⁴/R* − c·x − δ = 0 for x = √a, c = √(4πγ/E*), by Newton's method started to the right of
+/// the root: the function is convex and increasing there, so the iteration decreases monotonically to
+/// the larger root for every δ with no bracketing failure (γ = 0 gives a = √(R*δ)).
+pub fn jkr_contact_radius(overlap: f64, r_eff: f64, e_eff: f64, gamma: f64) -> Option<f64> {
+    if gamma <= 0.0 {
+        return if overlap > 0.0 { Some((r_eff * overlap).sqrt()) } else { None };
+    }
+    let c = (4.0 * PI * gamma / e_eff).sqrt();
+    let g = |x: f64| x * x * x * x / r_eff - c * x - overlap;
+    // Minimum of g at x_m = (cR/4)^{1/3}: no root if g(x_m) > 0.
+    let xm = (c * r_eff / 4.0).cbrt();
+    if g(xm) > 0.0 {
+        return None;
+    }
+    // Start where x⁴/R ≥ max(2δ, 2cx) ≥ δ + cx, i.e. g ≥ 0 and x ≥ x_m.
+    let mut x = (2.0 * r_eff * overlap.max(0.0)).sqrt().sqrt().max((2.0 * c * r_eff).cbrt());
+    for _ in 0..100 {
+        let gx = g(x);
+        let dg = 4.0 * x * x * x / r_eff - c;
+        if dg <= 0.0 {
+            break;
+        }
+        let step = gx / dg;
+        x -= step;
+        if step.abs() <= 1e-15 * x {
+            break;
+        }
+    }
+    let x = x.max(xm);
+    Some(x * x)
+}
+
+/// JKR normal force (N, positive repulsive) at overlap δ; 0 below the cut-off δc.
+pub fn jkr_normal_force(overlap: f64, r_eff: f64, e_eff: f64, gamma: f64) -> f64 {
+    if gamma <= 0.0 {
+        return hertz_normal_force(overlap, r_eff, e_eff);
+    }
+    if overlap < jkr_cutoff_overlap(r_eff, e_eff, gamma) {
+        return 0.0;
+    }
+    match jkr_contact_radius(overlap, r_eff, e_eff, gamma) {
+        Some(a) => jkr_force_from_radius(a, r_eff, e_eff, gamma),
+        None => 0.0,
+    }
+}
+
+/// Evaluates the Hertz–Mindlin (no slip) contact, with JKR cohesion when `p.gamma > 0`, updating
+/// the tangential history by `vt·dt`. Returns `None` when the bodies do not interact (δ ≤ 0 without
+/// cohesion, δ < δc with it); the caller then drops the history.
+#[inline]
+pub fn hertz_mindlin(
+    p: &PairParams,
+    c: &ContactInput,
+    dt: f64,
+    hist: &mut ContactHistory,
+    opts: &ContactOptions,
+) -> Option<ContactOutput> {
+    let delta = c.overlap;
+    let (f_el, sn, st, repulsive_offset) = if p.gamma > 0.0 {
+        if delta < p.jkr_cutoff(c.r_eff) {
+            return None;
+        }
+        let a = jkr_contact_radius(delta, c.r_eff, p.e_eff, p.gamma)?;
+        let f = jkr_force_from_radius(a, c.r_eff, p.e_eff, p.gamma);
+        (f, 2.0 * p.e_eff * a, 8.0 * p.g_eff * a, 3.0 * PI * p.gamma * c.r_eff)
+    } else {
+        if delta <= 0.0 {
+            return None;
+        }
+        let sq = (c.r_eff * delta).sqrt();
+        let sn = 2.0 * p.e_eff * sq;
+        (2.0 / 3.0 * sn * delta, sn, 8.0 * p.g_eff * sq, 0.0)
+    };
+
+    let un = c.vrel.dot(c.n); // > 0 while approaching
+    let finite_m = c.m_eff.is_finite();
+    let gn = if finite_m { p.damping * (sn * c.m_eff).sqrt() } else { 0.0 };
+    let mut f = f_el + gn * un;
+    if opts.clip_attractive_normal {
+        f = f.max(f_el.min(0.0));
+    }
+    let friction_normal = (f + repulsive_offset).abs();
+
+    // Tangential spring: bring into the current tangent plane, then accumulate.
+    let vt = c.vrel - c.n * un;
+    let old = hist.shear;
+    let mut s = old - c.n * old.dot(c.n);
+    if opts.history == HistoryUpdate::Rotate {
+        let (l_new, l_old) = (s.norm2(), old.norm2());
+        if l_new > 0.0 {
+            s *= (l_old / l_new).sqrt();
+        }
+    }
+    s += vt * dt;
+    let ft_el = s * (-st);
+    let gt = if finite_m { p.damping * (st * c.m_eff).sqrt() } else { 0.0 };
+    let ft_damp = vt * (-gt);
+    let limit = p.mu_s * friction_normal;
+    let mut sliding = false;
+    let ft = match opts.sliding {
+        SlidingConvention::Liggghts => {
+            let m2 = ft_el.norm2();
+            if m2 > limit * limit {
+                sliding = true;
+                let ft = ft_el * (limit / m2.sqrt());
+                s = if st > 0.0 { ft * (-1.0 / st) } else { Vec3::ZERO };
+                ft
+            } else {
+                ft_el + ft_damp
+            }
+        }
+        SlidingConvention::DemEngine => {
+            let trial = ft_el + ft_damp;
+            let m2 = trial.norm2();
+            if m2 > limit * limit {
+                sliding = true;
+                let ft = trial * (limit / m2.sqrt());
+                s = if st > 0.0 { (ft - ft_damp) * (-1.0 / st) } else { Vec3::ZERO };
+                ft
+            } else {
+                trial
+            }
+        }
+    };
+    hist.shear = s;
+    Some(ContactOutput { force: ft - c.n * f, tangential: ft, normal: f, friction_normal, sliding })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn jkr_radius_inverts_overlap_everywhere() {
+        let (r, e, g) = (5e-4, 1.4e7, 5.0);
+        let dc = jkr_cutoff_overlap(r, e, g);
+        assert!(dc < 0.0);
+        for k in 0..=200 {
+            let d = dc + (k as f64) * (1e-5 - dc) / 200.0;
+            let a = jkr_contact_radius(d, r, e, g).unwrap();
+            let back = jkr_overlap(a, r, e, g);
+            assert!((back - d).abs() <= 1e-9 * dc.abs(), "δ={d} back={back}");
+            // Stable branch: dδ/da > 0.
+            let dda = 2.0 * a / r - 0.5 * (4.0 * PI * g / (e * a)).sqrt();
+            assert!(dda > 0.0);
+        }
+    }
+
+    #[test]
+    fn jkr_reduces_to_hertz() {
+        let (r, e) = (1e-3, 1e8);
+        let f = jkr_normal_force(1e-6, r, e, 0.0);
+        assert!((f - 4.0 / 3.0 * e * r.sqrt() * 1e-9).abs() < 1e-12 * f);
+    }
+}

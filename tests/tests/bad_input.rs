@@ -1,0 +1,202 @@
+//! Bad input at the command line: a clear error naming the file, line and field, a non-zero exit,
+//! and nothing lost.
+
+use shovel::candump::write_line;
+use shovel_firmware::protocol::{Message, RunMeta, SampleA, SampleB, UNIT_SA};
+use shovel_tests::*;
+
+fn good_log(n: u16) -> String {
+    let mut s = String::new();
+    let meta = RunMeta::Ident {
+        session: 1,
+        run: 1,
+        output_rate_hz: 200,
+        filter_kind: 1,
+    };
+    write_line(
+        &mut s,
+        1_000_000_000,
+        "can0",
+        &Message::RunMeta(meta).encode(UNIT_SA).into(),
+        None,
+    );
+    for i in 0..n {
+        let t = 1_000_000_000 + i64::from(i) * 5_000_000 + 1000;
+        let a = SampleA {
+            seq: i as u8,
+            index: i,
+            draft_raw: 40_000,
+            vertical_raw: -1000,
+        };
+        let b = SampleB {
+            seq: i as u8,
+            index: i,
+            lateral_raw: 5,
+            temp_raw: 2000,
+            flags: 0,
+        };
+        write_line(&mut s, t, "can0", &Message::SampleA(a).encode(UNIT_SA).into(), None);
+        write_line(
+            &mut s,
+            t + 10,
+            "can0",
+            &Message::SampleB(b).encode(UNIT_SA).into(),
+            None,
+        );
+    }
+    s
+}
+
+fn setup(log_text: &str) -> (tempfile::TempDir, std::path::PathBuf, std::path::PathBuf) {
+    let dir = tempdir();
+    let log = dir.path().join("run.log");
+    std::fs::write(&log, log_text).unwrap();
+    let sheet = dir.path().join("run.toml");
+    std::fs::copy(root().join("data/field-run.toml"), &sheet).unwrap();
+    (dir, log, sheet)
+}
+
+fn ingest_err(log: &std::path::Path, sheet: &std::path::Path, campaign: &std::path::Path) -> String {
+    fails(
+        shovel()
+            .arg("ingest")
+            .arg(log)
+            .arg("--sheet")
+            .arg(sheet)
+            .arg("--campaign")
+            .arg(campaign),
+    )
+}
+
+#[test]
+fn bad_log_lines_name_file_and_line_and_leave_the_campaign_intact() {
+    let (dir, log, sheet) = setup(&good_log(50));
+    let campaign = dir.path().join("c.h5");
+    ok(shovel()
+        .arg("ingest")
+        .arg(&log)
+        .arg("--sheet")
+        .arg(&sheet)
+        .arg("--campaign")
+        .arg(&campaign));
+    let before = std::fs::read(&campaign).unwrap();
+    let cases: [(&str, &str, &str); 4] = [
+        ("(1.5) can0 123#0", "data must be hex", ":4:"),
+        ("(0.5) can0 123#00", "time goes backwards", ":4:"),
+        ("(9.0) can0 18FF1081#0011", "DLC 2, expected 8", ":4:"),
+        (
+            "(9.0) can0 18FF0281#FF00000000000000",
+            "field Page has undefined value 255",
+            ":4:",
+        ),
+    ];
+    for (bad, msg, line) in cases {
+        let mut lines: Vec<&str> = good_log(50).leak().lines().collect();
+        lines.insert(3, bad);
+        let path = dir.path().join("bad.log");
+        std::fs::write(&path, lines.join("\n")).unwrap();
+        let mut s2 = std::fs::read_to_string(&sheet).unwrap();
+        s2 = s2.replace("demo-field-run", "bad-run");
+        let sheet2 = dir.path().join("bad.toml");
+        std::fs::write(&sheet2, s2).unwrap();
+        let err = ingest_err(&path, &sheet2, &campaign);
+        assert!(
+            err.contains(msg) && err.contains(&format!("bad.log{line}")),
+            "{bad}: {err}"
+        );
+        assert_eq!(
+            std::fs::read(&campaign).unwrap(),
+            before,
+            "a failed ingest changed the campaign"
+        );
+    }
+}
+
+#[test]
+fn impossible_run_sheet_fields_are_named() {
+    let (dir, log, sheet) = setup(&good_log(10));
+    let text = std::fs::read_to_string(&sheet).unwrap();
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(&bad, text.replace("value_pct = 9.41", "value_pct = 140")).unwrap();
+    let err = ingest_err(&log, &bad, &dir.path().join("c.h5"));
+    assert!(
+        err.contains("moisture[0].value_pct") && err.contains("bad.toml:"),
+        "{err}"
+    );
+    std::fs::write(&bad, text.replace("operator = \"demo\"\n", "")).unwrap();
+    let err = ingest_err(&log, &bad, &dir.path().join("c.h5"));
+    assert!(err.contains("operator"), "{err}");
+    assert!(
+        !dir.path().join("c.h5").exists(),
+        "nothing may be written for a bad sheet"
+    );
+}
+
+#[test]
+fn corrupted_upload_is_refused() {
+    // A real uploaded run: journal records of a small run written by the firmware's journal.
+    use shovel_firmware::journal::{encode_record, encode_samples, RecordKind, StoredSample};
+    let mut bytes = Vec::new();
+    let mut buf = [0u8; 600];
+    let mut meta = Vec::new();
+    meta.extend_from_slice(
+        &Message::RunMeta(RunMeta::Ident {
+            session: 1,
+            run: 1,
+            output_rate_hz: 200,
+            filter_kind: 1,
+        })
+        .encode(UNIT_SA)
+        .data,
+    );
+    let n = encode_record(RecordKind::RunStart, 1, 1, 1, &meta, &mut buf).unwrap();
+    bytes.extend_from_slice(&buf[..n]);
+    let samples = [StoredSample {
+        draft_raw: 100,
+        vertical_raw: 2,
+        lateral_raw: 3,
+        temp_raw: 4,
+        flags: 0,
+    }; 8];
+    let mut p = [0u8; 512];
+    let pl = encode_samples(0, &samples, &mut p).unwrap();
+    let n = encode_record(RecordKind::Samples, 1, 1, 2, &p[..pl], &mut buf).unwrap();
+    bytes.extend_from_slice(&buf[..n]);
+    let (dir, _, sheet) = setup("");
+    let shr = dir.path().join("run.shr");
+    std::fs::write(&shr, &bytes).unwrap();
+    ok(shovel()
+        .arg("ingest")
+        .arg(&shr)
+        .arg("--sheet")
+        .arg(&sheet)
+        .arg("--campaign")
+        .arg(dir.path().join("ok.h5")));
+    let mut bad = bytes.clone();
+    let k = bad.len() - 10;
+    bad[k] ^= 0x40;
+    std::fs::write(&shr, &bad).unwrap();
+    let err = ingest_err(&shr, &sheet, &dir.path().join("c.h5"));
+    assert!(err.contains("run.shr") && err.contains("CRC"), "{err}");
+}
+
+#[test]
+fn bad_bus_and_unknown_trace_kinds_are_clear() {
+    let err = fails(shovel().args(["log", "--bus", "can0", "--out", "/tmp/x.log"]));
+    assert!(err.contains("expected vbus:"), "{err}");
+    let err = fails(shovel().args([
+        "log",
+        "--bus",
+        "socketcan:can0",
+        "--out",
+        "/tmp/x.log",
+        "--duration",
+        "1",
+    ]));
+    assert!(err.contains("SocketCAN"), "{err}");
+    let (dir, _, sheet) = setup("");
+    let f = dir.path().join("trace.xyz");
+    std::fs::write(&f, "x").unwrap();
+    let err = ingest_err(&f, &sheet, &dir.path().join("c.h5"));
+    assert!(err.contains("unknown trace kind"), "{err}");
+}
