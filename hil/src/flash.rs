@@ -100,7 +100,7 @@ impl NorFlash for VecFlash {
     const WRITE_SIZE: usize = 4;
     const ERASE_SIZE: usize = SECTOR;
     fn erase(&mut self, from: u32, to: u32) -> Result<(), FlashError> {
-        if from as usize % SECTOR != 0 || to as usize % SECTOR != 0 || to < from {
+        if !(from as usize).is_multiple_of(SECTOR) || !(to as usize).is_multiple_of(SECTOR) || to < from {
             return Err(FlashError::NotAligned);
         }
         let r = self.range(from, (to - from) as usize)?;
@@ -108,7 +108,7 @@ impl NorFlash for VecFlash {
         Ok(())
     }
     fn write(&mut self, offset: u32, bytes: &[u8]) -> Result<(), FlashError> {
-        if offset as usize % 4 != 0 || bytes.len() % 4 != 0 {
+        if !(offset as usize).is_multiple_of(4) || !bytes.len().is_multiple_of(4) {
             return Err(FlashError::NotAligned);
         }
         let r = self.range(offset, bytes.len())?;

@@ -131,7 +131,8 @@ pub fn read_csv(path: &Path) -> Result<Trace> {
             values[c].push(v);
         }
         let t = values[tcol].len();
-        if t >= 2 && !(values[tcol][t - 1] > values[tcol][t - 2]) {
+        // A NaN time counts as not increasing.
+        if t >= 2 && values[tcol][t - 1].partial_cmp(&values[tcol][t - 2]) != Some(std::cmp::Ordering::Greater) {
             bail!("{name}:{}: column `time`: time does not increase", i + 1);
         }
     }

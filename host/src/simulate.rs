@@ -121,7 +121,7 @@ pub async fn run(opts: &SimOptions) -> Result<SimReport> {
                 let Some(batch) = batch else { break };
                 for f in batch {
                     n += 1;
-                    if opts.drop_every > 0 && n % opts.drop_every == 0 {
+                    if opts.drop_every > 0 && n.is_multiple_of(opts.drop_every) {
                         continue;
                     }
                     bus.send(&f).await?;

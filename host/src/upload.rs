@@ -146,7 +146,7 @@ pub async fn fetch(bus: &BusSpec, run: u16, out: &Path, timeout: Duration) -> Re
     let have = std::fs::metadata(&part).map(|m| m.len()).unwrap_or(0);
     // Only whole blocks are ever appended, so the part's length says where to resume.
     let resume_block = (have / UPLOAD_BLOCK_SIZE as u64) as u16;
-    if have % UPLOAD_BLOCK_SIZE as u64 != 0 {
+    if !have.is_multiple_of(UPLOAD_BLOCK_SIZE as u64) {
         bail!(
             "{}: not a partial upload (length {have} is not a whole number of blocks); delete it",
             part.display()

@@ -8,6 +8,7 @@
 //! - [`hx711::Hx711`]: Avia HX711, one 24-bit channel at a time, bit-banged.
 
 pub mod ads131m04;
+pub mod ads131m04_model;
 pub mod hx711;
 
 /// Largest positive 24-bit code (0x7FFFFF).

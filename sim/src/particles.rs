@@ -1,0 +1,185 @@
+//! Particle storage, struct-of-arrays for the hot loop.
+//!
+//! Each particle has a stable `id` (its insertion order) and a storage index that changes when the
+//! arrays are re-sorted for locality; contact history is keyed by ids so it survives re-sorting.
+
+use crate::material::MaterialId;
+use crate::vec3::Vec3;
+
+/// Description of one particle to add (SI units).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ParticleSpec {
+    /// Centre position (m).
+    pub position: Vec3,
+    /// Velocity (m/s).
+    pub velocity: Vec3,
+    /// Angular velocity (rad/s).
+    pub angular_velocity: Vec3,
+    /// Radius (m), > 0.
+    pub radius: f64,
+    /// Material id.
+    pub material: MaterialId,
+    /// Kinematic particle: infinite mass and inertia, moves at its prescribed velocity.
+    pub fixed: bool,
+}
+
+impl ParticleSpec {
+    /// A free particle at rest.
+    pub fn new(position: Vec3, radius: f64, material: MaterialId) -> Self {
+        ParticleSpec {
+            position,
+            velocity: Vec3::ZERO,
+            angular_velocity: Vec3::ZERO,
+            radius,
+            material,
+            fixed: false,
+        }
+    }
+
+    /// The same particle with velocity `v`.
+    pub fn with_velocity(mut self, v: Vec3) -> Self {
+        self.velocity = v;
+        self
+    }
+
+    /// The same particle with angular velocity `w`.
+    pub fn with_angular_velocity(mut self, w: Vec3) -> Self {
+        self.angular_velocity = w;
+        self
+    }
+
+    /// The same particle made kinematic (prescribed constant velocity, unaffected by forces).
+    pub fn fixed(mut self) -> Self {
+        self.fixed = true;
+        self
+    }
+}
+
+/// Struct-of-arrays particle state. All arrays have the same length; only values can be changed
+/// from outside (through the `_mut` slices), never lengths.
+#[derive(Debug, Clone, Default)]
+pub struct Particles {
+    pub(crate) id: Vec<u32>,
+    pub(crate) position: Vec<Vec3>,
+    pub(crate) velocity: Vec<Vec3>,
+    pub(crate) angular_velocity: Vec<Vec3>,
+    pub(crate) force: Vec<Vec3>,
+    pub(crate) torque: Vec<Vec3>,
+    pub(crate) radius: Vec<f64>,
+    pub(crate) inv_mass: Vec<f64>,
+    pub(crate) inv_inertia: Vec<f64>,
+    pub(crate) material: Vec<MaterialId>,
+}
+
+impl Particles {
+    /// Number of particles.
+    pub fn len(&self) -> usize {
+        self.id.len()
+    }
+
+    /// True when there is no particle.
+    pub fn is_empty(&self) -> bool {
+        self.id.is_empty()
+    }
+
+    pub(crate) fn push(&mut self, id: u32, s: &ParticleSpec, inv_mass: f64, inv_inertia: f64) {
+        self.id.push(id);
+        self.position.push(s.position);
+        self.velocity.push(s.velocity);
+        self.angular_velocity.push(s.angular_velocity);
+        self.force.push(Vec3::ZERO);
+        self.torque.push(Vec3::ZERO);
+        self.radius.push(s.radius);
+        self.inv_mass.push(inv_mass);
+        self.inv_inertia.push(inv_inertia);
+        self.material.push(s.material);
+    }
+
+    /// Stable ids by storage index.
+    pub fn ids(&self) -> &[u32] {
+        &self.id
+    }
+
+    /// Storage index of the particle with stable id `id` (linear search).
+    pub fn index_of(&self, id: u32) -> Option<usize> {
+        self.id.iter().position(|&x| x == id)
+    }
+
+    /// Centre positions (m).
+    pub fn positions(&self) -> &[Vec3] {
+        &self.position
+    }
+
+    /// Mutable centre positions (m).
+    pub fn positions_mut(&mut self) -> &mut [Vec3] {
+        &mut self.position
+    }
+
+    /// Velocities (m/s) at the end of the last step.
+    pub fn velocities(&self) -> &[Vec3] {
+        &self.velocity
+    }
+
+    /// Mutable velocities (m/s).
+    pub fn velocities_mut(&mut self) -> &mut [Vec3] {
+        &mut self.velocity
+    }
+
+    /// Angular velocities (rad/s).
+    pub fn angular_velocities(&self) -> &[Vec3] {
+        &self.angular_velocity
+    }
+
+    /// Mutable angular velocities (rad/s).
+    pub fn angular_velocities_mut(&mut self) -> &mut [Vec3] {
+        &mut self.angular_velocity
+    }
+
+    /// Total force on each particle from the last force evaluation, gravity included (N).
+    pub fn forces(&self) -> &[Vec3] {
+        &self.force
+    }
+
+    /// Total torque on each particle from the last force evaluation (N·m), rolling friction included.
+    pub fn torques(&self) -> &[Vec3] {
+        &self.torque
+    }
+
+    /// Radii (m).
+    pub fn radii(&self) -> &[f64] {
+        &self.radius
+    }
+
+    /// Inverse masses (1/kg); 0 for kinematic particles.
+    pub fn inv_masses(&self) -> &[f64] {
+        &self.inv_mass
+    }
+
+    /// Inverse moments of inertia 1/(2/5 m R²) (1/(kg m²)); 0 for kinematic particles.
+    pub fn inv_inertias(&self) -> &[f64] {
+        &self.inv_inertia
+    }
+
+    /// Material ids.
+    pub fn materials(&self) -> &[MaterialId] {
+        &self.material
+    }
+
+    /// Applies the permutation `order` (new index k holds old index `order[k]`) to every array.
+    pub(crate) fn permute(&mut self, order: &[u32]) {
+        fn apply<T: Copy>(v: &mut Vec<T>, order: &[u32]) {
+            let new: Vec<T> = order.iter().map(|&k| v[k as usize]).collect();
+            *v = new;
+        }
+        apply(&mut self.id, order);
+        apply(&mut self.position, order);
+        apply(&mut self.velocity, order);
+        apply(&mut self.angular_velocity, order);
+        apply(&mut self.force, order);
+        apply(&mut self.torque, order);
+        apply(&mut self.radius, order);
+        apply(&mut self.inv_mass, order);
+        apply(&mut self.inv_inertia, order);
+        apply(&mut self.material, order);
+    }
+}

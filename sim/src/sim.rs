@@ -1,0 +1,533 @@
+//! The simulation: particles, planes, materials, contact history, time step and the integrator.
+//!
+//! Integration is **velocity Verlet** (kick–drift–kick, as LIGGGHTS `fix nve/sphere`): half kick
+//! with the old forces, drift of positions and geometry, force evaluation with the half-step
+//! velocities (damping, tangential history increment vt·dt), second half kick. Second-order and
+//! symplectic for conservative forces; EDEM's default is first-order symplectic Euler.
+
+use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
+
+use crate::contact::{hertz_mindlin, ContactHistory, ContactInput, ContactOptions};
+use crate::error::{check, Result, SimError};
+use crate::geometry::Plane;
+use crate::material::{MaterialId, MaterialTable};
+use crate::neighbour::CellGrid;
+use crate::particles::{ParticleSpec, Particles};
+use crate::vec3::Vec3;
+
+/// How the time step is chosen.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum TimeStep {
+    /// A fraction of the Rayleigh time of the smallest particle (EDEM's auto step uses 0.2).
+    RayleighFraction(f64),
+    /// A fixed step (s).
+    Fixed(f64),
+}
+
+/// Options of a simulation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SimOptions {
+    /// Gravitational acceleration (m/s²).
+    pub gravity: Vec3,
+    /// Contact-law options.
+    pub contact: ContactOptions,
+    /// Time-step choice.
+    pub time_step: TimeStep,
+    /// Steps above this fraction of the Rayleigh time produce a warning (EDEM's normal range ends at 0.4).
+    pub warn_rayleigh_fraction: f64,
+    /// Steps above this fraction of the Rayleigh time are an error unless `allow_large_time_step`.
+    pub max_rayleigh_fraction: f64,
+    /// Accept a step above `max_rayleigh_fraction` (the CLI's `--force`).
+    pub allow_large_time_step: bool,
+    /// Largest expected impact speed (m/s), for the Hertz contact-time check; `None` skips it.
+    pub expected_impact_speed: Option<f64>,
+}
+
+impl Default for SimOptions {
+    fn default() -> Self {
+        SimOptions {
+            gravity: Vec3::new(0.0, 0.0, -9.81),
+            contact: ContactOptions::default(),
+            time_step: TimeStep::RayleighFraction(0.2),
+            warn_rayleigh_fraction: 0.4,
+            max_rayleigh_fraction: 1.0,
+            allow_large_time_step: false,
+            expected_impact_speed: None,
+        }
+    }
+}
+
+/// What the time-step check found.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TimeStepReport {
+    /// The step in use (s).
+    pub dt: f64,
+    /// Smallest Rayleigh time over the free particles (s).
+    pub rayleigh: f64,
+    /// Shortest Hertz contact time at `expected_impact_speed`, self-collision estimate (s).
+    pub hertz_contact_time: Option<f64>,
+    /// Human-readable warnings (empty when the step is comfortable).
+    pub warnings: Vec<String>,
+}
+
+/// Rayleigh time T_R = πR√(ρ/G)/(0.1631ν + 0.8766) (s).
+pub fn rayleigh_time(radius: f64, density: f64, shear_modulus: f64, poisson_ratio: f64) -> f64 {
+    core::f64::consts::PI * radius * (density / shear_modulus).sqrt() / (0.1631 * poisson_ratio + 0.8766)
+}
+
+/// Hertz contact duration t_c = 2.868 (m*²/(R* E*² v))^{1/5} (s).
+pub fn hertz_contact_time(m_eff: f64, r_eff: f64, e_eff: f64, speed: f64) -> f64 {
+    2.868 * (m_eff * m_eff / (r_eff * e_eff * e_eff * speed)).powf(0.2)
+}
+
+/// A multiplicative hasher for the 64-bit contact keys (std's SipHash is needlessly slow here).
+#[derive(Default, Clone, Copy)]
+struct KeyHasher(u64);
+
+impl Hasher for KeyHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.0 = (self.0.rotate_left(5) ^ b as u64).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
+        }
+    }
+    fn write_u64(&mut self, k: u64) {
+        self.0 = (k ^ (k >> 29)).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+    }
+}
+
+type ContactMap = HashMap<u64, ContactHistory, BuildHasherDefault<KeyHasher>>;
+
+/// A DEM simulation. Build with [`Simulation::new`], add particles and planes, then call
+/// [`Simulation::step`].
+#[derive(Debug, Clone)]
+pub struct Simulation {
+    materials: MaterialTable,
+    options: SimOptions,
+    particles: Particles,
+    planes: Vec<Plane>,
+    pp_contacts: ContactMap,
+    pw_contacts: ContactMap,
+    scratch: ContactMap,
+    roll: Vec<f64>,
+    grid: CellGrid,
+    next_id: u32,
+    dt: f64,
+    time: f64,
+    steps: u64,
+    prepared: bool,
+    max_gap: f64,
+    report: Option<TimeStepReport>,
+}
+
+impl Simulation {
+    /// An empty simulation over `materials`.
+    pub fn new(materials: MaterialTable, options: SimOptions) -> Result<Self> {
+        check(|| "gravity".into(), options.gravity.norm(), options.gravity.is_finite(), "finite")?;
+        Ok(Simulation {
+            materials,
+            options,
+            particles: Particles::default(),
+            planes: Vec::new(),
+            pp_contacts: ContactMap::default(),
+            pw_contacts: ContactMap::default(),
+            scratch: ContactMap::default(),
+            roll: Vec::new(),
+            grid: CellGrid::default(),
+            next_id: 0,
+            dt: 0.0,
+            time: 0.0,
+            steps: 0,
+            prepared: false,
+            max_gap: 0.0,
+            report: None,
+        })
+    }
+
+    /// Adds a particle and returns its stable id. Rejects non-positive radii, non-finite state and
+    /// unknown materials, naming the field.
+    pub fn add_particle(&mut self, s: ParticleSpec) -> Result<u32> {
+        let id = self.next_id;
+        let f = |field: &'static str| move || format!("particle {id}.{field}");
+        check(f("radius"), s.radius, s.radius > 0.0, "> 0 m")?;
+        for (name, v) in [("position", s.position), ("velocity", s.velocity), ("angular_velocity", s.angular_velocity)]
+        {
+            check(f(name), v.norm(), v.is_finite(), "finite")?;
+        }
+        let m = self.materials.material(s.material).ok_or_else(|| SimError::UnknownMaterial {
+            field: format!("particle {id}.material"),
+            id: s.material as usize,
+            count: self.materials.len(),
+        })?;
+        let mass = m.density * 4.0 / 3.0 * core::f64::consts::PI * s.radius.powi(3);
+        let (im, ii) = if s.fixed { (0.0, 0.0) } else { (1.0 / mass, 1.0 / (0.4 * mass * s.radius * s.radius)) };
+        self.next_id = id.checked_add(1).ok_or(SimError::TooManyParticles)?;
+        self.particles.push(id, &s, im, ii);
+        self.prepared = false;
+        Ok(id)
+    }
+
+    /// Adds a plane and returns its index.
+    pub fn add_plane(&mut self, p: Plane) -> Result<usize> {
+        if self.materials.material(p.material).is_none() {
+            return Err(SimError::UnknownMaterial {
+                field: format!("plane {}.material", self.planes.len()),
+                id: p.material as usize,
+                count: self.materials.len(),
+            });
+        }
+        self.planes.push(p);
+        self.prepared = false;
+        Ok(self.planes.len() - 1)
+    }
+
+    /// The particles.
+    pub fn particles(&self) -> &Particles {
+        &self.particles
+    }
+
+    /// Mutable particle state (values only). Changing radii or materials is not possible here.
+    pub fn particles_mut(&mut self) -> &mut Particles {
+        // Forces must be re-evaluated from the edited state before the next kick.
+        self.prepared = false;
+        &mut self.particles
+    }
+
+    /// The planes.
+    pub fn planes(&self) -> &[Plane] {
+        &self.planes
+    }
+
+    /// The material table.
+    pub fn materials(&self) -> &MaterialTable {
+        &self.materials
+    }
+
+    /// The options.
+    pub fn options(&self) -> &SimOptions {
+        &self.options
+    }
+
+    /// Simulated time (s).
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+
+    /// Number of steps taken.
+    pub fn step_count(&self) -> u64 {
+        self.steps
+    }
+
+    /// The time step (s), resolving and checking it first if needed.
+    pub fn time_step(&mut self) -> Result<f64> {
+        self.prepare()?;
+        Ok(self.dt)
+    }
+
+    /// The time-step check of the current configuration.
+    pub fn time_step_report(&mut self) -> Result<&TimeStepReport> {
+        self.prepare()?;
+        // prepare() always stores a report.
+        Ok(self.report.get_or_insert_with(|| TimeStepReport {
+            dt: self.dt,
+            rayleigh: f64::INFINITY,
+            hertz_contact_time: None,
+            warnings: Vec::new(),
+        }))
+    }
+
+    /// Changes the time-step rule; checked at the next step.
+    pub fn set_time_step(&mut self, ts: TimeStep) {
+        self.options.time_step = ts;
+        self.prepared = false;
+    }
+
+    /// Number of particle–particle contacts (interacting pairs, JKR gaps included) at the last evaluation.
+    pub fn particle_contact_count(&self) -> usize {
+        self.pp_contacts.len()
+    }
+
+    /// Number of particle–plane contacts at the last evaluation.
+    pub fn plane_contact_count(&self) -> usize {
+        self.pw_contacts.len()
+    }
+
+    /// Translational plus rotational kinetic energy of the free particles (J).
+    pub fn kinetic_energy(&self) -> f64 {
+        let p = &self.particles;
+        let mut e = 0.0;
+        for i in 0..p.len() {
+            if p.inv_mass[i] > 0.0 {
+                e += 0.5 * p.velocity[i].norm2() / p.inv_mass[i];
+                e += 0.5 * p.angular_velocity[i].norm2() / p.inv_inertia[i];
+            }
+        }
+        e
+    }
+
+    /// Reorders the particle arrays cell by cell for memory locality. Ids and contact history are kept.
+    pub fn sort_spatially(&mut self) {
+        let cell = self.interaction_cell();
+        self.grid.build(&self.particles.position, cell);
+        let order = self.grid.sorted_indices().to_vec();
+        self.particles.permute(&order);
+        self.roll.resize(self.particles.len(), 0.0);
+    }
+
+    fn interaction_cell(&self) -> f64 {
+        let rmax = self.particles.radius.iter().cloned().fold(0.0, f64::max);
+        (2.0 * rmax + self.max_gap).max(1e-12)
+    }
+
+    /// Resolves and checks the time step, checks every needed interaction exists and evaluates the
+    /// initial forces. Called by [`Simulation::step`] when needed.
+    pub fn prepare(&mut self) -> Result<()> {
+        if self.prepared {
+            return Ok(());
+        }
+        let p = &self.particles;
+        // Every material that can touch another needs an interaction.
+        let mut used: Vec<MaterialId> = p.material.clone();
+        used.sort_unstable();
+        used.dedup();
+        let mut max_gap: f64 = 0.0;
+        let rmax = p.radius.iter().cloned().fold(0.0, f64::max);
+        for (k, &a) in used.iter().enumerate() {
+            for &b in &used[k..] {
+                let pp = self.materials.require_pair(a, b)?;
+                max_gap = max_gap.max(-pp.jkr_cutoff(rmax));
+            }
+            for w in &self.planes {
+                self.materials.require_pair(a, w.material)?;
+            }
+        }
+        self.max_gap = max_gap;
+
+        // Time step.
+        let mut rayleigh = f64::INFINITY;
+        let mut t_hertz: Option<f64> = None;
+        for i in 0..p.len() {
+            if p.inv_mass[i] == 0.0 {
+                continue;
+            }
+            let Some(m) = self.materials.material(p.material[i]) else { continue };
+            rayleigh = rayleigh.min(rayleigh_time(p.radius[i], m.density, m.shear_modulus, m.poisson_ratio));
+            if let Some(v) = self.options.expected_impact_speed {
+                // Self-collision estimate as LIGGGHTS' check/timestep/gran: m* = m, R* = R/2.
+                let e_eff = self.materials.pair(p.material[i], p.material[i]).map(|q| q.e_eff).unwrap_or(0.0);
+                if e_eff > 0.0 && v > 0.0 {
+                    let t = hertz_contact_time(1.0 / p.inv_mass[i], p.radius[i] / 2.0, e_eff, v);
+                    t_hertz = Some(t_hertz.map_or(t, |x: f64| x.min(t)));
+                }
+            }
+        }
+        let dt = match self.options.time_step {
+            TimeStep::Fixed(dt) => {
+                check(|| "time_step".into(), dt, dt > 0.0, "> 0 s")?;
+                dt
+            }
+            TimeStep::RayleighFraction(f) => {
+                check(|| "time_step.rayleigh_fraction".into(), f, f > 0.0, "> 0")?;
+                if !rayleigh.is_finite() {
+                    return Err(SimError::InvalidParameter {
+                        field: "time_step.rayleigh_fraction".into(),
+                        value: f,
+                        expected: "at least one free particle to take a Rayleigh time from",
+                    });
+                }
+                f * rayleigh
+            }
+        };
+        let mut warnings = Vec::new();
+        if rayleigh.is_finite() {
+            let frac = dt / rayleigh;
+            if frac > self.options.max_rayleigh_fraction && !self.options.allow_large_time_step {
+                return Err(SimError::TimeStepTooLarge {
+                    dt,
+                    limit: self.options.max_rayleigh_fraction * rayleigh,
+                    rayleigh,
+                    fraction: 100.0 * frac,
+                });
+            }
+            if frac > self.options.warn_rayleigh_fraction {
+                warnings.push(format!(
+                    "time step {dt:e} s is {:.0} % of the Rayleigh time {rayleigh:e} s (normal range 10-40 %)",
+                    100.0 * frac
+                ));
+            }
+        }
+        if let Some(t) = t_hertz {
+            if dt > t / 20.0 {
+                warnings.push(format!("time step {dt:e} s resolves the Hertz contact time {t:e} s in fewer than 20 steps"));
+            }
+        }
+        self.dt = dt;
+        self.report = Some(TimeStepReport { dt, rayleigh, hertz_contact_time: t_hertz, warnings });
+        self.roll.resize(self.particles.len(), 0.0);
+        // Initial forces: no history increment (dt = 0) since no time has passed.
+        self.compute_forces(0.0);
+        self.prepared = true;
+        Ok(())
+    }
+
+    /// Advances one time step (velocity Verlet). Stops with [`SimError::NonFinite`] naming the
+    /// particle and step if any state became NaN or infinite.
+    pub fn step(&mut self) -> Result<()> {
+        self.prepare()?;
+        let dt = self.dt;
+        self.kick(0.5 * dt);
+        {
+            let p = &mut self.particles;
+            for i in 0..p.len() {
+                p.position[i] += p.velocity[i] * dt;
+            }
+        }
+        for w in &mut self.planes {
+            w.advance(dt);
+        }
+        self.time += dt;
+        self.steps += 1;
+        self.compute_forces(dt);
+        self.kick(0.5 * dt);
+        self.check_finite()
+    }
+
+    /// Runs `n` steps, stopping at the first error.
+    pub fn run(&mut self, n: u64) -> Result<()> {
+        for _ in 0..n {
+            self.step()?;
+        }
+        Ok(())
+    }
+
+    fn kick(&mut self, h: f64) {
+        let p = &mut self.particles;
+        for i in 0..p.len() {
+            p.velocity[i] += p.force[i] * (h * p.inv_mass[i]);
+            p.angular_velocity[i] += p.torque[i] * (h * p.inv_inertia[i]);
+        }
+    }
+
+    fn check_finite(&self) -> Result<()> {
+        let p = &self.particles;
+        for i in 0..p.len() {
+            let bad = if !p.position[i].is_finite() {
+                Some("position")
+            } else if !p.velocity[i].is_finite() {
+                Some("velocity")
+            } else if !p.angular_velocity[i].is_finite() {
+                Some("angular velocity")
+            } else {
+                None
+            };
+            if let Some(quantity) = bad {
+                return Err(SimError::NonFinite { step: self.steps, particle_id: p.id[i], index: i, quantity });
+            }
+        }
+        Ok(())
+    }
+
+    /// Evaluates all forces and torques at the current positions and velocities; `dt` is the
+    /// tangential-history increment time.
+    fn compute_forces(&mut self, dt: f64) {
+        let cell = self.interaction_cell();
+        let Simulation { materials, options, particles: p, planes, pp_contacts, pw_contacts, scratch, roll, grid, .. } =
+            self;
+        let opts = options.contact;
+        let g = options.gravity;
+        for i in 0..p.len() {
+            p.force[i] = if p.inv_mass[i] > 0.0 { g / p.inv_mass[i] } else { Vec3::ZERO };
+            p.torque[i] = Vec3::ZERO;
+            roll[i] = 0.0;
+        }
+
+        // Particle–particle.
+        grid.build(&p.position, cell);
+        scratch.clear();
+        grid.for_each_candidate_pair(|a, b| {
+            // Canonical order by id so the stored shear keeps its sign across re-sorting.
+            let (i, j) = if p.id[a] < p.id[b] { (a, b) } else { (b, a) };
+            let Some(pair) = materials.pair(p.material[i], p.material[j]) else { return };
+            let d = p.position[j] - p.position[i];
+            let dist2 = d.norm2();
+            let (ri, rj) = (p.radius[i], p.radius[j]);
+            let r_eff = ri * rj / (ri + rj);
+            let reach = ri + rj - pair.jkr_cutoff(r_eff);
+            if dist2 >= reach * reach || dist2 == 0.0 {
+                return;
+            }
+            let dist = dist2.sqrt();
+            let n = d / dist;
+            let overlap = ri + rj - dist;
+            // Contact point in the middle of the overlap (or gap).
+            let (arm_i, arm_j) = (ri - 0.5 * overlap, rj - 0.5 * overlap);
+            let vrel = (p.velocity[i] + p.angular_velocity[i].cross(n * arm_i))
+                - (p.velocity[j] + p.angular_velocity[j].cross(n * (-arm_j)));
+            let inv_m = p.inv_mass[i] + p.inv_mass[j];
+            let m_eff = if inv_m > 0.0 { 1.0 / inv_m } else { f64::INFINITY };
+            let key = ((p.id[i] as u64) << 32) | p.id[j] as u64;
+            let mut hist = pp_contacts.get(&key).copied().unwrap_or_default();
+            let c = ContactInput { n, overlap, r_eff, m_eff, vrel };
+            if let Some(out) = hertz_mindlin(pair, &c, dt, &mut hist, &opts) {
+                p.force[i] += out.force;
+                p.force[j] -= out.force;
+                p.torque[i] += n.cross(out.tangential) * arm_i;
+                p.torque[j] += n.cross(out.tangential) * arm_j;
+                roll[i] += pair.mu_r * out.friction_normal * arm_i;
+                roll[j] += pair.mu_r * out.friction_normal * arm_j;
+                scratch.insert(key, hist);
+            }
+        });
+        core::mem::swap(pp_contacts, scratch);
+
+        // Particle–plane (all pairs: planes are few).
+        scratch.clear();
+        for (k, w) in planes.iter_mut().enumerate() {
+            w.force = Vec3::ZERO;
+            w.torque = Vec3::ZERO;
+            let wn = w.normal();
+            for i in 0..p.len() {
+                let Some(pair) = materials.pair(p.material[i], w.material) else { continue };
+                let ri = p.radius[i];
+                let dist = w.distance(p.position[i]);
+                let overlap = ri - dist;
+                // One-sided: centres behind the plane are ignored (escaped).
+                if dist <= 0.0 || overlap < pair.jkr_cutoff(ri) || (pair.gamma == 0.0 && overlap <= 0.0) {
+                    continue;
+                }
+                let n = -wn;
+                let arm = dist;
+                let xc = p.position[i] + n * arm;
+                let vrel = p.velocity[i] + p.angular_velocity[i].cross(n * arm) - w.surface_velocity(xc);
+                let m_eff = if p.inv_mass[i] > 0.0 { 1.0 / p.inv_mass[i] } else { f64::INFINITY };
+                let key = ((p.id[i] as u64) << 32) | k as u64;
+                let mut hist = pw_contacts.get(&key).copied().unwrap_or_default();
+                let c = ContactInput { n, overlap, r_eff: ri, m_eff, vrel };
+                if let Some(out) = hertz_mindlin(pair, &c, dt, &mut hist, &opts) {
+                    p.force[i] += out.force;
+                    p.torque[i] += n.cross(out.tangential) * arm;
+                    roll[i] += pair.mu_r * out.friction_normal * arm;
+                    w.force -= out.force;
+                    w.torque += (xc - w.point()).cross(-out.force);
+                    scratch.insert(key, hist);
+                }
+            }
+        }
+        core::mem::swap(pw_contacts, scratch);
+
+        // EDEM type A rolling friction: τ = −Σ μr Fn R_arm ω̂, capped so one step cannot reverse the spin.
+        for i in 0..p.len() {
+            if roll[i] > 0.0 && p.inv_inertia[i] > 0.0 {
+                let w = p.angular_velocity[i];
+                let wn = w.norm();
+                if wn > 0.0 {
+                    let cap = if dt > 0.0 { wn / (p.inv_inertia[i] * dt) } else { f64::INFINITY };
+                    p.torque[i] -= w * (roll[i].min(cap) / wn);
+                }
+            }
+        }
+    }
+}
