@@ -75,7 +75,11 @@ fn main() -> ! {
     let Ok(mut out) = hio::hstdout() else { fail() };
     let model = RefCell::new(DeviceModel::new());
     let cfg = NodeConfig::default();
-    let config = Config { osr: Osr::Osr2048, excitation_v: EXCITATION_V, ..Config::default() };
+    let config = Config {
+        osr: Osr::Osr2048,
+        excitation_v: EXCITATION_V,
+        ..Config::default()
+    };
     let mut adc = Ads131m04::new(ModelSpi(&model), ModelDrdy(&model), config);
     if adc.init().is_err() {
         let _ = out.write_str("adc init failed\n");
@@ -83,10 +87,16 @@ fn main() -> ! {
     }
     let mut cal = Calibration::default();
     for c in cal.channels.iter_mut() {
-        *c = ChannelCal { span_n_per_mv_per_v: 1.0 / MVV_PER_N, ..ChannelCal::default() };
+        *c = ChannelCal {
+            span_n_per_mv_per_v: 1.0 / MVV_PER_N,
+            ..ChannelCal::default()
+        };
     }
     // A TMP36-like sensor on channel 3: 0.5 V at 0 °C, 10 mV/°C, read in mV/V of 3.3 V.
-    cal.temperature = TempChannel { offset_c: -50.0, slope_c_per_unit: EXCITATION_V / 1000.0 / 0.01 };
+    cal.temperature = TempChannel {
+        offset_c: -50.0,
+        slope_c_per_unit: EXCITATION_V / 1000.0 / 0.01,
+    };
     let flash: RamFlash<65536> = RamFlash::default();
     let mut node = match Node::new(adc, flash, 65536, NoShunt, cal, cfg) {
         Ok(n) => n,
@@ -122,7 +132,7 @@ fn main() -> ! {
         }
     }
     node.command(CommandCode::Stop, 0);
-    let _ = write!(out, "done run {} samples {}\n", node.run(), node.samples());
+    let _ = writeln!(out, "done run {} samples {}", node.run(), node.samples());
     debug::exit(debug::EXIT_SUCCESS);
     #[allow(clippy::empty_loop)]
     loop {}
@@ -130,7 +140,13 @@ fn main() -> ! {
 
 fn print_frame(out: &mut hio::HostStream, now_ms: u64, f: &Frame) {
     let mut l = Line { buf: [0; 64], n: 0 };
-    let _ = write!(l, "({:010}.{:06}) can0 {:08X}#", now_ms / 1000, (now_ms % 1000) * 1000, f.id);
+    let _ = write!(
+        l,
+        "({:010}.{:06}) can0 {:08X}#",
+        now_ms / 1000,
+        (now_ms % 1000) * 1000,
+        f.id
+    );
     for b in f.payload() {
         let _ = write!(l, "{b:02X}");
     }
