@@ -28,12 +28,16 @@ impl SimAds131 {
 
     /// The SPI side for the driver.
     pub fn spi(&self) -> SimAds131Spi {
-        SimAds131Spi { state: Rc::clone(&self.state) }
+        SimAds131Spi {
+            state: Rc::clone(&self.state),
+        }
     }
 
     /// The DRDY pin for the driver (low while an unread conversion is waiting).
     pub fn drdy(&self) -> SimAds131Drdy {
-        SimAds131Drdy { state: Rc::clone(&self.state) }
+        SimAds131Drdy {
+            state: Rc::clone(&self.state),
+        }
     }
 
     /// Sets the differential input of each channel, V; takes effect at the next conversion.
@@ -133,7 +137,9 @@ impl InputPin for SimAds131Drdy {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use shovel_firmware::adc::ads131m04::{cmd, crc16_ccitt, encode_command_frame, Ads131m04, Config, Error, Gain, FRAME_BYTES};
+    use shovel_firmware::adc::ads131m04::{
+        cmd, crc16_ccitt, encode_command_frame, Ads131m04, Config, Error, Gain, FRAME_BYTES,
+    };
     use shovel_firmware::adc::BridgeAdc;
 
     fn ready_driver(config: Config) -> (SimAds131, Ads131m04<SimAds131Spi, SimAds131Drdy>) {

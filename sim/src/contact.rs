@@ -28,7 +28,8 @@ use core::f64::consts::PI;
 pub enum SlidingConvention {
     /// LIGGGHTS `tangential_model_history`: the *elastic* trial force −St·ξ is compared with μ|Fn|;
     /// when it exceeds it the force is μ|Fn| along the trial force, the spring is rewritten to
-    /// ξ = −Ft/St and **no** tangential damping is added; while sticking the force is spring + dashpot.
+    /// ξ = −Ft/St and **no** tangential damping is added; while sticking the force is spring + dashpot
+    /// (which may then exceed μ|Fn| by the dashpot part, as in LIGGGHTS).
     #[default]
     Liggghts,
     /// Chrono DEM-Engine: the trial force spring + dashpot is capped to μ|Fn| and the spring is
@@ -138,7 +139,11 @@ pub fn jkr_cutoff_overlap(r_eff: f64, e_eff: f64, gamma: f64) -> f64 {
 /// the larger root for every δ with no bracketing failure (γ = 0 gives a = √(R*δ)).
 pub fn jkr_contact_radius(overlap: f64, r_eff: f64, e_eff: f64, gamma: f64) -> Option<f64> {
     if gamma <= 0.0 {
-        return if overlap > 0.0 { Some((r_eff * overlap).sqrt()) } else { None };
+        return if overlap > 0.0 {
+            Some((r_eff * overlap).sqrt())
+        } else {
+            None
+        };
     }
     let c = (4.0 * PI * gamma / e_eff).sqrt();
     let g = |x: f64| x * x * x * x / r_eff - c * x - overlap;
@@ -148,7 +153,10 @@ pub fn jkr_contact_radius(overlap: f64, r_eff: f64, e_eff: f64, gamma: f64) -> O
         return None;
     }
     // Start where x⁴/R ≥ max(2δ, 2cx) ≥ δ + cx, i.e. g ≥ 0 and x ≥ x_m.
-    let mut x = (2.0 * r_eff * overlap.max(0.0)).sqrt().sqrt().max((2.0 * c * r_eff).cbrt());
+    let mut x = (2.0 * r_eff * overlap.max(0.0))
+        .sqrt()
+        .sqrt()
+        .max((2.0 * c * r_eff).cbrt());
     for _ in 0..100 {
         let gx = g(x);
         let dg = 4.0 * x * x * x / r_eff - c;
@@ -209,7 +217,11 @@ pub fn hertz_mindlin(
 
     let un = c.vrel.dot(c.n); // > 0 while approaching
     let finite_m = c.m_eff.is_finite();
-    let gn = if finite_m { p.damping * (sn * c.m_eff).sqrt() } else { 0.0 };
+    let gn = if finite_m {
+        p.damping * (sn * c.m_eff).sqrt()
+    } else {
+        0.0
+    };
     let mut f = f_el + gn * un;
     if opts.clip_attractive_normal {
         f = f.max(f_el.min(0.0));
@@ -228,37 +240,59 @@ pub fn hertz_mindlin(
     }
     s += vt * dt;
     let ft_el = s * (-st);
-    let gt = if finite_m { p.damping * (st * c.m_eff).sqrt() } else { 0.0 };
+    let gt = if finite_m {
+        p.damping * (st * c.m_eff).sqrt()
+    } else {
+        0.0
+    };
     let ft_damp = vt * (-gt);
     let limit = p.mu_s * friction_normal;
     let mut sliding = false;
-    let ft = match opts.sliding {
-        SlidingConvention::Liggghts => {
-            let m2 = ft_el.norm2();
-            if m2 > limit * limit {
-                sliding = true;
-                let ft = ft_el * (limit / m2.sqrt());
-                s = if st > 0.0 { ft * (-1.0 / st) } else { Vec3::ZERO };
-                ft
-            } else {
-                ft_el + ft_damp
+    let ft = if limit <= 0.0 {
+        // No friction (μs = 0 or no repulsive load): no tangential force at all, not even the
+        // dashpot that the sticking branch would otherwise add on a fresh contact.
+        s = Vec3::ZERO;
+        sliding = true;
+        Vec3::ZERO
+    } else {
+        match opts.sliding {
+            SlidingConvention::Liggghts => {
+                let m2 = ft_el.norm2();
+                if m2 > limit * limit {
+                    sliding = true;
+                    let ft = ft_el * (limit / m2.sqrt());
+                    s = if st > 0.0 { ft * (-1.0 / st) } else { Vec3::ZERO };
+                    ft
+                } else {
+                    ft_el + ft_damp
+                }
             }
-        }
-        SlidingConvention::DemEngine => {
-            let trial = ft_el + ft_damp;
-            let m2 = trial.norm2();
-            if m2 > limit * limit {
-                sliding = true;
-                let ft = trial * (limit / m2.sqrt());
-                s = if st > 0.0 { (ft - ft_damp) * (-1.0 / st) } else { Vec3::ZERO };
-                ft
-            } else {
-                trial
+            SlidingConvention::DemEngine => {
+                let trial = ft_el + ft_damp;
+                let m2 = trial.norm2();
+                if m2 > limit * limit {
+                    sliding = true;
+                    let ft = trial * (limit / m2.sqrt());
+                    s = if st > 0.0 {
+                        (ft - ft_damp) * (-1.0 / st)
+                    } else {
+                        Vec3::ZERO
+                    };
+                    ft
+                } else {
+                    trial
+                }
             }
         }
     };
     hist.shear = s;
-    Some(ContactOutput { force: ft - c.n * f, tangential: ft, normal: f, friction_normal, sliding })
+    Some(ContactOutput {
+        force: ft - c.n * f,
+        tangential: ft,
+        normal: f,
+        friction_normal,
+        sliding,
+    })
 }
 
 #[cfg(test)]

@@ -73,6 +73,10 @@ pub(crate) fn check(field: impl FnOnce() -> String, value: f64, ok: bool, expect
     if value.is_finite() && ok {
         Ok(())
     } else {
-        Err(SimError::InvalidParameter { field: field(), value, expected })
+        Err(SimError::InvalidParameter {
+            field: field(),
+            value,
+            expected,
+        })
     }
 }

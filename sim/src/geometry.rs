@@ -28,7 +28,12 @@ impl Plane {
     /// A plane through `point` with normal `normal` (normalised here; must be non-zero).
     pub fn new(point: Vec3, normal: Vec3, material: MaterialId) -> Result<Self> {
         let len = normal.norm();
-        check(|| "plane.normal length".to_string(), len, len > 0.0 && point.is_finite(), "> 0 with a finite point")?;
+        check(
+            || "plane.normal length".to_string(),
+            len,
+            len > 0.0 && point.is_finite(),
+            "> 0 with a finite point",
+        )?;
         Ok(Plane {
             point,
             normal: normal / len,

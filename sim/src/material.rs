@@ -25,12 +25,22 @@ pub struct Material {
 impl Material {
     /// A material; call [`Material::validate`] (done by [`MaterialTable::add`]) before use.
     pub fn new(name: &str, shear_modulus: f64, poisson_ratio: f64, density: f64) -> Self {
-        Material { name: name.to_string(), shear_modulus, poisson_ratio, density }
+        Material {
+            name: name.to_string(),
+            shear_modulus,
+            poisson_ratio,
+            density,
+        }
     }
 
     /// A material given Young's modulus E instead of G (G = E / (2(1+ν))), for benchmarks quoted with E.
     pub fn from_young(name: &str, young_modulus: f64, poisson_ratio: f64, density: f64) -> Self {
-        Material::new(name, young_modulus / (2.0 * (1.0 + poisson_ratio)), poisson_ratio, density)
+        Material::new(
+            name,
+            young_modulus / (2.0 * (1.0 + poisson_ratio)),
+            poisson_ratio,
+            density,
+        )
     }
 
     /// Young's modulus E = 2G(1+ν) (Pa).
@@ -44,7 +54,12 @@ impl Material {
             let s = format!("material \"{}\".{}", self.name, field);
             move || s
         };
-        check(f("shear_modulus"), self.shear_modulus, self.shear_modulus > 0.0, "> 0 Pa")?;
+        check(
+            f("shear_modulus"),
+            self.shear_modulus,
+            self.shear_modulus > 0.0,
+            "> 0 Pa",
+        )?;
         check(
             f("poisson_ratio"),
             self.poisson_ratio,
@@ -71,7 +86,12 @@ pub struct Interaction {
 impl Interaction {
     /// An interaction without cohesion.
     pub fn new(restitution: f64, static_friction: f64, rolling_friction: f64) -> Self {
-        Interaction { restitution, static_friction, rolling_friction, surface_energy: 0.0 }
+        Interaction {
+            restitution,
+            static_friction,
+            rolling_friction,
+            surface_energy: 0.0,
+        }
     }
 
     /// The same interaction with JKR surface energy γ (J/m²).
@@ -85,10 +105,30 @@ impl Interaction {
             let s = format!("interaction {pair}.{field}");
             move || s
         };
-        check(f("restitution"), self.restitution, self.restitution > 0.0 && self.restitution <= 1.0, "in (0, 1]")?;
-        check(f("static_friction"), self.static_friction, self.static_friction >= 0.0, ">= 0")?;
-        check(f("rolling_friction"), self.rolling_friction, self.rolling_friction >= 0.0, ">= 0")?;
-        check(f("surface_energy"), self.surface_energy, self.surface_energy >= 0.0, ">= 0 J/m^2")
+        check(
+            f("restitution"),
+            self.restitution,
+            self.restitution > 0.0 && self.restitution <= 1.0,
+            "in (0, 1]",
+        )?;
+        check(
+            f("static_friction"),
+            self.static_friction,
+            self.static_friction >= 0.0,
+            ">= 0",
+        )?;
+        check(
+            f("rolling_friction"),
+            self.rolling_friction,
+            self.rolling_friction >= 0.0,
+            ">= 0",
+        )?;
+        check(
+            f("surface_energy"),
+            self.surface_energy,
+            self.surface_energy >= 0.0,
+            ">= 0 J/m^2",
+        )
     }
 }
 
@@ -190,14 +230,21 @@ impl MaterialTable {
 
     /// Id of the material named `name`.
     pub fn id_of(&self, name: &str) -> Option<MaterialId> {
-        self.materials.iter().position(|m| m.name == name).map(|i| i as MaterialId)
+        self.materials
+            .iter()
+            .position(|m| m.name == name)
+            .map(|i| i as MaterialId)
     }
 
     fn check_id(&self, id: MaterialId, field: &str) -> Result<()> {
         if (id as usize) < self.materials.len() {
             Ok(())
         } else {
-            Err(SimError::UnknownMaterial { field: field.to_string(), id: id as usize, count: self.materials.len() })
+            Err(SimError::UnknownMaterial {
+                field: field.to_string(),
+                id: id as usize,
+                count: self.materials.len(),
+            })
         }
     }
 
@@ -219,7 +266,9 @@ impl MaterialTable {
     /// The interaction between `a` and `b`, if defined.
     pub fn interaction(&self, a: MaterialId, b: MaterialId) -> Option<&Interaction> {
         let n = self.materials.len();
-        self.interactions.get(a as usize * n + b as usize).and_then(|x| x.as_ref())
+        self.interactions
+            .get(a as usize * n + b as usize)
+            .and_then(|x| x.as_ref())
     }
 
     /// Precomputed pair parameters of `a` and `b`, if the interaction is defined.
@@ -247,8 +296,20 @@ fn pair_params(a: &Material, b: &Material, it: &Interaction) -> PairParams {
     let g_eff = 1.0 / ((2.0 - na) / a.shear_modulus + (2.0 - nb) / b.shear_modulus);
     let damping = -2.0 * SQRT_FIVE_OVER_SIX * restitution_beta(it.restitution);
     let gamma = it.surface_energy;
-    let jkr_cutoff_unit = if gamma > 0.0 { crate::contact::jkr_cutoff_overlap(1.0, e_eff, gamma) } else { 0.0 };
-    PairParams { e_eff, g_eff, damping, mu_s: it.static_friction, mu_r: it.rolling_friction, gamma, jkr_cutoff_unit }
+    let jkr_cutoff_unit = if gamma > 0.0 {
+        crate::contact::jkr_cutoff_overlap(1.0, e_eff, gamma)
+    } else {
+        0.0
+    };
+    PairParams {
+        e_eff,
+        g_eff,
+        damping,
+        mu_s: it.static_friction,
+        mu_r: it.rolling_friction,
+        gamma,
+        jkr_cutoff_unit,
+    }
 }
 
 #[cfg(test)]

@@ -126,7 +126,12 @@ pub struct Simulation {
 impl Simulation {
     /// An empty simulation over `materials`.
     pub fn new(materials: MaterialTable, options: SimOptions) -> Result<Self> {
-        check(|| "gravity".into(), options.gravity.norm(), options.gravity.is_finite(), "finite")?;
+        check(
+            || "gravity".into(),
+            options.gravity.norm(),
+            options.gravity.is_finite(),
+            "finite",
+        )?;
         Ok(Simulation {
             materials,
             options,
@@ -153,17 +158,27 @@ impl Simulation {
         let id = self.next_id;
         let f = |field: &'static str| move || format!("particle {id}.{field}");
         check(f("radius"), s.radius, s.radius > 0.0, "> 0 m")?;
-        for (name, v) in [("position", s.position), ("velocity", s.velocity), ("angular_velocity", s.angular_velocity)]
-        {
+        for (name, v) in [
+            ("position", s.position),
+            ("velocity", s.velocity),
+            ("angular_velocity", s.angular_velocity),
+        ] {
             check(f(name), v.norm(), v.is_finite(), "finite")?;
         }
-        let m = self.materials.material(s.material).ok_or_else(|| SimError::UnknownMaterial {
-            field: format!("particle {id}.material"),
-            id: s.material as usize,
-            count: self.materials.len(),
-        })?;
+        let m = self
+            .materials
+            .material(s.material)
+            .ok_or_else(|| SimError::UnknownMaterial {
+                field: format!("particle {id}.material"),
+                id: s.material as usize,
+                count: self.materials.len(),
+            })?;
         let mass = m.density * 4.0 / 3.0 * core::f64::consts::PI * s.radius.powi(3);
-        let (im, ii) = if s.fixed { (0.0, 0.0) } else { (1.0 / mass, 1.0 / (0.4 * mass * s.radius * s.radius)) };
+        let (im, ii) = if s.fixed {
+            (0.0, 0.0)
+        } else {
+            (1.0 / mass, 1.0 / (0.4 * mass * s.radius * s.radius))
+        };
         self.next_id = id.checked_add(1).ok_or(SimError::TooManyParticles)?;
         self.particles.push(id, &s, im, ii);
         self.prepared = false;
@@ -313,11 +328,17 @@ impl Simulation {
             if p.inv_mass[i] == 0.0 {
                 continue;
             }
-            let Some(m) = self.materials.material(p.material[i]) else { continue };
+            let Some(m) = self.materials.material(p.material[i]) else {
+                continue;
+            };
             rayleigh = rayleigh.min(rayleigh_time(p.radius[i], m.density, m.shear_modulus, m.poisson_ratio));
             if let Some(v) = self.options.expected_impact_speed {
                 // Self-collision estimate as LIGGGHTS' check/timestep/gran: m* = m, R* = R/2.
-                let e_eff = self.materials.pair(p.material[i], p.material[i]).map(|q| q.e_eff).unwrap_or(0.0);
+                let e_eff = self
+                    .materials
+                    .pair(p.material[i], p.material[i])
+                    .map(|q| q.e_eff)
+                    .unwrap_or(0.0);
                 if e_eff > 0.0 && v > 0.0 {
                     let t = hertz_contact_time(1.0 / p.inv_mass[i], p.radius[i] / 2.0, e_eff, v);
                     t_hertz = Some(t_hertz.map_or(t, |x: f64| x.min(t)));
@@ -361,11 +382,18 @@ impl Simulation {
         }
         if let Some(t) = t_hertz {
             if dt > t / 20.0 {
-                warnings.push(format!("time step {dt:e} s resolves the Hertz contact time {t:e} s in fewer than 20 steps"));
+                warnings.push(format!(
+                    "time step {dt:e} s resolves the Hertz contact time {t:e} s in fewer than 20 steps"
+                ));
             }
         }
         self.dt = dt;
-        self.report = Some(TimeStepReport { dt, rayleigh, hertz_contact_time: t_hertz, warnings });
+        self.report = Some(TimeStepReport {
+            dt,
+            rayleigh,
+            hertz_contact_time: t_hertz,
+            warnings,
+        });
         self.roll.resize(self.particles.len(), 0.0);
         // Initial forces: no history increment (dt = 0) since no time has passed.
         self.compute_forces(0.0);
@@ -424,7 +452,12 @@ impl Simulation {
                 None
             };
             if let Some(quantity) = bad {
-                return Err(SimError::NonFinite { step: self.steps, particle_id: p.id[i], index: i, quantity });
+                return Err(SimError::NonFinite {
+                    step: self.steps,
+                    particle_id: p.id[i],
+                    index: i,
+                    quantity,
+                });
             }
         }
         Ok(())
@@ -434,12 +467,26 @@ impl Simulation {
     /// tangential-history increment time.
     fn compute_forces(&mut self, dt: f64) {
         let cell = self.interaction_cell();
-        let Simulation { materials, options, particles: p, planes, pp_contacts, pw_contacts, scratch, roll, grid, .. } =
-            self;
+        let Simulation {
+            materials,
+            options,
+            particles: p,
+            planes,
+            pp_contacts,
+            pw_contacts,
+            scratch,
+            roll,
+            grid,
+            ..
+        } = self;
         let opts = options.contact;
         let g = options.gravity;
         for i in 0..p.len() {
-            p.force[i] = if p.inv_mass[i] > 0.0 { g / p.inv_mass[i] } else { Vec3::ZERO };
+            p.force[i] = if p.inv_mass[i] > 0.0 {
+                g / p.inv_mass[i]
+            } else {
+                Vec3::ZERO
+            };
             p.torque[i] = Vec3::ZERO;
             roll[i] = 0.0;
         }
@@ -450,13 +497,16 @@ impl Simulation {
         grid.for_each_candidate_pair(|a, b| {
             // Canonical order by id so the stored shear keeps its sign across re-sorting.
             let (i, j) = if p.id[a] < p.id[b] { (a, b) } else { (b, a) };
-            let Some(pair) = materials.pair(p.material[i], p.material[j]) else { return };
+            let Some(pair) = materials.pair(p.material[i], p.material[j]) else {
+                return;
+            };
             let d = p.position[j] - p.position[i];
             let dist2 = d.norm2();
             let (ri, rj) = (p.radius[i], p.radius[j]);
             let r_eff = ri * rj / (ri + rj);
             let reach = ri + rj - pair.jkr_cutoff(r_eff);
-            if dist2 >= reach * reach || dist2 == 0.0 {
+            // Written so a NaN distance is rejected too (the NaN check then names its particle).
+            if !(dist2 < reach * reach) || dist2 == 0.0 {
                 return;
             }
             let dist = dist2.sqrt();
@@ -470,7 +520,13 @@ impl Simulation {
             let m_eff = if inv_m > 0.0 { 1.0 / inv_m } else { f64::INFINITY };
             let key = ((p.id[i] as u64) << 32) | p.id[j] as u64;
             let mut hist = pp_contacts.get(&key).copied().unwrap_or_default();
-            let c = ContactInput { n, overlap, r_eff, m_eff, vrel };
+            let c = ContactInput {
+                n,
+                overlap,
+                r_eff,
+                m_eff,
+                vrel,
+            };
             if let Some(out) = hertz_mindlin(pair, &c, dt, &mut hist, &opts) {
                 p.force[i] += out.force;
                 p.force[j] -= out.force;
@@ -490,22 +546,34 @@ impl Simulation {
             w.torque = Vec3::ZERO;
             let wn = w.normal();
             for i in 0..p.len() {
-                let Some(pair) = materials.pair(p.material[i], w.material) else { continue };
+                let Some(pair) = materials.pair(p.material[i], w.material) else {
+                    continue;
+                };
                 let ri = p.radius[i];
                 let dist = w.distance(p.position[i]);
                 let overlap = ri - dist;
                 // One-sided: centres behind the plane are ignored (escaped).
-                if dist <= 0.0 || overlap < pair.jkr_cutoff(ri) || (pair.gamma == 0.0 && overlap <= 0.0) {
+                if !(dist > 0.0) || overlap < pair.jkr_cutoff(ri) || (pair.gamma == 0.0 && overlap <= 0.0) {
                     continue;
                 }
                 let n = -wn;
                 let arm = dist;
                 let xc = p.position[i] + n * arm;
                 let vrel = p.velocity[i] + p.angular_velocity[i].cross(n * arm) - w.surface_velocity(xc);
-                let m_eff = if p.inv_mass[i] > 0.0 { 1.0 / p.inv_mass[i] } else { f64::INFINITY };
+                let m_eff = if p.inv_mass[i] > 0.0 {
+                    1.0 / p.inv_mass[i]
+                } else {
+                    f64::INFINITY
+                };
                 let key = ((p.id[i] as u64) << 32) | k as u64;
                 let mut hist = pw_contacts.get(&key).copied().unwrap_or_default();
-                let c = ContactInput { n, overlap, r_eff: ri, m_eff, vrel };
+                let c = ContactInput {
+                    n,
+                    overlap,
+                    r_eff: ri,
+                    m_eff,
+                    vrel,
+                };
                 if let Some(out) = hertz_mindlin(pair, &c, dt, &mut hist, &opts) {
                     p.force[i] += out.force;
                     p.torque[i] += n.cross(out.tangential) * arm;
@@ -518,14 +586,21 @@ impl Simulation {
         }
         core::mem::swap(pw_contacts, scratch);
 
-        // EDEM type A rolling friction: τ = −Σ μr Fn R_arm ω̂, capped so one step cannot reverse the spin.
+        // EDEM type A rolling friction: τ = −Σ μr Fn R_arm ω̂. Guard: the direction and the cap come
+        // from the spin the body would have at the next force evaluation without rolling friction,
+        // ω_pred = ω + dt·T_other/I; |τ| ≤ |ω_pred| I/dt, so one step can stop the spin but never
+        // reverse it, and a body whose driving torque is below μr Fn R stays at rest instead of creeping.
         for i in 0..p.len() {
             if roll[i] > 0.0 && p.inv_inertia[i] > 0.0 {
-                let w = p.angular_velocity[i];
-                let wn = w.norm();
+                let w_pred = p.angular_velocity[i] + p.torque[i] * (dt * p.inv_inertia[i]);
+                let wn = w_pred.norm();
                 if wn > 0.0 {
-                    let cap = if dt > 0.0 { wn / (p.inv_inertia[i] * dt) } else { f64::INFINITY };
-                    p.torque[i] -= w * (roll[i].min(cap) / wn);
+                    let cap = if dt > 0.0 {
+                        wn / (p.inv_inertia[i] * dt)
+                    } else {
+                        f64::INFINITY
+                    };
+                    p.torque[i] -= w_pred * (roll[i].min(cap) / wn);
                 }
             }
         }

@@ -9,7 +9,11 @@ use shovel_sim::*;
 /// tc = 2.868 (m*²/(R* E*² v))^{1/5}.
 fn hertz(e: f64, r: f64, m: f64, v: f64) -> (f64, f64, f64) {
     let d = (15.0 * m * v * v / (16.0 * e * r.sqrt())).powf(0.4);
-    (d, 4.0 / 3.0 * e * r.sqrt() * d.powf(1.5), 2.868 * (m * m / (r * e * e * v)).powf(0.2))
+    (
+        d,
+        4.0 / 3.0 * e * r.sqrt() * d.powf(1.5),
+        2.868 * (m * m / (r * e * e * v)).powf(0.2),
+    )
 }
 
 fn mass(rho: f64, r: f64) -> f64 {
@@ -21,7 +25,12 @@ fn test1_sphere_sphere_elastic_impact() {
     // (material, table δmax µm, Fmax kN, tc µs)
     for (m, d_tab, f_tab, t_tab) in [
         (Material::from_young("glass", 4.8e10, 0.20, 2800.0), 274.1, 10.70, 40.3),
-        (Material::from_young("limestone", 2.0e10, 0.25, 2500.0), 368.3, 7.11, 54.2),
+        (
+            Material::from_young("limestone", 2.0e10, 0.25, 2500.0),
+            368.3,
+            7.11,
+            54.2,
+        ),
     ] {
         let r = 0.010;
         let es = e_eff(&m, &m);
@@ -56,8 +65,18 @@ fn test1_sphere_sphere_elastic_impact() {
 #[test]
 fn test2_sphere_plane_elastic_impact() {
     for (m, d_tab, f_tab, t_tab) in [
-        (Material::from_young("Al alloy", 7.0e10, 0.30, 2699.0), 49.72, 11.37, 731.6),
-        (Material::from_young("Mg alloy", 4.0e10, 0.35, 1800.0), 52.12, 7.23, 767.0),
+        (
+            Material::from_young("Al alloy", 7.0e10, 0.30, 2699.0),
+            49.72,
+            11.37,
+            731.6,
+        ),
+        (
+            Material::from_young("Mg alloy", 4.0e10, 0.35, 1800.0),
+            52.12,
+            7.23,
+            767.0,
+        ),
     ] {
         let r = 0.10;
         // Wall 1000× stiffer, as Yade's script.
@@ -126,8 +145,18 @@ fn test4_case(theta: f64, sliding: SlidingConvention) -> (f64, Impact) {
     let th = theta.to_radians();
     let mut opts = no_gravity();
     opts.contact.sliding = sliding;
-    let out = sphere_plane_impact(t, p, w, r, Vec3::new(3.9 * th.sin(), 0.0, -3.9 * th.cos()), tc / 1000.0, opts);
-    let angle = ((out.velocity.x - r * out.angular_velocity.y) / out.velocity.z).atan().to_degrees();
+    let out = sphere_plane_impact(
+        t,
+        p,
+        w,
+        r,
+        Vec3::new(3.9 * th.sin(), 0.0, -3.9 * th.cos()),
+        tc / 1000.0,
+        opts,
+    );
+    let angle = ((out.velocity.x - r * out.angular_velocity.y) / out.velocity.z)
+        .atan()
+        .to_degrees();
     (angle, out)
 }
 

@@ -24,8 +24,15 @@ fn force_law_matches_closed_forms() {
     assert!(rel(fz, -8.0 / 3.0 * f0) < 1e-3, "{fz}");
     // Maximum tension over the curve: −3πγR* (sampled finely from the cut-off to zero overlap).
     let dc = jkr_cutoff_overlap(r, es, GAMMA);
-    let fmin = (0..=100_000).map(|k| jkr_normal_force(dc * (1.0 - k as f64 / 100_000.0), r, es, GAMMA)).fold(0.0, f64::min);
-    eprintln!("JKR law: F(0)/πγR* = {:.5}, min F/πγR* = {:.5}, δc/δu = {:.5}", fz / f0, fmin / f0, dc / du);
+    let fmin = (0..=100_000)
+        .map(|k| jkr_normal_force(dc * (1.0 - k as f64 / 100_000.0), r, es, GAMMA))
+        .fold(0.0, f64::min);
+    eprintln!(
+        "JKR law: F(0)/πγR* = {:.5}, min F/πγR* = {:.5}, δc/δu = {:.5}",
+        fz / f0,
+        fmin / f0,
+        dc / du
+    );
     assert!(rel(fmin, -3.0 * f0) < 1e-3);
     // EDEM's cut-off: δc = −1.1865 δu. Its a_c (a_c³ = 0.1930 a_u³, where F = −1.5πγR*) lies on the
     // unstable (small-a) branch; the engine follows the stable branch, whose force at δc is found
@@ -65,11 +72,22 @@ fn pull_off_in_simulation() {
     let du = (PI * GAMMA / es).powf(2.0 / 3.0) * r.cbrt();
     let (t, p, _) = table(m.clone(), m, Interaction::new(0.5, 0.5, 0.0).with_surface_energy(GAMMA));
     let (v, dt) = (1e-3, 1e-6);
-    let mut sim = Simulation::new(t, SimOptions { time_step: TimeStep::Fixed(dt), ..no_gravity() }).unwrap();
+    let mut sim = Simulation::new(
+        t,
+        SimOptions {
+            time_step: TimeStep::Fixed(dt),
+            ..no_gravity()
+        },
+    )
+    .unwrap();
     let start = 1.442 * du; // equilibrium overlap
     sim.add_particle(ParticleSpec::new(Vec3::ZERO, R, p).fixed()).unwrap();
-    sim.add_particle(ParticleSpec::new(Vec3::new(2.0 * R - start, 0.0, 0.0), R, p).with_velocity(Vec3::new(v, 0.0, 0.0)).fixed())
-        .unwrap();
+    sim.add_particle(
+        ParticleSpec::new(Vec3::new(2.0 * R - start, 0.0, 0.0), R, p)
+            .with_velocity(Vec3::new(v, 0.0, 0.0))
+            .fixed(),
+    )
+    .unwrap();
     let mut fmin = 0.0f64;
     let mut f_at_zero = None;
     let mut last_contact_overlap = f64::NAN;
@@ -114,10 +132,15 @@ fn attraction_across_a_gap() {
     let es = e_eff(&m, &m);
     let dc = jkr_cutoff_overlap(R / 2.0, es, GAMMA);
     for (gap, attract) in [(0.5 * dc.abs(), true), (1.01 * dc.abs(), false)] {
-        let (t, p, _) = table(m.clone(), m.clone(), Interaction::new(0.5, 0.5, 0.0).with_surface_energy(GAMMA));
+        let (t, p, _) = table(
+            m.clone(),
+            m.clone(),
+            Interaction::new(0.5, 0.5, 0.0).with_surface_energy(GAMMA),
+        );
         let mut sim = Simulation::new(t, no_gravity()).unwrap();
         sim.add_particle(ParticleSpec::new(Vec3::ZERO, R, p)).unwrap();
-        sim.add_particle(ParticleSpec::new(Vec3::new(2.0 * R + gap, 0.0, 0.0), R, p)).unwrap();
+        sim.add_particle(ParticleSpec::new(Vec3::new(2.0 * R + gap, 0.0, 0.0), R, p))
+            .unwrap();
         sim.step().unwrap();
         let vx = sim.particles().velocities()[0].x;
         assert_eq!(vx > 0.0, attract, "gap {gap}: vx {vx}");
@@ -131,9 +154,18 @@ fn plane_zero_overlap_force() {
     let steel = Material::new("steel", 7.9e10, 0.3, 7800.0);
     let es = e_eff(&m, &steel);
     let (t, p, w) = table(m, steel, Interaction::new(0.5, 0.5, 0.0).with_surface_energy(GAMMA));
-    let mut sim = Simulation::new(t, SimOptions { time_step: TimeStep::Fixed(1e-6), ..no_gravity() }).unwrap();
-    sim.add_particle(ParticleSpec::new(Vec3::new(0.0, 0.0, R), R, p).fixed()).unwrap();
-    sim.add_plane(Plane::new(Vec3::ZERO, Vec3::new(0.0, 0.0, 1.0), w).unwrap()).unwrap();
+    let mut sim = Simulation::new(
+        t,
+        SimOptions {
+            time_step: TimeStep::Fixed(1e-6),
+            ..no_gravity()
+        },
+    )
+    .unwrap();
+    sim.add_particle(ParticleSpec::new(Vec3::new(0.0, 0.0, R), R, p).fixed())
+        .unwrap();
+    sim.add_plane(Plane::new(Vec3::ZERO, Vec3::new(0.0, 0.0, 1.0), w).unwrap())
+        .unwrap();
     sim.prepare().unwrap();
     let fz = sim.planes()[0].force().z; // plane pulled up towards the sphere
     let want = 8.0 / 3.0 * PI * GAMMA * R;
@@ -147,15 +179,31 @@ fn plane_zero_overlap_force() {
 fn friction_limit_on_repulsive_part() {
     use shovel_sim::contact::{hertz_mindlin, ContactInput};
     let m = soil();
-    let (t, p, _) = table(m.clone(), m.clone(), Interaction::new(0.5, 0.4, 0.0).with_surface_energy(GAMMA));
+    let (t, p, _) = table(
+        m.clone(),
+        m.clone(),
+        Interaction::new(0.5, 0.4, 0.0).with_surface_energy(GAMMA),
+    );
     let pair = *t.pair(p, p).unwrap();
     let es = e_eff(&m, &m);
     let r = R / 2.0;
     let du = (PI * GAMMA / es).powf(2.0 / 3.0) * r.cbrt();
-    let mut hist = ContactHistory { shear: Vec3::new(0.0, 1e-3, 0.0) }; // far beyond the limit
-    let c = ContactInput { n: Vec3::new(1.0, 0.0, 0.0), overlap: 1.442 * du, r_eff: r, m_eff: 1e-5, vrel: Vec3::ZERO };
+    let mut hist = ContactHistory {
+        shear: Vec3::new(0.0, 1e-3, 0.0),
+    }; // far beyond the limit
+    let c = ContactInput {
+        n: Vec3::new(1.0, 0.0, 0.0),
+        overlap: 1.442 * du,
+        r_eff: r,
+        m_eff: 1e-5,
+        vrel: Vec3::ZERO,
+    };
     let out = hertz_mindlin(&pair, &c, 0.0, &mut hist, &ContactOptions::default()).unwrap();
     assert!(out.sliding);
     let want = 0.4 * 3.0 * PI * GAMMA * r;
-    assert!(rel(out.tangential.norm(), want) < 2e-3, "{} vs {want}", out.tangential.norm());
+    assert!(
+        rel(out.tangential.norm(), want) < 2e-3,
+        "{} vs {want}",
+        out.tangential.norm()
+    );
 }

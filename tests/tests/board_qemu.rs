@@ -8,11 +8,17 @@ use shovel_tests::*;
 use std::process::Command;
 
 fn available() -> Result<(), String> {
-    let t = Command::new("rustup").args(["target", "list", "--installed"]).output().map_err(|e| e.to_string())?;
+    let t = Command::new("rustup")
+        .args(["target", "list", "--installed"])
+        .output()
+        .map_err(|e| e.to_string())?;
     if !String::from_utf8_lossy(&t.stdout).contains("thumbv7em-none-eabihf") {
         return Err("target thumbv7em-none-eabihf not installed".into());
     }
-    Command::new("qemu-system-arm").arg("--version").output().map_err(|_| "qemu-system-arm not installed".to_string())?;
+    Command::new("qemu-system-arm")
+        .arg("--version")
+        .output()
+        .map_err(|_| "qemu-system-arm not installed".to_string())?;
     Ok(())
 }
 
@@ -25,7 +31,10 @@ fn node_runs_on_an_emulated_cortex_m4_and_its_frames_decode_on_the_host() {
     let board = root().join("firmware/board");
     // The board crate is its own workspace with its own target dir, so this does not wait on the
     // test run's build lock.
-    let out = ok(Command::new(env!("CARGO")).args(["run", "--release", "-q"]).current_dir(&board).env_remove("RUSTFLAGS"));
+    let out = ok(Command::new(env!("CARGO"))
+        .args(["run", "--release", "-q"])
+        .current_dir(&board)
+        .env_remove("RUSTFLAGS"));
     let text = String::from_utf8_lossy(&out.stdout);
     let mut dec = RunDecoder::new();
     let mut done = None;
@@ -56,6 +65,9 @@ fn node_runs_on_an_emulated_cortex_m4_and_its_frames_decode_on_the_host() {
         worst = worst.max((s.draft - want).abs());
         assert!((s.temp - 22.0).abs() < 0.05, "temperature {}", s.temp);
     }
-    eprintln!("board_qemu: {} samples, draft within {worst:.3} N of the test signal", run.samples.len());
+    eprintln!(
+        "board_qemu: {} samples, draft within {worst:.3} N of the test signal",
+        run.samples.len()
+    );
     assert!(worst < 6.0, "draft off the test signal by up to {worst:.2} N");
 }

@@ -14,7 +14,6 @@
 //! Not modelled: word lengths other than 24 bits, input CRC, the register-map CRC, global chop,
 //! offset/gain calibration registers (stored but not applied), conversion noise.
 
-
 use core::cell::RefCell;
 use core::convert::Infallible;
 
@@ -34,7 +33,10 @@ struct Mosi {
 
 impl Default for Mosi {
     fn default() -> Self {
-        Mosi { buf: [0; MAX_FRAME], len: 0 }
+        Mosi {
+            buf: [0; MAX_FRAME],
+            len: 0,
+        }
     }
 }
 
@@ -288,7 +290,6 @@ impl DeviceModel {
         };
     }
 }
-
 
 impl DeviceModel {
     /// Sets the differential input of each channel, V; takes effect at the next conversion.

@@ -21,7 +21,10 @@ pub fn e_eff(a: &Material, b: &Material) -> f64 {
 }
 
 pub fn no_gravity() -> SimOptions {
-    SimOptions { gravity: Vec3::ZERO, ..SimOptions::default() }
+    SimOptions {
+        gravity: Vec3::ZERO,
+        ..SimOptions::default()
+    }
 }
 
 /// What one impact produced.
@@ -36,23 +39,51 @@ pub struct Impact {
 
 /// Sphere of radius `r` hitting the plane z = 0 with velocity `v`, starting a hair above it.
 /// Runs until the contact has ended; contact time from the interpolated zero crossings of the overlap.
-pub fn sphere_plane_impact(t: MaterialTable, p: MaterialId, w: MaterialId, r: f64, v: Vec3, dt: f64, opts: SimOptions) -> Impact {
-    let mut sim = Simulation::new(t, SimOptions { time_step: TimeStep::Fixed(dt), ..opts }).unwrap();
+pub fn sphere_plane_impact(
+    t: MaterialTable,
+    p: MaterialId,
+    w: MaterialId,
+    r: f64,
+    v: Vec3,
+    dt: f64,
+    opts: SimOptions,
+) -> Impact {
+    let mut sim = Simulation::new(
+        t,
+        SimOptions {
+            time_step: TimeStep::Fixed(dt),
+            ..opts
+        },
+    )
+    .unwrap();
     let gap = 0.5 * (-v.z) * dt; // touches during the first step
-    sim.add_particle(ParticleSpec::new(Vec3::new(0.0, 0.0, r + gap), r, p).with_velocity(v)).unwrap();
-    sim.add_plane(Plane::new(Vec3::ZERO, Vec3::new(0.0, 0.0, 1.0), w).unwrap()).unwrap();
+    sim.add_particle(ParticleSpec::new(Vec3::new(0.0, 0.0, r + gap), r, p).with_velocity(v))
+        .unwrap();
+    sim.add_plane(Plane::new(Vec3::ZERO, Vec3::new(0.0, 0.0, 1.0), w).unwrap())
+        .unwrap();
     let overlap = |s: &Simulation| r - s.particles().positions()[0].z;
     run_impact(&mut sim, overlap, |s| s.planes()[0].force().norm())
 }
 
 /// Two spheres of radius `r` approaching along x with relative speed `vrel`.
 pub fn sphere_sphere_impact(t: MaterialTable, p: MaterialId, r: f64, vrel: f64, dt: f64) -> Impact {
-    let mut sim = Simulation::new(t, SimOptions { time_step: TimeStep::Fixed(dt), ..no_gravity() }).unwrap();
+    let mut sim = Simulation::new(
+        t,
+        SimOptions {
+            time_step: TimeStep::Fixed(dt),
+            ..no_gravity()
+        },
+    )
+    .unwrap();
     let gap = 0.25 * vrel * dt;
-    sim.add_particle(ParticleSpec::new(Vec3::new(-r - gap, 0.0, 0.0), r, p).with_velocity(Vec3::new(0.5 * vrel, 0.0, 0.0)))
-        .unwrap();
-    sim.add_particle(ParticleSpec::new(Vec3::new(r + gap, 0.0, 0.0), r, p).with_velocity(Vec3::new(-0.5 * vrel, 0.0, 0.0)))
-        .unwrap();
+    sim.add_particle(
+        ParticleSpec::new(Vec3::new(-r - gap, 0.0, 0.0), r, p).with_velocity(Vec3::new(0.5 * vrel, 0.0, 0.0)),
+    )
+    .unwrap();
+    sim.add_particle(
+        ParticleSpec::new(Vec3::new(r + gap, 0.0, 0.0), r, p).with_velocity(Vec3::new(-0.5 * vrel, 0.0, 0.0)),
+    )
+    .unwrap();
     let overlap = move |s: &Simulation| {
         let x = s.particles().positions();
         2.0 * r - (x[1] - x[0]).norm()
@@ -60,7 +91,11 @@ pub fn sphere_sphere_impact(t: MaterialTable, p: MaterialId, r: f64, vrel: f64, 
     run_impact(&mut sim, overlap, |s| s.particles().forces()[0].norm())
 }
 
-fn run_impact(sim: &mut Simulation, overlap: impl Fn(&Simulation) -> f64, force: impl Fn(&Simulation) -> f64) -> Impact {
+fn run_impact(
+    sim: &mut Simulation,
+    overlap: impl Fn(&Simulation) -> f64,
+    force: impl Fn(&Simulation) -> f64,
+) -> Impact {
     let dt = sim.time_step().unwrap();
     let (mut max_overlap, mut max_force) = (0.0f64, 0.0f64);
     let (mut t_start, mut t_end) = (None, None);
