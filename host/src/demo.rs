@@ -130,7 +130,7 @@ pub async fn run(out: &Path, speed: f64, progress: bool) -> Result<DemoSummary> 
     if progress {
         eprintln!("uploading run {last} from the unit's journal");
     }
-    let up = crate::upload::fetch(&bus, last, &upload_file, Duration::from_millis(500)).await?;
+    let up = crate::upload::fetch(&bus, last, &upload_file, Duration::from_millis(500), None).await?;
     unit.abort();
 
     let live_sheet = logged.sheet.clone().context("logger wrote no run sheet")?;

@@ -92,6 +92,9 @@ enum Cmd {
         /// Seconds without progress before a resume request.
         #[arg(long, default_value_t = 0.5)]
         timeout: f64,
+        /// Stop after this many blocks, as a link drop would (the next upload resumes).
+        #[arg(long)]
+        stop_after_blocks: Option<u64>,
         /// Print the result as JSON.
         #[arg(long)]
         json: bool,
@@ -393,6 +396,7 @@ async fn run(cli: Cli) -> Result<()> {
             list,
             out,
             timeout,
+            stop_after_blocks,
             json,
         } => {
             let t = Duration::from_secs_f64(timeout);
@@ -406,7 +410,7 @@ async fn run(cli: Cli) -> Result<()> {
             } else {
                 let run = run.context("--run N (or --list)")?;
                 let out = out.unwrap_or_else(|| PathBuf::from(format!("run-{run}.shr")));
-                let r = shovel::upload::fetch(&bus, run, &out, t).await?;
+                let r = shovel::upload::fetch(&bus, run, &out, t, stop_after_blocks).await?;
                 print(json, &r, |r| {
                     println!(
                         "uploaded run {} to {}: {} bytes in {} blocks ({} retries)",

@@ -97,7 +97,8 @@ fn ctl_frame(ctl: UploadCtl) -> CanFrame {
     Message::UploadCtl(ctl).encode(HOST_SA).into()
 }
 
-/// Waits for the next message from the unit, or `None` on timeout.
+/// Waits for the next upload message from the unit, or `None` on timeout. Status and sample frames
+/// do not count: the timeout measures the transfer's progress.
 async fn next_msg(bus: &mut AnyBus, timeout: Duration) -> Result<Option<Message>> {
     let deadline = tokio::time::Instant::now() + timeout;
     loop {
@@ -106,7 +107,7 @@ async fn next_msg(bus: &mut AnyBus, timeout: Duration) -> Result<Option<Message>
             Ok(r) => r?,
         };
         let Some(pf) = r.frame.to_protocol() else { continue };
-        if let Ok((m, UNIT_SA)) = Message::decode(&pf) {
+        if let Ok((m @ (Message::UploadData(_) | Message::UploadBlock(_)), UNIT_SA)) = Message::decode(&pf) {
             return Ok(Some(m));
         }
     }
@@ -141,7 +142,15 @@ fn part_path(out: &Path) -> PathBuf {
 }
 
 /// Fetches run `run` into `out`, resuming from `<out>.part` if an earlier attempt left one.
-pub async fn fetch(bus: &BusSpec, run: u16, out: &Path, timeout: Duration) -> Result<UploadReport> {
+/// `stop_after` ends the transfer after that many blocks, leaving `<out>.part` for a later resume
+/// (what a link drop does; used to test resuming).
+pub async fn fetch(
+    bus: &BusSpec,
+    run: u16,
+    out: &Path,
+    timeout: Duration,
+    stop_after: Option<u64>,
+) -> Result<UploadReport> {
     let part = part_path(out);
     let have = std::fs::metadata(&part).map(|m| m.len()).unwrap_or(0);
     // Only whole blocks are ever appended, so the part's length says where to resume.
@@ -195,6 +204,12 @@ pub async fn fetch(bus: &BusSpec, run: u16, out: &Path, timeout: Duration) -> Re
                 file.write_all(bytes)?;
                 file.sync_data()?;
                 blocks += 1;
+                if stop_after.is_some_and(|n| blocks >= n) {
+                    bail!(
+                        "stopped after {blocks} blocks as asked; `shovel upload` again resumes at block {}",
+                        client.next_block() + 1
+                    );
+                }
                 if let Some(ack) = client.ack() {
                     b.send(&ctl_frame(ack)).await?;
                 }

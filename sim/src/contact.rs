@@ -48,6 +48,24 @@ pub enum HistoryUpdate {
     Project,
 }
 
+/// Rolling-resistance model.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum RollingModel {
+    /// EDEM "standard" (type A, constant directional torque): τi = −μr Fn Ri ω̂i per body, with the
+    /// guard that one step cannot reverse the spin. Default.
+    #[default]
+    ConstantTorque,
+    /// Elastic-plastic spring-dashpot (LIGGGHTS `epsd`, Ai et al. 2011): rolling spring
+    /// kr = 2.25 kn μr² R*² on the relative angular velocity (torsion removed), capped at
+    /// μr |Fn| R*, viscous part ηr·2√(Ir kr)·ωr only while not fully mobilised,
+    /// Ir = 1.4 (mi Ri² mj Rj²)/(mi Ri² + mj Rj²) (1.4 m R² against walls). Unlike LIGGGHTS the
+    /// total (spring + dashpot) is also capped at μr |Fn| R*.
+    Epsd {
+        /// Rolling viscous damping ratio ηr (LIGGGHTS `coefficientRollingViscousDamping`), ≥ 0.
+        viscous_damping: f64,
+    },
+}
+
 /// Options of the contact laws.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct ContactOptions {
@@ -59,6 +77,8 @@ pub struct ContactOptions {
     pub sliding: SlidingConvention,
     /// Tangential history update.
     pub history: HistoryUpdate,
+    /// Rolling-resistance model.
+    pub rolling: RollingModel,
 }
 
 /// State kept per contact between steps.
@@ -66,6 +86,8 @@ pub struct ContactOptions {
 pub struct ContactHistory {
     /// Accumulated tangential spring displacement ξ (m), in the tangent plane.
     pub shear: Vec3,
+    /// Elastic rolling torque on body *i* (N·m), EPSD only.
+    pub rolling: Vec3,
 }
 
 /// Geometry and kinematics of one contact, as seen from body *i*.
@@ -97,6 +119,8 @@ pub struct ContactOutput {
     pub friction_normal: f64,
     /// True when the Coulomb limit was active this step.
     pub sliding: bool,
+    /// Secant normal stiffness kn = (2/3)·Sn (N/m), LIGGGHTS' `kn` (Fn,el = kn δ for Hertz).
+    pub kn: f64,
 }
 
 /// Elastic Hertz normal force (4/3) E* √R* δ^{3/2} (N); 0 for δ ≤ 0.
@@ -230,14 +254,7 @@ pub fn hertz_mindlin(
 
     // Tangential spring: bring into the current tangent plane, then accumulate.
     let vt = c.vrel - c.n * un;
-    let old = hist.shear;
-    let mut s = old - c.n * old.dot(c.n);
-    if opts.history == HistoryUpdate::Rotate {
-        let (l_new, l_old) = (s.norm2(), old.norm2());
-        if l_new > 0.0 {
-            s *= (l_old / l_new).sqrt();
-        }
-    }
+    let mut s = to_tangent_plane(hist.shear, c.n, opts.history);
     s += vt * dt;
     let ft_el = s * (-st);
     let gt = if finite_m {
@@ -292,7 +309,62 @@ pub fn hertz_mindlin(
         normal: f,
         friction_normal,
         sliding,
+        kn: 2.0 / 3.0 * sn,
     })
+}
+
+/// Brings a stored tangent-plane vector into the plane normal to `n` as [`HistoryUpdate`] says.
+#[inline]
+fn to_tangent_plane(v: Vec3, n: Vec3, mode: HistoryUpdate) -> Vec3 {
+    let mut s = v - n * v.dot(n);
+    if mode == HistoryUpdate::Rotate {
+        let (l_new, l_old) = (s.norm2(), v.norm2());
+        if l_new > 0.0 {
+            s *= (l_old / l_new).sqrt();
+        }
+    }
+    s
+}
+
+/// EPSD rolling torque on body *i* (N·m; *j* receives the opposite), updating the stored elastic
+/// part. `omega_rel` = ωi − ωj, `inv_inertia_red` = 1/Ir (0 when both bodies are kinematic),
+/// `out` the contact's normal evaluation of this step.
+#[allow(clippy::too_many_arguments)]
+pub fn epsd_rolling_torque(
+    p: &PairParams,
+    out: &ContactOutput,
+    n: Vec3,
+    r_eff: f64,
+    omega_rel: Vec3,
+    inv_inertia_red: f64,
+    viscous_damping: f64,
+    dt: f64,
+    hist: &mut ContactHistory,
+    mode: HistoryUpdate,
+) -> Vec3 {
+    let kr = 2.25 * out.kn * p.mu_r * p.mu_r * r_eff * r_eff;
+    let wr = omega_rel - n * omega_rel.dot(n);
+    let mut m = to_tangent_plane(hist.rolling, n, mode) - wr * (kr * dt);
+    let m_max = p.mu_r * out.friction_normal * r_eff;
+    let m2 = m.norm2();
+    let total = if m2 > m_max * m_max {
+        m = if m2 > 0.0 { m * (m_max / m2.sqrt()) } else { Vec3::ZERO };
+        m
+    } else if inv_inertia_red > 0.0 {
+        // Unlike LIGGGHTS, the total is capped too: the dashpot of a freshly loaded, fast-spinning
+        // contact must not exceed the mobilised moment.
+        let t = m - wr * (viscous_damping * 2.0 * (kr / inv_inertia_red).sqrt());
+        let t2 = t.norm2();
+        if t2 > m_max * m_max {
+            t * (m_max / t2.sqrt())
+        } else {
+            t
+        }
+    } else {
+        m
+    };
+    hist.rolling = m;
+    total
 }
 
 #[cfg(test)]

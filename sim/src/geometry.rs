@@ -100,3 +100,29 @@ impl Plane {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn prescribed_rotation_and_translation() {
+        let w = 2.0; // rad/s about y
+        let mut p = Plane::new(Vec3::ZERO, Vec3::new(0.0, 0.0, 1.0), 0)
+            .unwrap()
+            .with_velocity(Vec3::new(0.1, 0.0, 0.0))
+            .with_angular_velocity(Vec3::new(0.0, w, 0.0));
+        let dt = 1e-4;
+        for _ in 0..5000 {
+            p.advance(dt);
+        }
+        // After 0.5 s: normal turned by ωt = 1 rad about y, point moved 0.05 m.
+        let t: f64 = 0.5;
+        let want = Vec3::new((w * t).sin(), 0.0, (w * t).cos());
+        assert!((p.normal() - want).norm() < 1e-9);
+        assert!((p.point().x - 0.05).abs() < 1e-12);
+        // Surface velocity: v + ω × (x − point).
+        let v = p.surface_velocity(p.point() + Vec3::new(0.0, 0.0, 1.0));
+        assert!((v - Vec3::new(0.1 + w, 0.0, 0.0)).norm() < 1e-12);
+    }
+}

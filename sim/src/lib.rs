@@ -10,14 +10,35 @@
 //!   Coulomb limit with the LIGGGHTS sliding branch by default (DEM-Engine's as an option);
 //! * EDEM JKR (V1) cohesion with the EDEM cut-off gap, contact radius by a globally convergent Newton
 //!   solve, friction limit on the repulsive part F + 3πγR*;
-//! * EDEM type A rolling friction (per-body constant torque −μr Fn R ω̂) with the no-reversal guard;
+//! * rolling friction: EDEM type A (per-body constant torque −μr Fn R ω̂) with the no-reversal guard
+//!   (default), or the elastic-plastic spring-dashpot EPSD of LIGGGHTS ([`RollingModel`]);
 //! * infinite planes with prescribed translation and rotation, force and torque recorded;
 //! * gravity, velocity-Verlet integration, time step from the Rayleigh time (configurable fraction)
 //!   with a warning above 40 % and an error above the limit, NaN detection naming particle and step;
 //! * cell-grid neighbour search reaching the JKR cut-off; contact history keyed by particle ids, so it
 //!   survives [`Simulation::sort_spatially`].
 //!
-//! Not yet implemented: EPSD rolling friction, bonds, finite boxes, cylinders, STL meshes,
+//! Conventions: SI units throughout; velocity-Verlet (kick–drift–kick) integration, not EDEM's
+//! first-order symplectic Euler; the Coulomb sliding branch follows LIGGGHTS (spring capped at μ|Fn|,
+//! no tangential dashpot while sliding), see [`SlidingConvention`].
+//!
+//! ```
+//! use shovel_sim::*;
+//!
+//! let mut mats = MaterialTable::new();
+//! let soil = mats.add(Material::new("soil", 1e7, 0.3, 2500.0))?;
+//! let steel = mats.add(Material::new("steel", 7.9e10, 0.3, 7800.0))?;
+//! mats.set_interaction(soil, soil, Interaction::new(0.5, 0.6, 0.15).with_surface_energy(1.0))?;
+//! mats.set_interaction(soil, steel, Interaction::new(0.5, 0.5, 0.05))?;
+//! let mut sim = Simulation::new(mats, SimOptions::default())?;
+//! sim.add_plane(Plane::new(Vec3::ZERO, Vec3::new(0.0, 0.0, 1.0), steel)?)?;
+//! sim.add_particle(ParticleSpec::new(Vec3::new(0.0, 0.0, 2e-3), 1e-3, soil))?;
+//! sim.run(100)?; // dt = 20 % of the Rayleigh time by default
+//! assert!(sim.particles().positions()[0].z < 2e-3);
+//! # Ok::<(), SimError>(())
+//! ```
+//!
+//! Not yet implemented: bonds, finite boxes, cylinders, STL meshes,
 //! particle generation, scene TOML, VTK/HDF5 output, checkpoints, skin (Verlet) lists, rayon
 //! parallelism, the LIGGGHTS benchmark.
 #![deny(missing_docs)]
@@ -31,7 +52,7 @@ pub mod particles;
 pub mod sim;
 pub mod vec3;
 
-pub use contact::{ContactHistory, ContactOptions, HistoryUpdate, SlidingConvention};
+pub use contact::{ContactHistory, ContactOptions, HistoryUpdate, RollingModel, SlidingConvention};
 pub use error::{Result, SimError};
 pub use geometry::Plane;
 pub use material::{Interaction, Material, MaterialId, MaterialTable, PairParams};

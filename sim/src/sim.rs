@@ -8,7 +8,7 @@
 use std::collections::HashMap;
 use std::hash::{BuildHasherDefault, Hasher};
 
-use crate::contact::{hertz_mindlin, ContactHistory, ContactInput, ContactOptions};
+use crate::contact::{epsd_rolling_torque, hertz_mindlin, ContactHistory, ContactInput, ContactOptions, RollingModel};
 use crate::error::{check, Result, SimError};
 use crate::geometry::Plane;
 use crate::material::{MaterialId, MaterialTable};
@@ -132,6 +132,14 @@ impl Simulation {
             options.gravity.is_finite(),
             "finite",
         )?;
+        if let RollingModel::Epsd { viscous_damping } = options.contact.rolling {
+            check(
+                || "rolling.viscous_damping".into(),
+                viscous_damping,
+                viscous_damping >= 0.0,
+                ">= 0",
+            )?;
+        }
         Ok(Simulation {
             materials,
             options,
@@ -263,6 +271,12 @@ impl Simulation {
     /// Number of particle–particle contacts (interacting pairs, JKR gaps included) at the last evaluation.
     pub fn particle_contact_count(&self) -> usize {
         self.pp_contacts.len()
+    }
+
+    /// Particle–particle contacts at the last evaluation as (lower id, higher id, history), in no
+    /// particular order. JKR contacts across a gap are included (check the overlap if that matters).
+    pub fn particle_contacts(&self) -> impl Iterator<Item = (u32, u32, &ContactHistory)> + '_ {
+        self.pp_contacts.iter().map(|(&k, h)| ((k >> 32) as u32, k as u32, h))
     }
 
     /// Number of particle–plane contacts at the last evaluation.
@@ -465,8 +479,12 @@ impl Simulation {
 
     /// Evaluates all forces and torques at the current positions and velocities; `dt` is the
     /// tangential-history increment time.
+    // Index loops: several struct-of-arrays fields are read and written per particle.
+    #[allow(clippy::needless_range_loop)]
     fn compute_forces(&mut self, dt: f64) {
         let cell = self.interaction_cell();
+        // The rolling guard always uses the integration step (also when `dt` = 0 on re-preparation).
+        let step_dt = self.dt;
         let Simulation {
             materials,
             options,
@@ -506,7 +524,7 @@ impl Simulation {
             let r_eff = ri * rj / (ri + rj);
             let reach = ri + rj - pair.jkr_cutoff(r_eff);
             // Written so a NaN distance is rejected too (the NaN check then names its particle).
-            if !(dist2 < reach * reach) || dist2 == 0.0 {
+            if dist2.is_nan() || dist2 >= reach * reach || dist2 == 0.0 {
                 return;
             }
             let dist = dist2.sqrt();
@@ -532,8 +550,31 @@ impl Simulation {
                 p.force[j] -= out.force;
                 p.torque[i] += n.cross(out.tangential) * arm_i;
                 p.torque[j] += n.cross(out.tangential) * arm_j;
-                roll[i] += pair.mu_r * out.friction_normal * arm_i;
-                roll[j] += pair.mu_r * out.friction_normal * arm_j;
+                match opts.rolling {
+                    RollingModel::ConstantTorque => {
+                        roll[i] += pair.mu_r * out.friction_normal * arm_i;
+                        roll[j] += pair.mu_r * out.friction_normal * arm_j;
+                    }
+                    RollingModel::Epsd { viscous_damping } => {
+                        // 1/Ir = (1/1.4)(1/(mi Ri²) + 1/(mj Rj²)).
+                        let inv_ir = (p.inv_mass[i] / (ri * ri) + p.inv_mass[j] / (rj * rj)) / 1.4;
+                        let wr = p.angular_velocity[i] - p.angular_velocity[j];
+                        let m = epsd_rolling_torque(
+                            pair,
+                            &out,
+                            n,
+                            r_eff,
+                            wr,
+                            inv_ir,
+                            viscous_damping,
+                            dt,
+                            &mut hist,
+                            opts.history,
+                        );
+                        p.torque[i] += m;
+                        p.torque[j] -= m;
+                    }
+                }
                 scratch.insert(key, hist);
             }
         });
@@ -553,7 +594,11 @@ impl Simulation {
                 let dist = w.distance(p.position[i]);
                 let overlap = ri - dist;
                 // One-sided: centres behind the plane are ignored (escaped).
-                if !(dist > 0.0) || overlap < pair.jkr_cutoff(ri) || (pair.gamma == 0.0 && overlap <= 0.0) {
+                if dist.is_nan()
+                    || dist <= 0.0
+                    || overlap < pair.jkr_cutoff(ri)
+                    || (pair.gamma == 0.0 && overlap <= 0.0)
+                {
                     continue;
                 }
                 let n = -wn;
@@ -577,7 +622,25 @@ impl Simulation {
                 if let Some(out) = hertz_mindlin(pair, &c, dt, &mut hist, &opts) {
                     p.force[i] += out.force;
                     p.torque[i] += n.cross(out.tangential) * arm;
-                    roll[i] += pair.mu_r * out.friction_normal * arm;
+                    match opts.rolling {
+                        RollingModel::ConstantTorque => roll[i] += pair.mu_r * out.friction_normal * arm,
+                        RollingModel::Epsd { viscous_damping } => {
+                            let inv_ir = p.inv_mass[i] / (1.4 * ri * ri);
+                            let wr = p.angular_velocity[i] - w.angular_velocity;
+                            p.torque[i] += epsd_rolling_torque(
+                                pair,
+                                &out,
+                                n,
+                                ri,
+                                wr,
+                                inv_ir,
+                                viscous_damping,
+                                dt,
+                                &mut hist,
+                                opts.history,
+                            );
+                        }
+                    }
                     w.force -= out.force;
                     w.torque += (xc - w.point()).cross(-out.force);
                     scratch.insert(key, hist);
@@ -592,11 +655,11 @@ impl Simulation {
         // reverse it, and a body whose driving torque is below μr Fn R stays at rest instead of creeping.
         for i in 0..p.len() {
             if roll[i] > 0.0 && p.inv_inertia[i] > 0.0 {
-                let w_pred = p.angular_velocity[i] + p.torque[i] * (dt * p.inv_inertia[i]);
+                let w_pred = p.angular_velocity[i] + p.torque[i] * (step_dt * p.inv_inertia[i]);
                 let wn = w_pred.norm();
                 if wn > 0.0 {
-                    let cap = if dt > 0.0 {
-                        wn / (p.inv_inertia[i] * dt)
+                    let cap = if step_dt > 0.0 {
+                        wn / (p.inv_inertia[i] * step_dt)
                     } else {
                         f64::INFINITY
                     };

@@ -157,16 +157,20 @@ fn test4_case(theta: f64, sliding: SlidingConvention) -> (f64, Impact) {
     let angle = ((out.velocity.x - r * out.angular_velocity.y) / out.velocity.z)
         .atan()
         .to_degrees();
+    // No energy injection by the tangential history (reference §5.2): KE after ≤ KE before.
+    let mass = mass(m.density, r);
+    let ke = 0.5 * mass * out.velocity.norm2() + 0.5 * 0.4 * mass * r * r * out.angular_velocity.norm2();
+    assert!(ke < 0.5 * mass * 3.9 * 3.9, "θ = {theta}: energy grew");
     (angle, out)
 }
 
 #[test]
 fn test4_oblique_impact_above_stick_slip_matches_rigid_body() {
-    let (mu, e, r) = (0.092, 0.98, 0.0025);
-    let theta_c = (3.5 * mu * (1.0 + e) as f64).atan().to_degrees();
+    let (mu, e, r): (f64, f64, f64) = (0.092, 0.98, 0.0025);
+    let theta_c = (3.5 * mu * (1.0 + e)).atan().to_degrees();
     assert!((theta_c - 32.5).abs() < 0.1);
     for theta in [40.0, 50.0, 60.0, 70.0, 80.0, 85.0] {
-        let th = (theta as f64).to_radians();
+        let th = f64::to_radians(theta);
         let (vn, vt) = (3.9 * th.cos(), 3.9 * th.sin());
         let vt2 = vt - mu * (1.0 + e) * vn;
         let w2 = 2.5 * mu * (1.0 + e) * vn / r;

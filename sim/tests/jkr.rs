@@ -188,9 +188,11 @@ fn friction_limit_on_repulsive_part() {
     let es = e_eff(&m, &m);
     let r = R / 2.0;
     let du = (PI * GAMMA / es).powf(2.0 / 3.0) * r.cbrt();
+    // A spring far beyond the limit.
     let mut hist = ContactHistory {
         shear: Vec3::new(0.0, 1e-3, 0.0),
-    }; // far beyond the limit
+        ..ContactHistory::default()
+    };
     let c = ContactInput {
         n: Vec3::new(1.0, 0.0, 0.0),
         overlap: 1.442 * du,

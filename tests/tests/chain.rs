@@ -414,3 +414,84 @@ fn csv_from_another_daq_is_ingested_with_its_own_time_axis() {
     assert!((s["rate_hz"].as_f64().unwrap() - 500.0).abs() < 1e-6);
     ok(python().args(["-c", "import h5py,sys,numpy as np; g=h5py.File(sys.argv[1])['runs/demo-field-run']; t=g['time'][:]; assert abs(t[-1]-1.0)<1e-9 and len(t)==501; assert np.isnan(g['rx_time'][:]).all()"]).arg(&campaign));
 }
+
+#[test]
+fn an_interrupted_upload_over_a_lossy_link_resumes_and_verifies() {
+    let dir = tempdir();
+    let d = dir.path();
+    let hub = Hub::start();
+    let (log, flash) = record_run(&hub, d, 3.0, 8.0);
+    // The unit comes back on a link that loses every 23rd frame it sends.
+    let mut unit = shovel()
+        .args([
+            "daq",
+            "simulate",
+            "--linger",
+            "60",
+            "--drop-every",
+            "23",
+            "--bus",
+            &hub.bus("can0"),
+            "--trace",
+        ])
+        .arg(d.join("trace.csv"))
+        .arg("--flash")
+        .arg(&flash)
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    let shr = d.join("run.shr");
+    let up = |extra: &[&str]| {
+        let mut c = shovel();
+        c.args([
+            "upload",
+            "--json",
+            "--timeout",
+            "0.2",
+            "--bus",
+            &hub.bus("can0"),
+            "--run",
+            "1",
+            "--out",
+        ])
+        .arg(&shr)
+        .args(extra);
+        c
+    };
+    let err = fails(&mut up(&["--stop-after-blocks", "5"]));
+    assert!(err.contains("resumes at block 5"), "{err}");
+    assert!(!shr.exists());
+    let part = std::fs::metadata(d.join("run.shr.part")).unwrap().len();
+    assert_eq!(part, 5 * 448, "five whole verified blocks are kept");
+    let r = json(&ok(&mut up(&[])));
+    let _ = unit.kill();
+    let _ = unit.wait();
+    assert_eq!(r["resumed_from_block"], 5, "{r}");
+    assert!(
+        r["retries"].as_u64().unwrap() > 0,
+        "a lossy link must have needed re-requests: {r}"
+    );
+    // The resumed upload is the same run the live log recorded.
+    let campaign = d.join("c.h5");
+    let sheet = log.with_extension("toml");
+    let live = json(&ok(shovel()
+        .arg("ingest")
+        .arg(&log)
+        .arg("--sheet")
+        .arg(&sheet)
+        .arg("--campaign")
+        .arg(&campaign)
+        .arg("--json")));
+    let sheet2 = d.join("up.toml");
+    with_run_id(&sheet, &sheet2, "uploaded");
+    let upl = json(&ok(shovel()
+        .arg("ingest")
+        .arg(&shr)
+        .arg("--sheet")
+        .arg(&sheet2)
+        .arg("--campaign")
+        .arg(&campaign)
+        .arg("--json")));
+    assert_eq!(live["samples"], upl["samples"]);
+    assert_eq!(live["mean_draft_n"], upl["mean_draft_n"]);
+}
