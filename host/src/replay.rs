@@ -195,3 +195,89 @@ pub async fn replay_file(path: &Path, run: Option<&str>, bus: &BusSpec, opts: &R
     let mut b = AnyBus::open(bus).await?;
     replay(&mut b, &items, opts).await
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bus::vbus::{spawn_hub, VbusClient};
+
+    fn item(t_ms: i64, iface: &str, id: u32) -> Item {
+        Item {
+            t_ns: t_ms * 1_000_000,
+            iface: iface.into(),
+            frame: CanFrame::data_frame(id, false, &[id as u8]),
+        }
+    }
+
+    async fn collect(rx: &mut VbusClient, n: usize) -> Vec<(i64, u32)> {
+        let mut v = Vec::new();
+        while v.len() < n {
+            let r = tokio::time::timeout(Duration::from_secs(5), rx.recv())
+                .await
+                .unwrap()
+                .unwrap();
+            v.push((r.t_ns, r.frame.id));
+        }
+        v
+    }
+
+    #[tokio::test]
+    async fn mapping_loops_speed_and_skip_follow_canplayer() {
+        let (addr, _) = spawn_hub("127.0.0.1:0").await.unwrap();
+        let addr = addr.to_string();
+        let mut rx = VbusClient::connect(&addr, "out").await.unwrap();
+        let mut tx = VbusClient::connect(&addr, "out").await.unwrap();
+        // Two interfaces in the log; only can1's frames are mapped; two passes at double speed; the
+        // 5 s pause is skipped (-s 1).
+        let items = [
+            item(0, "can0", 1),
+            item(100, "can1", 2),
+            item(200, "can0", 3),
+            item(300, "can1", 4),
+            item(5300, "can1", 5),
+        ];
+        let opts = ReplayOptions {
+            speed: 2.0,
+            loops: Some(2),
+            skip: Some(Duration::from_secs(1)),
+            map: vec![("out".into(), "can1".into())],
+            ..Default::default()
+        };
+        let t0 = Instant::now();
+        let rep = replay(&mut tx, &items, &opts).await.unwrap();
+        let got = collect(&mut rx, 6).await;
+        assert_eq!(rep.frames, 6);
+        assert_eq!(got.iter().map(|g| g.1).collect::<Vec<_>>(), [2, 4, 5, 2, 4, 5]);
+        // Within a pass: 200 ms of log time between can1's frames 2 and 4 is 100 ms at double speed;
+        // the skipped pause takes no time.
+        let dt = |a: usize, b: usize| (got[b].0 - got[a].0) as f64 / 1e6;
+        assert!((dt(0, 1) - 100.0).abs() < 15.0, "{}", dt(0, 1));
+        assert!(dt(1, 2) < 15.0, "{}", dt(1, 2));
+        assert!(t0.elapsed() < Duration::from_secs(2));
+    }
+
+    #[tokio::test]
+    async fn no_timing_sends_back_to_back_and_count_stops() {
+        let (addr, _) = spawn_hub("127.0.0.1:0").await.unwrap();
+        let addr = addr.to_string();
+        let mut rx = VbusClient::connect(&addr, "c").await.unwrap();
+        let mut tx = VbusClient::connect(&addr, "c").await.unwrap();
+        let items: Vec<Item> = (0..10).map(|i| item(i * 10_000, "can0", i as u32 + 1)).collect();
+        let opts = ReplayOptions {
+            no_timing: true,
+            max_frames: Some(7),
+            ..Default::default()
+        };
+        let t0 = Instant::now();
+        let rep = replay(&mut tx, &items, &opts).await.unwrap();
+        assert_eq!(rep.frames, 7);
+        assert_eq!(
+            collect(&mut rx, 7).await.iter().map(|g| g.1).collect::<Vec<_>>(),
+            [1, 2, 3, 4, 5, 6, 7]
+        );
+        assert!(
+            t0.elapsed() < Duration::from_secs(1),
+            "90 s of log time must not be waited for"
+        );
+    }
+}

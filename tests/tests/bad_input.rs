@@ -200,3 +200,24 @@ fn bad_bus_and_unknown_trace_kinds_are_clear() {
     let err = ingest_err(&f, &sheet, &dir.path().join("c.h5"));
     assert!(err.contains("unknown trace kind"), "{err}");
 }
+
+#[test]
+fn soil_commands_compute_the_mass_balance_and_refuse_impossible_input() {
+    let out = ok(shovel().args(["soil", "water", "--mass-g", "1000", "--from-pct", "5", "--to-pct", "12"]));
+    let text = String::from_utf8_lossy(&out.stdout);
+    // Dry mass 950 g is conserved: 950 / (1 − 0.12) = 1079.545 g, so 79.545 g of water.
+    assert!(
+        text.contains("target mass 1079.545 g") && text.contains("water to add 79.545 g"),
+        "{text}"
+    );
+    let out = ok(shovel().args(["soil", "moisture", "--wet-g", "120", "--dry-g", "100"]));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("16.667 % wet basis") && text.contains("20.000 % dry basis"),
+        "{text}"
+    );
+    let err = fails(shovel().args(["soil", "moisture", "--wet-g", "100", "--dry-g", "120"]));
+    assert!(err.contains("dry"), "{err}");
+    let err = fails(shovel().args(["soil", "water", "--mass-g", "-1", "--from-pct", "5", "--to-pct", "12"]));
+    assert!(err.contains("mass"), "{err}");
+}
