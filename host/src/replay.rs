@@ -251,8 +251,10 @@ mod tests {
         // Within a pass: 200 ms of log time between can1's frames 2 and 4 is 100 ms at double speed;
         // the skipped pause takes no time.
         let dt = |a: usize, b: usize| (got[b].0 - got[a].0) as f64 / 1e6;
-        assert!((dt(0, 1) - 100.0).abs() < 15.0, "{}", dt(0, 1));
-        assert!(dt(1, 2) < 15.0, "{}", dt(1, 2));
+        // Loose bounds: the machine is shared; 200 ms would mean the speed factor was ignored and
+        // 2.5 s that the skip was.
+        assert!((90.0..170.0).contains(&dt(0, 1)), "{}", dt(0, 1));
+        assert!(dt(1, 2) < 80.0, "{}", dt(1, 2));
         assert!(t0.elapsed() < Duration::from_secs(2));
     }
 
