@@ -187,3 +187,26 @@ pub fn record_run(hub: &Hub, dir: &Path, seconds: f64, speed: f64) -> (PathBuf, 
     assert!(out.status.success(), "logger failed");
     (log, flash)
 }
+
+/// Powers the simulated unit up again on its flash image, serving uploads for up to a minute
+/// (`extra` adds options such as `--drop-every N`). Kill the child when done.
+pub fn serve_journal(hub: &Hub, dir: &Path, flash: &Path, extra: &[&str]) -> Child {
+    let child = shovel()
+        .args([
+            "daq",
+            "simulate",
+            "--linger",
+            "60",
+            "--bus",
+            &hub.bus("can0"),
+            "--trace",
+        ])
+        .arg(dir.join("trace.csv"))
+        .arg("--flash")
+        .arg(flash)
+        .args(extra)
+        .spawn()
+        .expect("start the unit");
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    child
+}

@@ -153,6 +153,31 @@ pub enum Outcome {
     Unchanged,
 }
 
+// The dimension-scale API of HDF5's high-level library (linked by build.rs).
+extern "C" {
+    fn H5DSset_scale(dsid: i64, dimname: *const std::os::raw::c_char) -> i32;
+    fn H5DSattach_scale(did: i64, dsid: i64, idx: u32) -> i32;
+}
+
+/// Makes `time` the dimension scale of every other channel, so xarray, netCDF readers and HDFView
+/// see the shared axis.
+fn attach_time_scale(time: &hdf5::Dataset, channels: &[hdf5::Dataset]) -> Result<()> {
+    hdf5::sync::sync(|| {
+        let name = std::ffi::CString::new("time").expect("no NUL");
+        // SAFETY: both ids are open datasets owned by the caller for the duration of the call.
+        if unsafe { H5DSset_scale(time.id(), name.as_ptr()) } < 0 {
+            bail!("cannot make `time` a dimension scale");
+        }
+        for ds in channels {
+            // SAFETY: as above.
+            if unsafe { H5DSattach_scale(ds.id(), time.id(), 0) } < 0 {
+                bail!("cannot attach `time` to `{}`", ds.name());
+            }
+        }
+        Ok(())
+    })
+}
+
 /// Converts a text to the HDF5 variable-length string type.
 pub fn vlu(s: &str) -> Result<VarLenUnicode> {
     s.parse::<VarLenUnicode>()
@@ -267,6 +292,7 @@ pub fn write_run(path: &Path, run: &RunRecord, replace: bool) -> Result<Outcome>
         for (k, v) in &run.attrs {
             write_attr(&g, k, v).with_context(|| format!("attribute `{k}`"))?;
         }
+        let mut written = Vec::with_capacity(run.channels.len());
         for c in &run.channels {
             let ds = match &c.values {
                 ChannelData::F64(v) => write_table(&g, &c.name, v, CHUNK)?,
@@ -275,6 +301,10 @@ pub fn write_run(path: &Path, run: &RunRecord, replace: bool) -> Result<Outcome>
             };
             write_attr(&ds, "units", &Attr::Str(c.units.clone()))?;
             write_attr(&ds, "long_name", &Attr::Str(c.long_name.clone()))?;
+            written.push(ds);
+        }
+        if let Some((time, rest)) = written.split_first() {
+            attach_time_scale(time, rest)?;
         }
         let ds = write_table(&g, "frames", &run.frames, 8192)?;
         write_attr(&ds, "long_name", &Attr::Str("raw CAN frames as received".into()))?;

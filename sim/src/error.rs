@@ -48,6 +48,22 @@ pub enum SimError {
         /// `dt / rayleigh` in percent.
         fraction: f64,
     },
+    /// The time step exceeds the Verlet stability limit of the stiffest bond and
+    /// `allow_large_time_step` was not set.
+    #[error(
+        "time step {dt:e} s exceeds the stability limit {limit:e} s of the bonds (bond period {period:e} s, \
+         reference step period/20 = {recommended:e} s); lower it or force it"
+    )]
+    BondTimeStepTooLarge {
+        /// The requested step (s).
+        dt: f64,
+        /// The largest stable step 2/ω of the fastest bond mode (s).
+        limit: f64,
+        /// The shortest bond period of reference §3.5 (s).
+        period: f64,
+        /// period / 20 (s).
+        recommended: f64,
+    },
     /// A position, velocity or angular velocity became NaN or infinite; the run stops here.
     #[error("non-finite {quantity} of particle id {particle_id} (index {index}) at step {step}")]
     NonFinite {

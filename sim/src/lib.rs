@@ -12,9 +12,18 @@
 //!   solve, friction limit on the repulsive part F + 3πγR*;
 //! * rolling friction: EDEM type A (per-body constant torque −μr Fn R ω̂) with the no-reversal guard
 //!   (default), or the elastic-plastic spring-dashpot EPSD of LIGGGHTS ([`RollingModel`]);
+//! * bonded particles ([`bond`]): EDEM "Hertz-Mindlin with Bonding" (legacy, fixed formation time),
+//!   per-material-pair [`BondParams`] (Sn, St in N/m³, σc, τc, bond disk radius as a scale of
+//!   min(Ri, Rj) or absolute, contact radius, formation time); incremental normal/shear forces and
+//!   twisting/bending moments carried with the rotating bond frame; breakage on
+//!   σ = −Fn/A + |Mb|RB/I > σc or τ = |Ft|/A + |Mn|RB/J > τc; bond loads added to the Hertz–Mindlin/JKR
+//!   contact; intact/broken counts per step ([`Simulation::bond_counts`],
+//!   [`Simulation::bond_count_history`]); bond period and stability limit in the time-step check;
+//! * constant external forces and torques per particle ([`Particles::external_forces_mut`]);
 //! * infinite planes with prescribed translation and rotation, force and torque recorded;
 //! * gravity, velocity-Verlet integration, time step from the Rayleigh time (configurable fraction)
-//!   with a warning above 40 % and an error above the limit, NaN detection naming particle and step;
+//!   with a warning above 40 % and an error above the limit (bond period checked too), NaN detection
+//!   naming particle and step;
 //! * cell-grid neighbour search reaching the JKR cut-off; contact history keyed by particle ids, so it
 //!   survives [`Simulation::sort_spatially`].
 //!
@@ -38,11 +47,13 @@
 //! # Ok::<(), SimError>(())
 //! ```
 //!
-//! Not yet implemented: bonds, finite boxes, cylinders, STL meshes,
+//! Not yet implemented: EDEM Bonding V2's dynamic ("current time") formation and stiffness range,
+//! bond damping, finite boxes, cylinders, STL meshes,
 //! particle generation, scene TOML, VTK/HDF5 output, checkpoints, skin (Verlet) lists, rayon
 //! parallelism, the LIGGGHTS benchmark.
 #![deny(missing_docs)]
 
+pub mod bond;
 pub mod contact;
 pub mod error;
 pub mod geometry;
@@ -52,6 +63,7 @@ pub mod particles;
 pub mod sim;
 pub mod vec3;
 
+pub use bond::{Bond, BondContactRadius, BondCounts, BondDiskRadius, BondParams, BreakMode, BrokenBond};
 pub use contact::{ContactHistory, ContactOptions, HistoryUpdate, RollingModel, SlidingConvention};
 pub use error::{Result, SimError};
 pub use geometry::Plane;

@@ -1,9 +1,11 @@
 //! Materials (shear modulus, Poisson ratio, density) and per-material-pair interactions
-//! (restitution, static and rolling friction, JKR surface energy), as EDEM takes them.
+//! (restitution, static and rolling friction, JKR surface energy) and optional per-pair bond
+//! parameters ([`BondParams`], [`MaterialTable::set_bond`]), as EDEM takes them.
 //!
 //! [`MaterialTable::pair`] returns the precomputed effective properties of a pair used in the
 //! hot loop ([`PairParams`]): E*, G*, the restitution damping factor and the JKR cut-off.
 
+use crate::bond::BondParams;
 use crate::error::{check, Result, SimError};
 
 /// √(5/6), the factor of the EDEM/LIGGGHTS restitution damping.
@@ -179,6 +181,7 @@ pub struct MaterialTable {
     // Row-major n×n, symmetric; None = not defined.
     interactions: Vec<Option<Interaction>>,
     pairs: Vec<Option<PairParams>>,
+    bonds: Vec<Option<BondParams>>,
 }
 
 impl MaterialTable {
@@ -202,14 +205,17 @@ impl MaterialTable {
         // Grow the square tables, keeping existing entries.
         let mut inter = vec![None; (n + 1) * (n + 1)];
         let mut pairs = vec![None; (n + 1) * (n + 1)];
+        let mut bonds = vec![None; (n + 1) * (n + 1)];
         for i in 0..n {
             for j in 0..n {
                 inter[i * (n + 1) + j] = self.interactions[i * n + j];
                 pairs[i * (n + 1) + j] = self.pairs[i * n + j];
+                bonds[i * (n + 1) + j] = self.bonds[i * n + j];
             }
         }
         self.interactions = inter;
         self.pairs = pairs;
+        self.bonds = bonds;
         Ok(n as MaterialId)
     }
 
@@ -276,6 +282,28 @@ impl MaterialTable {
     pub fn pair(&self, a: MaterialId, b: MaterialId) -> Option<&PairParams> {
         let n = self.materials.len();
         self.pairs.get(a as usize * n + b as usize).and_then(|x| x.as_ref())
+    }
+
+    /// Defines (or replaces) the bond parameters of materials `a` and `b` (symmetric): particles of
+    /// these materials within the contact radius bond at the formation time (see [`crate::bond`]).
+    /// The pair also needs an ordinary [`Interaction`] (the base contact acts alongside the bond).
+    pub fn set_bond(&mut self, a: MaterialId, b: MaterialId, bond: BondParams) -> Result<()> {
+        self.check_id(a, "bond.a")?;
+        self.check_id(b, "bond.b")?;
+        let (ma, mb) = (&self.materials[a as usize], &self.materials[b as usize]);
+        bond.validate(&format!("\"{}\"-\"{}\"", ma.name, mb.name))?;
+        let n = self.materials.len();
+        for (i, j) in [(a as usize, b as usize), (b as usize, a as usize)] {
+            self.bonds[i * n + j] = Some(bond);
+        }
+        Ok(())
+    }
+
+    /// Bond parameters of `a` and `b`, if defined.
+    #[inline]
+    pub fn bond(&self, a: MaterialId, b: MaterialId) -> Option<&BondParams> {
+        let n = self.materials.len();
+        self.bonds.get(a as usize * n + b as usize).and_then(|x| x.as_ref())
     }
 
     /// Errors unless the interaction of `a` and `b` is defined.

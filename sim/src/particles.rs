@@ -65,6 +65,8 @@ pub struct Particles {
     pub(crate) angular_velocity: Vec<Vec3>,
     pub(crate) force: Vec<Vec3>,
     pub(crate) torque: Vec<Vec3>,
+    pub(crate) ext_force: Vec<Vec3>,
+    pub(crate) ext_torque: Vec<Vec3>,
     pub(crate) radius: Vec<f64>,
     pub(crate) inv_mass: Vec<f64>,
     pub(crate) inv_inertia: Vec<f64>,
@@ -89,6 +91,8 @@ impl Particles {
         self.angular_velocity.push(s.angular_velocity);
         self.force.push(Vec3::ZERO);
         self.torque.push(Vec3::ZERO);
+        self.ext_force.push(Vec3::ZERO);
+        self.ext_torque.push(Vec3::ZERO);
         self.radius.push(s.radius);
         self.inv_mass.push(inv_mass);
         self.inv_inertia.push(inv_inertia);
@@ -135,14 +139,37 @@ impl Particles {
         &mut self.angular_velocity
     }
 
-    /// Total force on each particle from the last force evaluation, gravity included (N).
+    /// Total force on each particle from the last force evaluation, gravity, bonds and external force
+    /// included (N).
     pub fn forces(&self) -> &[Vec3] {
         &self.force
     }
 
-    /// Total torque on each particle from the last force evaluation (N·m), rolling friction included.
+    /// Total torque on each particle from the last force evaluation (N·m), rolling friction, bonds and
+    /// external torque included.
     pub fn torques(&self) -> &[Vec3] {
         &self.torque
+    }
+
+    /// Constant external forces (N), added to every force evaluation (zero unless set); e.g. a test
+    /// load. Kinematic particles do not move under it (it still shows in [`Particles::forces`]).
+    pub fn external_forces(&self) -> &[Vec3] {
+        &self.ext_force
+    }
+
+    /// Mutable external forces (N).
+    pub fn external_forces_mut(&mut self) -> &mut [Vec3] {
+        &mut self.ext_force
+    }
+
+    /// Constant external torques (N·m), added to every force evaluation (zero unless set).
+    pub fn external_torques(&self) -> &[Vec3] {
+        &self.ext_torque
+    }
+
+    /// Mutable external torques (N·m).
+    pub fn external_torques_mut(&mut self) -> &mut [Vec3] {
+        &mut self.ext_torque
     }
 
     /// Radii (m).
@@ -177,6 +204,8 @@ impl Particles {
         apply(&mut self.angular_velocity, order);
         apply(&mut self.force, order);
         apply(&mut self.torque, order);
+        apply(&mut self.ext_force, order);
+        apply(&mut self.ext_torque, order);
         apply(&mut self.radius, order);
         apply(&mut self.inv_mass, order);
         apply(&mut self.inv_inertia, order);

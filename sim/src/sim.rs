@@ -8,6 +8,7 @@
 use std::collections::HashMap;
 use std::hash::{BuildHasherDefault, Hasher};
 
+use crate::bond::{bond_frequencies, Bond, BondCounts, BondKinematics, BrokenBond};
 use crate::contact::{epsd_rolling_torque, hertz_mindlin, ContactHistory, ContactInput, ContactOptions, RollingModel};
 use crate::error::{check, Result, SimError};
 use crate::geometry::Plane;
@@ -67,6 +68,13 @@ pub struct TimeStepReport {
     pub rayleigh: f64,
     /// Shortest Hertz contact time at `expected_impact_speed`, self-collision estimate (s).
     pub hertz_contact_time: Option<f64>,
+    /// Shortest bond period T = 2π√(m*/(max(Sn, St)·A)) (reference §3.5) over the bonded material
+    /// pairs, for their smallest free particles; `None` without bond parameters. A warning is given
+    /// when dt > T/20.
+    pub bond_period: Option<f64>,
+    /// Verlet stability limit 2/ω of the fastest bond mode, rotational modes included (s); a larger
+    /// step is [`SimError::BondTimeStepTooLarge`] unless `allow_large_time_step`.
+    pub bond_stability_limit: Option<f64>,
     /// Human-readable warnings (empty when the step is comfortable).
     pub warnings: Vec<String>,
 }
@@ -121,6 +129,25 @@ pub struct Simulation {
     prepared: bool,
     max_gap: f64,
     report: Option<TimeStepReport>,
+    bonds: BondState,
+}
+
+/// Bonds and their bookkeeping.
+#[derive(Debug, Clone, Default)]
+struct BondState {
+    bonds: Vec<Bond>,
+    /// Per ordered material pair (a·n + b): formation done.
+    formed: Vec<bool>,
+    /// Whether any material pair in use has bond parameters.
+    active: bool,
+    /// id → storage index, rebuilt per evaluation.
+    slot: Vec<u32>,
+    broken_total: u64,
+    /// Counters and events of the current step.
+    formed_step: usize,
+    events: Vec<BrokenBond>,
+    counts: BondCounts,
+    history: Vec<BondCounts>,
 }
 
 impl Simulation {
@@ -157,6 +184,7 @@ impl Simulation {
             prepared: false,
             max_gap: 0.0,
             report: None,
+            bonds: BondState::default(),
         })
     }
 
@@ -258,6 +286,8 @@ impl Simulation {
             dt: self.dt,
             rayleigh: f64::INFINITY,
             hertz_contact_time: None,
+            bond_period: None,
+            bond_stability_limit: None,
             warnings: Vec::new(),
         }))
     }
@@ -401,16 +431,75 @@ impl Simulation {
                 ));
             }
         }
+        // Bond stiffness (reference §3.5), per bonded material pair in use, for its smallest free
+        // particles (shortest period: m*/A falls with the radius).
+        let mut bond_period: Option<f64> = None;
+        let mut bond_limit: Option<f64> = None;
+        let mut active = false;
+        let mut smallest: Vec<Option<usize>> = vec![None; self.materials.len()];
+        for i in 0..p.len() {
+            if p.inv_mass[i] > 0.0 {
+                let s = &mut smallest[p.material[i] as usize];
+                if s.is_none_or(|k| p.radius[i] < p.radius[k]) {
+                    *s = Some(i);
+                }
+            }
+        }
+        for (k, &a) in used.iter().enumerate() {
+            for &b in &used[k..] {
+                let Some(bp) = self.materials.bond(a, b) else {
+                    continue;
+                };
+                active = true;
+                // A side without free particles is kinematic: infinite mass, the other side's radius.
+                let side = |s: Option<usize>, o: Option<usize>| match (s, o) {
+                    (Some(i), _) => Some((p.inv_mass[i], p.inv_inertia[i], p.radius[i])),
+                    (None, Some(j)) => Some((0.0, 0.0, p.radius[j])),
+                    (None, None) => None,
+                };
+                let (sa, sb) = (smallest[a as usize], smallest[b as usize]);
+                let (Some(x), Some(y)) = (side(sa, sb), side(sb, sa)) else {
+                    continue;
+                };
+                let (t, w) = bond_frequencies(bp, (x.0, y.0), (x.1, y.1), (x.2, y.2));
+                bond_period = Some(bond_period.map_or(t, |q: f64| q.min(t)));
+                if w > 0.0 {
+                    let l = 2.0 / w;
+                    bond_limit = Some(bond_limit.map_or(l, |q: f64| q.min(l)));
+                }
+            }
+        }
+        if let (Some(t), Some(l)) = (bond_period, bond_limit) {
+            if dt > l && !self.options.allow_large_time_step {
+                return Err(SimError::BondTimeStepTooLarge {
+                    dt,
+                    limit: l,
+                    period: t,
+                    recommended: t / 20.0,
+                });
+            }
+        }
+        if let Some(t) = bond_period {
+            if dt > t / 20.0 {
+                warnings.push(format!(
+                    "time step {dt:e} s resolves the bond period {t:e} s in fewer than 20 steps"
+                ));
+            }
+        }
+        self.bonds.active = active;
         self.dt = dt;
         self.report = Some(TimeStepReport {
             dt,
             rayleigh,
             hertz_contact_time: t_hertz,
+            bond_period,
+            bond_stability_limit: bond_limit,
             warnings,
         });
         self.roll.resize(self.particles.len(), 0.0);
         // Initial forces: no history increment (dt = 0) since no time has passed.
         self.compute_forces(0.0);
+        self.record_bond_counts();
         self.prepared = true;
         Ok(())
     }
@@ -419,6 +508,8 @@ impl Simulation {
     /// particle and step if any state became NaN or infinite.
     pub fn step(&mut self) -> Result<()> {
         self.prepare()?;
+        self.bonds.formed_step = 0;
+        self.bonds.events.clear();
         let dt = self.dt;
         self.kick(0.5 * dt);
         {
@@ -433,8 +524,59 @@ impl Simulation {
         self.time += dt;
         self.steps += 1;
         self.compute_forces(dt);
+        self.record_bond_counts();
         self.kick(0.5 * dt);
         self.check_finite()
+    }
+
+    fn record_bond_counts(&mut self) {
+        let b = &mut self.bonds;
+        let c = BondCounts {
+            step: self.steps,
+            time: self.time,
+            intact: b.bonds.len(),
+            broken_total: b.broken_total,
+            formed: b.formed_step,
+            broken: b.events.len(),
+        };
+        b.counts = c;
+        if c.formed > 0 || c.broken > 0 {
+            match b.history.last_mut() {
+                Some(last) if last.step == c.step => *last = c,
+                _ => b.history.push(c),
+            }
+        }
+    }
+
+    /// Number of intact bonds.
+    pub fn bonds_intact(&self) -> usize {
+        self.bonds.bonds.len()
+    }
+
+    /// Number of bonds broken since the start.
+    pub fn bonds_broken(&self) -> u64 {
+        self.bonds.broken_total
+    }
+
+    /// The intact bonds, in formation order (loads on the lower-id particle, current bond frame).
+    pub fn bonds(&self) -> &[Bond] {
+        &self.bonds.bonds
+    }
+
+    /// Bond counts of the last step (formed and broken during it, intact and broken totals after it).
+    pub fn bond_counts(&self) -> BondCounts {
+        self.bonds.counts
+    }
+
+    /// Bond counts of every step at which a bond formed or broke, in step order; counts are constant
+    /// between entries, so this is the full time series of intact and broken bonds.
+    pub fn bond_count_history(&self) -> &[BondCounts] {
+        &self.bonds.history
+    }
+
+    /// The bonds that broke during the last step.
+    pub fn bonds_broken_last_step(&self) -> &[BrokenBond] {
+        &self.bonds.events
     }
 
     /// Runs `n` steps, stopping at the first error.
@@ -495,6 +637,9 @@ impl Simulation {
             scratch,
             roll,
             grid,
+            bonds,
+            steps,
+            time,
             ..
         } = self;
         let opts = options.contact;
@@ -505,7 +650,8 @@ impl Simulation {
             } else {
                 Vec3::ZERO
             };
-            p.torque[i] = Vec3::ZERO;
+            p.force[i] += p.ext_force[i];
+            p.torque[i] = p.ext_torque[i];
             roll[i] = 0.0;
         }
 
@@ -579,6 +725,15 @@ impl Simulation {
             }
         });
         core::mem::swap(pp_contacts, scratch);
+
+        // Bonds: loads of the existing ones first, then formation (a new bond starts stress-free at
+        // the current geometry, so it takes no increment in the step it forms).
+        if bonds.active {
+            update_bonds(bonds, materials, p, dt, *steps, *time);
+            let n_mat = materials.len();
+            bonds.formed.resize(n_mat * n_mat, false);
+            form_bonds(bonds, materials, p, grid, *time, step_dt);
+        }
 
         // Particle–plane (all pairs: planes are few).
         scratch.clear();
@@ -666,6 +821,122 @@ impl Simulation {
                     p.torque[i] -= w_pred * (roll[i].min(cap) / wn);
                 }
             }
+        }
+    }
+}
+
+/// Advances every bond by `dt`, applies the loads of the intact ones and removes the broken ones
+/// (order kept, for reproducible runs).
+fn update_bonds(b: &mut BondState, materials: &MaterialTable, p: &mut Particles, dt: f64, step: u64, time: f64) {
+    b.slot.clear();
+    b.slot
+        .resize(p.id.iter().map(|&x| x as usize + 1).max().unwrap_or(0), u32::MAX);
+    for (k, &id) in p.id.iter().enumerate() {
+        b.slot[id as usize] = k as u32;
+    }
+    let mut keep = 0;
+    for k in 0..b.bonds.len() {
+        let mut bond = b.bonds[k];
+        let (i, j) = (b.slot[bond.i as usize] as usize, b.slot[bond.j as usize] as usize);
+        // The table cannot change after construction, so a formed bond always finds its parameters.
+        let Some(params) = materials.bond(p.material[i], p.material[j]) else {
+            continue;
+        };
+        let d = p.position[j] - p.position[i];
+        let dist = d.norm();
+        // Coincident centres (or NaN, reported by the NaN check): keep the previous normal.
+        let n = d.normalized().unwrap_or(bond.normal);
+        let overlap = p.radius[i] + p.radius[j] - dist;
+        let (arm_i, arm_j) = (p.radius[i] - 0.5 * overlap, p.radius[j] - 0.5 * overlap);
+        // Velocities are mid-step values: take the contact arms along the mid-step normal.
+        let n_mid = (bond.normal + n).normalized().unwrap_or(n);
+        let kin = BondKinematics {
+            n,
+            n_mid,
+            vrel: (p.velocity[i] + p.angular_velocity[i].cross(n_mid * arm_i))
+                - (p.velocity[j] + p.angular_velocity[j].cross(n_mid * (-arm_j))),
+            wrel: p.angular_velocity[i] - p.angular_velocity[j],
+            wmean: (p.angular_velocity[i] + p.angular_velocity[j]) * 0.5,
+        };
+        match bond.update(params, &kin, dt) {
+            None => {
+                let f = bond.force();
+                let m = n * bond.mn + bond.mb;
+                p.force[i] += f;
+                p.force[j] -= f;
+                let tf = n.cross(bond.ft);
+                p.torque[i] += tf * arm_i + m;
+                p.torque[j] += tf * arm_j - m;
+                b.bonds[keep] = bond;
+                keep += 1;
+            }
+            Some(mode) => {
+                b.broken_total += 1;
+                b.events.push(BrokenBond {
+                    ids: (bond.i, bond.j),
+                    step,
+                    time,
+                    mode,
+                    normal_stress: bond.normal_stress(),
+                    shear_stress: bond.shear_stress(),
+                });
+            }
+        }
+    }
+    b.bonds.truncate(keep);
+}
+
+/// Forms the bonds of every material pair whose formation time has come and that has not formed yet.
+fn form_bonds(b: &mut BondState, materials: &MaterialTable, p: &Particles, grid: &mut CellGrid, time: f64, dt: f64) {
+    let n_mat = materials.len();
+    // Pending material pairs and the largest formation reach among them.
+    let rmax = p.radius.iter().cloned().fold(0.0, f64::max);
+    let mut reach: f64 = 0.0;
+    let mut pending = vec![false; n_mat * n_mat];
+    let mut any = false;
+    for a in 0..n_mat {
+        for c in 0..n_mat {
+            if let Some(bp) = materials.bond(a as MaterialId, c as MaterialId) {
+                // Tolerance so a formation time that is a multiple of dt is not missed by rounding.
+                if !b.formed[a * n_mat + c] && time + 1e-6 * dt >= bp.formation_time {
+                    pending[a * n_mat + c] = true;
+                    any = true;
+                    reach = reach.max(bp.contact_radius.reach(rmax));
+                }
+            }
+        }
+    }
+    if !any {
+        return;
+    }
+    grid.build(&p.position, reach.max(1e-12));
+    let start = b.bonds.len();
+    grid.for_each_candidate_pair(|x, y| {
+        let (i, j) = if p.id[x] < p.id[y] { (x, y) } else { (y, x) };
+        let (mi, mj) = (p.material[i] as usize, p.material[j] as usize);
+        if !pending[mi * n_mat + mj] {
+            return;
+        }
+        let Some(bp) = materials.bond(p.material[i], p.material[j]) else {
+            return;
+        };
+        let d = p.position[j] - p.position[i];
+        let dist = d.norm();
+        let lim = (bp.contact_radius.resolve(p.radius[i]) + bp.contact_radius.resolve(p.radius[j])) * (1.0 + 1e-9);
+        let Some(n) = d.normalized() else {
+            return;
+        };
+        if dist <= lim {
+            let rb = bp.disk_radius.resolve(p.radius[i], p.radius[j]);
+            b.bonds.push(Bond::new(p.id[i], p.id[j], n, rb));
+        }
+    });
+    // Formation order by ids, independent of the storage order.
+    b.bonds[start..].sort_unstable_by_key(|x| (x.i, x.j));
+    b.formed_step += b.bonds.len() - start;
+    for (k, &q) in pending.iter().enumerate() {
+        if q {
+            b.formed[k] = true;
         }
     }
 }

@@ -26,6 +26,9 @@ with h5py.File(path, "r") as f:
             else:
                 assert u == units, (name, u)
             assert ds.attrs["long_name"]
+            if name != "time":
+                # `time` is attached as the dimension scale of every channel (H5DS).
+                assert ds.dims[0][0].name.endswith("/time"), (name, ds.dims[0].keys())
         for a in ("run_id", "site", "date", "operator", "tool", "depth_setpoint_m", "speed_m_per_s",
                   "moisture_mean_pct_wet", "output_rate_hz", "firmware_version", "calibration_hash",
                   "filter_cutoff_hz", "frames_lost_a", "frames_lost_b", "source_digest"):

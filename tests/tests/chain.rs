@@ -57,22 +57,7 @@ fn replayed_trace_logs_to_the_same_hdf5_and_upload_matches_live() {
     assert_eq!(s1["samples"], s0["samples"]);
 
     // 3. The unit powers up again and serves its journal; the run is uploaded and ingested.
-    let mut unit = shovel()
-        .args([
-            "daq",
-            "simulate",
-            "--linger",
-            "60",
-            "--bus",
-            &hub.bus("can0"),
-            "--trace",
-        ])
-        .arg(d.join("trace.csv"))
-        .arg("--flash")
-        .arg(&flash)
-        .spawn()
-        .unwrap();
-    std::thread::sleep(std::time::Duration::from_millis(300));
+    let mut unit = serve_journal(&hub, d, &flash, &[]);
     let list = json(&ok(shovel().args([
         "upload",
         "--list",
@@ -422,24 +407,7 @@ fn an_interrupted_upload_over_a_lossy_link_resumes_and_verifies() {
     let hub = Hub::start();
     let (log, flash) = record_run(&hub, d, 3.0, 8.0);
     // The unit comes back on a link that loses every 23rd frame it sends.
-    let mut unit = shovel()
-        .args([
-            "daq",
-            "simulate",
-            "--linger",
-            "60",
-            "--drop-every",
-            "23",
-            "--bus",
-            &hub.bus("can0"),
-            "--trace",
-        ])
-        .arg(d.join("trace.csv"))
-        .arg("--flash")
-        .arg(&flash)
-        .spawn()
-        .unwrap();
-    std::thread::sleep(std::time::Duration::from_millis(300));
+    let mut unit = serve_journal(&hub, d, &flash, &["--drop-every", "23"]);
     let shr = d.join("run.shr");
     let up = |extra: &[&str]| {
         let mut c = shovel();
