@@ -14,6 +14,7 @@ pub mod ingest;
 pub mod logger;
 pub mod replay;
 pub mod runsheet;
+pub mod simcli;
 pub mod simulate;
 pub mod soil;
 pub mod store;

@@ -160,6 +160,11 @@ enum Cmd {
         #[command(subcommand)]
         cmd: BenchCmd,
     },
+    /// DEM simulation scenes.
+    Sim {
+        #[command(subcommand)]
+        cmd: shovel::simcli::SimCmd,
+    },
 }
 
 #[derive(Subcommand)]
@@ -474,6 +479,7 @@ async fn run(cli: Cli) -> Result<()> {
             })?;
         }
         Cmd::Soil { cmd } => soil(cmd)?,
+        Cmd::Sim { cmd } => shovel::simcli::run(cmd)?,
         Cmd::Bench { cmd } => match cmd {
             BenchCmd::Ingest { frames } => shovel::bench::ingest(frames)?,
             BenchCmd::Vbus { rate, seconds } => shovel::bench::vbus(rate, seconds).await?,

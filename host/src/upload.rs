@@ -153,19 +153,15 @@ pub async fn fetch(
 ) -> Result<UploadReport> {
     let part = part_path(out);
     let have = std::fs::metadata(&part).map(|m| m.len()).unwrap_or(0);
-    // Only whole blocks are ever appended, so the part's length says where to resume.
-    let resume_block = (have / UPLOAD_BLOCK_SIZE as u64) as u16;
-    if !have.is_multiple_of(UPLOAD_BLOCK_SIZE as u64) {
-        bail!(
-            "{}: not a partial upload (length {have} is not a whole number of blocks); delete it",
-            part.display()
-        );
-    }
+    // Only whole verified blocks count; a tail torn by a crash is cut off and fetched again.
+    let resume_block = u16::try_from(have / UPLOAD_BLOCK_SIZE as u64)
+        .with_context(|| format!("{}: longer than any run; delete it", part.display()))?;
     let mut file = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
         .open(&part)
         .with_context(|| format!("{}: cannot open", part.display()))?;
+    file.set_len(u64::from(resume_block) * UPLOAD_BLOCK_SIZE as u64)?;
     let mut b = AnyBus::open(bus).await?;
     let mut client = if resume_block == 0 {
         UploadClient::new(run)
@@ -202,8 +198,12 @@ pub async fn fetch(
             }
             ClientEvent::Block { bytes, .. } => {
                 file.write_all(bytes)?;
-                file.sync_data()?;
                 blocks += 1;
+                // Syncing every block would cost a disk flush per 448 bytes; a crash loses at most
+                // the unsynced blocks, which the next upload fetches again.
+                if blocks % 64 == 0 {
+                    file.sync_data()?;
+                }
                 if stop_after.is_some_and(|n| blocks >= n) {
                     bail!(
                         "stopped after {blocks} blocks as asked; `shovel upload` again resumes at block {}",
@@ -221,6 +221,7 @@ pub async fn fetch(
             ClientEvent::Failed(why) => bail!("upload of run {run} failed: {why:?}"),
         }
     }
+    file.sync_data()?;
     drop(file);
     let bytes = std::fs::read(&part)?;
     decode_run_bytes(&bytes).with_context(|| format!("{}: the uploaded run does not verify", part.display()))?;

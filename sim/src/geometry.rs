@@ -1,8 +1,20 @@
-//! Geometry: infinite planes with prescribed motion (boxes, cylinders and STL meshes are not yet
-//! implemented).
+//! Geometry: infinite planes, and walls (inside boxes, cylinders, triangle meshes) with prescribed
+//! translation and rotation, each recording the force and torque the particles exert on it (and per
+//! facet on request).
+//!
+//! Walls use the plane contact law unchanged: Hertz–Mindlin/JKR with R* = particle radius (the wall
+//! is locally flat and rigid, as in EDEM), contact point at the closest point of the wall, tangential
+//! history per (particle id, wall index, facet). When a particle moves on to another facet of the same
+//! wall, the new contact takes over the history of the facet it left, so friction carries across
+//! mesh edges instead of resetting.
 
+use std::collections::BTreeMap;
+
+use crate::contact::{epsd_rolling_torque, hertz_mindlin, ContactHistory, ContactInput, ContactOptions, RollingModel};
 use crate::error::{check, Result};
-use crate::material::MaterialId;
+use crate::material::{MaterialId, MaterialTable};
+use crate::mesh::{Mesh, MeshHit, MeshScratch};
+use crate::particles::Particles;
 use crate::vec3::Vec3;
 
 /// An infinite one-sided plane. Particles interact with it from the side its normal points to.
@@ -89,6 +101,29 @@ impl Plane {
         (x - self.point).dot(self.normal)
     }
 
+    /// A plane with every field given verbatim (checkpoint restore; no normalisation, so the
+    /// restored state is bit-identical).
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn from_raw(
+        point: Vec3,
+        normal: Vec3,
+        material: MaterialId,
+        velocity: Vec3,
+        angular_velocity: Vec3,
+        force: Vec3,
+        torque: Vec3,
+    ) -> Self {
+        Plane {
+            point,
+            normal,
+            material,
+            velocity,
+            angular_velocity,
+            force,
+            torque,
+        }
+    }
+
     pub(crate) fn advance(&mut self, dt: f64) {
         self.point += self.velocity * dt;
         if self.angular_velocity != Vec3::ZERO {
@@ -98,6 +133,548 @@ impl Plane {
                 self.normal = n;
             }
         }
+    }
+}
+
+/// A face of an inside box, as its facet index.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BoxFace {
+    /// The face at the body-frame minimum x (facet 0).
+    XMin = 0,
+    /// Maximum x (facet 1).
+    XMax = 1,
+    /// Minimum y (facet 2).
+    YMin = 2,
+    /// Maximum y (facet 3).
+    YMax = 3,
+    /// Minimum z, the floor (facet 4).
+    ZMin = 4,
+    /// Maximum z, the lid (facet 5).
+    ZMax = 5,
+}
+
+/// Which side of a cylinder's lateral surface particles are on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CylinderSide {
+    /// Particles inside the tube (a container or the angle-of-repose tube).
+    Inside,
+    /// Particles outside (a pile, a roller).
+    Outside,
+}
+
+/// The shape of a [`Wall`], in its body frame.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Shape {
+    /// The inside of a box centred on the body origin with half-extents `half`; facets are the six
+    /// faces ([`BoxFace`]), `open[k]` removes face k. Only particles whose centre is strictly inside
+    /// the box touch it (one escaped through an open face is ignored; the rims of open faces are not
+    /// modelled).
+    InsideBox {
+        /// Half-extents along the body axes (m).
+        half: Vec3,
+        /// Faces left out, by facet index.
+        open: [bool; 6],
+    },
+    /// A finite open tube (zero-thickness lateral surface) with its axis along body z from z = 0 to
+    /// `height`. Facet 0 is the lateral surface (one-sided, from `side`); facets 1 and 2 are the
+    /// bottom and top rim circles, touched from any side (what a lifted tube's edge does to a pile).
+    Cylinder {
+        /// Radius (m).
+        radius: f64,
+        /// Height (m).
+        height: f64,
+        /// Side the particles are on.
+        side: CylinderSide,
+    },
+    /// A triangle mesh (two-sided triangles; facets are triangles).
+    Mesh(Box<Mesh>),
+}
+
+/// A rigid wall with prescribed motion: the body origin translates at `velocity` and the body rotates
+/// at `angular_velocity` about it. The force and the torque about the (current) origin exerted by the
+/// particles are recorded every force evaluation; rolling-friction torque is not included (EDEM's
+/// default), as for [`Plane`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Wall {
+    shape: Shape,
+    origin: Vec3,
+    /// Body axes in world coordinates (orthonormal, right-handed).
+    axes: [Vec3; 3],
+    /// Body-frame bounding box (min, max), for the broad phase.
+    bounds: (Vec3, Vec3),
+    /// Material id of the wall.
+    pub material: MaterialId,
+    /// Translational velocity of the origin (m/s).
+    pub velocity: Vec3,
+    /// Angular velocity about the origin (rad/s).
+    pub angular_velocity: Vec3,
+    record_facets: bool,
+    force: Vec3,
+    torque: Vec3,
+    facet_forces: Vec<Vec3>,
+}
+
+const IDENTITY: [Vec3; 3] = [
+    Vec3::new(1.0, 0.0, 0.0),
+    Vec3::new(0.0, 1.0, 0.0),
+    Vec3::new(0.0, 0.0, 1.0),
+];
+
+impl Wall {
+    fn build(shape: Shape, origin: Vec3, axes: [Vec3; 3], bounds: (Vec3, Vec3), material: MaterialId) -> Wall {
+        Wall {
+            shape,
+            origin,
+            axes,
+            bounds,
+            material,
+            velocity: Vec3::ZERO,
+            angular_velocity: Vec3::ZERO,
+            record_facets: false,
+            force: Vec3::ZERO,
+            torque: Vec3::ZERO,
+            facet_forces: Vec::new(),
+        }
+    }
+
+    /// The inside of the axis-aligned box [`min`, `max`] (a soil bin, a closed container), body
+    /// origin at its centre. All six faces present; see [`Wall::with_open_face`].
+    pub fn inside_box(min: Vec3, max: Vec3, material: MaterialId) -> Result<Wall> {
+        let size = max - min;
+        check(
+            || "box size (smallest of max − min)".into(),
+            size.x.min(size.y).min(size.z),
+            size.x > 0.0 && size.y > 0.0 && size.z > 0.0 && min.is_finite(),
+            "> 0 along every axis, finite corners",
+        )?;
+        let half = size * 0.5;
+        Ok(Wall::build(
+            Shape::InsideBox { half, open: [false; 6] },
+            min + half,
+            IDENTITY,
+            (-half, half),
+            material,
+        ))
+    }
+
+    /// The same box without face `f` (e.g. [`BoxFace::ZMax`] for an open-top bin). No effect on other
+    /// shapes.
+    pub fn with_open_face(mut self, f: BoxFace) -> Self {
+        if let Shape::InsideBox { open, .. } = &mut self.shape {
+            open[f as usize] = true;
+        }
+        self
+    }
+
+    /// A finite tube of `radius` and `height` whose axis starts at `base` and points along `axis`
+    /// (any direction, normalised here); body origin at `base`.
+    pub fn cylinder(
+        base: Vec3,
+        axis: Vec3,
+        radius: f64,
+        height: f64,
+        side: CylinderSide,
+        material: MaterialId,
+    ) -> Result<Wall> {
+        check(|| "cylinder.radius".into(), radius, radius > 0.0, "> 0 m")?;
+        check(|| "cylinder.height".into(), height, height > 0.0, "> 0 m")?;
+        let len = axis.norm();
+        check(
+            || "cylinder.axis length".into(),
+            len,
+            len > 0.0 && base.is_finite(),
+            "> 0 with a finite base",
+        )?;
+        let ez = axis / len;
+        // Any unit vector perpendicular to the axis: cross with the least-aligned world axis.
+        let helper = if ez.x.abs() <= ez.y.abs() && ez.x.abs() <= ez.z.abs() {
+            Vec3::new(1.0, 0.0, 0.0)
+        } else if ez.y.abs() <= ez.z.abs() {
+            Vec3::new(0.0, 1.0, 0.0)
+        } else {
+            Vec3::new(0.0, 0.0, 1.0)
+        };
+        let ex = ez.cross(helper).normalized().unwrap_or(Vec3::new(1.0, 0.0, 0.0));
+        let ey = ez.cross(ex);
+        Ok(Wall::build(
+            Shape::Cylinder { radius, height, side },
+            base,
+            [ex, ey, ez],
+            (Vec3::new(-radius, -radius, 0.0), Vec3::new(radius, radius, height)),
+            material,
+        ))
+    }
+
+    /// A triangle mesh given in world coordinates; the body origin (centre of rotation and of the
+    /// recorded torque) is `pivot`.
+    pub fn mesh(mesh: Mesh, pivot: Vec3, material: MaterialId) -> Result<Wall> {
+        check(|| "mesh pivot".into(), pivot.norm(), pivot.is_finite(), "finite")?;
+        let m = if pivot == Vec3::ZERO {
+            mesh
+        } else {
+            mesh.shifted(pivot)?
+        };
+        let bounds = m.bounds();
+        Ok(Wall::build(Shape::Mesh(Box::new(m)), pivot, IDENTITY, bounds, material))
+    }
+
+    /// The same wall with a prescribed translational velocity (m/s).
+    pub fn with_velocity(mut self, v: Vec3) -> Self {
+        self.velocity = v;
+        self
+    }
+
+    /// The same wall with a prescribed angular velocity about its origin (rad/s).
+    pub fn with_angular_velocity(mut self, w: Vec3) -> Self {
+        self.angular_velocity = w;
+        self
+    }
+
+    /// The same wall recording the force on each facet ([`Wall::facet_forces`]).
+    pub fn with_facet_forces(mut self) -> Self {
+        self.record_facets = true;
+        // Zeros until the first evaluation, so the length is known from the start (output layouts).
+        self.facet_forces = vec![Vec3::ZERO; self.facet_count()];
+        self
+    }
+
+    /// The shape (body frame).
+    pub fn shape(&self) -> &Shape {
+        &self.shape
+    }
+
+    /// Number of facets: 6 for a box, 3 for a cylinder (side, bottom rim, top rim), the triangle
+    /// count for a mesh.
+    pub fn facet_count(&self) -> usize {
+        match &self.shape {
+            Shape::InsideBox { .. } => 6,
+            Shape::Cylinder { .. } => 3,
+            Shape::Mesh(m) => m.len(),
+        }
+    }
+
+    /// Current body origin (m).
+    pub fn origin(&self) -> Vec3 {
+        self.origin
+    }
+
+    /// Current body axes in world coordinates.
+    pub fn axes(&self) -> [Vec3; 3] {
+        self.axes
+    }
+
+    /// Force exerted on the wall by the particles in the last force evaluation (N).
+    pub fn force(&self) -> Vec3 {
+        self.force
+    }
+
+    /// Torque about the origin exerted by the particles in the last force evaluation (N·m).
+    pub fn torque(&self) -> Vec3 {
+        self.torque
+    }
+
+    /// Force on each facet in the last evaluation (N), when requested with
+    /// [`Wall::with_facet_forces`] (length [`Wall::facet_count`], zeros before the first
+    /// evaluation); a contact on a shared edge or vertex counts for the lowest facet index sharing it.
+    pub fn facet_forces(&self) -> Option<&[Vec3]> {
+        self.record_facets.then_some(&self.facet_forces[..])
+    }
+
+    /// Body-frame coordinates of world point `x`.
+    #[inline]
+    pub fn to_body(&self, x: Vec3) -> Vec3 {
+        let d = x - self.origin;
+        Vec3::new(d.dot(self.axes[0]), d.dot(self.axes[1]), d.dot(self.axes[2]))
+    }
+
+    /// World coordinates of body point `l`.
+    #[inline]
+    pub fn to_world(&self, l: Vec3) -> Vec3 {
+        self.origin + self.axes[0] * l.x + self.axes[1] * l.y + self.axes[2] * l.z
+    }
+
+    /// Velocity of the wall's material at world point `x` (m/s).
+    #[inline]
+    pub fn surface_velocity(&self, x: Vec3) -> Vec3 {
+        self.velocity + self.angular_velocity.cross(x - self.origin)
+    }
+
+    /// The mesh's triangles in world coordinates at the current pose (`None` for other shapes), for
+    /// output.
+    pub fn world_triangles(&self) -> Option<Vec<[Vec3; 3]>> {
+        match &self.shape {
+            Shape::Mesh(m) => Some((0..m.len()).map(|t| m.triangle(t).map(|v| self.to_world(v))).collect()),
+            _ => None,
+        }
+    }
+
+    pub(crate) fn advance(&mut self, dt: f64) {
+        self.origin += self.velocity * dt;
+        if self.angular_velocity != Vec3::ZERO {
+            let th = self.angular_velocity * dt;
+            let [a, b, _] = self.axes;
+            // Gram–Schmidt after rotating, so round-off cannot skew the frame over long runs.
+            let a = a.rotated(th).normalized().unwrap_or(a);
+            let b = b.rotated(th);
+            let b = (b - a * b.dot(a)).normalized().unwrap_or(b);
+            self.axes = [a, b, a.cross(b)];
+        }
+    }
+
+    /// Contacts of a sphere at body-frame `x` within `reach` of the surface: (facet, closest body
+    /// point). Appended to `out`.
+    fn contacts(&self, x: Vec3, reach: f64, scratch: &mut MeshScratch, out: &mut Vec<MeshHit>) {
+        let (lo, hi) = self.bounds;
+        for k in 0..3 {
+            // Also rejects NaN.
+            if !(x[k] + reach >= lo[k] && x[k] - reach <= hi[k]) {
+                return;
+            }
+        }
+        match &self.shape {
+            Shape::InsideBox { half, open } => {
+                if !(x.x.abs() < half.x && x.y.abs() < half.y && x.z.abs() < half.z) {
+                    return;
+                }
+                for (f, closed) in open.iter().map(|o| !o).enumerate() {
+                    let k = f / 2;
+                    let s = if f % 2 == 0 { -1.0 } else { 1.0 };
+                    let dist = half[k] - s * x[k];
+                    if closed && dist < reach {
+                        let mut q = [x.x, x.y, x.z];
+                        q[k] = s * half[k];
+                        out.push(MeshHit {
+                            facet: f as u32,
+                            point: q.into(),
+                        });
+                    }
+                }
+            }
+            Shape::Cylinder { radius, height, side } => {
+                let rho = (x.x * x.x + x.y * x.y).sqrt();
+                if rho.is_nan() || rho <= 0.0 {
+                    return;
+                }
+                let (facet, z) = if x.z < 0.0 {
+                    (1, 0.0)
+                } else if x.z > *height {
+                    (2, *height)
+                } else {
+                    let on_side = match side {
+                        CylinderSide::Inside => rho < *radius,
+                        CylinderSide::Outside => rho > *radius,
+                    };
+                    if !on_side {
+                        return;
+                    }
+                    (0, x.z)
+                };
+                let s = radius / rho;
+                let q = Vec3::new(x.x * s, x.y * s, z);
+                if (q - x).norm2() < reach * reach {
+                    out.push(MeshHit { facet, point: q });
+                }
+            }
+            Shape::Mesh(m) => m.contacts(x, reach, scratch, out),
+        }
+    }
+}
+
+/// Tangential history of wall contacts, keyed by (particle id, wall index, facet), and scratch.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct WallContacts {
+    // Ordered, so the contacts of one (particle, wall) are a range (history hand-over below).
+    map: BTreeMap<(u32, u32, u32), ContactHistory>,
+    next: BTreeMap<(u32, u32, u32), ContactHistory>,
+    /// Previous-step facets already handed over to a new contact of the current particle.
+    claimed: Vec<u32>,
+    hits: Vec<MeshHit>,
+    mesh: MeshScratch,
+}
+
+impl WallContacts {
+    /// Number of wall contacts at the last evaluation.
+    pub(crate) fn len(&self) -> usize {
+        self.map.len()
+    }
+}
+
+/// History for a new contact `key` = (particle, wall, facet): that of a previous-step contact of the
+/// same particle and wall on a facet no longer touched (the sphere moved on to a neighbouring facet,
+/// so the tangential spring carries over and is rotated into the new tangent plane by the contact
+/// law), or a fresh one.
+fn inherit(
+    map: &BTreeMap<(u32, u32, u32), ContactHistory>,
+    hits: &[MeshHit],
+    claimed: &mut Vec<u32>,
+    key: (u32, u32, u32),
+) -> ContactHistory {
+    let (id, wall, _) = key;
+    for (&(_, _, f), h) in map.range((id, wall, 0)..=(id, wall, u32::MAX)) {
+        if !claimed.contains(&f) && !hits.iter().any(|x| x.facet == f) {
+            claimed.push(f);
+            return *h;
+        }
+    }
+    ContactHistory::default()
+}
+
+/// Adds the wall contact forces to the particles and records them on the walls; the same law and
+/// bookkeeping as the particle–plane loop of the simulation.
+// Index loops: several struct-of-arrays fields are read and written per particle.
+#[allow(clippy::too_many_arguments, clippy::needless_range_loop)]
+pub(crate) fn wall_forces(
+    walls: &mut [Wall],
+    st: &mut WallContacts,
+    materials: &MaterialTable,
+    p: &mut Particles,
+    roll: &mut [f64],
+    opts: &ContactOptions,
+    dt: f64,
+) {
+    st.next.clear();
+    for (k, w) in walls.iter_mut().enumerate() {
+        w.force = Vec3::ZERO;
+        w.torque = Vec3::ZERO;
+        if w.record_facets {
+            w.facet_forces.clear();
+            w.facet_forces.resize(w.facet_count(), Vec3::ZERO);
+        }
+        for i in 0..p.len() {
+            let Some(pair) = materials.pair(p.material[i], w.material) else {
+                continue;
+            };
+            let ri = p.radius[i];
+            let reach = ri - pair.jkr_cutoff(ri);
+            let xl = w.to_body(p.position[i]);
+            st.hits.clear();
+            st.claimed.clear();
+            w.contacts(xl, reach, &mut st.mesh, &mut st.hits);
+            for h in &st.hits {
+                let d = h.point - xl;
+                let dist = d.norm();
+                let overlap = ri - dist;
+                if dist.is_nan()
+                    || dist <= 0.0
+                    || overlap < pair.jkr_cutoff(ri)
+                    || (pair.gamma == 0.0 && overlap <= 0.0)
+                {
+                    continue;
+                }
+                // Unit normal from the particle towards the wall, in world coordinates.
+                let n = w.axes[0] * (d.x / dist) + w.axes[1] * (d.y / dist) + w.axes[2] * (d.z / dist);
+                let arm = dist;
+                let xc = p.position[i] + n * arm;
+                let vrel = p.velocity[i] + p.angular_velocity[i].cross(n * arm) - w.surface_velocity(xc);
+                let m_eff = if p.inv_mass[i] > 0.0 {
+                    1.0 / p.inv_mass[i]
+                } else {
+                    f64::INFINITY
+                };
+                let key = (p.id[i], k as u32, h.facet);
+                let mut hist = match st.map.get(&key) {
+                    Some(h) => *h,
+                    None => inherit(&st.map, &st.hits, &mut st.claimed, key),
+                };
+                let c = ContactInput {
+                    n,
+                    overlap,
+                    r_eff: ri,
+                    m_eff,
+                    vrel,
+                };
+                let Some(out) = hertz_mindlin(pair, &c, dt, &mut hist, opts) else {
+                    continue;
+                };
+                p.force[i] += out.force;
+                p.torque[i] += n.cross(out.tangential) * arm;
+                match opts.rolling {
+                    RollingModel::ConstantTorque => roll[i] += pair.mu_r * out.friction_normal * arm,
+                    RollingModel::Epsd { viscous_damping } => {
+                        let inv_ir = p.inv_mass[i] / (1.4 * ri * ri);
+                        let wr = p.angular_velocity[i] - w.angular_velocity;
+                        p.torque[i] += epsd_rolling_torque(
+                            pair,
+                            &out,
+                            n,
+                            ri,
+                            wr,
+                            inv_ir,
+                            viscous_damping,
+                            dt,
+                            &mut hist,
+                            opts.history,
+                        );
+                    }
+                }
+                w.force -= out.force;
+                w.torque += (xc - w.origin).cross(-out.force);
+                if let Some(f) = w.facet_forces.get_mut(h.facet as usize) {
+                    *f -= out.force;
+                }
+                st.next.insert(key, hist);
+            }
+        }
+    }
+    core::mem::swap(&mut st.map, &mut st.next);
+}
+
+/// Dynamic state of a wall, for checkpoints (the shape and flags come from the scene).
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct WallState {
+    pub origin: Vec3,
+    pub axes: [Vec3; 3],
+    pub velocity: Vec3,
+    pub angular_velocity: Vec3,
+    pub force: Vec3,
+    pub torque: Vec3,
+    pub facet_forces: Vec<Vec3>,
+}
+
+// Checkpoint support (crate::output::checkpoint): state captured and restored verbatim.
+impl Wall {
+    pub(crate) fn state(&self) -> WallState {
+        WallState {
+            origin: self.origin,
+            axes: self.axes,
+            velocity: self.velocity,
+            angular_velocity: self.angular_velocity,
+            force: self.force,
+            torque: self.torque,
+            facet_forces: self.facet_forces.clone(),
+        }
+    }
+
+    pub(crate) fn set_state(&mut self, s: WallState) {
+        self.origin = s.origin;
+        self.axes = s.axes;
+        self.velocity = s.velocity;
+        self.angular_velocity = s.angular_velocity;
+        self.force = s.force;
+        self.torque = s.torque;
+        self.facet_forces = s.facet_forces;
+    }
+
+    /// What a checkpoint requires to be the same in the simulation restored into.
+    pub(crate) fn static_description(&self) -> String {
+        format!(
+            "{:?}|{}|{:?}|{}",
+            self.shape, self.material, self.bounds, self.record_facets
+        )
+    }
+}
+
+impl WallContacts {
+    /// Contact history, sorted by key.
+    pub(crate) fn history(&self) -> Vec<((u32, u32, u32), ContactHistory)> {
+        let mut v: Vec<_> = self.map.iter().map(|(&k, &h)| (k, h)).collect();
+        v.sort_unstable_by_key(|x| x.0);
+        v
+    }
+
+    pub(crate) fn set_history(&mut self, h: Vec<((u32, u32, u32), ContactHistory)>) {
+        self.map = h.into_iter().collect();
+        self.next.clear();
     }
 }
 

@@ -21,11 +21,20 @@
 //!   [`Simulation::bond_count_history`]); bond period and stability limit in the time-step check;
 //! * constant external forces and torques per particle ([`Particles::external_forces_mut`]);
 //! * infinite planes with prescribed translation and rotation, force and torque recorded;
+//! * walls ([`Wall`]): inside boxes, finite cylinders (inside/outside, any axis) and triangle meshes
+//!   from STL ([`stl`], ASCII and binary) with a grid broad phase and shared-edge/vertex contact
+//!   de-duplication ([`mesh`]); prescribed translation and rotation, force, torque and optional
+//!   per-facet forces recorded;
 //! * gravity, velocity-Verlet integration, time step from the Rayleigh time (configurable fraction)
 //!   with a warning above 40 % and an error above the limit (bond period checked too), NaN detection
 //!   naming particle and step;
 //! * cell-grid neighbour search reaching the JKR cut-off; contact history keyed by particle ids, so it
-//!   survives [`Simulation::sort_spatially`].
+//!   survives [`Simulation::sort_spatially`];
+//! * particle generation by random sequential insertion in boxes and vertical cylinders, layered
+//!   with settling, escaped-particle removal ([`generate`]); TOML scenes ([`scene`]);
+//! * outputs ([`output`]): VTK XML PolyData (.vtp, appended raw) of particles and mesh walls with a
+//!   .pvd series, an HDF5 time series of geometry forces, kinetic energy and bond counts, and
+//!   bit-for-bit checkpoint/restart (versioned binary with CRC-32).
 //!
 //! Conventions: SI units throughout; velocity-Verlet (kick–drift–kick) integration, not EDEM's
 //! first-order symplectic Euler; the Coulomb sliding branch follows LIGGGHTS (spring capped at μ|Fn|,
@@ -48,26 +57,33 @@
 //! ```
 //!
 //! Not yet implemented: EDEM Bonding V2's dynamic ("current time") formation and stiffness range,
-//! bond damping, finite boxes, cylinders, STL meshes,
-//! particle generation, scene TOML, VTK/HDF5 output, checkpoints, skin (Verlet) lists, rayon
+//! bond damping,
+//! skin (Verlet) lists, rayon
 //! parallelism, the LIGGGHTS benchmark.
 #![deny(missing_docs)]
 
 pub mod bond;
 pub mod contact;
 pub mod error;
+pub mod generate;
 pub mod geometry;
 pub mod material;
+pub mod mesh;
 pub mod neighbour;
+pub mod output;
 pub mod particles;
+pub mod scene;
 pub mod sim;
+pub mod stl;
 pub mod vec3;
 
 pub use bond::{Bond, BondContactRadius, BondCounts, BondDiskRadius, BondParams, BreakMode, BrokenBond};
 pub use contact::{ContactHistory, ContactOptions, HistoryUpdate, RollingModel, SlidingConvention};
 pub use error::{Result, SimError};
-pub use geometry::Plane;
+pub use geometry::{BoxFace, CylinderSide, Plane, Shape, Wall};
 pub use material::{Interaction, Material, MaterialId, MaterialTable, PairParams};
+pub use mesh::Mesh;
 pub use particles::{ParticleSpec, Particles};
 pub use sim::{hertz_contact_time, rayleigh_time, SimOptions, Simulation, TimeStep, TimeStepReport};
+pub use stl::StlError;
 pub use vec3::Vec3;

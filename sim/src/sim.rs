@@ -12,6 +12,7 @@ use crate::bond::{bond_frequencies, Bond, BondCounts, BondKinematics, BrokenBond
 use crate::contact::{epsd_rolling_torque, hertz_mindlin, ContactHistory, ContactInput, ContactOptions, RollingModel};
 use crate::error::{check, Result, SimError};
 use crate::geometry::Plane;
+use crate::geometry::{wall_forces, Wall, WallContacts};
 use crate::material::{MaterialId, MaterialTable};
 use crate::neighbour::CellGrid;
 use crate::particles::{ParticleSpec, Particles};
@@ -117,6 +118,8 @@ pub struct Simulation {
     options: SimOptions,
     particles: Particles,
     planes: Vec<Plane>,
+    walls: Vec<Wall>,
+    wall_contacts: WallContacts,
     pp_contacts: ContactMap,
     pw_contacts: ContactMap,
     scratch: ContactMap,
@@ -172,6 +175,8 @@ impl Simulation {
             options,
             particles: Particles::default(),
             planes: Vec::new(),
+            walls: Vec::new(),
+            wall_contacts: WallContacts::default(),
             pp_contacts: ContactMap::default(),
             pw_contacts: ContactMap::default(),
             scratch: ContactMap::default(),
@@ -250,6 +255,30 @@ impl Simulation {
     /// The planes.
     pub fn planes(&self) -> &[Plane] {
         &self.planes
+    }
+
+    /// Adds a wall (box, cylinder or mesh) and returns its index (the wall part of contact keys).
+    pub fn add_wall(&mut self, w: Wall) -> Result<usize> {
+        if self.materials.material(w.material).is_none() {
+            return Err(SimError::UnknownMaterial {
+                field: format!("wall {}.material", self.walls.len()),
+                id: w.material as usize,
+                count: self.materials.len(),
+            });
+        }
+        self.walls.push(w);
+        self.prepared = false;
+        Ok(self.walls.len() - 1)
+    }
+
+    /// The walls, with the force and torque of the last evaluation.
+    pub fn walls(&self) -> &[Wall] {
+        &self.walls
+    }
+
+    /// Number of particle–wall contacts (walls added with [`Simulation::add_wall`]) at the last evaluation.
+    pub fn wall_contact_count(&self) -> usize {
+        self.wall_contacts.len()
     }
 
     /// The material table.
@@ -521,6 +550,9 @@ impl Simulation {
         for w in &mut self.planes {
             w.advance(dt);
         }
+        for w in &mut self.walls {
+            w.advance(dt);
+        }
         self.time += dt;
         self.steps += 1;
         self.compute_forces(dt);
@@ -587,6 +619,28 @@ impl Simulation {
         Ok(())
     }
 
+    /// Keeps only the particles for which `keep(id, position)` is true (e.g. removing escaped ones);
+    /// the bonds of removed particles go with them, contacts are rebuilt at the next evaluation.
+    /// Ids are never reused. Returns the number removed.
+    pub fn retain_particles(&mut self, mut keep: impl FnMut(u32, Vec3) -> bool) -> usize {
+        let p = &self.particles;
+        let order: Vec<u32> = (0..p.len() as u32)
+            .filter(|&k| keep(p.id[k as usize], p.position[k as usize]))
+            .collect();
+        let removed = p.len() - order.len();
+        if removed > 0 {
+            self.particles.permute(&order);
+            let ids: std::collections::HashSet<u32> = self.particles.id.iter().copied().collect();
+            self.bonds.bonds.retain(|b| ids.contains(&b.i) && ids.contains(&b.j));
+            self.pp_contacts
+                .retain(|&k, _| ids.contains(&((k >> 32) as u32)) && ids.contains(&(k as u32)));
+            self.pw_contacts.retain(|&k, _| ids.contains(&((k >> 32) as u32)));
+            self.roll.resize(self.particles.len(), 0.0);
+            self.prepared = false;
+        }
+        removed
+    }
+
     fn kick(&mut self, h: f64) {
         let p = &mut self.particles;
         for i in 0..p.len() {
@@ -632,6 +686,8 @@ impl Simulation {
             options,
             particles: p,
             planes,
+            walls,
+            wall_contacts,
             pp_contacts,
             pw_contacts,
             scratch,
@@ -803,6 +859,7 @@ impl Simulation {
             }
         }
         core::mem::swap(pw_contacts, scratch);
+        wall_forces(walls, wall_contacts, materials, p, roll, &opts, dt);
 
         // EDEM type A rolling friction: τ = −Σ μr Fn R_arm ω̂. Guard: the direction and the cap come
         // from the spin the body would have at the next force evaluation without rolling friction,
@@ -938,5 +995,74 @@ fn form_bonds(b: &mut BondState, materials: &MaterialTable, p: &Particles, grid:
         if q {
             b.formed[k] = true;
         }
+    }
+}
+
+/// Checkpoint support: the whole mutable state, captured and restored verbatim (see
+/// [`crate::output::checkpoint`]). Scratch buffers (grid, `roll`, bond slots) are rebuilt every
+/// force evaluation and are not part of it.
+impl Simulation {
+    pub(crate) fn export_state(&self) -> crate::output::checkpoint::SimState {
+        let b = &self.bonds;
+        let mut pp: Vec<(u64, ContactHistory)> = self.pp_contacts.iter().map(|(&k, &h)| (k, h)).collect();
+        let mut pw: Vec<(u64, ContactHistory)> = self.pw_contacts.iter().map(|(&k, &h)| (k, h)).collect();
+        // Sorted so the file does not depend on the hash map's layout.
+        pp.sort_unstable_by_key(|x| x.0);
+        pw.sort_unstable_by_key(|x| x.0);
+        crate::output::checkpoint::SimState {
+            particles: self.particles.clone(),
+            planes: self.planes.clone(),
+            walls: self.walls.iter().map(|w| w.state()).collect(),
+            wall_contacts: self.wall_contacts.history(),
+            pp_contacts: pp,
+            pw_contacts: pw,
+            next_id: self.next_id,
+            dt: self.dt,
+            time: self.time,
+            steps: self.steps,
+            prepared: self.prepared,
+            max_gap: self.max_gap,
+            report: self.report.clone(),
+            bonds: b.bonds.clone(),
+            bonds_formed: b.formed.clone(),
+            bonds_active: b.active,
+            broken_total: b.broken_total,
+            formed_step: b.formed_step,
+            events: b.events.clone(),
+            counts: b.counts,
+            history: b.history.clone(),
+        }
+    }
+
+    pub(crate) fn import_state(&mut self, s: crate::output::checkpoint::SimState) {
+        self.roll = vec![0.0; s.particles.len()];
+        self.particles = s.particles;
+        self.planes = s.planes;
+        // Same walls (shapes checked by the checkpoint's fingerprint): only their motion state.
+        for (w, ws) in self.walls.iter_mut().zip(s.walls) {
+            w.set_state(ws);
+        }
+        self.wall_contacts.set_history(s.wall_contacts);
+        self.pp_contacts = s.pp_contacts.into_iter().collect();
+        self.pw_contacts = s.pw_contacts.into_iter().collect();
+        self.scratch.clear();
+        self.next_id = s.next_id;
+        self.dt = s.dt;
+        self.time = s.time;
+        self.steps = s.steps;
+        self.prepared = s.prepared;
+        self.max_gap = s.max_gap;
+        self.report = s.report;
+        self.bonds = BondState {
+            bonds: s.bonds,
+            formed: s.bonds_formed,
+            active: s.bonds_active,
+            slot: Vec::new(),
+            broken_total: s.broken_total,
+            formed_step: s.formed_step,
+            events: s.events,
+            counts: s.counts,
+            history: s.history,
+        };
     }
 }

@@ -1,0 +1,256 @@
+//! Scene files: a scene builds the simulation it describes; every error names file, line and
+//! field; the example scenes run.
+
+use shovel_sim::scene::{example_scene, Scene};
+use shovel_sim::*;
+
+const SCENE: &str = r#"
+gravity = [0.0, 0.0, -9.0]
+
+[time]
+dt = 1e-6
+end_time = 0.001
+output_interval = 1e-4
+
+[[material]]
+name = "clay"
+shear_modulus = 2e7
+poisson = 0.35
+density = 1800.0
+
+[[material]]
+name = "steel"
+shear_modulus = 7.9e10
+poisson = 0.3
+density = 7800.0
+
+[[interaction]]
+a = "clay"
+b = "clay"
+restitution = 0.4
+static_friction = 0.6
+rolling_friction = 0.1
+surface_energy = 0.5
+[interaction.bond]
+normal_stiffness = 1e10
+shear_stiffness = 5e9
+critical_normal_stress = 2e6
+critical_shear_stress = 3e6
+disk_radius_scale = 0.8
+contact_radius = 1.2e-3
+formation_time = 0.0
+
+[[interaction]]
+a = "steel"
+b = "clay"
+restitution = 0.5
+static_friction = 0.3
+
+[[particles]]
+material = "clay"
+list = [
+  { position = [0.0, 0.0, 0.002], radius = 1e-3 },
+  { position = [0.002, 0.0, 0.002], radius = 1e-3, velocity = [0.1, 0.0, 0.0] },
+  { position = [0.0, 0.004, 0.002], radius = 5e-4, fixed = true },
+]
+
+[[particles]]
+material = "clay"
+[particles.generate]
+region = { box = { min = [0.01, 0.01, 0.0], max = [0.02, 0.02, 0.01] } }
+radius = { constant = 5e-4 }
+bulk_density = 540.0
+seed = 3
+
+[[plane]]
+point = [0.0, 0.0, 0.0]
+normal = [0.0, 0.0, 2.0]
+material = "steel"
+velocity = [0.0, 0.0, 0.01]
+"#;
+
+#[test]
+fn scene_builds_the_described_simulation() {
+    let scene = Scene::parse(SCENE, "t.toml").unwrap();
+    assert_eq!(scene.end_time(), 0.001);
+    assert_eq!(scene.output_interval(), Some(1e-4));
+    let (mut sim, rep) = scene.build_with_report().unwrap();
+    assert_eq!(sim.time_step().unwrap(), 1e-6);
+    assert_eq!(sim.options().gravity, Vec3::new(0.0, 0.0, -9.0));
+    let m = sim.materials();
+    assert_eq!(m.len(), 2);
+    let clay = m.id_of("clay").unwrap();
+    let steel = m.id_of("steel").unwrap();
+    let c = m.material(clay).unwrap();
+    assert_eq!((c.shear_modulus, c.poisson_ratio, c.density), (2e7, 0.35, 1800.0));
+    let it = m.interaction(clay, clay).unwrap();
+    assert_eq!(*it, Interaction::new(0.4, 0.6, 0.1).with_surface_energy(0.5));
+    let it = m.interaction(clay, steel).unwrap();
+    assert_eq!(*it, Interaction::new(0.5, 0.3, 0.0));
+    let b = m.bond(clay, clay).unwrap();
+    assert_eq!(b.normal_stiffness, 1e10);
+    assert_eq!(b.shear_stiffness, 5e9);
+    assert_eq!(b.critical_normal_stress, 2e6);
+    assert_eq!(b.critical_shear_stress, 3e6);
+    assert_eq!(b.disk_radius, BondDiskRadius::Scale(0.8));
+    assert_eq!(b.contact_radius, BondContactRadius::Absolute(1.2e-3));
+    assert!(m.bond(clay, steel).is_none());
+    // Generated: bulk density 540 of 1800 kg/m³ particles is φ = 0.3 of the 1e-6 m³ box.
+    assert_eq!(rep.fills.len(), 1);
+    let gen = rep.fills[0].inserted;
+    let expect = (0.3 * 1e-6 / (4.0 / 3.0 * std::f64::consts::PI * 5e-4f64.powi(3))).round() as usize;
+    assert!(gen.abs_diff(expect) <= 1, "{gen} vs {expect}");
+    let p = sim.particles();
+    assert_eq!(p.len(), 3 + gen);
+    assert_eq!(p.velocities()[1], Vec3::new(0.1, 0.0, 0.0));
+    assert_eq!(p.inv_masses()[2], 0.0, "fixed particle");
+    assert_eq!(p.radii()[2], 5e-4);
+    let w = &sim.planes()[0];
+    assert_eq!(w.normal(), Vec3::new(0.0, 0.0, 1.0));
+    assert_eq!(w.velocity, Vec3::new(0.0, 0.0, 0.01));
+    assert_eq!(w.material, steel);
+    // The first two clay particles touch: bonded at formation, disk radius 0.8 × 1 mm.
+    sim.step().unwrap();
+    let b = sim.bonds().iter().find(|b| b.ids() == (0, 1)).expect("bond 0-1");
+    assert!((b.disk_radius() - 0.8e-3).abs() < 1e-15);
+    // Particle 2 (R = 0.5 mm, 4 mm from 0) is beyond the 2 × 1.2 mm contact reach.
+    assert!(sim.bonds().iter().all(|b| b.ids().0 != 2 && b.ids().1 != 2));
+}
+
+/// Replaces `from` by `to` in the test scene (which must contain it once) and returns the error.
+fn err_with(from: &str, to: &str) -> (String, usize, String) {
+    assert_eq!(SCENE.matches(from).count(), 1, "{from}");
+    let text = SCENE.replace(from, to);
+    let e = match Scene::parse(&text, "bad.toml") {
+        Err(e) => e,
+        Ok(s) => s.build().expect_err("scene should fail"),
+    };
+    let msg = e.to_string();
+    assert!(msg.starts_with("bad.toml:"), "{msg}");
+    // The reported line holds the changed text.
+    let line = e.line.expect("line");
+    let at = text.lines().nth(line - 1).unwrap_or("");
+    assert!(
+        at.contains(to.lines().next().unwrap_or(to).trim()),
+        "line {line} is `{at}`, expected `{to}` ({msg})"
+    );
+    (e.field.clone(), line, msg)
+}
+
+#[test]
+fn errors_name_file_line_and_field() {
+    let (f, _, m) = err_with("poisson = 0.35", "poisson = 0.7");
+    assert_eq!(f, "material[0].poisson", "{m}");
+    assert!(m.contains("(-1, 0.5)"), "{m}");
+    let (f, _, m) = err_with("shear_modulus = 2e7", "shear_modulus = -2e7");
+    assert_eq!(f, "material[0].shear_modulus", "{m}");
+    let (f, _, m) = err_with("restitution = 0.5", "restitution = 1.5");
+    assert_eq!(f, "interaction[1].restitution", "{m}");
+    let (f, _, m) = err_with("static_friction = 0.6", "static_friction = -0.6");
+    assert_eq!(f, "interaction[0].static_friction", "{m}");
+    let (f, _, m) = err_with("critical_shear_stress = 3e6", "critical_shear_stress = 0.0");
+    assert_eq!(f, "interaction[0].critical_shear_stress", "{m}");
+    let (f, _, m) = err_with("disk_radius_scale = 0.8", "disk_radius_scale = -0.8");
+    assert_eq!(f, "interaction[0].disk_radius_scale", "{m}");
+    let (f, _, m) = err_with("b = \"clay\"\nrestitution = 0.5", "b = \"mud\"\nrestitution = 0.5");
+    assert_eq!(f, "interaction[1].b", "{m}");
+    assert!(m.contains("unknown material \"mud\""), "{m}");
+    let (f, _, m) = err_with("material = \"steel\"\nvelocity", "material = \"iron\"\nvelocity");
+    assert_eq!(f, "plane[0].material", "{m}");
+    let (f, _, m) = err_with("bulk_density = 540.0", "bulk_density = 5400.0");
+    assert_eq!(f, "particles[1].bulk_density", "{m}");
+    let (f, _, m) = err_with("radius = { constant = 5e-4 }", "radius = { constant = -5e-4 }");
+    assert_eq!(f, "particles[1].radius.value", "{m}");
+    let (f, _, m) = err_with("radius = 5e-4, fixed", "radius = 0.0, fixed");
+    assert_eq!(f, "particles[0].list[2].radius", "{m}");
+    let (f, _, m) = err_with("normal = [0.0, 0.0, 2.0]", "normal = [0.0, 0.0, 0.0]");
+    assert_eq!(f, "plane[0].normal", "{m}");
+    // The stability check: dt far above the Rayleigh time, unless forced.
+    let (f, _, m) = err_with("dt = 1e-6", "dt = 1e-3");
+    assert_eq!(f, "time.dt", "{m}");
+    assert!(m.contains("stability limit"), "{m}");
+    let mut s = Scene::parse(&SCENE.replace("dt = 1e-6", "dt = 1e-3"), "t.toml").unwrap();
+    s.allow_large_time_step = true;
+    assert!(s.build().is_ok());
+    let (f, _, m) = err_with("end_time = 0.001", "end_time = -1.0");
+    assert_eq!(f, "time.end_time", "{m}");
+    let (f, _, m) = err_with("normal_stiffness = 1e10", "normal_stifness = 1e10");
+    assert_eq!(f, "interaction[0].bond.normal_stifness", "{m}");
+    let (f, _, m) = err_with("dt = 1e-6", "dt = \"small\"");
+    assert_eq!(f, "time.dt", "{m}");
+    // Parse errors from serde/toml: unknown key, wrong type.
+    let (f, _, m) = err_with("density = 1800.0", "densty = 1800.0");
+    assert_eq!(f, "material[0].densty", "{m}");
+    assert!(m.contains("unknown field"), "{m}");
+    let (f, _, m) = err_with("seed = 3", "seed = \"three\"");
+    assert_eq!(f, "particles[1].generate.seed", "{m}");
+    let (f, _, m) = err_with("region = { box", "region = { sphere");
+    assert_eq!(f, "particles[1].generate.region", "{m}");
+}
+
+#[test]
+fn missing_and_conflicting_fields() {
+    let e = Scene::parse(&SCENE.replace("end_time = 0.001\n", ""), "x.toml").unwrap_err();
+    assert!(e.to_string().contains("end_time"), "{e}");
+    let e = Scene::parse(
+        &SCENE.replace("dt = 1e-6", "dt = 1e-6\nrayleigh_fraction = 0.2"),
+        "x.toml",
+    )
+    .unwrap()
+    .build()
+    .unwrap_err();
+    assert_eq!(e.field, "time.rayleigh_fraction", "{e}");
+    let e = Scene::parse(
+        &SCENE.replace("bulk_density = 540.0", "bulk_density = 540.0\nsolid_fraction = 0.3"),
+        "x.toml",
+    )
+    .unwrap()
+    .build()
+    .unwrap_err();
+    assert_eq!(e.field, "particles[1].solid_fraction", "{e}");
+    // No steel–clay interaction: the plane cannot touch the particles.
+    let text = SCENE.replace("a = \"steel\"\nb = \"clay\"", "a = \"steel\"\nb = \"steel\"");
+    let e = Scene::parse(&text, "x.toml").unwrap().build().unwrap_err();
+    assert!(
+        e.to_string().contains("no interaction defined between materials"),
+        "{e}"
+    );
+    let e = Scene::load("/nonexistent/scene.toml").unwrap_err();
+    assert!(e.to_string().contains("/nonexistent/scene.toml"), "{e}");
+}
+
+fn run_to_end(name: &str) -> Simulation {
+    let scene = Scene::load(example_scene(name)).unwrap();
+    let mut sim = scene.build().unwrap();
+    let dt = sim.time_step().unwrap();
+    let n = ((scene.end_time() - sim.time()) / dt).ceil() as u64;
+    sim.run(n).unwrap();
+    assert!(sim.time() >= scene.end_time() - 1e-12);
+    sim
+}
+
+#[test]
+fn example_drop_scene_runs() {
+    let sim = run_to_end("drop.toml");
+    let p = sim.particles();
+    assert_eq!(p.len(), 3);
+    // Dropped from 10 mm with e ≤ 0.6: every bead is below its release height and above the floor.
+    for (x, r) in p.positions().iter().zip(p.radii()) {
+        assert!(x.z >= 0.9 * r && x.z < 0.011, "{x:?}");
+    }
+    // Far less energy than the potential energy released (m g h ≈ 1e-6 J per bead).
+    assert!(sim.kinetic_energy() < 1e-6, "{}", sim.kinetic_energy());
+}
+
+#[test]
+fn example_bed_scene_runs_and_settles() {
+    let sim = run_to_end("bed.toml");
+    let p = sim.particles();
+    assert!(p.len() > 400, "{}", p.len());
+    for x in p.positions() {
+        assert!(x.z > 0.0 && x.x > 0.0 && x.x < 0.01 && x.y > 0.0 && x.y < 0.01, "{x:?}");
+    }
+    // Settled: mean speed well under the 0.1 m/s of a 0.5 mm fall.
+    let v = p.velocities().iter().map(|v| v.norm()).sum::<f64>() / p.len() as f64;
+    assert!(v < 0.02, "mean speed {v}");
+}
