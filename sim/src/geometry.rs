@@ -519,6 +519,54 @@ fn inherit(
     ContactHistory::default()
 }
 
+/// The particle side of a contact with a wall surface (plane, box face, cylinder or mesh facet):
+/// builds the contact at the surface point `xc = x + n·arm`, runs the contact law and applies the
+/// force, the tangential torque and the rolling resistance to particle `i`. Returns the force on the
+/// particle and the contact point; the caller books the reaction on its wall.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn wall_contact_on_particle(
+    p: &mut Particles,
+    roll: &mut [f64],
+    i: usize,
+    pair: &crate::material::PairParams,
+    n: Vec3,
+    overlap: f64,
+    arm: f64,
+    surface_velocity: impl Fn(Vec3) -> Vec3,
+    wall_omega: Vec3,
+    dt: f64,
+    hist: &mut ContactHistory,
+    opts: &ContactOptions,
+) -> Option<(Vec3, Vec3)> {
+    let ri = p.radius[i];
+    let xc = p.position[i] + n * arm;
+    let vrel = p.velocity[i] + p.angular_velocity[i].cross(n * arm) - surface_velocity(xc);
+    let m_eff = if p.inv_mass[i] > 0.0 {
+        1.0 / p.inv_mass[i]
+    } else {
+        f64::INFINITY
+    };
+    let c = ContactInput {
+        n,
+        overlap,
+        r_eff: ri,
+        m_eff,
+        vrel,
+    };
+    let out = hertz_mindlin(pair, &c, dt, hist, opts)?;
+    p.force[i] += out.force;
+    p.torque[i] += n.cross(out.tangential) * arm;
+    match opts.rolling {
+        RollingModel::ConstantTorque => roll[i] += pair.mu_r * out.friction_normal * arm,
+        RollingModel::Epsd { viscous_damping } => {
+            let inv_ir = p.inv_mass[i] / (1.4 * ri * ri);
+            let wr = p.angular_velocity[i] - wall_omega;
+            p.torque[i] += epsd_rolling_torque(pair, &out, n, ri, wr, inv_ir, viscous_damping, dt, hist, opts.history);
+        }
+    }
+    Some((out.force, xc))
+}
+
 /// Adds the wall contact forces to the particles and records them on the walls; the same law and
 /// bookkeeping as the particle–plane loop of the simulation.
 // Index loops: several struct-of-arrays fields are read and written per particle.
@@ -564,53 +612,31 @@ pub(crate) fn wall_forces(
                 // Unit normal from the particle towards the wall, in world coordinates.
                 let n = w.axes[0] * (d.x / dist) + w.axes[1] * (d.y / dist) + w.axes[2] * (d.z / dist);
                 let arm = dist;
-                let xc = p.position[i] + n * arm;
-                let vrel = p.velocity[i] + p.angular_velocity[i].cross(n * arm) - w.surface_velocity(xc);
-                let m_eff = if p.inv_mass[i] > 0.0 {
-                    1.0 / p.inv_mass[i]
-                } else {
-                    f64::INFINITY
-                };
                 let key = (p.id[i], k as u32, h.facet);
                 let mut hist = match st.map.get(&key) {
                     Some(h) => *h,
                     None => inherit(&st.map, &st.hits, &mut st.claimed, key),
                 };
-                let c = ContactInput {
+                let Some((force, xc)) = wall_contact_on_particle(
+                    p,
+                    roll,
+                    i,
+                    pair,
                     n,
                     overlap,
-                    r_eff: ri,
-                    m_eff,
-                    vrel,
-                };
-                let Some(out) = hertz_mindlin(pair, &c, dt, &mut hist, opts) else {
+                    arm,
+                    |x| w.surface_velocity(x),
+                    w.angular_velocity,
+                    dt,
+                    &mut hist,
+                    opts,
+                ) else {
                     continue;
                 };
-                p.force[i] += out.force;
-                p.torque[i] += n.cross(out.tangential) * arm;
-                match opts.rolling {
-                    RollingModel::ConstantTorque => roll[i] += pair.mu_r * out.friction_normal * arm,
-                    RollingModel::Epsd { viscous_damping } => {
-                        let inv_ir = p.inv_mass[i] / (1.4 * ri * ri);
-                        let wr = p.angular_velocity[i] - w.angular_velocity;
-                        p.torque[i] += epsd_rolling_torque(
-                            pair,
-                            &out,
-                            n,
-                            ri,
-                            wr,
-                            inv_ir,
-                            viscous_damping,
-                            dt,
-                            &mut hist,
-                            opts.history,
-                        );
-                    }
-                }
-                w.force -= out.force;
-                w.torque += (xc - w.origin).cross(-out.force);
+                w.force -= force;
+                w.torque += (xc - w.origin).cross(-force);
                 if let Some(f) = w.facet_forces.get_mut(h.facet as usize) {
-                    *f -= out.force;
+                    *f -= force;
                 }
                 st.next.insert(key, hist);
             }

@@ -12,7 +12,7 @@ use crate::bond::{bond_frequencies, Bond, BondCounts, BondKinematics, BrokenBond
 use crate::contact::{epsd_rolling_torque, hertz_mindlin, ContactHistory, ContactInput, ContactOptions, RollingModel};
 use crate::error::{check, Result, SimError};
 use crate::geometry::Plane;
-use crate::geometry::{wall_forces, Wall, WallContacts};
+use crate::geometry::{wall_contact_on_particle, wall_forces, Wall, WallContacts};
 use crate::material::{MaterialId, MaterialTable};
 use crate::neighbour::CellGrid;
 use crate::particles::{ParticleSpec, Particles};
@@ -814,46 +814,24 @@ impl Simulation {
                 }
                 let n = -wn;
                 let arm = dist;
-                let xc = p.position[i] + n * arm;
-                let vrel = p.velocity[i] + p.angular_velocity[i].cross(n * arm) - w.surface_velocity(xc);
-                let m_eff = if p.inv_mass[i] > 0.0 {
-                    1.0 / p.inv_mass[i]
-                } else {
-                    f64::INFINITY
-                };
                 let key = ((p.id[i] as u64) << 32) | k as u64;
                 let mut hist = pw_contacts.get(&key).copied().unwrap_or_default();
-                let c = ContactInput {
+                if let Some((force, xc)) = wall_contact_on_particle(
+                    p,
+                    roll,
+                    i,
+                    pair,
                     n,
                     overlap,
-                    r_eff: ri,
-                    m_eff,
-                    vrel,
-                };
-                if let Some(out) = hertz_mindlin(pair, &c, dt, &mut hist, &opts) {
-                    p.force[i] += out.force;
-                    p.torque[i] += n.cross(out.tangential) * arm;
-                    match opts.rolling {
-                        RollingModel::ConstantTorque => roll[i] += pair.mu_r * out.friction_normal * arm,
-                        RollingModel::Epsd { viscous_damping } => {
-                            let inv_ir = p.inv_mass[i] / (1.4 * ri * ri);
-                            let wr = p.angular_velocity[i] - w.angular_velocity;
-                            p.torque[i] += epsd_rolling_torque(
-                                pair,
-                                &out,
-                                n,
-                                ri,
-                                wr,
-                                inv_ir,
-                                viscous_damping,
-                                dt,
-                                &mut hist,
-                                opts.history,
-                            );
-                        }
-                    }
-                    w.force -= out.force;
-                    w.torque += (xc - w.point()).cross(-out.force);
+                    arm,
+                    |x| w.surface_velocity(x),
+                    w.angular_velocity,
+                    dt,
+                    &mut hist,
+                    &opts,
+                ) {
+                    w.force -= force;
+                    w.torque += (xc - w.point()).cross(-force);
                     scratch.insert(key, hist);
                 }
             }
