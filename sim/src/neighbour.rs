@@ -1,4 +1,5 @@
-//! Neighbour search by a uniform cell grid, rebuilt every step (counting sort into cells).
+//! Neighbour search by a uniform cell grid (counting sort into cells); the simulation builds its
+//! Verlet pair lists from it.
 //!
 //! The cell edge is at least the largest interaction range (2·R_max plus the largest JKR cut-off
 //! gap), so every interacting pair lies in the same or adjacent cells. The grid spans the particles'

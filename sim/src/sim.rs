@@ -44,6 +44,11 @@ pub struct SimOptions {
     pub allow_large_time_step: bool,
     /// Largest expected impact speed (m/s), for the Hertz contact-time check; `None` skips it.
     pub expected_impact_speed: Option<f64>,
+    /// Verlet skin of the particle–particle neighbour list (m, ≥ 0): the list holds every pair
+    /// within the interaction range plus the skin and is rebuilt only once some particle has moved
+    /// more than half the skin since the last build. `None` uses 0.1 × the largest diameter;
+    /// `Some(0.0)` rebuilds whenever anything moved.
+    pub neighbour_skin: Option<f64>,
 }
 
 impl Default for SimOptions {
@@ -56,6 +61,7 @@ impl Default for SimOptions {
             max_rayleigh_fraction: 1.0,
             allow_large_time_step: false,
             expected_impact_speed: None,
+            neighbour_skin: None,
         }
     }
 }
@@ -110,6 +116,122 @@ impl Hasher for KeyHasher {
 
 type ContactMap = HashMap<u64, ContactHistory, BuildHasherDefault<KeyHasher>>;
 
+/// Contact key of an id pair: lower id in the high half.
+#[inline]
+fn pair_key(a: u32, b: u32) -> u64 {
+    ((a.min(b) as u64) << 32) | a.max(b) as u64
+}
+
+/// Particle–particle contact storage: a Verlet (skin) pair list with the history of every entry
+/// kept alongside it (no hashing per pair and step), plus the contacts carried over by id pair
+/// while the list is invalid (after re-sorting, removal, checkpoint import). The contacts are
+/// always `carry` ∪ the active list entries; one of the two is empty.
+#[derive(Debug, Clone, Default)]
+struct PairList {
+    /// Candidate pairs (a < b, storage indices), sorted: the force sums then depend only on the
+    /// storage order and the interacting pairs, not on when the list was built.
+    pairs: Vec<(u32, u32)>,
+    /// History per entry (default when not in contact).
+    hist: Vec<ContactHistory>,
+    /// Entry in contact at the last evaluation.
+    active: Vec<bool>,
+    n_active: usize,
+    /// Positions at the last build.
+    ref_pos: Vec<Vec3>,
+    /// Interaction range the list was built for (m), skin excluded.
+    built_range: f64,
+    /// Skin the list was built with (m).
+    built_skin: f64,
+    valid: bool,
+    /// (key, history) sorted by key, waiting for the next build.
+    carry: Vec<(u64, ContactHistory)>,
+}
+
+impl PairList {
+    /// Moves the active contacts into `carry` (keyed by the ids of the current storage order) and
+    /// empties the list.
+    fn invalidate(&mut self, ids: &[u32]) {
+        if self.valid {
+            for (k, &(a, b)) in self.pairs.iter().enumerate() {
+                if self.active[k] {
+                    self.carry
+                        .push((pair_key(ids[a as usize], ids[b as usize]), self.hist[k]));
+                }
+            }
+            self.carry.sort_unstable_by_key(|x| x.0);
+        }
+        self.pairs.clear();
+        self.hist.clear();
+        self.active.clear();
+        self.n_active = 0;
+        self.valid = false;
+    }
+
+    /// Whether the list may miss a pair within `range` of each other now.
+    fn stale(&self, pos: &[Vec3], range: f64, skin: f64) -> bool {
+        if !self.valid || pos.len() != self.ref_pos.len() || range > self.built_range || skin != self.built_skin {
+            return true;
+        }
+        let lim = 0.25 * skin * skin;
+        pos.iter().zip(&self.ref_pos).any(|(p, q)| {
+            let d2 = (*p - *q).norm2();
+            // A NaN displacement forces a rebuild too.
+            d2 > lim || d2.is_nan()
+        })
+    }
+
+    /// Rebuilds the list for pairs within `range + skin`, carrying the history over by id pair.
+    fn rebuild(&mut self, grid: &mut CellGrid, pos: &[Vec3], ids: &[u32], range: f64, skin: f64) {
+        self.invalidate(ids);
+        let reach = range + skin;
+        let reach2 = reach * reach;
+        grid.build(pos, reach);
+        let pairs = &mut self.pairs;
+        grid.for_each_candidate_pair(|a, b| {
+            let d2 = (pos[b] - pos[a]).norm2();
+            // NaN pairs are kept: the force loop rejects them and the NaN check reports them.
+            if d2 < reach2 || d2.is_nan() {
+                pairs.push((a as u32, b as u32));
+            }
+        });
+        pairs.sort_unstable();
+        self.hist.resize(pairs.len(), ContactHistory::default());
+        self.active.resize(pairs.len(), false);
+        if !self.carry.is_empty() {
+            for (k, &(a, b)) in pairs.iter().enumerate() {
+                let key = pair_key(ids[a as usize], ids[b as usize]);
+                if let Ok(x) = self.carry.binary_search_by_key(&key, |c| c.0) {
+                    self.hist[k] = self.carry[x].1;
+                }
+            }
+        }
+        // Carried contacts not in the list are out of range: they end here, as they would have.
+        self.carry.clear();
+        self.ref_pos.clear();
+        self.ref_pos.extend_from_slice(pos);
+        self.built_range = range;
+        self.built_skin = skin;
+        self.valid = true;
+    }
+
+    /// Number of contacts.
+    fn len(&self) -> usize {
+        self.carry.len() + self.n_active
+    }
+
+    /// Contacts as (key, history), sorted by key.
+    fn sorted(&self, ids: &[u32]) -> Vec<(u64, ContactHistory)> {
+        let mut v = self.carry.clone();
+        for (k, &(a, b)) in self.pairs.iter().enumerate() {
+            if self.active[k] {
+                v.push((pair_key(ids[a as usize], ids[b as usize]), self.hist[k]));
+            }
+        }
+        v.sort_unstable_by_key(|x| x.0);
+        v
+    }
+}
+
 /// A DEM simulation. Build with [`Simulation::new`], add particles and planes, then call
 /// [`Simulation::step`].
 #[derive(Debug, Clone)]
@@ -120,7 +242,7 @@ pub struct Simulation {
     planes: Vec<Plane>,
     walls: Vec<Wall>,
     wall_contacts: WallContacts,
-    pp_contacts: ContactMap,
+    pp_contacts: PairList,
     pw_contacts: ContactMap,
     scratch: ContactMap,
     roll: Vec<f64>,
@@ -162,6 +284,14 @@ impl Simulation {
             options.gravity.is_finite(),
             "finite",
         )?;
+        if let Some(skin) = options.neighbour_skin {
+            check(
+                || "neighbour_skin".into(),
+                skin,
+                skin.is_finite() && skin >= 0.0,
+                "finite and >= 0 m",
+            )?;
+        }
         if let RollingModel::Epsd { viscous_damping } = options.contact.rolling {
             check(
                 || "rolling.viscous_damping".into(),
@@ -177,7 +307,7 @@ impl Simulation {
             planes: Vec::new(),
             walls: Vec::new(),
             wall_contacts: WallContacts::default(),
-            pp_contacts: ContactMap::default(),
+            pp_contacts: PairList::default(),
             pw_contacts: ContactMap::default(),
             scratch: ContactMap::default(),
             roll: Vec::new(),
@@ -335,7 +465,20 @@ impl Simulation {
     /// Particle–particle contacts at the last evaluation as (lower id, higher id, history), in no
     /// particular order. JKR contacts across a gap are included (check the overlap if that matters).
     pub fn particle_contacts(&self) -> impl Iterator<Item = (u32, u32, &ContactHistory)> + '_ {
-        self.pp_contacts.iter().map(|(&k, h)| ((k >> 32) as u32, k as u32, h))
+        let ids = &self.particles.id;
+        let l = &self.pp_contacts;
+        let carried = l.carry.iter().map(|(k, h)| ((k >> 32) as u32, *k as u32, h));
+        let listed = l
+            .pairs
+            .iter()
+            .zip(&l.hist)
+            .zip(&l.active)
+            .filter(|x| *x.1)
+            .map(move |((&(a, b), h), _)| {
+                let (x, y) = (ids[a as usize], ids[b as usize]);
+                (x.min(y), x.max(y), h)
+            });
+        carried.chain(listed)
     }
 
     /// Number of particle–plane contacts at the last evaluation.
@@ -361,6 +504,7 @@ impl Simulation {
         let cell = self.interaction_cell();
         self.grid.build(&self.particles.position, cell);
         let order = self.grid.sorted_indices().to_vec();
+        self.pp_contacts.invalidate(&self.particles.id);
         self.particles.permute(&order);
         self.roll.resize(self.particles.len(), 0.0);
     }
@@ -629,11 +773,13 @@ impl Simulation {
             .collect();
         let removed = p.len() - order.len();
         if removed > 0 {
+            self.pp_contacts.invalidate(&self.particles.id);
             self.particles.permute(&order);
             let ids: std::collections::HashSet<u32> = self.particles.id.iter().copied().collect();
             self.bonds.bonds.retain(|b| ids.contains(&b.i) && ids.contains(&b.j));
             self.pp_contacts
-                .retain(|&k, _| ids.contains(&((k >> 32) as u32)) && ids.contains(&(k as u32)));
+                .carry
+                .retain(|&(k, _)| ids.contains(&((k >> 32) as u32)) && ids.contains(&(k as u32)));
             self.pw_contacts.retain(|&k, _| ids.contains(&((k >> 32) as u32)));
             self.roll.resize(self.particles.len(), 0.0);
             self.prepared = false;
@@ -679,6 +825,7 @@ impl Simulation {
     #[allow(clippy::needless_range_loop)]
     fn compute_forces(&mut self, dt: f64) {
         let cell = self.interaction_cell();
+        let rmax = self.particles.radius.iter().cloned().fold(0.0, f64::max);
         // The rolling guard always uses the integration step (also when `dt` = 0 on re-preparation).
         let step_dt = self.dt;
         let Simulation {
@@ -711,14 +858,28 @@ impl Simulation {
             roll[i] = 0.0;
         }
 
-        // Particle–particle.
-        grid.build(&p.position, cell);
-        scratch.clear();
-        grid.for_each_candidate_pair(|a, b| {
+        // Particle–particle, over the Verlet list (rebuilt only when it may miss a pair).
+        let skin = options.neighbour_skin.unwrap_or(0.2 * rmax);
+        if pp_contacts.stale(&p.position, cell, skin) {
+            pp_contacts.rebuild(grid, &p.position, &p.id, cell, skin);
+        }
+        let PairList {
+            pairs,
+            hist: hists,
+            active,
+            n_active,
+            ..
+        } = pp_contacts;
+        *n_active = 0;
+        for (k, &(a, b)) in pairs.iter().enumerate() {
+            let (a, b) = (a as usize, b as usize);
+            // Out of contact unless the law below says otherwise.
+            let mut hist = core::mem::take(&mut hists[k]);
+            active[k] = false;
             // Canonical order by id so the stored shear keeps its sign across re-sorting.
             let (i, j) = if p.id[a] < p.id[b] { (a, b) } else { (b, a) };
             let Some(pair) = materials.pair(p.material[i], p.material[j]) else {
-                return;
+                continue;
             };
             let d = p.position[j] - p.position[i];
             let dist2 = d.norm2();
@@ -727,7 +888,7 @@ impl Simulation {
             let reach = ri + rj - pair.jkr_cutoff(r_eff);
             // Written so a NaN distance is rejected too (the NaN check then names its particle).
             if dist2.is_nan() || dist2 >= reach * reach || dist2 == 0.0 {
-                return;
+                continue;
             }
             let dist = dist2.sqrt();
             let n = d / dist;
@@ -738,8 +899,6 @@ impl Simulation {
                 - (p.velocity[j] + p.angular_velocity[j].cross(n * (-arm_j)));
             let inv_m = p.inv_mass[i] + p.inv_mass[j];
             let m_eff = if inv_m > 0.0 { 1.0 / inv_m } else { f64::INFINITY };
-            let key = ((p.id[i] as u64) << 32) | p.id[j] as u64;
-            let mut hist = pp_contacts.get(&key).copied().unwrap_or_default();
             let c = ContactInput {
                 n,
                 overlap,
@@ -777,10 +936,11 @@ impl Simulation {
                         p.torque[j] -= m;
                     }
                 }
-                scratch.insert(key, hist);
+                hists[k] = hist;
+                active[k] = true;
+                *n_active += 1;
             }
-        });
-        core::mem::swap(pp_contacts, scratch);
+        }
 
         // Bonds: loads of the existing ones first, then formation (a new bond starts stress-free at
         // the current geometry, so it takes no increment in the step it forms).
@@ -978,14 +1138,14 @@ fn form_bonds(b: &mut BondState, materials: &MaterialTable, p: &Particles, grid:
 
 /// Checkpoint support: the whole mutable state, captured and restored verbatim (see
 /// [`crate::output::checkpoint`]). Scratch buffers (grid, `roll`, bond slots) are rebuilt every
-/// force evaluation and are not part of it.
+/// force evaluation and are not part of it; nor is the Verlet pair list (the contacts are saved by
+/// id pair and rebuilt into a fresh list at the next evaluation, which gives the same sums).
 impl Simulation {
     pub(crate) fn export_state(&self) -> crate::output::checkpoint::SimState {
         let b = &self.bonds;
-        let mut pp: Vec<(u64, ContactHistory)> = self.pp_contacts.iter().map(|(&k, &h)| (k, h)).collect();
+        let pp = self.pp_contacts.sorted(&self.particles.id);
         let mut pw: Vec<(u64, ContactHistory)> = self.pw_contacts.iter().map(|(&k, &h)| (k, h)).collect();
         // Sorted so the file does not depend on the hash map's layout.
-        pp.sort_unstable_by_key(|x| x.0);
         pw.sort_unstable_by_key(|x| x.0);
         crate::output::checkpoint::SimState {
             particles: self.particles.clone(),
@@ -1021,7 +1181,12 @@ impl Simulation {
             w.set_state(ws);
         }
         self.wall_contacts.set_history(s.wall_contacts);
-        self.pp_contacts = s.pp_contacts.into_iter().collect();
+        let mut carry = s.pp_contacts;
+        carry.sort_unstable_by_key(|x| x.0);
+        self.pp_contacts = PairList {
+            carry,
+            ..PairList::default()
+        };
         self.pw_contacts = s.pw_contacts.into_iter().collect();
         self.scratch.clear();
         self.next_id = s.next_id;
