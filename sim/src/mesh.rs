@@ -422,6 +422,32 @@ fn for_cells(r: &[(usize, usize); 3], dims: [usize; 3], mut f: impl FnMut(usize)
     }
 }
 
+/// The 12 outward-wound triangles of the axis-aligned box `lo`–`hi` (two per face): a box as a mesh,
+/// e.g. for a mesh wall or an STL file.
+pub fn box_triangles(lo: Vec3, hi: Vec3) -> Vec<[Vec3; 3]> {
+    let c = |i: usize| {
+        Vec3::new(
+            if i & 1 == 0 { lo.x } else { hi.x },
+            if i & 2 == 0 { lo.y } else { hi.y },
+            if i & 4 == 0 { lo.z } else { hi.z },
+        )
+    };
+    let quads = [
+        [0, 2, 3, 1],
+        [4, 5, 7, 6],
+        [0, 1, 5, 4],
+        [2, 6, 7, 3],
+        [0, 4, 6, 2],
+        [1, 3, 7, 5],
+    ];
+    let mut t = Vec::with_capacity(12);
+    for q in quads {
+        t.push([c(q[0]), c(q[1]), c(q[2])]);
+        t.push([c(q[0]), c(q[2]), c(q[3])]);
+    }
+    t
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -239,27 +239,7 @@ fn convex_edge_and_vertex_of_a_cube_give_one_contact() {
 }
 
 fn cube(lo: Vec3, hi: Vec3) -> Vec<[Vec3; 3]> {
-    let c = |i: usize| {
-        Vec3::new(
-            if i & 1 == 0 { lo.x } else { hi.x },
-            if i & 2 == 0 { lo.y } else { hi.y },
-            if i & 4 == 0 { lo.z } else { hi.z },
-        )
-    };
-    let quads = [
-        [0, 2, 3, 1],
-        [4, 5, 7, 6],
-        [0, 1, 5, 4],
-        [2, 6, 7, 3],
-        [0, 4, 6, 2],
-        [1, 3, 7, 5],
-    ];
-    let mut t = Vec::new();
-    for q in quads {
-        t.push([c(q[0]), c(q[1]), c(q[2])]);
-        t.push([c(q[0]), c(q[2]), c(q[3])]);
-    }
-    t
+    shovel_sim::mesh::box_triangles(lo, hi)
 }
 
 #[test]

@@ -6,28 +6,7 @@ use shovel_sim::*;
 
 /// A unit-ish cube with f32-exact coordinates, 12 triangles.
 fn cube() -> Vec<[Vec3; 3]> {
-    let (lo, hi) = (-0.25, 0.75);
-    let c = |i: usize| {
-        Vec3::new(
-            if i & 1 == 0 { lo } else { hi },
-            if i & 2 == 0 { lo } else { hi },
-            if i & 4 == 0 { lo } else { hi },
-        )
-    };
-    let quads = [
-        [0, 2, 3, 1],
-        [4, 5, 7, 6],
-        [0, 1, 5, 4],
-        [2, 6, 7, 3],
-        [0, 4, 6, 2],
-        [1, 3, 7, 5],
-    ];
-    let mut t = Vec::new();
-    for q in quads {
-        t.push([c(q[0]), c(q[1]), c(q[2])]);
-        t.push([c(q[0]), c(q[2]), c(q[3])]);
-    }
-    t
+    shovel_sim::mesh::box_triangles(Vec3::new(-0.25, -0.25, -0.25), Vec3::new(0.75, 0.75, 0.75))
 }
 
 #[test]
