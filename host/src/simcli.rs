@@ -1,5 +1,6 @@
-//! `shovel sim`: runs DEM scenes (TOML, see [`shovel_sim::scene`]) to their end time with a
-//! progress bar and prints a summary.
+//! `shovel sim`: runs DEM scenes (TOML, see [`shovel_sim::scene`] and `docs/scenes.md`) to their
+//! end time with a progress bar, writes their VTK/HDF5/checkpoint outputs, restarts from a
+//! checkpoint, and prints a summary.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -7,15 +8,14 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use serde::Serialize;
-use shovel_sim::generate::remove_escaped;
-use shovel_sim::scene::Scene;
+use shovel_sim::scene::{RunError, RunOptions, Scene};
 
 /// `shovel sim` subcommands.
 #[derive(Debug, clap::Subcommand)]
 pub enum SimCmd {
-    /// Builds a scene and runs it to its end time.
+    /// Builds a scene and runs it to its end time, writing its `[output]` files.
     Run {
-        /// The scene file (TOML).
+        /// The scene file (TOML, docs/scenes.md).
         scene: PathBuf,
         /// Print the summary as JSON (and no progress bar).
         #[arg(long)]
@@ -23,6 +23,13 @@ pub enum SimCmd {
         /// Accept a time step above the stability limit.
         #[arg(long)]
         force: bool,
+        /// Directory that the scene's relative output paths resolve against (default: the scene
+        /// file's directory).
+        #[arg(long, value_name = "DIR")]
+        out: Option<PathBuf>,
+        /// Continue from this checkpoint of the same scene instead of building its particles.
+        #[arg(long, value_name = "CHECKPOINT")]
+        restart: Option<PathBuf>,
     },
 }
 
@@ -31,19 +38,23 @@ pub enum SimCmd {
 pub struct RunSummary {
     /// The scene file.
     pub scene: String,
+    /// The checkpoint the run continued from, if any.
+    pub restarted_from: Option<String>,
     /// Particles at the end.
     pub particles: usize,
     /// Particles removed for leaving the scene's domain (generation and run).
     pub removed: usize,
-    /// Time steps taken.
+    /// Time steps taken since the start of the simulation (before the restart included).
     pub steps: u64,
+    /// Time steps taken by this invocation.
+    pub steps_run: u64,
     /// Time step (s).
     pub dt: f64,
     /// Simulated time at the end (s).
     pub simulated_time: f64,
-    /// Wall time of the stepping loop (s).
+    /// Wall time of the stepping loop, outputs included (s).
     pub wall_time: f64,
-    /// Wall time of building the scene, generation and settling included (s).
+    /// Wall time of building the scene, generation and settling included, or of the restore (s).
     pub build_time: f64,
     /// Particle-steps per second of wall time in the stepping loop.
     pub particle_steps_per_second: f64,
@@ -53,10 +64,20 @@ pub struct RunSummary {
     pub particle_contacts: usize,
     /// Particle–plane contacts at the end.
     pub plane_contacts: usize,
+    /// Particle–wall contacts at the end.
+    pub wall_contacts: usize,
     /// Intact bonds at the end.
     pub bonds_intact: usize,
     /// Bonds broken during the run.
     pub bonds_broken: u64,
+    /// Every output file written (VTK `.vtp`/`.pvd`, HDF5 series, checkpoint), once each.
+    pub output_files: Vec<String>,
+    /// Output steps written as VTK.
+    pub vtk_frames: usize,
+    /// Rows appended to the HDF5 series.
+    pub hdf5_rows: usize,
+    /// Checkpoints written.
+    pub checkpoints: usize,
     /// Time-step warnings.
     pub warnings: Vec<String>,
 }
@@ -65,8 +86,14 @@ impl RunSummary {
     /// Prints the human-readable summary.
     pub fn print(&self) {
         println!("scene               {}", self.scene);
+        if let Some(r) = &self.restarted_from {
+            println!("restarted from      {r}");
+        }
         println!("particles           {} ({} removed)", self.particles, self.removed);
-        println!("steps               {} of {:.3e} s", self.steps, self.dt);
+        println!(
+            "steps               {} of {:.3e} s ({} this run)",
+            self.steps, self.dt, self.steps_run
+        );
         println!("simulated time      {:.6} s", self.simulated_time);
         println!(
             "wall time           {:.2} s (+ {:.2} s build)",
@@ -75,21 +102,37 @@ impl RunSummary {
         println!("particle-steps/s    {:.3e}", self.particle_steps_per_second);
         println!("kinetic energy      {:.6e} J", self.kinetic_energy);
         println!(
-            "contacts            {} particle-particle, {} particle-plane",
-            self.particle_contacts, self.plane_contacts
+            "contacts            {} particle-particle, {} particle-plane, {} particle-wall",
+            self.particle_contacts, self.plane_contacts, self.wall_contacts
         );
         println!(
             "bonds               {} intact, {} broken",
             self.bonds_intact, self.bonds_broken
         );
+        if !self.output_files.is_empty() {
+            println!(
+                "outputs             {} files: {} VTK frames, {} HDF5 rows, {} checkpoints",
+                self.output_files.len(),
+                self.vtk_frames,
+                self.hdf5_rows,
+                self.checkpoints
+            );
+        }
     }
 }
 
 /// Runs a `shovel sim` command.
 pub fn run(cmd: SimCmd) -> Result<()> {
     match cmd {
-        SimCmd::Run { scene, json, force } => {
-            let s = run_scene(&scene, force, !json)?;
+        SimCmd::Run {
+            scene,
+            json,
+            force,
+            out,
+            restart,
+        } => {
+            let opts = RunOptions { out_dir: out, restart };
+            let s = run_scene(&scene, force, &opts, !json)?;
             if json {
                 println!("{}", serde_json::to_string_pretty(&s)?);
             } else {
@@ -103,27 +146,25 @@ pub fn run(cmd: SimCmd) -> Result<()> {
     }
 }
 
-/// Loads, builds and runs the scene at `path` to its end time; `force` accepts a time step above
-/// the stability limit; `progress` draws a progress bar with ETA on stderr.
-pub fn run_scene(path: &Path, force: bool, progress: bool) -> Result<RunSummary> {
+/// A run error as one message: its text already names the file and includes its causes, which
+/// anyhow would otherwise repeat as a chain.
+fn flat(e: RunError) -> anyhow::Error {
+    anyhow::anyhow!("{e}")
+}
+
+/// Loads the scene at `path` and runs it to its end time with its outputs (or continues it from
+/// `opts.restart`); `force` accepts a time step above the stability limit; `progress` draws a
+/// progress bar with ETA on stderr.
+pub fn run_scene(path: &Path, force: bool, opts: &RunOptions, progress: bool) -> Result<RunSummary> {
     let t_build = Instant::now();
     let mut scene = Scene::load(path)?;
     if force {
         scene.allow_large_time_step = true;
     }
-    let (mut sim, report) = scene.build_with_report()?;
+    let mut runner = scene.runner(opts).map_err(flat)?;
     let build_time = t_build.elapsed().as_secs_f64();
-    let dt = sim.time_step()?;
-    let warnings = sim.time_step_report()?.warnings.clone();
-    let remaining = (scene.end_time() - sim.time()).max(0.0);
-    // The tolerance keeps an end time that is a multiple of dt from costing an extra step.
-    let n = (remaining / dt - 1e-9).ceil().max(0.0) as u64;
-    let domain = scene.domain();
-    // Escaped particles are removed once per output interval (or every 1000 steps).
-    let check_every = scene
-        .output_interval()
-        .map_or(1000, |o| ((o / dt).round() as u64).max(1));
-    let mut removed = report.removed.len();
+    let removed_at_build = runner.build_report().removed.len();
+    let n = runner.remaining_steps();
 
     let bar = if progress {
         ProgressBar::with_draw_target(Some(n), ProgressDrawTarget::stderr())
@@ -138,24 +179,24 @@ pub fn run_scene(path: &Path, force: bool, progress: bool) -> Result<RunSummary>
     let t_run = Instant::now();
     let mut particle_steps = 0u64;
     for k in 1..=n {
-        sim.step().with_context(|| format!("{}: step {k}", scene.file()))?;
-        particle_steps += sim.particles().len() as u64;
-        if let Some((lo, hi)) = domain {
-            if k % check_every == 0 {
-                removed += remove_escaped(&mut sim, lo, hi).len();
-            }
-        }
+        runner.step().map_err(flat)?;
+        particle_steps += runner.sim().particles().len() as u64;
         if k % tick == 0 {
             bar.set_position(k);
         }
     }
+    let (mut sim, report) = runner.finish().map_err(flat)?;
     bar.finish_and_clear();
     let wall_time = t_run.elapsed().as_secs_f64();
+    let dt = sim.time_step()?;
+    let warnings = sim.time_step_report()?.warnings.clone();
     Ok(RunSummary {
         scene: path.display().to_string(),
+        restarted_from: opts.restart.as_ref().map(|p| p.display().to_string()),
         particles: sim.particles().len(),
-        removed,
+        removed: removed_at_build + report.removed.len(),
         steps: sim.step_count(),
+        steps_run: n,
         dt,
         simulated_time: sim.time(),
         wall_time,
@@ -168,8 +209,13 @@ pub fn run_scene(path: &Path, force: bool, progress: bool) -> Result<RunSummary>
         kinetic_energy: sim.kinetic_energy(),
         particle_contacts: sim.particle_contact_count(),
         plane_contacts: sim.plane_contact_count(),
+        wall_contacts: sim.wall_contact_count(),
         bonds_intact: sim.bonds_intact(),
         bonds_broken: sim.bonds_broken(),
+        output_files: report.files.iter().map(|p| p.display().to_string()).collect(),
+        vtk_frames: report.vtk_frames,
+        hdf5_rows: report.hdf5_rows,
+        checkpoints: report.checkpoints,
         warnings,
     })
 }

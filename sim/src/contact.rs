@@ -12,6 +12,9 @@
 //! * tangential spring displacement kept per contact, Ft = −St·ξ with the current St;
 //! * Coulomb limit |Ft| ≤ μs |Fn| (see [`SlidingConvention`] for the sliding branch).
 //!
+//! sjkr (reference §2.3, LIGGGHTS' simplified JKR): an attraction k·A over the contact disc area A
+//! while overlapping, k the cohesion energy density (J/m³).
+//!
 //! JKR (reference §2): F = −4√(πγE*) a^{3/2} + 4E*a³/(3R*), δ = a²/R* − √(4πγa/E*), zero below the
 //! cut-off overlap δc of [`jkr_cutoff_overlap`]. With JKR the stiffnesses use the contact radius:
 //! Sn = 2E*a, St = 8G*a (identical to Hertz when γ = 0, finite at negative overlap), and the Coulomb
@@ -103,6 +106,24 @@ pub struct ContactInput {
     pub m_eff: f64,
     /// Velocity of *i*'s contact point minus that of *j* (m/s).
     pub vrel: Vec3,
+    /// Contact disc area A (m²) for `sjkr` cohesion ([`sjkr_area`], [`sjkr_wall_area`]); only read
+    /// when the pair has a cohesion energy density, so 0 is fine otherwise.
+    pub cohesion_area: f64,
+}
+
+/// Area of the intersection disc of two spheres of radii `ri`, `rj` at centre distance `r` (m²),
+/// LIGGGHTS `sjkr`: (π/4)(r−Ri−Rj)(r+Ri−Rj)(r−Ri+Rj)(r+Ri+Rj)/r².
+#[inline]
+pub fn sjkr_area(ri: f64, rj: f64, r: f64) -> f64 {
+    let a = (r - ri - rj) * (r + ri - rj) * (r - ri + rj) * (r + ri + rj);
+    (0.25 * PI * a / (r * r)).max(0.0)
+}
+
+/// Area of the disc cut from a sphere of radius `ri` by a wall at centre distance `r` (m²),
+/// LIGGGHTS `sjkr` against walls: π(Ri² − r²).
+#[inline]
+pub fn sjkr_wall_area(ri: f64, r: f64) -> f64 {
+    (PI * (ri * ri - r * r)).max(0.0)
 }
 
 /// Result of one contact evaluation.
@@ -214,7 +235,9 @@ pub fn jkr_normal_force(overlap: f64, r_eff: f64, e_eff: f64, gamma: f64) -> f64
 /// Evaluates the Hertz–Mindlin (no slip) contact, with JKR cohesion when `p.gamma > 0`, updating
 /// the tangential history by `vt·dt`. Returns `None` when the bodies do not interact (δ ≤ 0 without
 /// cohesion, δ < δc with it); the caller then drops the history.
-#[inline]
+// Always inlined: it is the body of the hot loop, and a call passes its inputs and outputs through
+// the stack.
+#[inline(always)]
 pub fn hertz_mindlin(
     p: &PairParams,
     c: &ContactInput,
@@ -251,17 +274,19 @@ pub fn hertz_mindlin(
         f = f.max(f_el.min(0.0));
     }
     let friction_normal = (f + repulsive_offset).abs();
+    // sjkr cohesion as LIGGGHTS adds it: after damping, not counted in the Coulomb limit
+    // (`tangential_reduce off`, its default) nor in the rolling torque.
+    if p.cohesion_k > 0.0 && delta > 0.0 {
+        f -= p.cohesion_k * c.cohesion_area;
+    }
 
     // Tangential spring: bring into the current tangent plane, then accumulate.
     let vt = c.vrel - c.n * un;
     let mut s = to_tangent_plane(hist.shear, c.n, opts.history);
     s += vt * dt;
     let ft_el = s * (-st);
-    let gt = if finite_m {
-        p.damping * (st * c.m_eff).sqrt()
-    } else {
-        0.0
-    };
+    // √(St m*) = √(Sn m*)·√(St/Sn), the ratio a per-pair constant (one square root saved).
+    let gt = gn * p.damping_t_ratio;
     let ft_damp = vt * (-gt);
     let limit = p.mu_s * friction_normal;
     let mut sliding = false;

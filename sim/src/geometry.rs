@@ -10,11 +10,10 @@
 
 use std::collections::BTreeMap;
 
-use crate::contact::{epsd_rolling_torque, hertz_mindlin, ContactHistory, ContactInput, ContactOptions, RollingModel};
+use crate::contact::ContactHistory;
 use crate::error::{check, Result};
-use crate::material::{MaterialId, MaterialTable};
+use crate::material::MaterialId;
 use crate::mesh::{Mesh, MeshHit, MeshScratch};
-use crate::particles::Particles;
 use crate::vec3::Vec3;
 
 /// An infinite one-sided plane. Particles interact with it from the side its normal points to.
@@ -197,9 +196,9 @@ pub enum Shape {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Wall {
     shape: Shape,
-    origin: Vec3,
+    pub(crate) origin: Vec3,
     /// Body axes in world coordinates (orthonormal, right-handed).
-    axes: [Vec3; 3],
+    pub(crate) axes: [Vec3; 3],
     /// Body-frame bounding box (min, max), for the broad phase.
     bounds: (Vec3, Vec3),
     /// Material id of the wall.
@@ -208,10 +207,10 @@ pub struct Wall {
     pub velocity: Vec3,
     /// Angular velocity about the origin (rad/s).
     pub angular_velocity: Vec3,
-    record_facets: bool,
-    force: Vec3,
-    torque: Vec3,
-    facet_forces: Vec<Vec3>,
+    pub(crate) record_facets: bool,
+    pub(crate) force: Vec3,
+    pub(crate) torque: Vec3,
+    pub(crate) facet_forces: Vec<Vec3>,
 }
 
 const IDENTITY: [Vec3; 3] = [
@@ -423,7 +422,7 @@ impl Wall {
 
     /// Contacts of a sphere at body-frame `x` within `reach` of the surface: (facet, closest body
     /// point). Appended to `out`.
-    fn contacts(&self, x: Vec3, reach: f64, scratch: &mut MeshScratch, out: &mut Vec<MeshHit>) {
+    pub(crate) fn contacts(&self, x: Vec3, reach: f64, scratch: &mut MeshScratch, out: &mut Vec<MeshHit>) {
         let (lo, hi) = self.bounds;
         for k in 0..3 {
             // Also rejects NaN.
@@ -484,12 +483,17 @@ impl Wall {
 #[derive(Debug, Clone, Default)]
 pub(crate) struct WallContacts {
     // Ordered, so the contacts of one (particle, wall) are a range (history hand-over below).
-    map: BTreeMap<(u32, u32, u32), ContactHistory>,
-    next: BTreeMap<(u32, u32, u32), ContactHistory>,
+    pub(crate) map: BTreeMap<(u32, u32, u32), ContactHistory>,
+    pub(crate) next: BTreeMap<(u32, u32, u32), ContactHistory>,
+}
+
+/// Per-thread scratch of the wall contact search.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct WallScratch {
     /// Previous-step facets already handed over to a new contact of the current particle.
-    claimed: Vec<u32>,
-    hits: Vec<MeshHit>,
-    mesh: MeshScratch,
+    pub(crate) claimed: Vec<u32>,
+    pub(crate) hits: Vec<MeshHit>,
+    pub(crate) mesh: MeshScratch,
 }
 
 impl WallContacts {
@@ -503,7 +507,7 @@ impl WallContacts {
 /// same particle and wall on a facet no longer touched (the sphere moved on to a neighbouring facet,
 /// so the tangential spring carries over and is rotated into the new tangent plane by the contact
 /// law), or a fresh one.
-fn inherit(
+pub(crate) fn inherit(
     map: &BTreeMap<(u32, u32, u32), ContactHistory>,
     hits: &[MeshHit],
     claimed: &mut Vec<u32>,
@@ -517,132 +521,6 @@ fn inherit(
         }
     }
     ContactHistory::default()
-}
-
-/// The particle side of a contact with a wall surface (plane, box face, cylinder or mesh facet):
-/// builds the contact at the surface point `xc = x + n·arm`, runs the contact law and applies the
-/// force, the tangential torque and the rolling resistance to particle `i`. Returns the force on the
-/// particle and the contact point; the caller books the reaction on its wall.
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn wall_contact_on_particle(
-    p: &mut Particles,
-    roll: &mut [f64],
-    i: usize,
-    pair: &crate::material::PairParams,
-    n: Vec3,
-    overlap: f64,
-    arm: f64,
-    surface_velocity: impl Fn(Vec3) -> Vec3,
-    wall_omega: Vec3,
-    dt: f64,
-    hist: &mut ContactHistory,
-    opts: &ContactOptions,
-) -> Option<(Vec3, Vec3)> {
-    let ri = p.radius[i];
-    let xc = p.position[i] + n * arm;
-    let vrel = p.velocity[i] + p.angular_velocity[i].cross(n * arm) - surface_velocity(xc);
-    let m_eff = if p.inv_mass[i] > 0.0 {
-        1.0 / p.inv_mass[i]
-    } else {
-        f64::INFINITY
-    };
-    let c = ContactInput {
-        n,
-        overlap,
-        r_eff: ri,
-        m_eff,
-        vrel,
-    };
-    let out = hertz_mindlin(pair, &c, dt, hist, opts)?;
-    p.force[i] += out.force;
-    p.torque[i] += n.cross(out.tangential) * arm;
-    match opts.rolling {
-        RollingModel::ConstantTorque => roll[i] += pair.mu_r * out.friction_normal * arm,
-        RollingModel::Epsd { viscous_damping } => {
-            let inv_ir = p.inv_mass[i] / (1.4 * ri * ri);
-            let wr = p.angular_velocity[i] - wall_omega;
-            p.torque[i] += epsd_rolling_torque(pair, &out, n, ri, wr, inv_ir, viscous_damping, dt, hist, opts.history);
-        }
-    }
-    Some((out.force, xc))
-}
-
-/// Adds the wall contact forces to the particles and records them on the walls; the same law and
-/// bookkeeping as the particle–plane loop of the simulation.
-// Index loops: several struct-of-arrays fields are read and written per particle.
-#[allow(clippy::too_many_arguments, clippy::needless_range_loop)]
-pub(crate) fn wall_forces(
-    walls: &mut [Wall],
-    st: &mut WallContacts,
-    materials: &MaterialTable,
-    p: &mut Particles,
-    roll: &mut [f64],
-    opts: &ContactOptions,
-    dt: f64,
-) {
-    st.next.clear();
-    for (k, w) in walls.iter_mut().enumerate() {
-        w.force = Vec3::ZERO;
-        w.torque = Vec3::ZERO;
-        if w.record_facets {
-            w.facet_forces.clear();
-            w.facet_forces.resize(w.facet_count(), Vec3::ZERO);
-        }
-        for i in 0..p.len() {
-            let Some(pair) = materials.pair(p.material[i], w.material) else {
-                continue;
-            };
-            let ri = p.radius[i];
-            let reach = ri - pair.jkr_cutoff(ri);
-            let xl = w.to_body(p.position[i]);
-            st.hits.clear();
-            st.claimed.clear();
-            w.contacts(xl, reach, &mut st.mesh, &mut st.hits);
-            for h in &st.hits {
-                let d = h.point - xl;
-                let dist = d.norm();
-                let overlap = ri - dist;
-                if dist.is_nan()
-                    || dist <= 0.0
-                    || overlap < pair.jkr_cutoff(ri)
-                    || (pair.gamma == 0.0 && overlap <= 0.0)
-                {
-                    continue;
-                }
-                // Unit normal from the particle towards the wall, in world coordinates.
-                let n = w.axes[0] * (d.x / dist) + w.axes[1] * (d.y / dist) + w.axes[2] * (d.z / dist);
-                let arm = dist;
-                let key = (p.id[i], k as u32, h.facet);
-                let mut hist = match st.map.get(&key) {
-                    Some(h) => *h,
-                    None => inherit(&st.map, &st.hits, &mut st.claimed, key),
-                };
-                let Some((force, xc)) = wall_contact_on_particle(
-                    p,
-                    roll,
-                    i,
-                    pair,
-                    n,
-                    overlap,
-                    arm,
-                    |x| w.surface_velocity(x),
-                    w.angular_velocity,
-                    dt,
-                    &mut hist,
-                    opts,
-                ) else {
-                    continue;
-                };
-                w.force -= force;
-                w.torque += (xc - w.origin).cross(-force);
-                if let Some(f) = w.facet_forces.get_mut(h.facet as usize) {
-                    *f -= force;
-                }
-                st.next.insert(key, hist);
-            }
-        }
-    }
-    core::mem::swap(&mut st.map, &mut st.next);
 }
 
 /// Dynamic state of a wall, for checkpoints (the shape and flags come from the scene).

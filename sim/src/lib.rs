@@ -63,14 +63,18 @@
 #![deny(missing_docs)]
 
 pub mod bond;
+mod boundary;
 pub mod contact;
+pub mod doe;
 pub mod error;
 pub mod generate;
 pub mod geometry;
+pub mod lattice_bed;
 pub mod material;
 pub mod mesh;
 pub mod neighbour;
 pub mod output;
+mod pairs;
 pub mod particles;
 pub mod scene;
 pub mod sim;

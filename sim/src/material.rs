@@ -83,6 +83,9 @@ pub struct Interaction {
     pub rolling_friction: f64,
     /// JKR surface energy γ (J/m²), ≥ 0; 0 gives plain Hertz–Mindlin.
     pub surface_energy: f64,
+    /// LIGGGHTS `sjkr` cohesion energy density k (J/m³), ≥ 0: an attraction k·A over the contact
+    /// disc area A while overlapping (EDEM's "Linear Cohesion V2" analogue); 0 = none.
+    pub cohesion_energy_density: f64,
 }
 
 impl Interaction {
@@ -93,12 +96,19 @@ impl Interaction {
             static_friction,
             rolling_friction,
             surface_energy: 0.0,
+            cohesion_energy_density: 0.0,
         }
     }
 
     /// The same interaction with JKR surface energy γ (J/m²).
     pub fn with_surface_energy(mut self, gamma: f64) -> Self {
         self.surface_energy = gamma;
+        self
+    }
+
+    /// The same interaction with LIGGGHTS `sjkr` cohesion of energy density `k` (J/m³).
+    pub fn with_cohesion_energy_density(mut self, k: f64) -> Self {
+        self.cohesion_energy_density = k;
         self
     }
 
@@ -130,6 +140,12 @@ impl Interaction {
             self.surface_energy,
             self.surface_energy >= 0.0,
             ">= 0 J/m^2",
+        )?;
+        check(
+            f("cohesion_energy_density"),
+            self.cohesion_energy_density,
+            self.cohesion_energy_density >= 0.0 && self.cohesion_energy_density.is_finite(),
+            "finite and >= 0 J/m^3",
         )
     }
 }
@@ -154,6 +170,10 @@ pub struct PairParams {
     pub gamma: f64,
     /// JKR cut-off overlap for R* = 1 m (m, ≤ 0); scales as R*^(1/3). 0 without cohesion.
     pub jkr_cutoff_unit: f64,
+    /// `sjkr` cohesion energy density k (J/m³); 0 = none.
+    pub cohesion_k: f64,
+    /// √(St/Sn) = √(4G*/E*): the tangential dashpot is this times the normal one.
+    pub damping_t_ratio: f64,
 }
 
 impl PairParams {
@@ -337,6 +357,8 @@ fn pair_params(a: &Material, b: &Material, it: &Interaction) -> PairParams {
         mu_r: it.rolling_friction,
         gamma,
         jkr_cutoff_unit,
+        cohesion_k: it.cohesion_energy_density,
+        damping_t_ratio: (4.0 * g_eff / e_eff).sqrt(),
     }
 }
 

@@ -84,6 +84,11 @@ impl CellGrid {
         (c[2] * self.dims[1] + c[1]) * self.dims[0] + c[0]
     }
 
+    /// Heap bytes held (capacities).
+    pub fn memory_bytes(&self) -> usize {
+        (self.cell_start.capacity() + self.sorted.capacity() + self.cell_of.capacity()) * 4
+    }
+
     /// Particle indices ordered cell by cell (a locality-preserving order).
     pub fn sorted_indices(&self) -> &[u32] {
         &self.sorted

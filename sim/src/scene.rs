@@ -54,12 +54,41 @@
 //! normal = [0, 0, 1]
 //! material = "glass"
 //! velocity = [0, 0, 0]                   # optional, m/s
+//!
+//! [[wall]]                               # exactly one of box, cylinder, mesh
+//! material = "glass"
+//! box = { min = [0, 0, 0], max = [0.01, 0.01, 0.02], open = ["z_max"] }   # particles inside
+//! # cylinder = { base = [0, 0, 0], axis = [0, 0, 1], radius = 0.01, height = 0.02, side = "inside" }
+//! # mesh = { stl = "blade.stl", scale = 1e-3, translate = [0, 0, 0], pivot = [0, 0, 0] }
+//! velocity = [0, 0, 0]                   # optional, m/s
+//! angular_velocity = [0, 0, 0]           # optional, rad/s, about the body origin
+//! record_facets = false                  # optional: per-facet forces in the outputs
+//!
+//! [contact]                              # optional
+//! rolling = "constant_torque"            # or "epsd" (with rolling_viscous_damping = 0.3)
+//! sliding = "liggghts"                   # or "dem_engine"
+//! history = "rotate"                     # or "project"
+//! clip_attractive_normal = false
+//!
+//! [numerics]                             # optional
+//! neighbour_skin = 1e-4                  # m; default 0.1 x the largest diameter
+//! threads = 0                            # 0 = all cores
+//!
+//! [output]                               # optional; relative paths: scene file's directory
+//! vtk = "vtk"                            # directory of .vtp files and a .pvd series
+//! hdf5 = "series.h5"                     # time series (crate::output::series)
+//! checkpoint = "state.ckpt"              # written at the end ...
+//! checkpoint_interval = 0.01             # ... and every this many seconds (optional)
 //! ```
+//!
+//! `[[interaction]]` also takes `cohesion_energy_density` (J/m³, LIGGGHTS `sjkr`, default 0).
+//! The full reference with units and defaults is `docs/scenes.md`; [`Scene::run`] and
+//! [`Scene::runner`] run a scene with its outputs and restart from a checkpoint.
 //!
 //! Unknown keys are errors. Every error names the file, the line and the field, e.g.
 //! `scene.toml:12: material[0].poisson: invalid ... = 0.7: expected in (-1, 0.5)`. Build order:
-//! materials, interactions, planes, then particle blocks in file order (a generated block avoids
-//! the particles before it and may settle under the planes).
+//! materials, interactions, planes, walls, then particle blocks in file order (a generated block
+//! avoids the particles before it and may settle under the planes and walls).
 
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -67,10 +96,13 @@ use std::path::{Path, PathBuf};
 use serde::Deserialize;
 
 use crate::bond::{BondContactRadius, BondDiskRadius, BondParams};
+use crate::contact::{ContactOptions, HistoryUpdate, RollingModel, SlidingConvention};
 use crate::error::SimError;
 use crate::generate::{self, Fill, FillReport, RadiusDistribution, Region};
-use crate::geometry::Plane;
+use crate::geometry::{BoxFace, CylinderSide, Plane, Shape, Wall};
 use crate::material::{Interaction, Material, MaterialId, MaterialTable};
+use crate::mesh::Mesh;
+use crate::output::{OutputError, PvdSeries};
 use crate::particles::ParticleSpec;
 use crate::sim::{SimOptions, Simulation, TimeStep};
 use crate::vec3::Vec3;
@@ -113,6 +145,11 @@ struct SceneDef {
     particles: Vec<ParticlesDef>,
     #[serde(default)]
     plane: Vec<PlaneDef>,
+    #[serde(default)]
+    wall: Vec<WallDef>,
+    contact: Option<ContactDef>,
+    numerics: Option<NumericsDef>,
+    output: Option<OutputDef>,
 }
 
 #[derive(Debug, Clone, Copy, Deserialize)]
@@ -154,6 +191,8 @@ struct InteractionDef {
     rolling_friction: f64,
     #[serde(default)]
     surface_energy: f64,
+    #[serde(default)]
+    cohesion_energy_density: f64,
     bond: Option<BondDef>,
 }
 
@@ -240,6 +279,85 @@ struct PlaneDef {
     angular_velocity: Option<[f64; 3]>,
 }
 
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct WallDef {
+    material: String,
+    #[serde(rename = "box")]
+    inside_box: Option<WallBoxDef>,
+    cylinder: Option<WallCylinderDef>,
+    mesh: Option<WallMeshDef>,
+    velocity: Option<[f64; 3]>,
+    angular_velocity: Option<[f64; 3]>,
+    #[serde(default)]
+    record_facets: bool,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct WallBoxDef {
+    min: [f64; 3],
+    max: [f64; 3],
+    #[serde(default)]
+    open: Vec<String>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct WallCylinderDef {
+    base: [f64; 3],
+    axis: Option<[f64; 3]>,
+    radius: f64,
+    height: f64,
+    side: Option<String>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct WallMeshDef {
+    stl: String,
+    scale: Option<f64>,
+    translate: Option<[f64; 3]>,
+    pivot: Option<[f64; 3]>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ContactDef {
+    rolling: Option<String>,
+    rolling_viscous_damping: Option<f64>,
+    sliding: Option<String>,
+    history: Option<String>,
+    #[serde(default)]
+    clip_attractive_normal: bool,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct NumericsDef {
+    neighbour_skin: Option<f64>,
+    threads: Option<usize>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct OutputDef {
+    vtk: Option<String>,
+    hdf5: Option<String>,
+    checkpoint: Option<String>,
+    checkpoint_interval: Option<f64>,
+}
+
+/// Box face names of `[[wall]] box.open`, in [`BoxFace`] order.
+const BOX_FACES: [(&str, BoxFace); 6] = [
+    ("x_min", BoxFace::XMin),
+    ("x_max", BoxFace::XMax),
+    ("y_min", BoxFace::YMin),
+    ("y_max", BoxFace::YMax),
+    ("z_min", BoxFace::ZMin),
+    ("z_max", BoxFace::ZMax),
+];
+
 /// A parsed scene. [`Scene::build`] turns it into a [`Simulation`].
 #[derive(Debug, Clone)]
 pub struct Scene {
@@ -323,122 +441,31 @@ impl Scene {
         &self.file
     }
 
-    /// Builds the simulation: materials, interactions, planes, then the particle blocks (generated
-    /// ones settle if asked). The time step is resolved and checked here.
+    /// Builds the simulation: materials, interactions, planes, walls, then the particle blocks
+    /// (generated ones settle if asked). The time step is resolved and checked here.
     pub fn build(&self) -> Result<Simulation, SceneError> {
         self.build_with_report().map(|(s, _)| s)
     }
 
+    /// The simulation without its particles (materials, interactions, options, planes and walls),
+    /// not prepared: what a checkpoint of this scene is restored into
+    /// ([`crate::output::read_checkpoint`] replaces particles, poses and history).
+    pub fn build_for_restart(&self) -> Result<Simulation, SceneError> {
+        self.check_time_and_output()?;
+        self.build_geometry()
+    }
+
     /// As [`Scene::build`], also returning the generation reports.
     pub fn build_with_report(&self) -> Result<(Simulation, BuildReport), SceneError> {
+        self.check_time_and_output()?;
+        let mut sim = self.build_geometry()?;
         let d = &self.def;
-        let t = &d.time;
-        let time_field = |key: &str| self.err_at(Section::Time, key, None);
-        let e = |key: &str, v: f64, ok: bool, expected: &str| -> Result<(), SceneError> {
-            if v.is_finite() && ok {
-                Ok(())
-            } else {
-                Err(time_field(key)(format!("invalid value {v}: expected {expected}")))
-            }
-        };
-        e("end_time", t.end_time, t.end_time >= 0.0, ">= 0 s")?;
-        if let Some(o) = t.output_interval {
-            e("output_interval", o, o > 0.0, "> 0 s")?;
-        }
-        if let Some(v) = t.expected_impact_speed {
-            e("expected_impact_speed", v, v > 0.0, "> 0 m/s")?;
-        }
-        let time_step = match (t.dt, t.rayleigh_fraction) {
-            (Some(_), Some(_)) => {
-                return Err(time_field("rayleigh_fraction")(
-                    "give either dt or rayleigh_fraction, not both".into(),
-                ))
-            }
-            (Some(dt), None) => TimeStep::Fixed(dt),
-            (None, Some(f)) => TimeStep::RayleighFraction(f),
-            (None, None) => TimeStep::RayleighFraction(0.2),
-        };
-        let gravity = match d.gravity {
-            Some(g) => g.into(),
-            None => SimOptions::default().gravity,
-        };
-        let opts = SimOptions {
-            gravity,
-            time_step,
-            allow_large_time_step: self.allow_large_time_step,
-            expected_impact_speed: t.expected_impact_speed,
-            ..SimOptions::default()
-        };
-
-        // Materials.
-        let mut mats = MaterialTable::new();
-        for (k, m) in d.material.iter().enumerate() {
-            if mats.id_of(&m.name).is_some() {
-                return Err(self.err_at(Section::Material, "name", Some(k))(format!(
-                    "material \"{}\" is defined twice",
-                    m.name
-                )));
-            }
-            mats.add(Material::new(&m.name, m.shear_modulus, m.poisson, m.density))
-                .map_err(|e| self.sim_err(Section::Material, Some(k), e))?;
-        }
-        let id = |name: &str, sec: Section, k: usize, key: &str| -> Result<MaterialId, SceneError> {
-            mats.id_of(name)
-                .ok_or_else(|| self.err_at(sec, key, Some(k))(format!("unknown material \"{name}\"")))
-        };
-
-        // Interactions and bonds.
-        let mut pairs = Vec::new();
-        for (k, it) in d.interaction.iter().enumerate() {
-            let a = id(&it.a, Section::Interaction, k, "a")?;
-            let b = id(&it.b, Section::Interaction, k, "b")?;
-            pairs.push((k, a, b, it.clone()));
-        }
-        for (k, a, b, it) in pairs {
-            let inter = Interaction::new(it.restitution, it.static_friction, it.rolling_friction)
-                .with_surface_energy(it.surface_energy);
-            mats.set_interaction(a, b, inter)
-                .map_err(|e| self.sim_err(Section::Interaction, Some(k), e))?;
-            if let Some(bd) = &it.bond {
-                let bp = self.bond_params(bd, k)?;
-                mats.set_bond(a, b, bp)
-                    .map_err(|e| self.sim_err(Section::Interaction, Some(k), e))?;
-            }
-        }
-        let mat_id = |name: &str, sec: Section, k: usize| -> Result<MaterialId, SceneError> {
-            mats.id_of(name)
-                .ok_or_else(|| self.err_at(sec, "material", Some(k))(format!("unknown material \"{name}\"")))
-        };
-        let plane_mats: Vec<MaterialId> = d
-            .plane
-            .iter()
-            .enumerate()
-            .map(|(k, p)| mat_id(&p.material, Section::Plane, k))
-            .collect::<Result<_, _>>()?;
         let part_mats: Vec<MaterialId> = d
             .particles
             .iter()
             .enumerate()
-            .map(|(k, p)| mat_id(&p.material, Section::Particles, k))
+            .map(|(k, p)| self.material_id(sim.materials(), &p.material, Section::Particles, k, "material"))
             .collect::<Result<_, _>>()?;
-
-        let mut sim = Simulation::new(mats, opts).map_err(|e| self.sim_err(Section::Top, None, e))?;
-
-        // Planes.
-        for (k, p) in d.plane.iter().enumerate() {
-            let mut plane = Plane::new(p.point.into(), p.normal.into(), plane_mats[k])
-                .map_err(|e| self.sim_err(Section::Plane, Some(k), e))?;
-            let v: Vec3 = p.velocity.unwrap_or_default().into();
-            let w: Vec3 = p.angular_velocity.unwrap_or_default().into();
-            for (key, x) in [("velocity", v), ("angular_velocity", w)] {
-                if !x.is_finite() {
-                    return Err(self.err_at(Section::Plane, key, Some(k))("must be finite".into()));
-                }
-            }
-            plane = plane.with_velocity(v).with_angular_velocity(w);
-            sim.add_plane(plane)
-                .map_err(|e| self.sim_err(Section::Plane, Some(k), e))?;
-        }
 
         // Particles.
         let mut report = BuildReport::default();
@@ -475,6 +502,333 @@ impl Scene {
         }
         sim.prepare().map_err(|e| self.sim_err(Section::Top, None, e))?;
         Ok((sim, report))
+    }
+
+    /// Checks the `[time]` and `[output]` values that the engine does not check itself.
+    fn check_time_and_output(&self) -> Result<(), SceneError> {
+        let t = &self.def.time;
+        let positive = |sec: Section, key: &str, v: f64, expected: &str| -> Result<(), SceneError> {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(self.err_at(sec, key, None)(format!(
+                    "invalid value {v}: expected {expected}"
+                )))
+            }
+        };
+        if !(t.end_time.is_finite() && t.end_time >= 0.0) {
+            return Err(self.err_at(Section::Time, "end_time", None)(format!(
+                "invalid value {}: expected >= 0 s",
+                t.end_time
+            )));
+        }
+        if let Some(o) = t.output_interval {
+            positive(Section::Time, "output_interval", o, "> 0 s")?;
+        }
+        if let Some(v) = t.expected_impact_speed {
+            positive(Section::Time, "expected_impact_speed", v, "> 0 m/s")?;
+        }
+        if let Some(o) = &self.def.output {
+            if let Some(c) = o.checkpoint_interval {
+                positive(Section::Output, "checkpoint_interval", c, "> 0 s")?;
+                if o.checkpoint.is_none() {
+                    return Err(self.err_at(Section::Output, "checkpoint_interval", None)(
+                        "checkpoint_interval needs checkpoint = \"file\"".into(),
+                    ));
+                }
+            }
+            for (key, v) in [("vtk", &o.vtk), ("hdf5", &o.hdf5), ("checkpoint", &o.checkpoint)] {
+                if v.as_deref().is_some_and(|p| p.trim().is_empty()) {
+                    return Err(self.err_at(Section::Output, key, None)("empty path".into()));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The engine options from `gravity`, `[time]`, `[contact]` and `[numerics]`.
+    fn options(&self) -> Result<SimOptions, SceneError> {
+        let d = &self.def;
+        let t = &d.time;
+        let time_step = match (t.dt, t.rayleigh_fraction) {
+            (Some(_), Some(_)) => {
+                return Err(self.err_at(Section::Time, "rayleigh_fraction", None)(
+                    "give either dt or rayleigh_fraction, not both".into(),
+                ))
+            }
+            (Some(dt), None) => TimeStep::Fixed(dt),
+            (None, Some(f)) => TimeStep::RayleighFraction(f),
+            (None, None) => TimeStep::RayleighFraction(0.2),
+        };
+        let defaults = SimOptions::default();
+        let mut opts = SimOptions {
+            gravity: d.gravity.map_or(defaults.gravity, Vec3::from),
+            time_step,
+            allow_large_time_step: self.allow_large_time_step,
+            expected_impact_speed: t.expected_impact_speed,
+            ..defaults
+        };
+        if let Some(c) = &d.contact {
+            opts.contact = self.contact_options(c)?;
+        }
+        if let Some(n) = &d.numerics {
+            opts.neighbour_skin = n.neighbour_skin;
+            if let Some(th) = n.threads {
+                opts.threads = th;
+            }
+        }
+        Ok(opts)
+    }
+
+    fn contact_options(&self, c: &ContactDef) -> Result<ContactOptions, SceneError> {
+        let mut o = ContactOptions {
+            clip_attractive_normal: c.clip_attractive_normal,
+            ..ContactOptions::default()
+        };
+        let rolling = match &c.rolling {
+            Some(r) => self.choice(
+                Section::Contact,
+                "rolling",
+                None,
+                r,
+                &[("constant_torque", false), ("epsd", true)],
+            )?,
+            None => false,
+        };
+        o.rolling = match (rolling, c.rolling_viscous_damping) {
+            // Checked (>= 0) by the engine, whose error is mapped back to this key.
+            (true, eta) => RollingModel::Epsd {
+                viscous_damping: eta.unwrap_or(0.0),
+            },
+            (false, None) => RollingModel::ConstantTorque,
+            (false, Some(_)) => {
+                return Err(self.err_at(Section::Contact, "rolling_viscous_damping", None)(
+                    "only used with rolling = \"epsd\"".into(),
+                ))
+            }
+        };
+        if let Some(v) = &c.sliding {
+            o.sliding = self.choice(
+                Section::Contact,
+                "sliding",
+                None,
+                v,
+                &[
+                    ("liggghts", SlidingConvention::Liggghts),
+                    ("dem_engine", SlidingConvention::DemEngine),
+                ],
+            )?;
+        }
+        if let Some(v) = &c.history {
+            o.history = self.choice(
+                Section::Contact,
+                "history",
+                None,
+                v,
+                &[("rotate", HistoryUpdate::Rotate), ("project", HistoryUpdate::Project)],
+            )?;
+        }
+        Ok(o)
+    }
+
+    /// `value` looked up among the named `options` of `key`, or an error listing them.
+    fn choice<T: Copy>(
+        &self,
+        sec: Section,
+        key: &str,
+        k: Option<usize>,
+        value: &str,
+        options: &[(&str, T)],
+    ) -> Result<T, SceneError> {
+        options
+            .iter()
+            .find(|(n, _)| *n == value)
+            .map(|(_, v)| *v)
+            .ok_or_else(|| {
+                let names: Vec<String> = options.iter().map(|(n, _)| format!("\"{n}\"")).collect();
+                self.err_at(sec, key, k)(format!(
+                    "unknown value \"{value}\": expected one of {}",
+                    names.join(", ")
+                ))
+            })
+    }
+
+    fn material_id(
+        &self,
+        mats: &MaterialTable,
+        name: &str,
+        sec: Section,
+        k: usize,
+        key: &str,
+    ) -> Result<MaterialId, SceneError> {
+        mats.id_of(name)
+            .ok_or_else(|| self.err_at(sec, key, Some(k))(format!("unknown material \"{name}\"")))
+    }
+
+    /// Materials, interactions, options, planes and walls.
+    fn build_geometry(&self) -> Result<Simulation, SceneError> {
+        let d = &self.def;
+        let opts = self.options()?;
+
+        // Materials.
+        let mut mats = MaterialTable::new();
+        for (k, m) in d.material.iter().enumerate() {
+            if mats.id_of(&m.name).is_some() {
+                return Err(self.err_at(Section::Material, "name", Some(k))(format!(
+                    "material \"{}\" is defined twice",
+                    m.name
+                )));
+            }
+            mats.add(Material::new(&m.name, m.shear_modulus, m.poisson, m.density))
+                .map_err(|e| self.sim_err(Section::Material, Some(k), e))?;
+        }
+
+        // Interactions and bonds.
+        for (k, it) in d.interaction.iter().enumerate() {
+            let a = self.material_id(&mats, &it.a, Section::Interaction, k, "a")?;
+            let b = self.material_id(&mats, &it.b, Section::Interaction, k, "b")?;
+            let inter = Interaction::new(it.restitution, it.static_friction, it.rolling_friction)
+                .with_surface_energy(it.surface_energy)
+                .with_cohesion_energy_density(it.cohesion_energy_density);
+            mats.set_interaction(a, b, inter)
+                .map_err(|e| self.sim_err(Section::Interaction, Some(k), e))?;
+            if let Some(bd) = &it.bond {
+                let bp = self.bond_params(bd, k)?;
+                mats.set_bond(a, b, bp)
+                    .map_err(|e| self.sim_err(Section::Interaction, Some(k), e))?;
+            }
+        }
+        let plane_mats: Vec<MaterialId> = d
+            .plane
+            .iter()
+            .enumerate()
+            .map(|(k, p)| self.material_id(&mats, &p.material, Section::Plane, k, "material"))
+            .collect::<Result<_, _>>()?;
+        let walls: Vec<Wall> = d
+            .wall
+            .iter()
+            .enumerate()
+            .map(|(k, w)| {
+                let m = self.material_id(&mats, &w.material, Section::Wall, k, "material")?;
+                self.wall(w, m, k)
+            })
+            .collect::<Result<_, _>>()?;
+
+        let mut sim = Simulation::new(mats, opts).map_err(|e| self.sim_err(Section::Top, None, e))?;
+
+        // Planes.
+        for (k, p) in d.plane.iter().enumerate() {
+            let plane = Plane::new(p.point.into(), p.normal.into(), plane_mats[k])
+                .map_err(|e| self.sim_err(Section::Plane, Some(k), e))?;
+            let (v, w) = self.motion(Section::Plane, k, p.velocity, p.angular_velocity)?;
+            sim.add_plane(plane.with_velocity(v).with_angular_velocity(w))
+                .map_err(|e| self.sim_err(Section::Plane, Some(k), e))?;
+        }
+        // Walls.
+        for (k, w) in walls.into_iter().enumerate() {
+            sim.add_wall(w).map_err(|e| self.sim_err(Section::Wall, Some(k), e))?;
+        }
+        Ok(sim)
+    }
+
+    /// Prescribed velocity and angular velocity of the `k`-th plane or wall, checked finite.
+    fn motion(
+        &self,
+        sec: Section,
+        k: usize,
+        velocity: Option<[f64; 3]>,
+        angular_velocity: Option<[f64; 3]>,
+    ) -> Result<(Vec3, Vec3), SceneError> {
+        let v: Vec3 = velocity.unwrap_or_default().into();
+        let w: Vec3 = angular_velocity.unwrap_or_default().into();
+        for (key, x) in [("velocity", v), ("angular_velocity", w)] {
+            if !x.is_finite() {
+                return Err(self.err_at(sec, key, Some(k))("must be finite".into()));
+            }
+        }
+        Ok((v, w))
+    }
+
+    /// The `k`-th `[[wall]]` with material `m`.
+    fn wall(&self, w: &WallDef, m: MaterialId, k: usize) -> Result<Wall, SceneError> {
+        let err = |key: &str, msg: String| self.err_at(Section::Wall, key, Some(k))(msg);
+        // An engine error about `field` of shape table `shape`, under that table's name.
+        let engine = |shape: &str, e: SimError| {
+            let key = match &e {
+                SimError::InvalidParameter { field, .. } => engine_key(field),
+                _ => String::new(),
+            };
+            let key = if key.is_empty() || key == shape {
+                shape.to_string()
+            } else {
+                format!("{shape}.{key}")
+            };
+            err(&key, e.to_string())
+        };
+        let wall = match (&w.inside_box, &w.cylinder, &w.mesh) {
+            (Some(b), None, None) => {
+                let mut wall = Wall::inside_box(b.min.into(), b.max.into(), m).map_err(|e| engine("box", e))?;
+                for face in &b.open {
+                    let f = self.choice(Section::Wall, "box.open", Some(k), face, &BOX_FACES)?;
+                    wall = wall.with_open_face(f);
+                }
+                wall
+            }
+            (None, Some(c), None) => {
+                let side = match &c.side {
+                    Some(s) => self.choice(
+                        Section::Wall,
+                        "cylinder.side",
+                        Some(k),
+                        s,
+                        &[("inside", CylinderSide::Inside), ("outside", CylinderSide::Outside)],
+                    )?,
+                    None => CylinderSide::Inside,
+                };
+                let axis = c.axis.unwrap_or([0.0, 0.0, 1.0]);
+                Wall::cylinder(c.base.into(), axis.into(), c.radius, c.height, side, m)
+                    .map_err(|e| engine("cylinder", e))?
+            }
+            (None, None, Some(mesh)) => self.mesh_wall(mesh, m, k)?,
+            _ => return Err(err("material", "give exactly one of box, cylinder or mesh".into())),
+        };
+        let (v, om) = self.motion(Section::Wall, k, w.velocity, w.angular_velocity)?;
+        let wall = wall.with_velocity(v).with_angular_velocity(om);
+        Ok(if w.record_facets {
+            wall.with_facet_forces()
+        } else {
+            wall
+        })
+    }
+
+    /// A mesh wall from an STL file (relative to the scene file's directory), scaled then
+    /// translated.
+    fn mesh_wall(&self, mesh: &WallMeshDef, m: MaterialId, k: usize) -> Result<Wall, SceneError> {
+        let err = |key: &str, msg: String| self.err_at(Section::Wall, key, Some(k))(msg);
+        let scale = mesh.scale.unwrap_or(1.0);
+        if !(scale.is_finite() && scale > 0.0) {
+            return Err(err("mesh.scale", format!("invalid value {scale}: expected > 0")));
+        }
+        let translate: Vec3 = mesh.translate.unwrap_or_default().into();
+        let pivot: Vec3 = mesh.pivot.unwrap_or_default().into();
+        for (key, x) in [("mesh.translate", translate), ("mesh.pivot", pivot)] {
+            if !x.is_finite() {
+                return Err(err(key, "must be finite".into()));
+            }
+        }
+        let path = self.base_dir().join(&mesh.stl);
+        let tris = crate::stl::read_stl(&path).map_err(|e| err("mesh.stl", e.to_string()))?;
+        let tris: Vec<[Vec3; 3]> = tris.iter().map(|t| t.map(|v| v * scale + translate)).collect();
+        let built = Mesh::new(&tris).map_err(|e| err("mesh.stl", format!("{}: {e}", path.display())))?;
+        Wall::mesh(built, pivot, m).map_err(|e| err("mesh.pivot", e.to_string()))
+    }
+
+    /// The directory of the scene file: relative STL and output paths resolve against it.
+    pub fn base_dir(&self) -> PathBuf {
+        Path::new(&self.file)
+            .parent()
+            .map(Path::to_path_buf)
+            .unwrap_or_default()
     }
 
     fn bond_params(&self, b: &BondDef, k: usize) -> Result<BondParams, SceneError> {
@@ -613,13 +967,11 @@ impl Scene {
         let (key, sec) = match (key.as_str(), sec) {
             ("dt" | "rayleigh_fraction", _) => (key, Section::Time),
             ("gravity", _) => (key, Section::Top),
+            ("neighbour_skin", _) => (key, Section::Numerics),
+            ("viscous_damping", _) => ("rolling_viscous_damping".to_string(), Section::Contact),
             _ => (key, sec),
         };
-        let k = if sec == Section::Time || sec == Section::Top {
-            None
-        } else {
-            k
-        };
+        let k = if sec.is_array() { k } else { None };
         self.err_at(sec, &key, k)(e.to_string())
     }
 
@@ -717,6 +1069,10 @@ enum Section {
     Interaction,
     Particles,
     Plane,
+    Wall,
+    Contact,
+    Numerics,
+    Output,
 }
 
 impl Section {
@@ -728,11 +1084,18 @@ impl Section {
             Section::Interaction => "interaction",
             Section::Particles => "particles",
             Section::Plane => "plane",
+            Section::Wall => "wall",
+            Section::Contact => "contact",
+            Section::Numerics => "numerics",
+            Section::Output => "output",
         }
     }
 
     fn is_array(self) -> bool {
-        !matches!(self, Section::Top | Section::Time)
+        !matches!(
+            self,
+            Section::Top | Section::Time | Section::Contact | Section::Numerics | Section::Output
+        )
     }
 }
 
@@ -807,6 +1170,391 @@ fn has_key(line: &str, key: &str) -> bool {
 fn line_of(text: &str, byte: usize) -> usize {
     let b = byte.min(text.len());
     text.as_bytes()[..b].iter().filter(|&&c| c == b'\n').count() + 1
+}
+
+/// Where a run's outputs go and what it starts from (the CLI's `--out` and `--restart`).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RunOptions {
+    /// Directory that relative `[output]` paths resolve against; default the scene file's
+    /// directory. Absolute paths are used as given.
+    pub out_dir: Option<PathBuf>,
+    /// A checkpoint of this scene to continue from instead of building its particles.
+    pub restart: Option<PathBuf>,
+}
+
+/// Why a run stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// The scene is invalid (file, line and field named).
+    #[error(transparent)]
+    Scene(#[from] SceneError),
+    /// The engine stopped (a NaN, a too-large time step found while stepping).
+    #[error("{file}: step {step}: {source}")]
+    Sim {
+        /// The scene file.
+        file: String,
+        /// The step at which it stopped.
+        step: u64,
+        /// The engine's error.
+        #[source]
+        source: SimError,
+    },
+    /// An output or the restart checkpoint could not be written or read (file named).
+    #[error(transparent)]
+    Output(#[from] OutputError),
+}
+
+/// What a finished run wrote.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct RunReport {
+    /// Every file written, once each, in the order first written.
+    pub files: Vec<PathBuf>,
+    /// Output steps written as VTK (a particle `.vtp` each, plus one per box or mesh wall).
+    pub vtk_frames: usize,
+    /// Rows appended to the HDF5 series.
+    pub hdf5_rows: usize,
+    /// Checkpoints written.
+    pub checkpoints: usize,
+    /// Ids of particles removed during the run for leaving the `domain`.
+    pub removed: Vec<u32>,
+}
+
+/// A scene being run step by step with its outputs (see [`Scene::runner`]): the caller drives
+/// [`SceneRunner::step`] (e.g. under a progress bar) and ends with [`SceneRunner::finish`].
+///
+/// Schedule, on the absolute step count so that a restarted run does exactly what the
+/// uninterrupted one does: outputs (VTK, HDF5) every `[time] output_interval` (rounded to whole
+/// steps), at the start of a fresh run and at the end; escaped particles removed every output
+/// interval (every 1000 steps without one); checkpoints every `[output] checkpoint_interval` and
+/// at the end.
+#[derive(Debug)]
+pub struct SceneRunner {
+    sim: Simulation,
+    file: String,
+    build: BuildReport,
+    target_steps: u64,
+    output_every: Option<u64>,
+    checkpoint_every: Option<u64>,
+    check_every: u64,
+    domain: Option<(Vec3, Vec3)>,
+    vtk: Option<VtkOutput>,
+    hdf5: Option<crate::output::OutputWriter>,
+    hdf5_path: Option<PathBuf>,
+    checkpoint: Option<PathBuf>,
+    last_output: Option<u64>,
+    last_checkpoint: Option<u64>,
+    report: RunReport,
+    seen: std::collections::HashSet<PathBuf>,
+}
+
+/// The VTK part of the outputs: a directory of `.vtp` files and their `.pvd` collection.
+#[derive(Debug)]
+struct VtkOutput {
+    dir: PathBuf,
+    pvd_path: PathBuf,
+    pvd: PvdSeries,
+}
+
+impl Scene {
+    /// Where `[output]` key `path` goes: absolute as given, relative against `out_dir` or else the
+    /// scene file's directory.
+    fn output_path(&self, path: &str, out_dir: Option<&Path>) -> PathBuf {
+        let p = Path::new(path);
+        if p.is_absolute() {
+            return p.to_path_buf();
+        }
+        match out_dir {
+            Some(d) => d.join(p),
+            None => self.base_dir().join(p),
+        }
+    }
+
+    /// Builds the scene (or restores `opts.restart` into it) and opens its outputs; a fresh run
+    /// writes its first output step (the initial state) here.
+    ///
+    /// On restart the HDF5 series goes to `<stem>-from-step-<N>.h5` beside the configured file
+    /// (N = the checkpoint's step), so the series of the first part is kept; the `.pvd` keeps its
+    /// entries up to the checkpoint's time and continues.
+    pub fn runner(&self, opts: &RunOptions) -> Result<SceneRunner, RunError> {
+        let (mut sim, build) = match &opts.restart {
+            Some(ckpt) => {
+                let mut sim = self.build_for_restart()?;
+                crate::output::read_checkpoint(&mut sim, ckpt)?;
+                (sim, BuildReport::default())
+            }
+            None => self.build_with_report()?,
+        };
+        let file = self.file.clone();
+        let dt = sim.time_step().map_err(|source| RunError::Sim {
+            file: file.clone(),
+            step: 0,
+            source,
+        })?;
+        // The tolerance keeps an end time that is a multiple of dt from costing an extra step.
+        let remaining = ((self.end_time() - sim.time()) / dt - 1e-9).ceil().max(0.0) as u64;
+        let steps_of = |interval: f64| ((interval / dt).round() as u64).max(1);
+        let output_every = self.output_interval().map(steps_of);
+        let out = self.def.output.as_ref();
+        let out_dir = opts.out_dir.as_deref();
+        let step = sim.step_count();
+        let vtk = match out.and_then(|o| o.vtk.as_deref()) {
+            Some(v) => {
+                let dir = self.output_path(v, out_dir);
+                std::fs::create_dir_all(&dir).map_err(crate::output::io_err(&dir))?;
+                let stem = Path::new(&self.file)
+                    .file_stem()
+                    .map_or_else(|| "scene".to_string(), |s| s.to_string_lossy().into_owned());
+                let pvd_path = dir.join(format!("{stem}.pvd"));
+                let mut pvd = PvdSeries::new(&pvd_path);
+                if opts.restart.is_some() {
+                    for (t, part, f) in read_pvd_entries(&pvd_path) {
+                        if t <= sim.time() {
+                            pvd.add(t, part, &f)?;
+                        }
+                    }
+                }
+                Some(VtkOutput { dir, pvd_path, pvd })
+            }
+            None => None,
+        };
+        let hdf5 = match out.and_then(|o| o.hdf5.as_deref()) {
+            Some(h) => {
+                let mut path = self.output_path(h, out_dir);
+                if opts.restart.is_some() {
+                    let stem = path
+                        .file_stem()
+                        .map(|s| s.to_string_lossy().into_owned())
+                        .unwrap_or_default();
+                    let ext = path.extension().map(|s| s.to_string_lossy().into_owned());
+                    let name = match ext {
+                        Some(e) => format!("{stem}-from-step-{step}.{e}"),
+                        None => format!("{stem}-from-step-{step}"),
+                    };
+                    path.set_file_name(name);
+                }
+                create_parent(&path)?;
+                Some((crate::output::OutputWriter::create(&path, &sim)?, path))
+            }
+            None => None,
+        };
+        let (hdf5, hdf5_path) = hdf5.map_or((None, None), |(w, p)| (Some(w), Some(p)));
+        let checkpoint = match out.and_then(|o| o.checkpoint.as_deref()) {
+            Some(c) => {
+                let path = self.output_path(c, out_dir);
+                create_parent(&path)?;
+                Some(path)
+            }
+            None => None,
+        };
+        let mut runner = SceneRunner {
+            file,
+            build,
+            target_steps: step + remaining,
+            output_every,
+            checkpoint_every: out.and_then(|o| o.checkpoint_interval).map(steps_of),
+            check_every: output_every.unwrap_or(1000),
+            domain: self.domain(),
+            vtk,
+            hdf5,
+            hdf5_path,
+            checkpoint,
+            last_output: None,
+            last_checkpoint: None,
+            report: RunReport::default(),
+            seen: Default::default(),
+            sim,
+        };
+        if opts.restart.is_none() {
+            runner.write_outputs()?;
+        } else {
+            // The run that wrote the checkpoint wrote this step's outputs already.
+            runner.last_output = Some(step);
+            runner.last_checkpoint = Some(step);
+        }
+        Ok(runner)
+    }
+
+    /// Runs the scene to its end time with its outputs (no progress display; see
+    /// [`Scene::runner`] to drive the steps yourself).
+    pub fn run(&self, opts: &RunOptions) -> Result<(Simulation, RunReport), RunError> {
+        let mut r = self.runner(opts)?;
+        while r.remaining_steps() > 0 {
+            r.step()?;
+        }
+        r.finish()
+    }
+}
+
+impl SceneRunner {
+    /// The simulation as it stands.
+    pub fn sim(&self) -> &Simulation {
+        &self.sim
+    }
+
+    /// What building the scene generated (empty on restart).
+    pub fn build_report(&self) -> &BuildReport {
+        &self.build
+    }
+
+    /// Steps left until the scene's end time.
+    pub fn remaining_steps(&self) -> u64 {
+        self.target_steps.saturating_sub(self.sim.step_count())
+    }
+
+    /// Advances one step, then removes escaped particles and writes the outputs and checkpoint
+    /// due at the new step.
+    pub fn step(&mut self) -> Result<(), RunError> {
+        self.sim.step().map_err(|source| RunError::Sim {
+            file: self.file.clone(),
+            step: self.sim.step_count() + 1,
+            source,
+        })?;
+        let s = self.sim.step_count();
+        if let Some((lo, hi)) = self.domain {
+            if s.is_multiple_of(self.check_every) {
+                let gone = crate::generate::remove_escaped(&mut self.sim, lo, hi);
+                self.report.removed.extend(gone);
+            }
+        }
+        if self.output_every.is_some_and(|e| s.is_multiple_of(e)) {
+            self.write_outputs()?;
+        }
+        if self.checkpoint_every.is_some_and(|e| s.is_multiple_of(e)) {
+            self.write_checkpoint()?;
+        }
+        Ok(())
+    }
+
+    /// Writes the final outputs and checkpoint (unless the last step already did), closes the
+    /// files and returns the simulation and what was written.
+    pub fn finish(mut self) -> Result<(Simulation, RunReport), RunError> {
+        let s = self.sim.step_count();
+        if self.last_output != Some(s) {
+            self.write_outputs()?;
+        }
+        if self.last_checkpoint != Some(s) {
+            self.write_checkpoint()?;
+        }
+        if let Some(h) = self.hdf5.take() {
+            h.flush()?;
+        }
+        Ok((self.sim, self.report))
+    }
+
+    fn note(&mut self, p: &Path) {
+        if self.seen.insert(p.to_path_buf()) {
+            self.report.files.push(p.to_path_buf());
+        }
+    }
+
+    /// One output step: particle and wall `.vtp` files and their `.pvd` entries, one HDF5 row.
+    fn write_outputs(&mut self) -> Result<(), RunError> {
+        let s = self.sim.step_count();
+        self.last_output = Some(s);
+        if let Some(h) = &mut self.hdf5 {
+            h.record(&self.sim)?;
+            self.report.hdf5_rows += 1;
+        }
+        if let Some(p) = self.hdf5_path.clone() {
+            self.note(&p);
+        }
+        let mut written = Vec::new();
+        if let Some(v) = &mut self.vtk {
+            let t = self.sim.time();
+            let name = format!("particles_{s:09}.vtp");
+            let path = v.dir.join(&name);
+            crate::output::write_particles_vtp(&self.sim, &path)?;
+            v.pvd.add(t, 0, &name)?;
+            written.push(path);
+            for (k, w) in self.sim.walls().iter().enumerate() {
+                let name = format!("wall{k}_{s:09}.vtp");
+                let path = v.dir.join(&name);
+                if write_wall_surface(&path, w, t)? {
+                    v.pvd.add(t, k as u32 + 1, &name)?;
+                    written.push(path);
+                }
+            }
+            written.push(v.pvd_path.clone());
+            self.report.vtk_frames += 1;
+        }
+        for p in written {
+            self.note(&p);
+        }
+        Ok(())
+    }
+
+    fn write_checkpoint(&mut self) -> Result<(), RunError> {
+        self.last_checkpoint = Some(self.sim.step_count());
+        if let Some(path) = self.checkpoint.clone() {
+            crate::output::write_checkpoint(&self.sim, &path)?;
+            self.report.checkpoints += 1;
+            self.note(&path);
+        }
+        Ok(())
+    }
+}
+
+/// Writes a wall's surface at its current pose: meshes with their facet forces (`force`), boxes
+/// as their closed faces' triangles with the force on the whole face (`face_force`) when
+/// recorded. Cylinders are not written (`Ok(false)`).
+fn write_wall_surface(path: &Path, w: &Wall, time: f64) -> Result<bool, OutputError> {
+    match w.shape() {
+        Shape::Mesh(_) => crate::output::write_wall_vtp(path, w, Some(time)),
+        Shape::InsideBox { half, open } => {
+            // box_triangles' faces in order z_min, z_max, y_min, y_max, x_min, x_max, two each.
+            const FACE_OF_QUAD: [usize; 6] = [4, 5, 2, 3, 0, 1];
+            let mut vertices = Vec::new();
+            let mut faces = Vec::new();
+            for (t, tri) in crate::mesh::box_triangles(-*half, *half).iter().enumerate() {
+                let face = FACE_OF_QUAD[t / 2];
+                if !open[face] {
+                    vertices.extend(tri.iter().map(|&v| w.to_world(v)));
+                    faces.push(face);
+                }
+            }
+            let triangles: Vec<[u32; 3]> = (0..faces.len() as u32).map(|t| [3 * t, 3 * t + 1, 3 * t + 2]).collect();
+            let forces: Option<Vec<Vec3>> = w
+                .facet_forces()
+                .map(|f| faces.iter().map(|&k| f.get(k).copied().unwrap_or_default()).collect());
+            let cells: Vec<(&str, &[Vec3])> = match &forces {
+                Some(f) => vec![("face_force", &f[..])],
+                None => Vec::new(),
+            };
+            crate::output::write_mesh_vtp(path, &vertices, &triangles, &cells, Some(time))?;
+            Ok(true)
+        }
+        Shape::Cylinder { .. } => Ok(false),
+    }
+}
+
+fn create_parent(path: &Path) -> Result<(), OutputError> {
+    match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => std::fs::create_dir_all(d).map_err(crate::output::io_err(d)),
+        _ => Ok(()),
+    }
+}
+
+/// The (time, part, file) entries of a `.pvd` written by [`PvdSeries`] (none if it cannot be
+/// read): one `<DataSet .../>` per line, attributes as that writer puts them (file names are the
+/// runner's own, with nothing to unescape).
+fn read_pvd_entries(path: &Path) -> Vec<(f64, u32, String)> {
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return Vec::new();
+    };
+    let attr = |line: &str, name: &str| -> Option<String> {
+        let key = format!(" {name}=\"");
+        let start = line.find(&key)? + key.len();
+        let end = line[start..].find('"')? + start;
+        Some(line[start..end].to_string())
+    };
+    text.lines()
+        .filter(|l| l.trim_start().starts_with("<DataSet "))
+        .filter_map(|l| {
+            let t = attr(l, "timestep")?.parse().ok()?;
+            let part = attr(l, "part")?.parse().ok()?;
+            Some((t, part, attr(l, "file")?))
+        })
+        .collect()
 }
 
 /// Path of a scene relative to this crate's `scenes/` folder (for tests and examples).

@@ -5,16 +5,20 @@
 //! velocities (damping, tangential history increment vt·dt), second half kick. Second-order and
 //! symplectic for conservative forces; EDEM's default is first-order symplectic Euler.
 
-use std::collections::HashMap;
-use std::hash::{BuildHasherDefault, Hasher};
+use std::sync::Arc;
+
+use rayon::prelude::*;
+use std::hash::Hasher;
 
 use crate::bond::{bond_frequencies, Bond, BondCounts, BondKinematics, BrokenBond};
-use crate::contact::{epsd_rolling_torque, hertz_mindlin, ContactHistory, ContactInput, ContactOptions, RollingModel};
+use crate::boundary::{geometry_forces, GeoCtx, GeoScratch, PlaneContacts};
+use crate::contact::{ContactHistory, ContactOptions, RollingModel};
 use crate::error::{check, Result, SimError};
 use crate::geometry::Plane;
-use crate::geometry::{wall_contact_on_particle, wall_forces, Wall, WallContacts};
+use crate::geometry::{Wall, WallContacts};
 use crate::material::{MaterialId, MaterialTable};
 use crate::neighbour::CellGrid;
+use crate::pairs::{PairCtx, PairList, ParticleView};
 use crate::particles::{ParticleSpec, Particles};
 use crate::vec3::Vec3;
 
@@ -49,6 +53,10 @@ pub struct SimOptions {
     /// more than half the skin since the last build. `None` uses 0.1 × the largest diameter;
     /// `Some(0.0)` rebuilds whenever anything moved.
     pub neighbour_skin: Option<f64>,
+    /// Worker threads for the force loop and the per-particle updates: 0 = all cores (scenes below
+    /// a few thousand particles stay on one thread, where threading costs more than it gains).
+    /// Results are identical bit for bit for every thread count.
+    pub threads: usize,
 }
 
 impl Default for SimOptions {
@@ -62,6 +70,7 @@ impl Default for SimOptions {
             allow_large_time_step: false,
             expected_impact_speed: None,
             neighbour_skin: None,
+            threads: 0,
         }
     }
 }
@@ -98,7 +107,7 @@ pub fn hertz_contact_time(m_eff: f64, r_eff: f64, e_eff: f64, speed: f64) -> f64
 
 /// A multiplicative hasher for the 64-bit contact keys (std's SipHash is needlessly slow here).
 #[derive(Default, Clone, Copy)]
-struct KeyHasher(u64);
+pub(crate) struct KeyHasher(u64);
 
 impl Hasher for KeyHasher {
     fn finish(&self) -> u64 {
@@ -114,124 +123,6 @@ impl Hasher for KeyHasher {
     }
 }
 
-type ContactMap = HashMap<u64, ContactHistory, BuildHasherDefault<KeyHasher>>;
-
-/// Contact key of an id pair: lower id in the high half.
-#[inline]
-fn pair_key(a: u32, b: u32) -> u64 {
-    ((a.min(b) as u64) << 32) | a.max(b) as u64
-}
-
-/// Particle–particle contact storage: a Verlet (skin) pair list with the history of every entry
-/// kept alongside it (no hashing per pair and step), plus the contacts carried over by id pair
-/// while the list is invalid (after re-sorting, removal, checkpoint import). The contacts are
-/// always `carry` ∪ the active list entries; one of the two is empty.
-#[derive(Debug, Clone, Default)]
-struct PairList {
-    /// Candidate pairs (a < b, storage indices), sorted: the force sums then depend only on the
-    /// storage order and the interacting pairs, not on when the list was built.
-    pairs: Vec<(u32, u32)>,
-    /// History per entry (default when not in contact).
-    hist: Vec<ContactHistory>,
-    /// Entry in contact at the last evaluation.
-    active: Vec<bool>,
-    n_active: usize,
-    /// Positions at the last build.
-    ref_pos: Vec<Vec3>,
-    /// Interaction range the list was built for (m), skin excluded.
-    built_range: f64,
-    /// Skin the list was built with (m).
-    built_skin: f64,
-    valid: bool,
-    /// (key, history) sorted by key, waiting for the next build.
-    carry: Vec<(u64, ContactHistory)>,
-}
-
-impl PairList {
-    /// Moves the active contacts into `carry` (keyed by the ids of the current storage order) and
-    /// empties the list.
-    fn invalidate(&mut self, ids: &[u32]) {
-        if self.valid {
-            for (k, &(a, b)) in self.pairs.iter().enumerate() {
-                if self.active[k] {
-                    self.carry
-                        .push((pair_key(ids[a as usize], ids[b as usize]), self.hist[k]));
-                }
-            }
-            self.carry.sort_unstable_by_key(|x| x.0);
-        }
-        self.pairs.clear();
-        self.hist.clear();
-        self.active.clear();
-        self.n_active = 0;
-        self.valid = false;
-    }
-
-    /// Whether the list may miss a pair within `range` of each other now.
-    fn stale(&self, pos: &[Vec3], range: f64, skin: f64) -> bool {
-        if !self.valid || pos.len() != self.ref_pos.len() || range > self.built_range || skin != self.built_skin {
-            return true;
-        }
-        let lim = 0.25 * skin * skin;
-        pos.iter().zip(&self.ref_pos).any(|(p, q)| {
-            let d2 = (*p - *q).norm2();
-            // A NaN displacement forces a rebuild too.
-            d2 > lim || d2.is_nan()
-        })
-    }
-
-    /// Rebuilds the list for pairs within `range + skin`, carrying the history over by id pair.
-    fn rebuild(&mut self, grid: &mut CellGrid, pos: &[Vec3], ids: &[u32], range: f64, skin: f64) {
-        self.invalidate(ids);
-        let reach = range + skin;
-        let reach2 = reach * reach;
-        grid.build(pos, reach);
-        let pairs = &mut self.pairs;
-        grid.for_each_candidate_pair(|a, b| {
-            let d2 = (pos[b] - pos[a]).norm2();
-            // NaN pairs are kept: the force loop rejects them and the NaN check reports them.
-            if d2 < reach2 || d2.is_nan() {
-                pairs.push((a as u32, b as u32));
-            }
-        });
-        pairs.sort_unstable();
-        self.hist.resize(pairs.len(), ContactHistory::default());
-        self.active.resize(pairs.len(), false);
-        if !self.carry.is_empty() {
-            for (k, &(a, b)) in pairs.iter().enumerate() {
-                let key = pair_key(ids[a as usize], ids[b as usize]);
-                if let Ok(x) = self.carry.binary_search_by_key(&key, |c| c.0) {
-                    self.hist[k] = self.carry[x].1;
-                }
-            }
-        }
-        // Carried contacts not in the list are out of range: they end here, as they would have.
-        self.carry.clear();
-        self.ref_pos.clear();
-        self.ref_pos.extend_from_slice(pos);
-        self.built_range = range;
-        self.built_skin = skin;
-        self.valid = true;
-    }
-
-    /// Number of contacts.
-    fn len(&self) -> usize {
-        self.carry.len() + self.n_active
-    }
-
-    /// Contacts as (key, history), sorted by key.
-    fn sorted(&self, ids: &[u32]) -> Vec<(u64, ContactHistory)> {
-        let mut v = self.carry.clone();
-        for (k, &(a, b)) in self.pairs.iter().enumerate() {
-            if self.active[k] {
-                v.push((pair_key(ids[a as usize], ids[b as usize]), self.hist[k]));
-            }
-        }
-        v.sort_unstable_by_key(|x| x.0);
-        v
-    }
-}
-
 /// A DEM simulation. Build with [`Simulation::new`], add particles and planes, then call
 /// [`Simulation::step`].
 #[derive(Debug, Clone)]
@@ -243,8 +134,8 @@ pub struct Simulation {
     walls: Vec<Wall>,
     wall_contacts: WallContacts,
     pp_contacts: PairList,
-    pw_contacts: ContactMap,
-    scratch: ContactMap,
+    pw_contacts: PlaneContacts,
+    scratch: GeoScratch,
     roll: Vec<f64>,
     grid: CellGrid,
     next_id: u32,
@@ -255,7 +146,15 @@ pub struct Simulation {
     max_gap: f64,
     report: Option<TimeStepReport>,
     bonds: BondState,
+    /// Worker pool when more than one thread is configured.
+    pool: Option<Arc<rayon::ThreadPool>>,
+    /// Fewest particles for which the pool is used.
+    par_min: usize,
 }
+
+/// With `threads = 0`, scenes smaller than this stay on one thread (a parallel region costs a few
+/// microseconds; a particle-step a fraction of one).
+const AUTO_PARALLEL_MIN: usize = 4000;
 
 /// Bonds and their bookkeeping.
 #[derive(Debug, Clone, Default)]
@@ -300,7 +199,19 @@ impl Simulation {
                 ">= 0",
             )?;
         }
+        let threads = match options.threads {
+            0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+            t => t,
+        };
+        // A pool that cannot be built (no threads left) only costs speed: results do not depend on it.
+        let pool = (threads > 1)
+            .then(|| rayon::ThreadPoolBuilder::new().num_threads(threads).build().ok())
+            .flatten()
+            .map(Arc::new);
+        let par_min = if options.threads == 0 { AUTO_PARALLEL_MIN } else { 0 };
         Ok(Simulation {
+            pool,
+            par_min,
             materials,
             options,
             particles: Particles::default(),
@@ -308,8 +219,8 @@ impl Simulation {
             walls: Vec::new(),
             wall_contacts: WallContacts::default(),
             pp_contacts: PairList::default(),
-            pw_contacts: ContactMap::default(),
-            scratch: ContactMap::default(),
+            pw_contacts: PlaneContacts::default(),
+            scratch: GeoScratch::default(),
             roll: Vec::new(),
             grid: CellGrid::default(),
             next_id: 0,
@@ -462,12 +373,13 @@ impl Simulation {
         self.pp_contacts.len()
     }
 
-    /// Particle–particle contacts at the last evaluation as (lower id, higher id, history), in no
-    /// particular order. JKR contacts across a gap are included (check the overlap if that matters).
-    pub fn particle_contacts(&self) -> impl Iterator<Item = (u32, u32, &ContactHistory)> + '_ {
+    /// Particle–particle contacts at the last evaluation as (lower id, higher id, history seen from
+    /// the lower id), in no particular order. JKR contacts across a gap are included (check the
+    /// overlap if that matters).
+    pub fn particle_contacts(&self) -> impl Iterator<Item = (u32, u32, ContactHistory)> + '_ {
         let ids = &self.particles.id;
         let l = &self.pp_contacts;
-        let carried = l.carry.iter().map(|(k, h)| ((k >> 32) as u32, *k as u32, h));
+        let carried = l.carry.iter().map(|(k, h)| ((k >> 32) as u32, *k as u32, *h));
         let listed = l
             .pairs
             .iter()
@@ -476,9 +388,34 @@ impl Simulation {
             .filter(|x| *x.1)
             .map(move |((&(a, b), h), _)| {
                 let (x, y) = (ids[a as usize], ids[b as usize]);
-                (x.min(y), x.max(y), h)
+                (x.min(y), x.max(y), crate::pairs::oriented(*h, x > y))
             });
         carried.chain(listed)
+    }
+
+    /// Heap bytes held by the particle arrays and the contact storage (capacities, not lengths) —
+    /// everything that grows with the particle count; the cell grid is included.
+    pub fn memory_bytes(&self) -> usize {
+        use core::mem::size_of;
+        fn cap<T>(v: &Vec<T>) -> usize {
+            v.capacity() * size_of::<T>()
+        }
+        let p = &self.particles;
+        let particles = cap(&p.id)
+            + cap(&p.position)
+            + cap(&p.velocity)
+            + cap(&p.angular_velocity)
+            + cap(&p.force)
+            + cap(&p.torque)
+            + cap(&p.ext_force)
+            + cap(&p.ext_torque)
+            + cap(&p.radius)
+            + cap(&p.inv_mass)
+            + cap(&p.inv_inertia)
+            + cap(&p.material)
+            + cap(&self.roll);
+        let walls = self.pw_contacts.capacity() * (size_of::<(u64, ContactHistory)>() + 1);
+        particles + self.pp_contacts.memory_bytes() + self.grid.memory_bytes() + walls
     }
 
     /// Number of particle–plane contacts at the last evaluation.
@@ -604,6 +541,25 @@ impl Simulation {
                 ));
             }
         }
+        // EPSD rolling stiffness kr = 2.25 kn μr² R*² against the rolling inertia Ir: for two equal
+        // spheres ω_r = √(2.25/5.6)·μr·ω_n, ω_n = π/t_c of the normal mode, so its period
+        // 2t_c/(0.634 μr) is never shorter than the Hertz one for μr ≤ 1 (checked all the same).
+        if let (RollingModel::Epsd { .. }, Some(t)) = (self.options.contact.rolling, t_hertz) {
+            let mut mu_r: f64 = 0.0;
+            for (k, &a) in used.iter().enumerate() {
+                for &b in &used[k..] {
+                    mu_r = mu_r.max(self.materials.pair(a, b).map_or(0.0, |q| q.mu_r));
+                }
+            }
+            if mu_r > 0.0 {
+                let t_roll = 2.0 * t / ((2.25f64 / 5.6).sqrt() * mu_r);
+                if dt > t_roll / 20.0 {
+                    warnings.push(format!(
+                        "time step {dt:e} s resolves the EPSD rolling period {t_roll:e} s in fewer than 20 steps"
+                    ));
+                }
+            }
+        }
         // Bond stiffness (reference §3.5), per bonded material pair in use, for its smallest free
         // particles (shortest period: m*/A falls with the radius).
         let mut bond_period: Option<f64> = None;
@@ -671,7 +627,9 @@ impl Simulation {
         });
         self.roll.resize(self.particles.len(), 0.0);
         // Initial forces: no history increment (dt = 0) since no time has passed.
-        self.compute_forces(0.0);
+        self.compute_forces(0.0, None);
+        // Positions were checked when added; only the rolling guard is wanted here.
+        let _ = self.finish_step(None);
         self.record_bond_counts();
         self.prepared = true;
         Ok(())
@@ -684,13 +642,7 @@ impl Simulation {
         self.bonds.formed_step = 0;
         self.bonds.events.clear();
         let dt = self.dt;
-        self.kick(0.5 * dt);
-        {
-            let p = &mut self.particles;
-            for i in 0..p.len() {
-                p.position[i] += p.velocity[i] * dt;
-            }
-        }
+        let moved = self.kick_drift(0.5 * dt, dt);
         for w in &mut self.planes {
             w.advance(dt);
         }
@@ -699,10 +651,9 @@ impl Simulation {
         }
         self.time += dt;
         self.steps += 1;
-        self.compute_forces(dt);
+        self.compute_forces(dt, moved);
         self.record_bond_counts();
-        self.kick(0.5 * dt);
-        self.check_finite()
+        self.finish_step(Some(0.5 * dt))
     }
 
     fn record_bond_counts(&mut self) {
@@ -787,16 +738,168 @@ impl Simulation {
         removed
     }
 
-    fn kick(&mut self, h: f64) {
+    /// Chunk length of the per-particle loops: one chunk per thread.
+    fn chunk(&self) -> usize {
+        let t = self.pool.as_ref().map_or(1, |p| p.current_num_threads());
+        self.particles.len().div_ceil(t).max(1)
+    }
+
+    /// First half kick and drift, fused: v += F·h/m, ω += T·h/I, x += v·dt. Returns whether any
+    /// particle moved more than half the Verlet skin from the list's reference positions (`None`
+    /// when the list has none to compare with).
+    fn kick_drift(&mut self, h: f64, dt: f64) -> Option<bool> {
+        let chunk = self.chunk();
+        let par = self.pool.as_deref().filter(|_| self.particles.len() >= self.par_min);
+        let refs = self.pp_contacts.reference();
         let p = &mut self.particles;
-        for i in 0..p.len() {
-            p.velocity[i] += p.force[i] * (h * p.inv_mass[i]);
-            p.angular_velocity[i] += p.torque[i] * (h * p.inv_inertia[i]);
+        #[allow(clippy::too_many_arguments)]
+        fn kernel(
+            x: &mut [Vec3],
+            v: &mut [Vec3],
+            w: &mut [Vec3],
+            f: &[Vec3],
+            t: &[Vec3],
+            im: &[f64],
+            ii: &[f64],
+            refs: Option<(&[Vec3], f64)>,
+            h: f64,
+            dt: f64,
+        ) -> bool {
+            let mut moved = false;
+            for k in 0..x.len() {
+                v[k] += f[k] * (h * im[k]);
+                w[k] += t[k] * (h * ii[k]);
+                x[k] += v[k] * dt;
+                if let Some((r, lim)) = refs {
+                    let d2 = (x[k] - r[k]).norm2();
+                    // A NaN displacement forces a rebuild too.
+                    moved |= d2 > lim || d2.is_nan();
+                }
+            }
+            moved
+        }
+        let n = p.len();
+        let refs = refs.filter(|r| r.0.len() == n);
+        let moved = match par {
+            None => kernel(
+                &mut p.position,
+                &mut p.velocity,
+                &mut p.angular_velocity,
+                &p.force,
+                &p.torque,
+                &p.inv_mass,
+                &p.inv_inertia,
+                refs,
+                h,
+                dt,
+            ),
+            Some(pool) => pool.install(|| {
+                p.position
+                    .par_chunks_mut(chunk)
+                    .zip(p.velocity.par_chunks_mut(chunk))
+                    .zip(p.angular_velocity.par_chunks_mut(chunk))
+                    .zip(p.force.par_chunks(chunk))
+                    .zip(p.torque.par_chunks(chunk))
+                    .zip(p.inv_mass.par_chunks(chunk))
+                    .zip(p.inv_inertia.par_chunks(chunk))
+                    .enumerate()
+                    .map(|(r, ((((((x, v), w), f), t), im), ii))| {
+                        let lo = r * chunk;
+                        let refs = refs.map(|(q, lim)| (&q[lo..lo + x.len()], lim));
+                        kernel(x, v, w, f, t, im, ii, refs, h, dt)
+                    })
+                    .reduce(|| false, |a, b| a || b)
+            }),
+        };
+        refs.map(|_| moved)
+    }
+
+    /// EDEM type A rolling friction, then (with `kick` = Some(h)) the second half kick, then the
+    /// finite check, fused in one pass.
+    ///
+    /// Rolling: τ = −Σ μr Fn R_arm ω̂. Guard: the direction and the cap come from the spin the body
+    /// would have at the next force evaluation without rolling friction, ω_pred = ω + dt·T_other/I;
+    /// |τ| ≤ |ω_pred| I/dt, so one step can stop the spin but never reverse it, and a body whose
+    /// driving torque is below μr Fn R stays at rest instead of creeping.
+    fn finish_step(&mut self, kick: Option<f64>) -> Result<()> {
+        let chunk = self.chunk();
+        let par = self.pool.as_deref().filter(|_| self.particles.len() >= self.par_min);
+        let step_dt = self.dt;
+        let p = &mut self.particles;
+        let roll = &self.roll;
+        #[allow(clippy::too_many_arguments)]
+        fn kernel(
+            t: &mut [Vec3],
+            v: &mut [Vec3],
+            w: &mut [Vec3],
+            x: &[Vec3],
+            f: &[Vec3],
+            im: &[f64],
+            ii: &[f64],
+            r: &[f64],
+            step_dt: f64,
+            kick: Option<f64>,
+        ) -> bool {
+            let mut finite = true;
+            for k in 0..t.len() {
+                if r[k] > 0.0 && ii[k] > 0.0 {
+                    let w_pred = w[k] + t[k] * (step_dt * ii[k]);
+                    let wn = w_pred.norm();
+                    if wn > 0.0 {
+                        let cap = if step_dt > 0.0 {
+                            wn / (ii[k] * step_dt)
+                        } else {
+                            f64::INFINITY
+                        };
+                        t[k] -= w_pred * (r[k].min(cap) / wn);
+                    }
+                }
+                if let Some(h) = kick {
+                    v[k] += f[k] * (h * im[k]);
+                    w[k] += t[k] * (h * ii[k]);
+                    finite &= x[k].is_finite() && v[k].is_finite() && w[k].is_finite();
+                }
+            }
+            finite
+        }
+        let finite = match par {
+            None => kernel(
+                &mut p.torque,
+                &mut p.velocity,
+                &mut p.angular_velocity,
+                &p.position,
+                &p.force,
+                &p.inv_mass,
+                &p.inv_inertia,
+                roll,
+                step_dt,
+                kick,
+            ),
+            Some(pool) => pool.install(|| {
+                p.torque
+                    .par_chunks_mut(chunk)
+                    .zip(p.velocity.par_chunks_mut(chunk))
+                    .zip(p.angular_velocity.par_chunks_mut(chunk))
+                    .zip(p.position.par_chunks(chunk))
+                    .zip(p.force.par_chunks(chunk))
+                    .zip(p.inv_mass.par_chunks(chunk))
+                    .zip(p.inv_inertia.par_chunks(chunk))
+                    .zip(roll.par_chunks(chunk))
+                    .map(|(((((((t, v), w), x), f), im), ii), r)| kernel(t, v, w, x, f, im, ii, r, step_dt, kick))
+                    .reduce(|| true, |a, b| a && b)
+            }),
+        };
+        if finite {
+            Ok(())
+        } else {
+            self.name_non_finite()
         }
     }
 
-    fn check_finite(&self) -> Result<()> {
+    /// Names the first particle with a non-finite state (after the fused check found one).
+    fn name_non_finite(&self) -> Result<()> {
         let p = &self.particles;
+        // Name the first bad particle.
         for i in 0..p.len() {
             let bad = if !p.position[i].is_finite() {
                 Some("position")
@@ -823,11 +926,14 @@ impl Simulation {
     /// tangential-history increment time.
     // Index loops: several struct-of-arrays fields are read and written per particle.
     #[allow(clippy::needless_range_loop)]
-    fn compute_forces(&mut self, dt: f64) {
+    fn compute_forces(&mut self, dt: f64, moved: Option<bool>) {
         let cell = self.interaction_cell();
         let rmax = self.particles.radius.iter().cloned().fold(0.0, f64::max);
         // The rolling guard always uses the integration step (also when `dt` = 0 on re-preparation).
         let step_dt = self.dt;
+        let chunk = self.chunk();
+        let par = self.pool.clone().filter(|_| self.particles.len() >= self.par_min);
+        let par = par.as_deref();
         let Simulation {
             materials,
             options,
@@ -847,99 +953,49 @@ impl Simulation {
         } = self;
         let opts = options.contact;
         let g = options.gravity;
-        for i in 0..p.len() {
-            p.force[i] = if p.inv_mass[i] > 0.0 {
-                g / p.inv_mass[i]
-            } else {
-                Vec3::ZERO
-            };
-            p.force[i] += p.ext_force[i];
-            p.torque[i] = p.ext_torque[i];
-            roll[i] = 0.0;
+        let init = |f: &mut [Vec3], t: &mut [Vec3], r: &mut [f64], im: &[f64], ef: &[Vec3], et: &[Vec3]| {
+            for k in 0..f.len() {
+                f[k] = if im[k] > 0.0 { g / im[k] } else { Vec3::ZERO };
+                f[k] += ef[k];
+                t[k] = et[k];
+                r[k] = 0.0;
+            }
+        };
+        match par {
+            None => init(
+                &mut p.force,
+                &mut p.torque,
+                roll,
+                &p.inv_mass,
+                &p.ext_force,
+                &p.ext_torque,
+            ),
+            Some(pool) => pool.install(|| {
+                p.force
+                    .par_chunks_mut(chunk)
+                    .zip(p.torque.par_chunks_mut(chunk))
+                    .zip(roll.par_chunks_mut(chunk))
+                    .zip(p.inv_mass.par_chunks(chunk))
+                    .zip(p.ext_force.par_chunks(chunk))
+                    .zip(p.ext_torque.par_chunks(chunk))
+                    .for_each(|(((((f, t), r), im), ef), et)| init(f, t, r, im, ef, et))
+            }),
         }
 
         // Particle–particle, over the Verlet list (rebuilt only when it may miss a pair).
         let skin = options.neighbour_skin.unwrap_or(0.2 * rmax);
-        if pp_contacts.stale(&p.position, cell, skin) {
+        if pp_contacts.stale(&p.position, cell, skin, moved, par) {
             pp_contacts.rebuild(grid, &p.position, &p.id, cell, skin);
         }
-        let PairList {
-            pairs,
-            hist: hists,
-            active,
-            n_active,
-            ..
-        } = pp_contacts;
-        *n_active = 0;
-        for (k, &(a, b)) in pairs.iter().enumerate() {
-            let (a, b) = (a as usize, b as usize);
-            // Out of contact unless the law below says otherwise.
-            let mut hist = core::mem::take(&mut hists[k]);
-            active[k] = false;
-            // Canonical order by id so the stored shear keeps its sign across re-sorting.
-            let (i, j) = if p.id[a] < p.id[b] { (a, b) } else { (b, a) };
-            let Some(pair) = materials.pair(p.material[i], p.material[j]) else {
-                continue;
+        {
+            let (view, force, torque) = ParticleView::split(p);
+            let ctx = PairCtx {
+                p: view,
+                materials,
+                opts,
+                dt,
             };
-            let d = p.position[j] - p.position[i];
-            let dist2 = d.norm2();
-            let (ri, rj) = (p.radius[i], p.radius[j]);
-            let r_eff = ri * rj / (ri + rj);
-            let reach = ri + rj - pair.jkr_cutoff(r_eff);
-            // Written so a NaN distance is rejected too (the NaN check then names its particle).
-            if dist2.is_nan() || dist2 >= reach * reach || dist2 == 0.0 {
-                continue;
-            }
-            let dist = dist2.sqrt();
-            let n = d / dist;
-            let overlap = ri + rj - dist;
-            // Contact point in the middle of the overlap (or gap).
-            let (arm_i, arm_j) = (ri - 0.5 * overlap, rj - 0.5 * overlap);
-            let vrel = (p.velocity[i] + p.angular_velocity[i].cross(n * arm_i))
-                - (p.velocity[j] + p.angular_velocity[j].cross(n * (-arm_j)));
-            let inv_m = p.inv_mass[i] + p.inv_mass[j];
-            let m_eff = if inv_m > 0.0 { 1.0 / inv_m } else { f64::INFINITY };
-            let c = ContactInput {
-                n,
-                overlap,
-                r_eff,
-                m_eff,
-                vrel,
-            };
-            if let Some(out) = hertz_mindlin(pair, &c, dt, &mut hist, &opts) {
-                p.force[i] += out.force;
-                p.force[j] -= out.force;
-                p.torque[i] += n.cross(out.tangential) * arm_i;
-                p.torque[j] += n.cross(out.tangential) * arm_j;
-                match opts.rolling {
-                    RollingModel::ConstantTorque => {
-                        roll[i] += pair.mu_r * out.friction_normal * arm_i;
-                        roll[j] += pair.mu_r * out.friction_normal * arm_j;
-                    }
-                    RollingModel::Epsd { viscous_damping } => {
-                        // 1/Ir = (1/1.4)(1/(mi Ri²) + 1/(mj Rj²)).
-                        let inv_ir = (p.inv_mass[i] / (ri * ri) + p.inv_mass[j] / (rj * rj)) / 1.4;
-                        let wr = p.angular_velocity[i] - p.angular_velocity[j];
-                        let m = epsd_rolling_torque(
-                            pair,
-                            &out,
-                            n,
-                            r_eff,
-                            wr,
-                            inv_ir,
-                            viscous_damping,
-                            dt,
-                            &mut hist,
-                            opts.history,
-                        );
-                        p.torque[i] += m;
-                        p.torque[j] -= m;
-                    }
-                }
-                hists[k] = hist;
-                active[k] = true;
-                *n_active += 1;
-            }
+            pp_contacts.accumulate(ctx, force, torque, roll, par);
         }
 
         // Bonds: loads of the existing ones first, then formation (a new bond starts stress-free at
@@ -951,71 +1007,27 @@ impl Simulation {
             form_bonds(bonds, materials, p, grid, *time, step_dt);
         }
 
-        // Particle–plane (all pairs: planes are few).
-        scratch.clear();
-        for (k, w) in planes.iter_mut().enumerate() {
-            w.force = Vec3::ZERO;
-            w.torque = Vec3::ZERO;
-            let wn = w.normal();
-            for i in 0..p.len() {
-                let Some(pair) = materials.pair(p.material[i], w.material) else {
-                    continue;
-                };
-                let ri = p.radius[i];
-                let dist = w.distance(p.position[i]);
-                let overlap = ri - dist;
-                // One-sided: centres behind the plane are ignored (escaped).
-                if dist.is_nan()
-                    || dist <= 0.0
-                    || overlap < pair.jkr_cutoff(ri)
-                    || (pair.gamma == 0.0 && overlap <= 0.0)
-                {
-                    continue;
-                }
-                let n = -wn;
-                let arm = dist;
-                let key = ((p.id[i] as u64) << 32) | k as u64;
-                let mut hist = pw_contacts.get(&key).copied().unwrap_or_default();
-                if let Some((force, xc)) = wall_contact_on_particle(
-                    p,
-                    roll,
-                    i,
-                    pair,
-                    n,
-                    overlap,
-                    arm,
-                    |x| w.surface_velocity(x),
-                    w.angular_velocity,
-                    dt,
-                    &mut hist,
-                    &opts,
-                ) {
-                    w.force -= force;
-                    w.torque += (xc - w.point()).cross(-force);
-                    scratch.insert(key, hist);
-                }
-            }
-        }
-        core::mem::swap(pw_contacts, scratch);
-        wall_forces(walls, wall_contacts, materials, p, roll, &opts, dt);
-
-        // EDEM type A rolling friction: τ = −Σ μr Fn R_arm ω̂. Guard: the direction and the cap come
-        // from the spin the body would have at the next force evaluation without rolling friction,
-        // ω_pred = ω + dt·T_other/I; |τ| ≤ |ω_pred| I/dt, so one step can stop the spin but never
-        // reverse it, and a body whose driving torque is below μr Fn R stays at rest instead of creeping.
-        for i in 0..p.len() {
-            if roll[i] > 0.0 && p.inv_inertia[i] > 0.0 {
-                let w_pred = p.angular_velocity[i] + p.torque[i] * (step_dt * p.inv_inertia[i]);
-                let wn = w_pred.norm();
-                if wn > 0.0 {
-                    let cap = if step_dt > 0.0 {
-                        wn / (p.inv_inertia[i] * step_dt)
-                    } else {
-                        f64::INFINITY
-                    };
-                    p.torque[i] -= w_pred * (roll[i].min(cap) / wn);
-                }
-            }
+        // Particle–geometry.
+        {
+            let (view, force, torque) = ParticleView::split(p);
+            let ctx = GeoCtx {
+                p: view,
+                materials,
+                opts,
+                dt,
+            };
+            geometry_forces(
+                ctx,
+                force,
+                torque,
+                roll,
+                planes,
+                walls,
+                pw_contacts,
+                wall_contacts,
+                scratch,
+                par,
+            );
         }
     }
 }
@@ -1183,12 +1195,9 @@ impl Simulation {
         self.wall_contacts.set_history(s.wall_contacts);
         let mut carry = s.pp_contacts;
         carry.sort_unstable_by_key(|x| x.0);
-        self.pp_contacts = PairList {
-            carry,
-            ..PairList::default()
-        };
+        self.pp_contacts = PairList::with_carry(carry);
         self.pw_contacts = s.pw_contacts.into_iter().collect();
-        self.scratch.clear();
+        self.scratch = GeoScratch::default();
         self.next_id = s.next_id;
         self.dt = s.dt;
         self.time = s.time;

@@ -199,6 +199,7 @@ fn friction_limit_on_repulsive_part() {
         r_eff: r,
         m_eff: 1e-5,
         vrel: Vec3::ZERO,
+        cohesion_area: 0.0,
     };
     let out = hertz_mindlin(&pair, &c, 0.0, &mut hist, &ContactOptions::default()).unwrap();
     assert!(out.sliding);

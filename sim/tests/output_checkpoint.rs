@@ -33,8 +33,8 @@ fn assert_identical(a: &Simulation, b: &Simulation) {
     assert_eq!(a.bonds_broken(), b.bonds_broken());
     assert_eq!(a.bond_count_history(), b.bond_count_history());
     assert_eq!(a.planes(), b.planes());
-    let mut ca: Vec<_> = a.particle_contacts().map(|(i, j, h)| (i, j, *h)).collect();
-    let mut cb: Vec<_> = b.particle_contacts().map(|(i, j, h)| (i, j, *h)).collect();
+    let mut ca: Vec<_> = a.particle_contacts().collect();
+    let mut cb: Vec<_> = b.particle_contacts().collect();
     ca.sort_by_key(|x| (x.0, x.1));
     cb.sort_by_key(|x| (x.0, x.1));
     assert_eq!(ca, cb, "contact history");

@@ -156,3 +156,32 @@ fn incline() {
         }
     }
 }
+
+#[test]
+fn epsd_rolling_period_is_checked_against_the_time_step() {
+    // Self-collision Hertz time as the engine estimates it (m* = m, R* = R/2), at 1 m/s; the EPSD
+    // rolling period for μr = 1 is 2 t_c / (√(2.25/5.6) μr).
+    let m = soil();
+    let mass = m.density * 4.0 / 3.0 * std::f64::consts::PI * R.powi(3);
+    let tc = hertz_contact_time(mass, R / 2.0, e_eff(&m, &m), 1.0);
+    let t_roll = 2.0 * tc / (2.25f64 / 5.6).sqrt();
+    let warned = |model: RollingModel, dt: f64| {
+        let (t, p, _) = table(soil(), steel(), Interaction::new(0.5, 0.5, 1.0));
+        let mut opts = SimOptions {
+            time_step: TimeStep::Fixed(dt),
+            expected_impact_speed: Some(1.0),
+            allow_large_time_step: true,
+            ..SimOptions::default()
+        };
+        opts.contact.rolling = model;
+        let mut sim = Simulation::new(t, opts).unwrap();
+        sim.add_particle(ParticleSpec::new(Vec3::ZERO, R, p)).unwrap();
+        let r = sim.time_step_report().unwrap();
+        r.warnings.iter().any(|w| w.contains("EPSD rolling period"))
+    };
+    let epsd = RollingModel::Epsd { viscous_damping: 0.3 };
+    assert!(warned(epsd, t_roll / 15.0));
+    assert!(!warned(epsd, t_roll / 25.0));
+    // Type A has no rolling stiffness.
+    assert!(!warned(RollingModel::ConstantTorque, t_roll / 15.0));
+}

@@ -45,6 +45,7 @@ a = "steel"
 b = "clay"
 restitution = 0.5
 static_friction = 0.3
+cohesion_energy_density = 100.0
 
 [[particles]]
 material = "clay"
@@ -67,6 +68,34 @@ point = [0.0, 0.0, 0.0]
 normal = [0.0, 0.0, 2.0]
 material = "steel"
 velocity = [0.0, 0.0, 0.01]
+
+[[wall]]
+material = "steel"
+box = { min = [-0.01, -0.01, 0.0], max = [0.03, 0.03, 0.03], open = ["z_max", "x_min"] }
+velocity = [0.001, 0.0, 0.0]
+record_facets = true
+
+[[wall]]
+material = "steel"
+cylinder = { base = [0.0, 0.0, -0.01], axis = [0.0, 0.0, 2.0], radius = 0.05, height = 0.04, side = "inside" }
+angular_velocity = [0.0, 0.0, 1.0]
+
+[contact]
+rolling = "epsd"
+rolling_viscous_damping = 0.3
+sliding = "dem_engine"
+history = "project"
+clip_attractive_normal = true
+
+[numerics]
+neighbour_skin = 2e-4
+threads = 1
+
+[output]
+vtk = "vtk"
+hdf5 = "out.h5"
+checkpoint = "state.ckpt"
+checkpoint_interval = 5e-4
 "#;
 
 #[test]
@@ -86,7 +115,7 @@ fn scene_builds_the_described_simulation() {
     let it = m.interaction(clay, clay).unwrap();
     assert_eq!(*it, Interaction::new(0.4, 0.6, 0.1).with_surface_energy(0.5));
     let it = m.interaction(clay, steel).unwrap();
-    assert_eq!(*it, Interaction::new(0.5, 0.3, 0.0));
+    assert_eq!(*it, Interaction::new(0.5, 0.3, 0.0).with_cohesion_energy_density(100.0));
     let b = m.bond(clay, clay).unwrap();
     assert_eq!(b.normal_stiffness, 1e10);
     assert_eq!(b.shear_stiffness, 5e9);
@@ -109,6 +138,42 @@ fn scene_builds_the_described_simulation() {
     assert_eq!(w.normal(), Vec3::new(0.0, 0.0, 1.0));
     assert_eq!(w.velocity, Vec3::new(0.0, 0.0, 0.01));
     assert_eq!(w.material, steel);
+    // Walls: a box open at the top and at x_min, moving and recording its 6 faces; a tube.
+    let walls = sim.walls();
+    assert_eq!(walls.len(), 2);
+    match walls[0].shape() {
+        Shape::InsideBox { half, open } => {
+            assert_eq!(*half, Vec3::new(0.02, 0.02, 0.015));
+            assert_eq!(*open, [true, false, false, false, false, true]);
+        }
+        s => panic!("wall 0 is {s:?}"),
+    }
+    assert_eq!(walls[0].origin(), Vec3::new(0.01, 0.01, 0.015));
+    assert_eq!(walls[0].velocity, Vec3::new(0.001, 0.0, 0.0));
+    assert_eq!(walls[0].facet_forces().map(<[Vec3]>::len), Some(6));
+    match walls[1].shape() {
+        Shape::Cylinder { radius, height, side } => {
+            assert_eq!((*radius, *height, *side), (0.05, 0.04, CylinderSide::Inside));
+        }
+        s => panic!("wall 1 is {s:?}"),
+    }
+    assert_eq!(walls[1].origin(), Vec3::new(0.0, 0.0, -0.01));
+    assert_eq!(walls[1].axes()[2], Vec3::new(0.0, 0.0, 1.0));
+    assert_eq!(walls[1].angular_velocity, Vec3::new(0.0, 0.0, 1.0));
+    assert!(walls[1].facet_forces().is_none());
+    assert_eq!((walls[0].material, walls[1].material), (steel, steel));
+    // [contact] and [numerics].
+    let o = sim.options();
+    assert_eq!(
+        o.contact,
+        ContactOptions {
+            clip_attractive_normal: true,
+            sliding: SlidingConvention::DemEngine,
+            history: HistoryUpdate::Project,
+            rolling: RollingModel::Epsd { viscous_damping: 0.3 },
+        }
+    );
+    assert_eq!((o.neighbour_skin, o.threads), (Some(2e-4), 1));
     // The first two clay particles touch: bonded at formation, disk radius 0.8 × 1 mm.
     sim.step().unwrap();
     let b = sim.bonds().iter().find(|b| b.ids() == (0, 1)).expect("bond 0-1");
@@ -186,6 +251,92 @@ fn errors_name_file_line_and_field() {
     assert_eq!(f, "particles[1].generate.seed", "{m}");
     let (f, _, m) = err_with("region = { box", "region = { sphere");
     assert_eq!(f, "particles[1].generate.region", "{m}");
+    // Cohesion.
+    let (f, _, m) = err_with("cohesion_energy_density = 100.0", "cohesion_energy_density = -100.0");
+    assert_eq!(f, "interaction[1].cohesion_energy_density", "{m}");
+}
+
+#[test]
+fn wall_errors_name_file_line_and_field() {
+    let (f, _, m) = err_with("box = { min = [-0.01, -0.01, 0.0]", "box = { min = [0.04, -0.01, 0.0]");
+    assert_eq!(f, "wall[0].box", "{m}");
+    assert!(m.contains("> 0 along every axis"), "{m}");
+    let (f, _, m) = err_with("open = [\"z_max\", \"x_min\"]", "open = [\"z_max\", \"top\"]");
+    assert_eq!(f, "wall[0].box.open", "{m}");
+    assert!(m.contains("unknown value \"top\"") && m.contains("\"z_max\""), "{m}");
+    let (f, _, m) = err_with(
+        "box = { min = [-0.01, -0.01, 0.0], max = [0.03, 0.03, 0.03], open = [\"z_max\", \"x_min\"] }",
+        "mesh = { stl = \"no-such-blade.stl\", scale = 1e-3 }",
+    );
+    assert_eq!(f, "wall[0].mesh.stl", "{m}");
+    assert!(m.contains("no-such-blade.stl"), "{m}");
+    let text = SCENE.replace(
+        "box = { min = [-0.01, -0.01, 0.0], max = [0.03, 0.03, 0.03], open = [\"z_max\", \"x_min\"] }",
+        "mesh = { stl = \"x.stl\", scale = 0.0 }",
+    );
+    let e = Scene::parse(&text, "t.toml").unwrap().build().unwrap_err();
+    assert_eq!(e.field, "wall[0].mesh.scale", "{e}");
+    let line = text.lines().position(|l| l.starts_with("mesh = ")).unwrap() + 1;
+    assert_eq!(e.line, Some(line), "{e}");
+    let (f, _, m) = err_with("radius = 0.05", "radius = -0.05");
+    assert_eq!(f, "wall[1].cylinder.radius", "{m}");
+    let (f, _, m) = err_with("axis = [0.0, 0.0, 2.0]", "axis = [0.0, 0.0, 0.0]");
+    assert_eq!(f, "wall[1].cylinder.axis", "{m}");
+    let (f, _, m) = err_with("side = \"inside\"", "side = \"within\"");
+    assert_eq!(f, "wall[1].cylinder.side", "{m}");
+    assert!(m.contains("\"outside\""), "{m}");
+    let (f, _, m) = err_with("material = \"steel\"\nbox", "material = \"iron\"\nbox");
+    assert_eq!(f, "wall[0].material", "{m}");
+    let (f, _, m) = err_with("record_facets = true", "record_facet = true");
+    assert_eq!(f, "wall[0].record_facet", "{m}");
+    assert!(m.contains("unknown field"), "{m}");
+    let (f, _, m) = err_with("angular_velocity = [0.0, 0.0, 1.0]", "angular_velocity = [0.0, 0.0]");
+    assert_eq!(f, "wall[1].angular_velocity", "{m}");
+    // No shape, or two: the error points at the wall.
+    let text = SCENE.replace(
+        "record_facets = true",
+        "record_facets = true\ncylinder = { base = [0.0, 0.0, 0.0], radius = 1.0, height = 1.0 }",
+    );
+    let e = Scene::parse(&text, "two.toml").unwrap().build().unwrap_err();
+    assert_eq!(e.field, "wall[0].material", "{e}");
+    assert!(e.to_string().contains("exactly one of box, cylinder or mesh"), "{e}");
+    let line = text.lines().position(|l| l == "[[wall]]").unwrap() + 2;
+    assert_eq!(e.line, Some(line), "{e}");
+}
+
+#[test]
+fn contact_numerics_and_output_errors_name_file_line_and_field() {
+    let (f, _, m) = err_with("rolling = \"epsd\"", "rolling = \"type_c\"");
+    assert_eq!(f, "contact.rolling", "{m}");
+    assert!(m.contains("\"constant_torque\", \"epsd\""), "{m}");
+    let (f, _, m) = err_with("rolling_viscous_damping = 0.3", "rolling_viscous_damping = -0.3");
+    assert_eq!(f, "contact.rolling_viscous_damping", "{m}");
+    // The damping ratio of the EPSD model means nothing to the constant-torque one.
+    let text = SCENE.replace("rolling = \"epsd\"", "rolling = \"constant_torque\"");
+    let e = Scene::parse(&text, "t.toml").unwrap().build().unwrap_err();
+    assert_eq!(e.field, "contact.rolling_viscous_damping", "{e}");
+    let line = text
+        .lines()
+        .position(|l| l.starts_with("rolling_viscous_damping"))
+        .unwrap()
+        + 1;
+    assert_eq!(e.line, Some(line), "{e}");
+    let (f, _, m) = err_with("sliding = \"dem_engine\"", "sliding = \"chrono\"");
+    assert_eq!(f, "contact.sliding", "{m}");
+    let (f, _, m) = err_with("history = \"project\"", "history = \"keep\"");
+    assert_eq!(f, "contact.history", "{m}");
+    let (f, _, m) = err_with("clip_attractive_normal = true", "clip_attractive_normal = 1");
+    assert_eq!(f, "contact.clip_attractive_normal", "{m}");
+    let (f, _, m) = err_with("neighbour_skin = 2e-4", "neighbour_skin = -2e-4");
+    assert_eq!(f, "numerics.neighbour_skin", "{m}");
+    let (f, _, m) = err_with("threads = 1", "threads = -1");
+    assert_eq!(f, "numerics.threads", "{m}");
+    let (f, _, m) = err_with("checkpoint_interval = 5e-4", "checkpoint_interval = 0.0");
+    assert_eq!(f, "output.checkpoint_interval", "{m}");
+    let (f, _, m) = err_with("vtk = \"vtk\"", "vtk_dir = \"vtk\"");
+    assert_eq!(f, "output.vtk_dir", "{m}");
+    let (f, _, m) = err_with("checkpoint = \"state.ckpt\"\n", "checkpoints = \"state.ckpt\"\n");
+    assert_eq!(f, "output.checkpoints", "{m}");
 }
 
 #[test]

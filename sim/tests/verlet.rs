@@ -44,7 +44,7 @@ fn cloud(skin: Option<f64>) -> Simulation {
 type State = (Vec<Vec3>, Vec<Vec3>, Vec<(u32, u32, ContactHistory)>);
 
 fn state(sim: &Simulation) -> State {
-    let mut c: Vec<_> = sim.particle_contacts().map(|(a, b, h)| (a, b, *h)).collect();
+    let mut c: Vec<_> = sim.particle_contacts().collect();
     c.sort_by_key(|x| (x.0, x.1));
     let p = sim.particles();
     (p.positions().to_vec(), p.velocities().to_vec(), c)

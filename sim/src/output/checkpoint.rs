@@ -113,7 +113,11 @@ pub use shovel_firmware::crc::crc32;
 
 /// FNV-1a 64 of the exact configuration (materials and options).
 fn config_fingerprint(sim: &Simulation) -> u64 {
-    let mut text = format!("{:?}|{:?}|{}", sim.materials(), sim.options(), sim.walls().len());
+    // Thread count and `--force` do not change results: a run may restart with others.
+    let mut opts = *sim.options();
+    opts.threads = 0;
+    opts.allow_large_time_step = false;
+    let mut text = format!("{:?}|{:?}|{}", sim.materials(), opts, sim.walls().len());
     for w in sim.walls() {
         text.push('|');
         text.push_str(&w.static_description());

@@ -1,0 +1,140 @@
+//! Particle-steps per second on the LIGGGHTS comparison bed (see `sim/benches/liggghts/run.sh`,
+//! which runs this and LIGGGHTS on the same bed and prints the ratios).
+//!
+//! ```text
+//! cargo bench -p shovel-sim --bench bed -- --counts 25,20,40 (--dump settled.dump | --settle 30000 [--frictionless])
+//!     [--cohesion sjkr|jkr|none] [--warm 500] [--steps 5000] [--threads 1,2] [--label A]
+//! ```
+//! One line per thread count: `ours label=… cohesion=… threads=… particles=… steps=… wall_s=…
+//! particle_steps_per_s=… contacts_per_particle=… bytes_per_particle=…`.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Instant;
+
+use shovel_sim::lattice_bed::{read_dump_positions, BedCohesion, LatticeBed};
+use shovel_sim::Vec3;
+
+struct Args {
+    counts: [usize; 3],
+    dump: Option<PathBuf>,
+    settle: u64,
+    frictionless: bool,
+    cohesion: String,
+    warm: u64,
+    steps: u64,
+    threads: Vec<usize>,
+    label: String,
+}
+
+fn parse() -> Result<Args, String> {
+    let mut a = Args {
+        counts: [25, 20, 40],
+        dump: None,
+        settle: 0,
+        frictionless: false,
+        cohesion: "sjkr".into(),
+        warm: 500,
+        steps: 5000,
+        threads: vec![1, 2],
+        label: "bed".into(),
+    };
+    let mut it = std::env::args().skip(1);
+    while let Some(k) = it.next() {
+        let mut val = || it.next().ok_or(format!("{k} needs a value"));
+        let num = |s: String| {
+            s.parse::<u64>()
+                .map_err(|_| format!("{k}: {s:?} is not a whole number"))
+        };
+        match k.as_str() {
+            "--bench" => {}
+            "--counts" => {
+                let v: Vec<usize> = val()?
+                    .split(',')
+                    .map(|x| x.parse().map_err(|_| format!("--counts: {x:?}")))
+                    .collect::<Result<_, _>>()?;
+                a.counts = v.try_into().map_err(|_| "--counts needs nx,ny,nz".to_string())?;
+            }
+            "--dump" => a.dump = Some(val()?.into()),
+            "--settle" => a.settle = num(val()?)?,
+            "--frictionless" => a.frictionless = true,
+            "--cohesion" => a.cohesion = val()?,
+            "--warm" => a.warm = num(val()?)?,
+            "--steps" => a.steps = num(val()?)?,
+            "--label" => a.label = val()?,
+            "--threads" => {
+                a.threads = val()?
+                    .split(',')
+                    .map(|x| x.parse().map_err(|_| format!("--threads: {x:?}")))
+                    .collect::<Result<_, _>>()?
+            }
+            _ => return Err(format!("unknown argument {k}")),
+        }
+    }
+    Ok(a)
+}
+
+fn main() -> ExitCode {
+    match run() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("bed bench: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run() -> Result<(), String> {
+    let a = parse()?;
+    let mut bed = LatticeBed::anchor(a.counts);
+    bed.cohesion = match a.cohesion.as_str() {
+        "sjkr" => BedCohesion::Sjkr(1e5),
+        // A soil-like surface energy; the cut-off gap widens the neighbour reach as JKR needs.
+        "jkr" => BedCohesion::Jkr(1.0),
+        "none" => BedCohesion::None,
+        c => return Err(format!("--cohesion: {c:?} (sjkr, jkr or none)")),
+    };
+    let start: Vec<Vec3> = match &a.dump {
+        Some(p) => read_dump_positions(p)?,
+        None => {
+            // Settle the lattice ourselves (frictionless for the dense bed), as the anchor did.
+            let mut s = bed.clone();
+            if a.frictionless {
+                s.friction = 0.0;
+                s.rolling_friction = 0.0;
+            }
+            let mut sim = s.build().map_err(|e| e.to_string())?;
+            let t = Instant::now();
+            sim.run(a.settle).map_err(|e| e.to_string())?;
+            eprintln!(
+                "settled {} particles for {} steps in {:.1} s, KE {:.3e} J",
+                sim.particles().len(),
+                a.settle,
+                t.elapsed().as_secs_f64(),
+                sim.kinetic_energy()
+            );
+            sim.particles().positions().to_vec()
+        }
+    };
+    for &threads in &a.threads {
+        let mut b = bed.clone();
+        b.threads = threads;
+        let mut sim = b.build_from(&start).map_err(|e| e.to_string())?;
+        sim.run(a.warm).map_err(|e| e.to_string())?;
+        let t = Instant::now();
+        sim.run(a.steps).map_err(|e| e.to_string())?;
+        let wall = t.elapsed().as_secs_f64();
+        let n = sim.particles().len();
+        println!(
+            "ours label={} cohesion={} threads={threads} particles={n} steps={} wall_s={wall:.3} \
+             particle_steps_per_s={:.4e} contacts_per_particle={:.3} bytes_per_particle={:.0}",
+            a.label,
+            a.cohesion,
+            a.steps,
+            n as f64 * a.steps as f64 / wall,
+            2.0 * sim.particle_contact_count() as f64 / n as f64,
+            sim.memory_bytes() as f64 / n as f64,
+        );
+    }
+    Ok(())
+}

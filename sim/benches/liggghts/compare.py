@@ -1,0 +1,127 @@
+#!/usr/bin/env python3
+"""Runs LIGGGHTS 3.8 and the shovel DEM engine on the same settled beds and prints the ratio of
+particle-steps per second, per case and thread count (MPI ranks for LIGGGHTS, threads for ours).
+
+    python3 sim/benches/liggghts/compare.py [--quick] [--cases A,Ad,B,Bd] [--threads 1,2]
+
+Cases (as ../shared/reference/liggghts-anchor/RESULTS.md): A = 20,000 spheres, B = 100,000;
+"d" = the dense bed (settled frictionless, benchmarked with the full model). LIGGGHTS settles each
+bed once (cached under target/liggghts-bench/) and writes the positions; both engines then start
+from those positions, warm up, and time the same number of steps. Our engine runs with sjkr (the
+same model) and again with JKR in its place. --quick settles and times far fewer steps (beds not
+fully at rest: a smoke run, not the figures). Output lines:
+
+    ratio case=A threads=1 model=sjkr ours=5.1e6 liggghts=2.4e6 ratio=2.12
+    speedup case=A engine=ours model=sjkr threads=2 speedup=1.9
+"""
+import argparse
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parents[2]
+
+# name: (counts, settle steps, frictionless settle, warm, bench steps)
+FULL = {
+    "A": ((25, 20, 40), 30000, False, 500, 5000),
+    "Ad": ((25, 20, 40), 20000, True, 500, 5000),
+    "B": ((50, 50, 40), 20000, False, 200, 2000),
+    "Bd": ((50, 50, 40), 20000, True, 200, 2000),
+}
+QUICK = {
+    "A": ((25, 20, 40), 3000, False, 100, 500),
+    "Ad": ((25, 20, 40), 3000, True, 100, 500),
+    "B": ((50, 50, 40), 2000, False, 50, 200),
+    "Bd": ((50, 50, 40), 2000, True, 50, 200),
+}
+
+
+def sh(cmd, cwd, log):
+    with open(log, "w") as f:
+        r = subprocess.run(cmd, cwd=cwd, stdout=f, stderr=subprocess.STDOUT)
+    if r.returncode != 0:
+        sys.exit(f"compare.py: {' '.join(map(str, cmd))} failed (exit {r.returncode}); see {log}")
+
+
+def liggghts_rate(log):
+    """particle-steps/s of the last (timed) run in a LIGGGHTS log."""
+    m = re.findall(r"Loop time of ([0-9.eE+-]+) on (\d+) procs for (\d+) steps with (\d+) atoms", Path(log).read_text())
+    if not m:
+        sys.exit(f"compare.py: no 'Loop time' line in {log}")
+    t, _, steps, atoms = m[-1]
+    return int(atoms) * int(steps) / float(t)
+
+
+def mpirun(np_):
+    return ["mpirun", "--allow-run-as-root", "-np", str(np_), "liggghts"]
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--cases", default="A,Ad,B,Bd")
+    ap.add_argument("--threads", default="1,2")
+    ap.add_argument("--models", default="sjkr,jkr")
+    a = ap.parse_args()
+    table = QUICK if a.quick else FULL
+    threads = [int(t) for t in a.threads.split(",")]
+    if not shutil.which("liggghts") or not shutil.which("mpirun"):
+        if os.geteuid() == 0 and shutil.which("apt-get"):
+            subprocess.run(["apt-get", "install", "-y", "liggghts"], check=True,
+                           env={**os.environ, "DEBIAN_FRONTEND": "noninteractive"})
+        else:
+            sys.exit("compare.py: needs LIGGGHTS 3.8 (Debian: apt-get install liggghts)")
+    subprocess.run(["cargo", "bench", "-p", "shovel-sim", "--bench", "bed", "--no-run"], cwd=ROOT, check=True)
+    work = ROOT / "target" / "liggghts-bench"
+    rates = {}
+    for case in a.cases.split(","):
+        counts, nsettle, frictionless, warm, steps = table[case]
+        d = work / f"{case}-{nsettle}"
+        d.mkdir(parents=True, exist_ok=True)
+        for f in ("settle.in", "bench.in", "common_material.in"):
+            shutil.copy(HERE / f, d / f)
+        dump = d / f"{case}_settled.dump"
+        if not dump.exists() or not (d / f"{case}_settled.restart").exists():
+            print(f"settling {case} with LIGGGHTS ({nsettle} steps, 2 ranks)...", flush=True)
+            v = ["-var", "NX", str(counts[0]), "-var", "NY", str(counts[1]), "-var", "NZ", str(counts[2]),
+                 "-var", "NAME", case, "-var", "NSETTLE", str(nsettle)]
+            if frictionless:
+                v += ["-var", "MU", "0.0", "-var", "MUR", "0.0"]
+            sh(mpirun(2) + v + ["-log", "log.settle", "-in", "settle.in"], d, d / "screen.settle")
+        for t in threads:
+            log = d / f"log.bench_np{t}"
+            sh(mpirun(t) + ["-var", "NAME", case, "-var", "NWARM", str(warm), "-var", "NBENCH", str(steps),
+                            "-log", log.name, "-in", "bench.in"], d, d / f"screen.bench_np{t}")
+            rates[(case, "liggghts", "sjkr", t)] = liggghts_rate(log)
+            for model in a.models.split(","):
+                out = subprocess.run(
+                    ["cargo", "bench", "-q", "-p", "shovel-sim", "--bench", "bed", "--",
+                     "--counts", ",".join(map(str, counts)), "--dump", str(dump), "--cohesion", model,
+                     "--warm", str(warm), "--steps", str(steps), "--threads", str(t), "--label", case],
+                    cwd=ROOT, capture_output=True, text=True)
+                if out.returncode != 0:
+                    sys.exit(f"compare.py: our bench failed: {out.stderr}")
+                line = [l for l in out.stdout.splitlines() if l.startswith("ours ")][-1]
+                print(line, flush=True)
+                kv = dict(x.split("=", 1) for x in line.split()[1:])
+                rates[(case, "ours", model, t)] = float(kv["particle_steps_per_s"])
+            lg = rates[(case, "liggghts", "sjkr", t)]
+            print(f"liggghts label={case} ranks={t} particle_steps_per_s={lg:.4e}", flush=True)
+            for model in a.models.split(","):
+                o = rates[(case, "ours", model, t)]
+                print(f"ratio case={case} threads={t} model={model} ours={o:.3e} liggghts={lg:.3e} ratio={o / lg:.2f}",
+                      flush=True)
+        if len(threads) > 1:
+            t0, t1 = threads[0], threads[-1]
+            for eng, models in (("ours", a.models.split(",")), ("liggghts", ["sjkr"])):
+                for model in models:
+                    s = rates[(case, eng, model, t1)] / rates[(case, eng, model, t0)]
+                    print(f"speedup case={case} engine={eng} model={model} threads={t1} speedup={s:.2f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,340 @@
+//! Particle–geometry contacts (planes and walls: boxes, cylinders, meshes), evaluated in parallel
+//! over particle ranges with results identical bit for bit for every thread count.
+//!
+//! Why identical: a particle's force from geometry is the sum over planes, then walls (and per wall
+//! its touched facets), in that order, whoever evaluates it; each range writes only its own
+//! particles. The reactions on the geometry are summed afterwards on one thread, in particle order,
+//! from the contacts the ranges recorded.
+
+use std::collections::HashMap;
+use std::hash::BuildHasherDefault;
+
+use rayon::prelude::*;
+
+use crate::contact::{epsd_rolling_torque, hertz_mindlin, sjkr_wall_area, ContactHistory, ContactInput};
+use crate::contact::{ContactOptions, RollingModel};
+use crate::geometry::{inherit, Plane, Wall, WallContacts, WallScratch};
+use crate::material::{MaterialId, MaterialTable, PairParams};
+use crate::pairs::ParticleView;
+use crate::vec3::Vec3;
+
+/// Plane contact history by (particle id << 32 | plane index).
+pub(crate) type PlaneContacts = HashMap<u64, ContactHistory, BuildHasherDefault<crate::sim::KeyHasher>>;
+
+/// What a contact is with.
+#[derive(Debug, Clone, Copy)]
+enum Target {
+    Plane(u32),
+    Wall { wall: u32, facet: u32 },
+}
+
+/// One particle–geometry contact of this evaluation: the force on the particle, the contact point
+/// and the updated history.
+#[derive(Debug, Clone, Copy)]
+struct Touch {
+    id: u32,
+    target: Target,
+    force: Vec3,
+    xc: Vec3,
+    hist: ContactHistory,
+}
+
+/// Accumulators of one particle (force, torque, type A rolling magnitude).
+struct Sink<'a> {
+    force: &'a mut Vec3,
+    torque: &'a mut Vec3,
+    roll: &'a mut f64,
+}
+
+/// Everything the geometry pass reads.
+#[derive(Clone, Copy)]
+pub(crate) struct GeoCtx<'a> {
+    pub(crate) p: ParticleView<'a>,
+    pub(crate) materials: &'a MaterialTable,
+    pub(crate) opts: ContactOptions,
+    pub(crate) dt: f64,
+}
+
+/// The particle side of a contact with a wall surface (plane, box face, cylinder or mesh facet):
+/// builds the contact at the surface point `xc = x + n·dist`, runs the contact law and adds the
+/// force, the tangential torque and the rolling resistance to `sink`. Returns the force on the
+/// particle and the contact point; the caller books the reaction on its wall.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn particle_side(
+    c: &GeoCtx<'_>,
+    i: usize,
+    sink: &mut Sink<'_>,
+    pair: &PairParams,
+    n: Vec3,
+    dist: f64,
+    surface_velocity: impl Fn(Vec3) -> Vec3,
+    wall_omega: Vec3,
+    hist: &mut ContactHistory,
+) -> Option<(Vec3, Vec3)> {
+    let p = &c.p;
+    let ri = p.radius[i];
+    let (overlap, arm) = (ri - dist, dist);
+    let xc = p.position[i] + n * arm;
+    let vrel = p.velocity[i] + p.angular_velocity[i].cross(n * arm) - surface_velocity(xc);
+    let m_eff = if p.inv_mass[i] > 0.0 {
+        1.0 / p.inv_mass[i]
+    } else {
+        f64::INFINITY
+    };
+    let input = ContactInput {
+        n,
+        overlap,
+        r_eff: ri,
+        m_eff,
+        vrel,
+        cohesion_area: if pair.cohesion_k > 0.0 {
+            sjkr_wall_area(ri, arm)
+        } else {
+            0.0
+        },
+    };
+    let out = hertz_mindlin(pair, &input, c.dt, hist, &c.opts)?;
+    *sink.force += out.force;
+    *sink.torque += n.cross(out.tangential) * arm;
+    match c.opts.rolling {
+        RollingModel::ConstantTorque => *sink.roll += pair.mu_r * out.friction_normal * arm,
+        RollingModel::Epsd { viscous_damping } => {
+            let inv_ir = p.inv_mass[i] / (1.4 * ri * ri);
+            let wr = p.angular_velocity[i] - wall_omega;
+            *sink.torque += epsd_rolling_torque(
+                pair,
+                &out,
+                n,
+                ri,
+                wr,
+                inv_ir,
+                viscous_damping,
+                c.dt,
+                hist,
+                c.opts.history,
+            );
+        }
+    }
+    Some((out.force, xc))
+}
+
+/// Whether a sphere at centre distance `dist` from a surface interacts with it (one-sided: centres
+/// behind the surface are ignored; JKR reaches across its cut-off gap).
+#[inline]
+fn interacts(pair: &PairParams, ri: f64, dist: f64) -> bool {
+    let overlap = ri - dist;
+    !(dist.is_nan() || dist <= 0.0 || overlap < pair.jkr_cutoff(ri) || (pair.gamma == 0.0 && overlap <= 0.0))
+}
+
+/// The contacts of particles `lo..lo + force.len()` with every plane and wall.
+#[allow(clippy::too_many_arguments)]
+fn range_contacts(
+    c: &GeoCtx<'_>,
+    lo: usize,
+    force: &mut [Vec3],
+    torque: &mut [Vec3],
+    roll: &mut [f64],
+    planes: &[Plane],
+    plane_gap: &[f64],
+    walls: &[Wall],
+    plane_hist: &PlaneContacts,
+    wall_hist: &WallContacts,
+    scratch: &mut WallScratch,
+    out: &mut Vec<Touch>,
+) {
+    let p = &c.p;
+    for k in 0..force.len() {
+        let i = lo + k;
+        let mut sink = Sink {
+            force: &mut force[k],
+            torque: &mut torque[k],
+            roll: &mut roll[k],
+        };
+        let ri = p.radius[i];
+        for (w_idx, w) in planes.iter().enumerate() {
+            let dist = w.distance(p.position[i]);
+            // Most particles are far from every plane: reject them before the pair lookup.
+            if !(dist > 0.0 && dist - ri <= plane_gap[w_idx]) {
+                continue;
+            }
+            let Some(pair) = c.materials.pair(p.material[i], w.material) else {
+                continue;
+            };
+            if !interacts(pair, ri, dist) {
+                continue;
+            }
+            let key = ((p.id[i] as u64) << 32) | w_idx as u64;
+            let mut hist = plane_hist.get(&key).copied().unwrap_or_default();
+            let sv = |x| w.surface_velocity(x);
+            if let Some((f, xc)) = particle_side(
+                c,
+                i,
+                &mut sink,
+                pair,
+                -w.normal(),
+                dist,
+                sv,
+                w.angular_velocity,
+                &mut hist,
+            ) {
+                out.push(Touch {
+                    id: p.id[i],
+                    target: Target::Plane(w_idx as u32),
+                    force: f,
+                    xc,
+                    hist,
+                });
+            }
+        }
+        for (w_idx, w) in walls.iter().enumerate() {
+            let Some(pair) = c.materials.pair(p.material[i], w.material) else {
+                continue;
+            };
+            let reach = ri - pair.jkr_cutoff(ri);
+            let xl = w.to_body(p.position[i]);
+            scratch.hits.clear();
+            scratch.claimed.clear();
+            w.contacts(xl, reach, &mut scratch.mesh, &mut scratch.hits);
+            for h in 0..scratch.hits.len() {
+                let hit = scratch.hits[h];
+                let d = hit.point - xl;
+                let dist = d.norm();
+                if !interacts(pair, ri, dist) {
+                    continue;
+                }
+                // Unit normal from the particle towards the wall, in world coordinates.
+                let n = w.axes[0] * (d.x / dist) + w.axes[1] * (d.y / dist) + w.axes[2] * (d.z / dist);
+                let key = (p.id[i], w_idx as u32, hit.facet);
+                let mut hist = match wall_hist.map.get(&key) {
+                    Some(h) => *h,
+                    None => inherit(&wall_hist.map, &scratch.hits, &mut scratch.claimed, key),
+                };
+                let sv = |x| w.surface_velocity(x);
+                if let Some((f, xc)) = particle_side(c, i, &mut sink, pair, n, dist, sv, w.angular_velocity, &mut hist)
+                {
+                    out.push(Touch {
+                        id: p.id[i],
+                        target: Target::Wall {
+                            wall: w_idx as u32,
+                            facet: hit.facet,
+                        },
+                        force: f,
+                        xc,
+                        hist,
+                    });
+                }
+            }
+        }
+    }
+}
+
+/// One range's share of the geometry pass: its index, force, torque and rolling accumulators,
+/// and its scratch with the contacts it records.
+type RangeWork<'a> = (
+    usize,
+    (
+        ((&'a mut [Vec3], &'a mut [Vec3]), &'a mut [f64]),
+        &'a mut (WallScratch, Vec<Touch>),
+    ),
+);
+
+/// Scratch of the geometry pass, kept between evaluations.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct GeoScratch {
+    per_range: Vec<(WallScratch, Vec<Touch>)>,
+    next_planes: PlaneContacts,
+    /// Per plane: the widest JKR gap (m, ≥ 0) across which any particle material reaches it.
+    plane_gap: Vec<f64>,
+}
+
+/// Adds every particle–plane and particle–wall contact force to the particles, records the
+/// reactions (force, torque about the plane point or wall origin, per facet when asked) on the
+/// geometry and replaces the contact histories. `pool` = `None` runs on this thread.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn geometry_forces(
+    c: GeoCtx<'_>,
+    force: &mut [Vec3],
+    torque: &mut [Vec3],
+    roll: &mut [f64],
+    planes: &mut [Plane],
+    walls: &mut [Wall],
+    plane_hist: &mut PlaneContacts,
+    wall_hist: &mut WallContacts,
+    scratch: &mut GeoScratch,
+    pool: Option<&rayon::ThreadPool>,
+) {
+    let n = force.len();
+    let ranges = pool.map_or(1, |p| p.current_num_threads()).max(1);
+    let chunk = n.div_ceil(ranges).max(1);
+    scratch.per_range.resize_with(ranges, Default::default);
+    let rmax = c.p.radius.iter().cloned().fold(0.0, f64::max);
+    scratch.plane_gap.clear();
+    for w in planes.iter() {
+        // The cut-off gap grows with R* (= the particle radius against a wall).
+        let gap = (0..c.materials.len())
+            .filter_map(|m| c.materials.pair(m as MaterialId, w.material))
+            .map(|pair| -pair.jkr_cutoff(rmax))
+            .fold(0.0, f64::max);
+        scratch.plane_gap.push(gap);
+    }
+    {
+        let (planes, walls, ph, wh) = (&*planes, &*walls, &*plane_hist, &*wall_hist);
+        let gap = &scratch.plane_gap;
+        let work = |(r, (((f, t), ro), (ws, out))): RangeWork<'_>| {
+            out.clear();
+            range_contacts(&c, r * chunk, f, t, ro, planes, gap, walls, ph, wh, ws, out);
+        };
+        match pool {
+            Some(pool) if ranges > 1 => pool.install(|| {
+                force
+                    .par_chunks_mut(chunk)
+                    .zip(torque.par_chunks_mut(chunk))
+                    .zip(roll.par_chunks_mut(chunk))
+                    .zip(scratch.per_range.par_iter_mut())
+                    .enumerate()
+                    .for_each(work)
+            }),
+            _ => work((0, (((force, torque), roll), &mut scratch.per_range[0]))),
+        }
+    }
+    // Reactions and histories, in particle order.
+    for w in planes.iter_mut() {
+        w.force = Vec3::ZERO;
+        w.torque = Vec3::ZERO;
+    }
+    for w in walls.iter_mut() {
+        w.force = Vec3::ZERO;
+        w.torque = Vec3::ZERO;
+        if w.record_facets {
+            w.facet_forces.clear();
+            w.facet_forces.resize(w.facet_count(), Vec3::ZERO);
+        }
+    }
+    let next = &mut scratch.next_planes;
+    next.clear();
+    wall_hist.next.clear();
+    for (_, touches) in &scratch.per_range {
+        for t in touches {
+            match t.target {
+                Target::Plane(k) => {
+                    let w = &mut planes[k as usize];
+                    w.force -= t.force;
+                    w.torque += (t.xc - w.point()).cross(-t.force);
+                    next.insert(((t.id as u64) << 32) | k as u64, t.hist);
+                }
+                Target::Wall { wall, facet } => {
+                    let w = &mut walls[wall as usize];
+                    w.force -= t.force;
+                    w.torque += (t.xc - w.origin).cross(-t.force);
+                    if let Some(f) = w.facet_forces.get_mut(facet as usize) {
+                        *f -= t.force;
+                    }
+                    wall_hist.next.insert((t.id, wall, facet), t.hist);
+                }
+            }
+        }
+    }
+    core::mem::swap(plane_hist, next);
+    core::mem::swap(&mut wall_hist.map, &mut wall_hist.next);
+}

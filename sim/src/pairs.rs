@@ -1,0 +1,706 @@
+//! Particle–particle contacts: the Verlet (skin) pair list with its contact history, and the force
+//! loop over it — on one thread or several, with results identical bit for bit for every thread
+//! count.
+//!
+//! Why identical: a particle's force is its pair contributions added in pair-list order. The list
+//! is sorted by (a, b), so with the particles cut into contiguous index ranges (one per thread),
+//! the contributions to a particle of range r arrive in the order: pairs whose other end lies in a
+//! lower range, then pairs inside r, then pairs reaching into a higher range. The few pairs that
+//! cross ranges are evaluated first into a buffer; each thread then adds, for its own particles
+//! only, the lower-range crossings, its inner pairs (evaluated and added directly, the plain loop)
+//! and its upper-range crossings — the same additions in the same order as one thread makes.
+
+use rayon::prelude::*;
+
+use crate::contact::RollingModel;
+use crate::contact::{epsd_rolling_torque, hertz_mindlin, sjkr_area, ContactHistory, ContactInput, ContactOptions};
+use crate::material::MaterialTable;
+use crate::neighbour::CellGrid;
+use crate::particles::Particles;
+use crate::vec3::Vec3;
+
+/// A history seen from the other body: the tangential spring and rolling moment change sign.
+/// The list keeps histories oriented from its lower storage index to the higher (so the hot loop
+/// needs no reordering); carried and exported ones from the lower id to the higher.
+#[inline]
+pub(crate) fn oriented(h: ContactHistory, flip: bool) -> ContactHistory {
+    if flip {
+        ContactHistory {
+            shear: -h.shear,
+            rolling: -h.rolling,
+        }
+    } else {
+        h
+    }
+}
+
+/// Contact key of an id pair: lower id in the high half.
+#[inline]
+pub(crate) fn pair_key(a: u32, b: u32) -> u64 {
+    ((a.min(b) as u64) << 32) | a.max(b) as u64
+}
+
+/// Particle–particle contact storage: a Verlet (skin) pair list with the history of every entry
+/// kept alongside it (no hashing per pair and step), plus the contacts carried over by id pair
+/// while the list is invalid (after re-sorting, removal, checkpoint import). The contacts are
+/// always `carry` ∪ the active list entries; one of the two is empty.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct PairList {
+    /// Candidate pairs (a < b, storage indices), sorted: the force sums then depend only on the
+    /// storage order and the interacting pairs, not on when the list was built.
+    pub(crate) pairs: Vec<(u32, u32)>,
+    /// History per entry (default when not in contact).
+    pub(crate) hist: Vec<ContactHistory>,
+    /// Entry in contact at the last evaluation.
+    pub(crate) active: Vec<bool>,
+    pub(crate) n_active: usize,
+    /// Positions at the last build.
+    ref_pos: Vec<Vec3>,
+    /// Interaction range the list was built for (m), skin excluded.
+    built_range: f64,
+    /// Skin the list was built with (m).
+    built_skin: f64,
+    valid: bool,
+    /// (key, history) sorted by key, waiting for the next build.
+    pub(crate) carry: Vec<(u64, ContactHistory)>,
+    /// Per thread block: the crossing pairs' contributions of the current evaluation (scratch).
+    cross: Vec<Vec<(u32, u32, Contribution)>>,
+    /// Packed particle state of the current evaluation (scratch).
+    hot: Vec<Hot>,
+}
+
+impl PairList {
+    /// Moves the active contacts into `carry` (keyed by the ids of the current storage order) and
+    /// empties the list.
+    pub(crate) fn invalidate(&mut self, ids: &[u32]) {
+        if self.valid {
+            for (k, &(a, b)) in self.pairs.iter().enumerate() {
+                if self.active[k] {
+                    let (ia, ib) = (ids[a as usize], ids[b as usize]);
+                    self.carry.push((pair_key(ia, ib), oriented(self.hist[k], ia > ib)));
+                }
+            }
+            self.carry.sort_unstable_by_key(|x| x.0);
+        }
+        self.pairs.clear();
+        self.hist.clear();
+        self.active.clear();
+        self.n_active = 0;
+        self.valid = false;
+    }
+
+    /// The reference positions of the list and the squared displacement (m²) beyond which it
+    /// must be rebuilt, when it is valid.
+    pub(crate) fn reference(&self) -> Option<(&[Vec3], f64)> {
+        self.valid
+            .then(|| (&self.ref_pos[..], 0.25 * self.built_skin * self.built_skin))
+    }
+
+    /// Whether the list may miss a pair within `range` of each other now; `moved` is the result of
+    /// the displacement check against [`PairList::reference`] when the caller already made it.
+    pub(crate) fn stale(
+        &self,
+        pos: &[Vec3],
+        range: f64,
+        skin: f64,
+        moved: Option<bool>,
+        pool: Option<&rayon::ThreadPool>,
+    ) -> bool {
+        if !self.valid || pos.len() != self.ref_pos.len() || range > self.built_range || skin != self.built_skin {
+            return true;
+        }
+        if let Some(m) = moved {
+            return m;
+        }
+        let lim = 0.25 * skin * skin;
+        // A NaN displacement forces a rebuild too.
+        let moved = |p: &Vec3, q: &Vec3| {
+            let d2 = (*p - *q).norm2();
+            d2 > lim || d2.is_nan()
+        };
+        match pool {
+            None => pos.iter().zip(&self.ref_pos).any(|(p, q)| moved(p, q)),
+            Some(pool) => pool.install(|| pos.par_iter().zip(&self.ref_pos).any(|(p, q)| moved(p, q))),
+        }
+    }
+
+    /// Rebuilds the list for pairs within `range + skin`, carrying the history over by id pair.
+    pub(crate) fn rebuild(&mut self, grid: &mut CellGrid, pos: &[Vec3], ids: &[u32], range: f64, skin: f64) {
+        self.invalidate(ids);
+        let reach = range + skin;
+        let reach2 = reach * reach;
+        grid.build(pos, reach);
+        let pairs = &mut self.pairs;
+        grid.for_each_candidate_pair(|a, b| {
+            let d2 = (pos[b] - pos[a]).norm2();
+            // NaN pairs are kept: the force loop rejects them and the NaN check reports them.
+            if d2 < reach2 || d2.is_nan() {
+                pairs.push((a as u32, b as u32));
+            }
+        });
+        pairs.sort_unstable();
+        self.hist.resize(pairs.len(), ContactHistory::default());
+        self.active.resize(pairs.len(), false);
+        if !self.carry.is_empty() {
+            for (k, &(a, b)) in pairs.iter().enumerate() {
+                let (ia, ib) = (ids[a as usize], ids[b as usize]);
+                if let Ok(x) = self.carry.binary_search_by_key(&pair_key(ia, ib), |c| c.0) {
+                    self.hist[k] = oriented(self.carry[x].1, ia > ib);
+                    // Marked in contact so the evaluation resets the history if it has ended.
+                    self.active[k] = true;
+                }
+            }
+        }
+        // Carried contacts not in the list are out of range: they end here, as they would have.
+        self.carry.clear();
+        self.ref_pos.clear();
+        self.ref_pos.extend_from_slice(pos);
+        self.built_range = range;
+        self.built_skin = skin;
+        self.valid = true;
+    }
+
+    /// An empty (invalid) list carrying `carry` (sorted by key) to its first build.
+    pub(crate) fn with_carry(carry: Vec<(u64, ContactHistory)>) -> Self {
+        PairList {
+            carry,
+            ..PairList::default()
+        }
+    }
+
+    /// Heap bytes held (capacities).
+    pub(crate) fn memory_bytes(&self) -> usize {
+        use core::mem::size_of;
+        self.pairs.capacity() * size_of::<(u32, u32)>()
+            + self.hist.capacity() * size_of::<ContactHistory>()
+            + self.active.capacity()
+            + self.ref_pos.capacity() * size_of::<Vec3>()
+            + self.hot.capacity() * size_of::<Hot>()
+            + self.carry.capacity() * size_of::<(u64, ContactHistory)>()
+            + self
+                .cross
+                .iter()
+                .map(|c| c.capacity() * size_of::<(u32, u32, Contribution)>())
+                .sum::<usize>()
+    }
+
+    /// Number of contacts.
+    pub(crate) fn len(&self) -> usize {
+        self.carry.len() + self.n_active
+    }
+
+    /// Contacts as (key, history), sorted by key.
+    pub(crate) fn sorted(&self, ids: &[u32]) -> Vec<(u64, ContactHistory)> {
+        let mut v = self.carry.clone();
+        for (k, &(a, b)) in self.pairs.iter().enumerate() {
+            if self.active[k] {
+                let (ia, ib) = (ids[a as usize], ids[b as usize]);
+                v.push((pair_key(ia, ib), oriented(self.hist[k], ia > ib)));
+            }
+        }
+        v.sort_unstable_by_key(|x| x.0);
+        v
+    }
+}
+
+/// What one pair adds to its two particles (storage indices a < b).
+#[derive(Debug, Clone, Copy, Default)]
+struct Contribution {
+    /// Force on a (b receives the opposite).
+    f_a: Vec3,
+    /// Torque of the tangential force on a and on b.
+    t_a: Vec3,
+    t_b: Vec3,
+    /// EPSD rolling torque on a (b receives the opposite); zero with type A.
+    m_a: Vec3,
+    /// Type A rolling-torque magnitudes μr·Fn·arm for a and b.
+    roll_a: f64,
+    roll_b: f64,
+}
+
+/// Force, torque and rolling accumulators of the particles `lo..lo + force.len()`.
+struct Acc<'a> {
+    lo: usize,
+    force: &'a mut [Vec3],
+    torque: &'a mut [Vec3],
+    roll: &'a mut [f64],
+    epsd: bool,
+}
+
+impl Acc<'_> {
+    #[inline(always)]
+    fn add_a(&mut self, a: usize, c: &Contribution) {
+        let k = a - self.lo;
+        self.force[k] += c.f_a;
+        self.torque[k] += c.t_a;
+        if self.epsd {
+            self.torque[k] += c.m_a;
+        }
+        self.roll[k] += c.roll_a;
+    }
+
+    #[inline(always)]
+    fn add_b(&mut self, b: usize, c: &Contribution) {
+        let k = b - self.lo;
+        self.force[k] -= c.f_a;
+        self.torque[k] += c.t_b;
+        if self.epsd {
+            self.torque[k] -= c.m_a;
+        }
+        self.roll[k] += c.roll_b;
+    }
+}
+
+/// The read-only particle arrays of a force evaluation.
+#[derive(Clone, Copy)]
+pub(crate) struct ParticleView<'a> {
+    pub(crate) id: &'a [u32],
+    pub(crate) position: &'a [Vec3],
+    pub(crate) velocity: &'a [Vec3],
+    pub(crate) angular_velocity: &'a [Vec3],
+    pub(crate) radius: &'a [f64],
+    pub(crate) inv_mass: &'a [f64],
+    pub(crate) material: &'a [crate::material::MaterialId],
+}
+
+impl<'a> ParticleView<'a> {
+    /// The view of `p`'s arrays with its force, torque (and nothing else) handed out mutably.
+    pub(crate) fn split(p: &'a mut Particles) -> (ParticleView<'a>, &'a mut [Vec3], &'a mut [Vec3]) {
+        let Particles {
+            id,
+            position,
+            velocity,
+            angular_velocity,
+            force,
+            torque,
+            radius,
+            inv_mass,
+            material,
+            ..
+        } = p;
+        (
+            ParticleView {
+                id,
+                position,
+                velocity,
+                angular_velocity,
+                radius,
+                inv_mass,
+                material,
+            },
+            force,
+            torque,
+        )
+    }
+}
+
+/// Everything a pair evaluation reads.
+#[derive(Clone, Copy)]
+pub(crate) struct PairCtx<'a> {
+    /// The particle state read by the contact law (forces and torques are written separately).
+    pub(crate) p: ParticleView<'a>,
+    pub(crate) materials: &'a MaterialTable,
+    pub(crate) opts: ContactOptions,
+    /// Tangential-history increment time (s).
+    pub(crate) dt: f64,
+}
+
+/// What the contact law reads of one particle, packed together (96 bytes): a pair then touches
+/// one or two cache lines per particle instead of one per array.
+#[derive(Debug, Clone, Copy, Default)]
+struct Hot {
+    position: Vec3,
+    radius: f64,
+    velocity: Vec3,
+    inv_mass: f64,
+    angular_velocity: Vec3,
+    material: crate::material::MaterialId,
+}
+
+impl Hot {
+    /// Packs `p[lo..lo + out.len()]` into `out`.
+    fn pack(p: &ParticleView<'_>, lo: usize, out: &mut [Hot]) {
+        for (k, h) in out.iter_mut().enumerate() {
+            let i = lo + k;
+            *h = Hot {
+                position: p.position[i],
+                radius: p.radius[i],
+                velocity: p.velocity[i],
+                inv_mass: p.inv_mass[i],
+                angular_velocity: p.angular_velocity[i],
+                material: p.material[i],
+            };
+        }
+    }
+}
+
+/// The pair kernel: packed particle state plus the laws.
+#[derive(Clone, Copy)]
+struct Kernel<'a> {
+    hot: &'a [Hot],
+    materials: &'a MaterialTable,
+    opts: ContactOptions,
+    dt: f64,
+}
+
+impl Kernel<'_> {
+    /// Evaluates pair (a, b), updating its history (reset when out of contact).
+    #[inline(always)]
+    fn eval(&self, a: usize, b: usize, hist: &mut ContactHistory, active: &mut bool) -> Option<Contribution> {
+        let c = self.contact(a, b, hist);
+        if c.is_none() && *active {
+            *hist = ContactHistory::default();
+        }
+        *active = c.is_some();
+        c
+    }
+
+    #[inline(always)]
+    fn contact(&self, a: usize, b: usize, hist: &mut ContactHistory) -> Option<Contribution> {
+        let (pi, pj) = (&self.hot[a], &self.hot[b]);
+        let pair = self.materials.pair(pi.material, pj.material)?;
+        let d = pj.position - pi.position;
+        let dist2 = d.norm2();
+        let (ri, rj) = (pi.radius, pj.radius);
+        let sum = ri + rj;
+        // Most list entries are apart: reject them before any division (without JKR the reach is
+        // the radii sum). Written so a NaN distance is rejected too (the NaN check names it).
+        let jkr_r_eff = if pair.gamma == 0.0 {
+            if dist2.is_nan() || dist2 >= sum * sum {
+                return None;
+            }
+            None
+        } else {
+            let r_eff = ri * rj / sum;
+            let reach = sum - pair.jkr_cutoff(r_eff);
+            if dist2.is_nan() || dist2 >= reach * reach {
+                return None;
+            }
+            Some(r_eff)
+        };
+        if dist2 == 0.0 {
+            return None;
+        }
+        let dist = dist2.sqrt();
+        let inv_m = pi.inv_mass + pj.inv_mass;
+        // 1/dist, R* = ri rj/(ri + rj) and m* = 1/(1/mi + 1/mj) from one division.
+        let (inv_dist, r_eff, m_eff) = if inv_m > 0.0 {
+            let q = 1.0 / (dist * sum * inv_m);
+            (q * sum * inv_m, ri * rj * (q * dist * inv_m), q * dist * sum)
+        } else {
+            (1.0 / dist, ri * rj / sum, f64::INFINITY)
+        };
+        let r_eff = jkr_r_eff.unwrap_or(r_eff);
+        let n = d * inv_dist;
+        let overlap = sum - dist;
+        // Contact point in the middle of the overlap (or gap).
+        let (arm_i, arm_j) = (ri - 0.5 * overlap, rj - 0.5 * overlap);
+        let vrel = (pi.velocity + pi.angular_velocity.cross(n * arm_i))
+            - (pj.velocity + pj.angular_velocity.cross(n * (-arm_j)));
+        let input = ContactInput {
+            n,
+            overlap,
+            r_eff,
+            m_eff,
+            vrel,
+            cohesion_area: if pair.cohesion_k > 0.0 {
+                sjkr_area(ri, rj, dist)
+            } else {
+                0.0
+            },
+        };
+        let out = hertz_mindlin(pair, &input, self.dt, hist, &self.opts)?;
+        let tf = n.cross(out.tangential);
+        let (mut m, mut roll_i, mut roll_j) = (Vec3::ZERO, 0.0, 0.0);
+        match self.opts.rolling {
+            RollingModel::ConstantTorque => {
+                roll_i = pair.mu_r * out.friction_normal * arm_i;
+                roll_j = pair.mu_r * out.friction_normal * arm_j;
+            }
+            RollingModel::Epsd { viscous_damping } => {
+                // 1/Ir = (1/1.4)(1/(mi Ri²) + 1/(mj Rj²)).
+                let inv_ir = (pi.inv_mass / (ri * ri) + pj.inv_mass / (rj * rj)) / 1.4;
+                let wr = pi.angular_velocity - pj.angular_velocity;
+                m = epsd_rolling_torque(
+                    pair,
+                    &out,
+                    n,
+                    r_eff,
+                    wr,
+                    inv_ir,
+                    viscous_damping,
+                    self.dt,
+                    hist,
+                    self.opts.history,
+                );
+            }
+        }
+        Some(Contribution {
+            f_a: out.force,
+            t_a: tf * arm_i,
+            t_b: tf * arm_j,
+            m_a: m,
+            roll_a: roll_i,
+            roll_b: roll_j,
+        })
+    }
+}
+
+/// Cuts `s` at the (ascending) `bounds` (first 0, last `s.len()`) into `bounds.len() − 1` blocks.
+fn split_at_bounds<'a, T>(mut s: &'a mut [T], bounds: &[usize]) -> Vec<&'a mut [T]> {
+    let mut out = Vec::with_capacity(bounds.len().saturating_sub(1));
+    for w in bounds.windows(2) {
+        let (head, tail) = s.split_at_mut(w[1] - w[0]);
+        out.push(head);
+        s = tail;
+    }
+    out
+}
+
+/// Evaluates the pairs of `pairs` whose second particle is below `hi` and adds them to `acc`
+/// (in list order); returns how many are in contact. The plain loop.
+#[inline(always)]
+fn inner_pairs_body(
+    ctx: &Kernel<'_>,
+    pairs: &[(u32, u32)],
+    hist: &mut [ContactHistory],
+    active: &mut [bool],
+    hi: usize,
+    acc: &mut Acc<'_>,
+) -> usize {
+    let mut count = 0;
+    for (k, &(a, b)) in pairs.iter().enumerate() {
+        let (a, b) = (a as usize, b as usize);
+        if b >= hi {
+            continue;
+        }
+        if let Some(c) = ctx.eval(a, b, &mut hist[k], &mut active[k]) {
+            acc.add_a(a, &c);
+            acc.add_b(b, &c);
+            count += 1;
+        }
+    }
+    count
+}
+
+/// Evaluates the pairs of `pairs` whose second particle is at or above `hi` into `buf`; returns
+/// how many are in contact.
+#[inline(always)]
+fn crossing_pairs_body(
+    ctx: &Kernel<'_>,
+    pairs: &[(u32, u32)],
+    hist: &mut [ContactHistory],
+    active: &mut [bool],
+    hi: usize,
+    buf: &mut Vec<(u32, u32, Contribution)>,
+) -> usize {
+    buf.clear();
+    for (k, &(a, b)) in pairs.iter().enumerate() {
+        if (b as usize) < hi {
+            continue;
+        }
+        if let Some(c) = ctx.eval(a as usize, b as usize, &mut hist[k], &mut active[k]) {
+            buf.push((a, b, c));
+        }
+    }
+    buf.len()
+}
+
+/// The same loops compiled for AVX2 (three-operand instructions, more registers: ~15 % faster on
+/// the machines measured); chosen at run time, so one binary runs everywhere. No FMA contraction
+/// happens in either (Rust never fuses `a * b + c` implicitly), so both give the same bits.
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use super::*;
+
+    #[target_feature(enable = "avx2")]
+    pub(super) fn inner_pairs(
+        ctx: &Kernel<'_>,
+        pairs: &[(u32, u32)],
+        hist: &mut [ContactHistory],
+        active: &mut [bool],
+        hi: usize,
+        acc: &mut Acc<'_>,
+    ) -> usize {
+        inner_pairs_body(ctx, pairs, hist, active, hi, acc)
+    }
+
+    #[target_feature(enable = "avx2")]
+    pub(super) fn crossing_pairs(
+        ctx: &Kernel<'_>,
+        pairs: &[(u32, u32)],
+        hist: &mut [ContactHistory],
+        active: &mut [bool],
+        hi: usize,
+        buf: &mut Vec<(u32, u32, Contribution)>,
+    ) -> usize {
+        crossing_pairs_body(ctx, pairs, hist, active, hi, buf)
+    }
+}
+
+#[inline]
+fn has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+fn inner_pairs(
+    ctx: &Kernel<'_>,
+    pairs: &[(u32, u32)],
+    hist: &mut [ContactHistory],
+    active: &mut [bool],
+    hi: usize,
+    acc: &mut Acc<'_>,
+) -> usize {
+    #[cfg(target_arch = "x86_64")]
+    if has_avx2() {
+        // SAFETY: the CPU supports AVX2 (checked just above).
+        return unsafe { avx2::inner_pairs(ctx, pairs, hist, active, hi, acc) };
+    }
+    inner_pairs_body(ctx, pairs, hist, active, hi, acc)
+}
+
+fn crossing_pairs(
+    ctx: &Kernel<'_>,
+    pairs: &[(u32, u32)],
+    hist: &mut [ContactHistory],
+    active: &mut [bool],
+    hi: usize,
+    buf: &mut Vec<(u32, u32, Contribution)>,
+) -> usize {
+    #[cfg(target_arch = "x86_64")]
+    if has_avx2() {
+        // SAFETY: the CPU supports AVX2 (checked just above).
+        return unsafe { avx2::crossing_pairs(ctx, pairs, hist, active, hi, buf) };
+    }
+    crossing_pairs_body(ctx, pairs, hist, active, hi, buf)
+}
+
+impl PairList {
+    /// Adds every pair's force and torque to `force`, `torque` (and the type A rolling magnitudes
+    /// to `roll`), updating the contact history; `pool` = `None` runs the plain loop on this thread.
+    pub(crate) fn accumulate(
+        &mut self,
+        ctx: PairCtx<'_>,
+        force: &mut [Vec3],
+        torque: &mut [Vec3],
+        roll: &mut [f64],
+        pool: Option<&rayon::ThreadPool>,
+    ) {
+        let epsd = matches!(ctx.opts.rolling, RollingModel::Epsd { .. });
+        let threads = pool.map_or(1, |p| p.current_num_threads()).max(1);
+        let n = force.len();
+        let np = self.pairs.len();
+        self.hot.resize(n, Hot::default());
+        match pool {
+            Some(pool) if threads > 1 => {
+                let chunk = n.div_ceil(threads).max(1);
+                pool.install(|| {
+                    self.hot
+                        .par_chunks_mut(chunk)
+                        .enumerate()
+                        .for_each(|(r, out)| Hot::pack(&ctx.p, r * chunk, out))
+                })
+            }
+            _ => Hot::pack(&ctx.p, 0, &mut self.hot),
+        }
+        let ctx = Kernel {
+            hot: &self.hot,
+            materials: ctx.materials,
+            opts: ctx.opts,
+            dt: ctx.dt,
+        };
+        let (Some(pool), true) = (pool, threads > 1 && np >= 2 * threads) else {
+            let mut acc = Acc {
+                lo: 0,
+                force,
+                torque,
+                roll,
+                epsd,
+            };
+            self.n_active = inner_pairs(
+                &ctx,
+                &self.pairs,
+                &mut self.hist,
+                &mut self.active,
+                usize::MAX,
+                &mut acc,
+            );
+            return;
+        };
+        // Particle ranges holding about equal numbers of pairs (by their first particle), and the
+        // pair blocks that start in each.
+        let mut pb = vec![0usize; threads + 1];
+        pb[threads] = n;
+        for r in 1..threads {
+            pb[r] = (self.pairs[r * np / threads].0 as usize).max(pb[r - 1]);
+        }
+        let kb: Vec<usize> = pb
+            .iter()
+            .map(|&x| self.pairs.partition_point(|q| (q.0 as usize) < x))
+            .collect();
+        let pairs = &self.pairs;
+        self.cross.resize_with(threads, Vec::new);
+        let cross = &mut self.cross;
+        let mut counts = vec![0usize; threads];
+        let ctx = &ctx;
+        pool.install(|| {
+            // Phase 1: the pairs that reach into a higher range, into per-block buffers.
+            let hist_blocks = split_at_bounds(&mut self.hist, &kb);
+            let active_blocks = split_at_bounds(&mut self.active, &kb);
+            hist_blocks
+                .into_par_iter()
+                .zip(active_blocks)
+                .zip(cross.par_iter_mut())
+                .zip(counts.par_iter_mut())
+                .enumerate()
+                .for_each(|(r, (((hist, active), buf), count))| {
+                    *count += crossing_pairs(ctx, &pairs[kb[r]..kb[r + 1]], hist, active, pb[r + 1], buf);
+                });
+            // Phase 2: each range adds its lower crossings, its inner pairs, its upper crossings.
+            let cross = &*cross;
+            let hist_blocks = split_at_bounds(&mut self.hist, &kb);
+            let active_blocks = split_at_bounds(&mut self.active, &kb);
+            let f_blocks = split_at_bounds(force, &pb);
+            let t_blocks = split_at_bounds(torque, &pb);
+            let r_blocks = split_at_bounds(roll, &pb);
+            hist_blocks
+                .into_par_iter()
+                .zip(active_blocks)
+                .zip(f_blocks)
+                .zip(t_blocks)
+                .zip(r_blocks)
+                .zip(counts.par_iter_mut())
+                .enumerate()
+                .for_each(|(r, (((((hist, active), force), torque), roll), count))| {
+                    let (lo, hi) = (pb[r], pb[r + 1]);
+                    let mut acc = Acc {
+                        lo,
+                        force,
+                        torque,
+                        roll,
+                        epsd,
+                    };
+                    for buf in &cross[..r] {
+                        for (_, b, c) in buf {
+                            let b = *b as usize;
+                            if (lo..hi).contains(&b) {
+                                acc.add_b(b, c);
+                            }
+                        }
+                    }
+                    *count += inner_pairs(ctx, &pairs[kb[r]..kb[r + 1]], hist, active, hi, &mut acc);
+                    for (a, _, c) in &cross[r] {
+                        acc.add_a(*a as usize, c);
+                    }
+                });
+        });
+        self.n_active = counts.iter().sum();
+    }
+}
