@@ -188,6 +188,9 @@ fn range_contacts(
             }
         }
         for (w_idx, w) in walls.iter().enumerate() {
+            if !w.enabled {
+                continue;
+            }
             let Some(pair) = c.materials.pair(p.material[i], w.material) else {
                 continue;
             };

@@ -211,6 +211,8 @@ pub struct Wall {
     pub(crate) force: Vec3,
     pub(crate) torque: Vec3,
     pub(crate) facet_forces: Vec<Vec3>,
+    /// Whether particles see the wall (a removed mould keeps its index and pose but no contacts).
+    pub(crate) enabled: bool,
 }
 
 const IDENTITY: [Vec3; 3] = [
@@ -233,6 +235,7 @@ impl Wall {
             force: Vec3::ZERO,
             torque: Vec3::ZERO,
             facet_forces: Vec::new(),
+            enabled: true,
         }
     }
 
@@ -360,6 +363,11 @@ impl Wall {
     /// Current body axes in world coordinates.
     pub fn axes(&self) -> [Vec3; 3] {
         self.axes
+    }
+
+    /// Whether particles interact with the wall (see [`crate::Simulation::set_wall_enabled`]).
+    pub fn is_enabled(&self) -> bool {
+        self.enabled
     }
 
     /// Force exerted on the wall by the particles in the last force evaluation (N).
@@ -532,6 +540,7 @@ pub(crate) struct WallState {
     pub angular_velocity: Vec3,
     pub force: Vec3,
     pub torque: Vec3,
+    pub enabled: bool,
     pub facet_forces: Vec<Vec3>,
 }
 
@@ -545,6 +554,7 @@ impl Wall {
             angular_velocity: self.angular_velocity,
             force: self.force,
             torque: self.torque,
+            enabled: self.enabled,
             facet_forces: self.facet_forces.clone(),
         }
     }
@@ -556,6 +566,7 @@ impl Wall {
         self.angular_velocity = s.angular_velocity;
         self.force = s.force;
         self.torque = s.torque;
+        self.enabled = s.enabled;
         self.facet_forces = s.facet_forces;
     }
 

@@ -317,6 +317,29 @@ impl Simulation {
         &self.walls
     }
 
+    /// Wall `k`, to change its prescribed motion (`velocity`, `angular_velocity`) mid-run, e.g. to
+    /// start lifting a cylinder; `None` if there is no such wall.
+    pub fn wall_mut(&mut self, k: usize) -> Option<&mut Wall> {
+        self.walls.get_mut(k)
+    }
+
+    /// Plane `k`, to change its prescribed motion mid-run (a platen starting to move).
+    pub fn plane_mut(&mut self, k: usize) -> Option<&mut Plane> {
+        self.planes.get_mut(k)
+    }
+
+    /// Turns wall `k`'s contacts off (a mould removed) or back on; it keeps its index, pose and
+    /// motion. Returns false if there is no such wall.
+    pub fn set_wall_enabled(&mut self, k: usize, enabled: bool) -> bool {
+        match self.walls.get_mut(k) {
+            Some(w) => {
+                w.enabled = enabled;
+                true
+            }
+            None => false,
+        }
+    }
+
     /// Number of particle–wall contacts (walls added with [`Simulation::add_wall`]) at the last evaluation.
     pub fn wall_contact_count(&self) -> usize {
         self.wall_contacts.len()

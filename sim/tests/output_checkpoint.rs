@@ -176,12 +176,15 @@ fn damaged_checkpoints_are_errors_and_leave_the_simulation_unchanged() {
     }
     // A future version with a valid CRC.
     let mut future = good[..n - 4].to_vec();
-    future[8..12].copy_from_slice(&2u32.to_le_bytes());
+    future[8..12].copy_from_slice(&(checkpoint::VERSION + 1).to_le_bytes());
     let crc = checkpoint::crc32(&future);
     future.extend_from_slice(&crc.to_le_bytes());
     assert_eq!(
         restore_bytes(&mut b, &future),
-        Err(CheckpointError::UnsupportedVersion { found: 2, supported: 1 })
+        Err(CheckpointError::UnsupportedVersion {
+            found: checkpoint::VERSION + 1,
+            supported: checkpoint::VERSION
+        })
     );
     // Nothing of that touched b.
     assert_eq!(checkpoint_bytes(&b), before);

@@ -41,7 +41,7 @@ use crate::vec3::Vec3;
 /// File magic.
 pub const MAGIC: [u8; 8] = *b"SHVLCKPT";
 /// Current format version.
-pub const VERSION: u32 = 1;
+pub const VERSION: u32 = 2;
 const HEADER: usize = 20;
 
 /// Why a checkpoint cannot be restored.
@@ -202,6 +202,7 @@ pub fn checkpoint_bytes(sim: &Simulation) -> Vec<u8> {
         w.vec3(ws.angular_velocity);
         w.vec3(ws.force);
         w.vec3(ws.torque);
+        w.u32(ws.enabled as u32);
         w.u64(ws.facet_forces.len() as u64);
         for &f in &ws.facet_forces {
             w.vec3(f);
@@ -448,6 +449,11 @@ fn decode_state(r: &mut Dec<'_>, sim: &Simulation) -> Result<SimState, Checkpoin
         let angular_velocity = r.vec3()?;
         let force = r.vec3()?;
         let torque = r.vec3()?;
+        let enabled = match r.u32()? {
+            0 => false,
+            1 => true,
+            x => return Err(bad(format!("wall enabled flag {x}"))),
+        };
         let nf = r.count(24)?;
         let facet_forces = (0..nf).map(|_| r.vec3()).collect::<Result<_, _>>()?;
         walls.push(WallState {
@@ -457,6 +463,7 @@ fn decode_state(r: &mut Dec<'_>, sim: &Simulation) -> Result<SimState, Checkpoin
             angular_velocity,
             force,
             torque,
+            enabled,
             facet_forces,
         });
     }
