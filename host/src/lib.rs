@@ -5,6 +5,8 @@
 
 pub mod bench;
 pub mod bus;
+pub mod calibrate;
+pub mod calreport;
 pub mod candump;
 pub mod decode;
 pub mod demo;
@@ -18,4 +20,5 @@ pub mod simcli;
 pub mod simulate;
 pub mod soil;
 pub mod store;
+pub mod svg;
 pub mod upload;

@@ -165,6 +165,18 @@ enum Cmd {
         #[command(subcommand)]
         cmd: shovel::simcli::SimCmd,
     },
+    /// Calibrates DEM parameters against targets (CCD → Plackett–Burman → Box–Behnken →
+    /// optimisation → verification), resumable; writes report.html/.json and parameters.toml.
+    Calibrate {
+        /// The plan file (TOML, see docs/calibration.md).
+        plan: PathBuf,
+        /// Output directory (default: `<plan stem>-calibration` beside the plan).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Print the result as JSON (and no progress bar).
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 #[derive(Subcommand)]
@@ -480,6 +492,23 @@ async fn run(cli: Cli) -> Result<()> {
         }
         Cmd::Soil { cmd } => soil(cmd)?,
         Cmd::Sim { cmd } => shovel::simcli::run(cmd)?,
+        Cmd::Calibrate { plan, out, json } => {
+            let c = shovel::calibrate::calibrate(&plan, out, !json)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&c)?);
+            } else {
+                for t in &c.chain.targets {
+                    println!(
+                        "{:>8}  target {:>10.4}  verified {:>10.4}  error {:>6.2} %",
+                        t.target.name, t.target.value, t.verified, t.relative_error_pct
+                    );
+                }
+                println!("significant factors: {}", c.chain.significant.join(", "));
+                for f in &c.files {
+                    println!("wrote {f}");
+                }
+            }
+        }
         Cmd::Bench { cmd } => match cmd {
             BenchCmd::Ingest { frames } => shovel::bench::ingest(frames)?,
             BenchCmd::Vbus { rate, seconds } => shovel::bench::vbus(rate, seconds).await?,

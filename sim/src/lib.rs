@@ -64,6 +64,7 @@
 
 pub mod bond;
 mod boundary;
+pub mod calibrate;
 pub mod contact;
 pub mod doe;
 pub mod error;

@@ -1,0 +1,351 @@
+//! `shovel calibrate plan.toml`: the reference study's calibration chain (CCD → Plackett–Burman →
+//! Box–Behnken → optimisation → verification, [`shovel_sim::calibrate::workflow`]) for one virtual
+//! test and a set of targets (one per moisture), then the continuous moisture model. Every run is
+//! kept in `runs.h5` in the output directory, so a rerun resumes; the report is written as
+//! `report.html` (SVG figures) and `report.json`, the calibrated sets as `parameters.toml`.
+//!
+//! Plan file (SI units; see `docs/calibration.md`):
+//!
+//! ```toml
+//! [experiment]
+//! kind = "analytic"            # or "repose" with an [experiment.repose] table (ReposeTest fields)
+//! intercept = 20.0             # analytic only: y = intercept + Σ linear·x + Σ quadratic·x² + Σ a·b·c
+//! linear = { static_friction = 20.0 }
+//! quadratic = { surface_energy = -0.04 }
+//! interaction = [{ a = "static_friction", b = "rolling_friction", coefficient = 8.0 }]
+//!
+//! [[factor]]
+//! name = "static_friction"
+//! path = "soil_soil.static_friction"   # where it goes in the test's config (not for analytic)
+//! low = 0.2
+//! high = 0.8
+//! monotone = "decreasing"              # for the moisture model: none | increasing | decreasing
+//!
+//! [[target]]
+//! name = "1 %"
+//! moisture_pct_wet = 1.0
+//! value = 39.71
+//!
+//! [chain]                              # optional, ChainOptions
+//! parallel_runs = 2
+//! ```
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+use anyhow::{anyhow, bail, Context, Result};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use serde::{Deserialize, Serialize};
+use shovel_sim::calibrate::moisture::{fit_moisture_model, MoistureModel, Monotone};
+use shovel_sim::calibrate::store::RunStore;
+use shovel_sim::calibrate::workflow::{run_chain, ChainOptions, ChainResult, Experiment, Target};
+use shovel_sim::doe::design::Factor;
+
+/// One factor of the plan.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlanFactor {
+    /// Name (report, parameters file).
+    pub name: String,
+    /// Dotted path of the value in the test's configuration (`repose`), unused by `analytic`.
+    #[serde(default)]
+    pub path: Option<String>,
+    /// Wide range, low end (actual units).
+    pub low: f64,
+    /// Wide range, high end.
+    pub high: f64,
+    /// Direction the moisture model may take.
+    #[serde(default)]
+    pub monotone: Monotone,
+}
+
+/// One interaction term of the analytic experiment.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct AnalyticInteraction {
+    /// First factor.
+    pub a: String,
+    /// Second factor.
+    pub b: String,
+    /// Coefficient of a·b.
+    pub coefficient: f64,
+}
+
+/// The experiment section.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlanExperiment {
+    /// `analytic` (a closed-form response, for checking the chain) or `repose`.
+    pub kind: String,
+    /// Analytic: constant term.
+    #[serde(default)]
+    pub intercept: f64,
+    /// Analytic: linear coefficients by factor name.
+    #[serde(default)]
+    pub linear: BTreeMap<String, f64>,
+    /// Analytic: quadratic coefficients by factor name.
+    #[serde(default)]
+    pub quadratic: BTreeMap<String, f64>,
+    /// Analytic: interaction terms.
+    #[serde(default)]
+    pub interaction: Vec<AnalyticInteraction>,
+    /// Repose: the base [`shovel_sim::calibrate::repose::ReposeTest`] (fields not given keep their defaults).
+    #[serde(default)]
+    pub repose: Option<toml::Value>,
+}
+
+/// A calibration plan.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Plan {
+    /// The virtual test.
+    pub experiment: PlanExperiment,
+    /// Factors with their wide ranges (3 to 11).
+    pub factor: Vec<PlanFactor>,
+    /// Targets, one per moisture.
+    pub target: Vec<Target>,
+    /// Chain settings.
+    #[serde(default)]
+    pub chain: ChainOptions,
+}
+
+impl Plan {
+    /// Reads a plan; errors name the file and line.
+    pub fn load(path: &Path) -> Result<Plan> {
+        let text = std::fs::read_to_string(path).with_context(|| format!("{}: cannot read", path.display()))?;
+        toml::from_str(&text).map_err(|e| {
+            let line = e
+                .span()
+                .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1)
+                .unwrap_or(0);
+            anyhow!("{}:{line}: {}", path.display(), e.message().trim())
+        })
+    }
+}
+
+/// Sets the number at dotted `path` in `v` (tables created as needed).
+fn set_path(v: &mut toml::Value, path: &str, x: f64) -> Result<()> {
+    let mut cur = v;
+    let parts: Vec<&str> = path.split('.').collect();
+    for (k, p) in parts.iter().enumerate() {
+        let t = cur
+            .as_table_mut()
+            .ok_or_else(|| anyhow!("factor path {path}: {} is not a table", parts[..k].join(".")))?;
+        if k + 1 == parts.len() {
+            t.insert(p.to_string(), toml::Value::Float(x));
+            return Ok(());
+        }
+        cur = t
+            .entry(p.to_string())
+            .or_insert_with(|| toml::Value::Table(Default::default()));
+    }
+    bail!("factor path is empty")
+}
+
+/// The closed-form experiment.
+struct Analytic {
+    intercept: f64,
+    linear: Vec<f64>,
+    quadratic: Vec<f64>,
+    interaction: Vec<(usize, usize, f64)>,
+}
+
+impl Experiment for Analytic {
+    fn run(&self, x: &[f64], _seed: u64) -> Result<f64, String> {
+        let mut y = self.intercept;
+        for (k, &v) in x.iter().enumerate() {
+            y += self.linear[k] * v + self.quadratic[k] * v * v;
+        }
+        for &(a, b, c) in &self.interaction {
+            y += c * x[a] * x[b];
+        }
+        Ok(y)
+    }
+}
+
+fn experiment(plan: &Plan) -> Result<Box<dyn Experiment>> {
+    let names: Vec<&str> = plan.factor.iter().map(|f| f.name.as_str()).collect();
+    let index = |n: &str, field: &str| {
+        names
+            .iter()
+            .position(|x| *x == n)
+            .ok_or_else(|| anyhow!("experiment.{field}: {n:?} is not a factor of the plan"))
+    };
+    match plan.experiment.kind.as_str() {
+        "analytic" => {
+            let mut linear = vec![0.0; names.len()];
+            let mut quadratic = vec![0.0; names.len()];
+            for (n, c) in &plan.experiment.linear {
+                linear[index(n, "linear")?] = *c;
+            }
+            for (n, c) in &plan.experiment.quadratic {
+                quadratic[index(n, "quadratic")?] = *c;
+            }
+            let interaction = plan
+                .experiment
+                .interaction
+                .iter()
+                .map(|t| {
+                    Ok((
+                        index(&t.a, "interaction.a")?,
+                        index(&t.b, "interaction.b")?,
+                        t.coefficient,
+                    ))
+                })
+                .collect::<Result<_>>()?;
+            Ok(Box::new(Analytic {
+                intercept: plan.experiment.intercept,
+                linear,
+                quadratic,
+                interaction,
+            }))
+        }
+        k => bail!("experiment.kind: unknown {k:?} (analytic or repose)"),
+    }
+}
+
+/// What `shovel calibrate` produced.
+#[derive(Debug, Clone, Serialize)]
+pub struct Calibration {
+    /// The plan file.
+    pub plan: String,
+    /// shovel version.
+    pub version: String,
+    /// The chain's stages and per-target results.
+    pub chain: ChainResult,
+    /// The continuous moisture model fitted across the targets' parameter sets.
+    pub moisture_model: MoistureModel,
+    /// Runs recalled from the store instead of executed.
+    pub resumed_runs: usize,
+    /// Wall time (s).
+    pub wall_time: f64,
+    /// Files written.
+    pub files: Vec<String>,
+}
+
+/// Runs the plan at `plan_path`, writing into `out` (default: `<plan stem>-calibration` beside it).
+pub fn calibrate(plan_path: &Path, out: Option<PathBuf>, progress: bool) -> Result<Calibration> {
+    let plan = Plan::load(plan_path)?;
+    let out = out.unwrap_or_else(|| {
+        let stem = plan_path
+            .file_stem()
+            .map_or("plan".into(), |s| s.to_string_lossy().into_owned());
+        plan_path
+            .parent()
+            .unwrap_or(Path::new("."))
+            .join(format!("{stem}-calibration"))
+    });
+    std::fs::create_dir_all(&out).with_context(|| format!("{}: cannot create", out.display()))?;
+    let exp = experiment(&plan)?;
+    let factors = plan
+        .factor
+        .iter()
+        .enumerate()
+        .map(|(k, f)| Factor::new(f.name.clone(), f.low, f.high).map_err(|e| anyhow!("factor[{k}]: {e}")))
+        .collect::<Result<Vec<_>>>()?;
+    let mut store = RunStore::open(&out.join("runs.h5"))?;
+    let bar = Mutex::new(ProgressBar::with_draw_target(
+        None,
+        if progress {
+            ProgressDrawTarget::stderr()
+        } else {
+            ProgressDrawTarget::hidden()
+        },
+    ));
+    if let Ok(b) = bar.lock() {
+        b.set_style(
+            ProgressStyle::with_template("{msg:>10} [{bar:40}] {pos}/{len} runs, {elapsed} (ETA {eta})")
+                .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        );
+    }
+    let report = |stage: &str, done: usize, n: usize| {
+        if let Ok(b) = bar.lock() {
+            if done == 0 {
+                b.reset();
+                b.set_length(n as u64);
+                b.set_message(stage.to_string());
+            }
+            b.set_position(done as u64);
+        }
+    };
+    let t0 = std::time::Instant::now();
+    let chain = run_chain(&factors, &plan.target, exp.as_ref(), &mut store, &plan.chain, &report)?;
+    if let Ok(b) = bar.lock() {
+        b.finish_and_clear();
+    }
+    let moisture: Vec<f64> = chain.targets.iter().map(|t| t.target.moisture_pct_wet).collect();
+    let names: Vec<String> = factors.iter().map(|f| f.name.clone()).collect();
+    let values: Vec<Vec<f64>> = chain
+        .targets
+        .iter()
+        .map(|t| t.parameters.iter().map(|p| p.1).collect())
+        .collect();
+    let mono: Vec<Monotone> = plan.factor.iter().map(|f| f.monotone).collect();
+    let moisture_model = fit_moisture_model(&moisture, &names, &values, &mono).map_err(|e| anyhow!(e))?;
+    let resumed_runs = chain.ccd.resumed + chain.screening.resumed + chain.bbd.resumed;
+    let mut cal = Calibration {
+        plan: plan_path.display().to_string(),
+        version: env!("CARGO_PKG_VERSION").to_string(),
+        chain,
+        moisture_model,
+        resumed_runs,
+        wall_time: t0.elapsed().as_secs_f64(),
+        files: Vec::new(),
+    };
+    let files = [
+        ("runs.h5", None),
+        ("report.json", Some(serde_json::to_string_pretty(&cal)?)),
+        ("report.html", Some(crate::calreport::html(&cal))),
+        ("parameters.toml", Some(parameters_toml(&cal, &plan)?)),
+    ];
+    for (name, text) in files {
+        let p = out.join(name);
+        if let Some(t) = text {
+            crate::fsutil::write_atomic(&p, t.as_bytes())?;
+        }
+        cal.files.push(p.display().to_string());
+    }
+    Ok(cal)
+}
+
+/// The calibrated sets and the moisture model with their provenance, as the soil bin loads them.
+fn parameters_toml(cal: &Calibration, plan: &Plan) -> Result<String> {
+    #[derive(Serialize)]
+    struct Set {
+        name: String,
+        moisture_pct_wet: f64,
+        target: f64,
+        verified: f64,
+        relative_error_pct: f64,
+        parameters: BTreeMap<String, f64>,
+    }
+    #[derive(Serialize)]
+    struct File<'a> {
+        provenance: BTreeMap<&'a str, String>,
+        set: Vec<Set>,
+        moisture_model: &'a MoistureModel,
+    }
+    let mut provenance = BTreeMap::new();
+    provenance.insert("command", format!("shovel calibrate {}", cal.plan));
+    provenance.insert("shovel_version", cal.version.clone());
+    provenance.insert("experiment", plan.experiment.kind.clone());
+    let f = File {
+        provenance,
+        set: cal
+            .chain
+            .targets
+            .iter()
+            .map(|t| Set {
+                name: t.target.name.clone(),
+                moisture_pct_wet: t.target.moisture_pct_wet,
+                target: t.target.value,
+                verified: t.verified,
+                relative_error_pct: t.relative_error_pct,
+                parameters: t.parameters.iter().cloned().collect(),
+            })
+            .collect(),
+        moisture_model: &cal.moisture_model,
+    };
+    Ok(toml::to_string(&f)?)
+}

@@ -1,0 +1,207 @@
+//! The run store of a calibration: every finished DEM run's inputs and response, in HDF5, so an
+//! interrupted calibration resumes without repeating finished runs.
+//!
+//! Layout (`runs.h5`): one group per stage (`ccd`, `screening`, `bbd`, `verify`), each with
+//! `run` (the run's index in its design), `inputs` (runs × factors, actual units), `response` (runs)
+//! and the attribute `factors`
+//! (comma-separated names). The file is rewritten whole after every run, to a temporary file then
+//! renamed over the old one: a crash leaves the previous complete file, never a torn one.
+
+use std::path::{Path, PathBuf};
+
+use hdf5::types::VarLenUnicode;
+use hdf5::File;
+
+/// One stored run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StoredRun {
+    /// Stage name.
+    pub stage: String,
+    /// Index of the run in its stage's design (replicates differ only by it).
+    pub run: u64,
+    /// Factor values (actual units, in the stage's factor order).
+    pub inputs: Vec<f64>,
+    /// The measured response.
+    pub response: f64,
+}
+
+/// The store: runs in memory, mirrored to `path`.
+#[derive(Debug, Clone)]
+pub struct RunStore {
+    path: Option<PathBuf>,
+    factors: Vec<(String, Vec<String>)>,
+    runs: Vec<StoredRun>,
+}
+
+/// A store error, naming the file.
+#[derive(Debug, thiserror::Error)]
+#[error("{path}: {message}")]
+pub struct StoreError {
+    /// The file.
+    pub path: String,
+    /// What went wrong.
+    pub message: String,
+}
+
+fn err(path: &Path, e: impl std::fmt::Display) -> StoreError {
+    StoreError {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    }
+}
+
+impl RunStore {
+    /// A store kept in memory only (tests, one-off runs).
+    pub fn in_memory() -> Self {
+        RunStore {
+            path: None,
+            factors: Vec::new(),
+            runs: Vec::new(),
+        }
+    }
+
+    /// Opens `path`, reading the runs it holds, or starts an empty store there if it does not exist.
+    pub fn open(path: &Path) -> Result<Self, StoreError> {
+        let mut s = RunStore {
+            path: Some(path.to_path_buf()),
+            factors: Vec::new(),
+            runs: Vec::new(),
+        };
+        if !path.exists() {
+            return Ok(s);
+        }
+        let f = File::open(path).map_err(|e| err(path, e))?;
+        for name in f.member_names().map_err(|e| err(path, e))? {
+            let g = f.group(&name).map_err(|e| err(path, format!("/{name}: {e}")))?;
+            let names: VarLenUnicode = g
+                .attr("factors")
+                .and_then(|a| a.read_scalar())
+                .map_err(|e| err(path, format!("/{name}/@factors: {e}")))?;
+            let names: Vec<String> = names
+                .as_str()
+                .split(',')
+                .filter(|x| !x.is_empty())
+                .map(String::from)
+                .collect();
+            let inputs: Vec<f64> = g
+                .dataset("inputs")
+                .and_then(|d| d.read_raw())
+                .map_err(|e| err(path, format!("/{name}/inputs: {e}")))?;
+            let response: Vec<f64> = g
+                .dataset("response")
+                .and_then(|d| d.read_raw())
+                .map_err(|e| err(path, format!("/{name}/response: {e}")))?;
+            let run: Vec<u64> = g
+                .dataset("run")
+                .and_then(|d| d.read_raw())
+                .map_err(|e| err(path, format!("/{name}/run: {e}")))?;
+            if run.len() != response.len() {
+                return Err(err(
+                    path,
+                    format!("/{name}: {} run indices for {} responses", run.len(), response.len()),
+                ));
+            }
+            let k = names.len().max(1);
+            if inputs.len() != response.len() * names.len() {
+                return Err(err(
+                    path,
+                    format!(
+                        "/{name}: {} inputs for {} runs of {} factors",
+                        inputs.len(),
+                        response.len(),
+                        names.len()
+                    ),
+                ));
+            }
+            for (r, y) in response.iter().enumerate() {
+                s.runs.push(StoredRun {
+                    stage: name.clone(),
+                    run: run[r],
+                    inputs: inputs[r * k..(r + 1) * k].to_vec(),
+                    response: *y,
+                });
+            }
+            s.factors.push((name, names));
+        }
+        Ok(s)
+    }
+
+    /// The response of finished run `run` of `stage` at exactly `inputs`, if stored.
+    pub fn get(&self, stage: &str, run: u64, inputs: &[f64]) -> Option<f64> {
+        self.runs
+            .iter()
+            .find(|r| r.stage == stage && r.run == run && r.inputs == inputs)
+            .map(|r| r.response)
+    }
+
+    /// Every stored run.
+    pub fn runs(&self) -> &[StoredRun] {
+        &self.runs
+    }
+
+    /// Records a finished run and rewrites the file.
+    pub fn put(
+        &mut self,
+        stage: &str,
+        run: u64,
+        factors: &[String],
+        inputs: &[f64],
+        response: f64,
+    ) -> Result<(), StoreError> {
+        match self.factors.iter().find(|(s, _)| s == stage) {
+            Some((_, f)) if f != factors => {
+                let p = self.path.clone().unwrap_or_default();
+                return Err(err(
+                    &p,
+                    format!("stage {stage} holds factors {f:?}, not {factors:?}: use a fresh output directory"),
+                ));
+            }
+            Some(_) => {}
+            None => self.factors.push((stage.to_string(), factors.to_vec())),
+        }
+        self.runs.push(StoredRun {
+            stage: stage.to_string(),
+            run,
+            inputs: inputs.to_vec(),
+            response,
+        });
+        self.save()
+    }
+
+    fn save(&self) -> Result<(), StoreError> {
+        let Some(path) = &self.path else {
+            return Ok(());
+        };
+        let tmp = path.with_extension("h5.tmp");
+        let write = || -> hdf5::Result<()> {
+            let f = File::create(&tmp)?;
+            for (stage, names) in &self.factors {
+                let g = f.create_group(stage)?;
+                let runs: Vec<&StoredRun> = self.runs.iter().filter(|r| &r.stage == stage).collect();
+                let flat: Vec<f64> = runs.iter().flat_map(|r| r.inputs.iter().copied()).collect();
+                let y: Vec<f64> = runs.iter().map(|r| r.response).collect();
+                let idx: Vec<u64> = runs.iter().map(|r| r.run).collect();
+                g.new_dataset::<u64>()
+                    .shape(runs.len())
+                    .create("run")?
+                    .write_raw(&idx)?;
+                g.new_dataset::<f64>()
+                    .shape((runs.len(), names.len()))
+                    .create("inputs")?
+                    .write_raw(&flat)?;
+                g.new_dataset::<f64>()
+                    .shape(runs.len())
+                    .create("response")?
+                    .write_raw(&y)?;
+                let v: VarLenUnicode = names
+                    .join(",")
+                    .parse()
+                    .map_err(|e| hdf5::Error::from(format!("{e:?}")))?;
+                g.new_attr::<VarLenUnicode>().create("factors")?.write_scalar(&v)?;
+            }
+            f.flush()
+        };
+        write().map_err(|e| err(&tmp, e))?;
+        std::fs::rename(&tmp, path).map_err(|e| err(path, e))
+    }
+}
