@@ -145,11 +145,18 @@ pub fn html(cal: &Calibration) -> String {
         &c.screening,
         "2. Plackett–Burman screening, narrowed ranges (linear model)",
     );
+    // Bars named "A (restitution)": the letters are the design's, the names the plan's.
+    let named = |term: &str| {
+        let name = (0..c.screening.factors.len())
+            .find(|&k| shovel_sim::doe::factor_letter(k) == term)
+            .map(|k| c.screening.factors[k].name.clone());
+        name.map_or(term.to_string(), |n| format!("{term} ({n})"))
+    };
     let items: Vec<(String, f64)> = c
         .pareto
         .bars
         .iter()
-        .map(|b| (b.term.clone(), b.t_value.abs()))
+        .map(|b| (named(&b.term), b.t_value.abs()))
         .collect();
     s.push_str(&bars(
         "Pareto of standardized effects |t|",

@@ -42,7 +42,7 @@ fn frame(title: &str, height: f64) -> String {
 /// Horizontal bars (label, value ≥ 0), largest first as given, with vertical reference lines
 /// (label, value) — a Pareto chart of |t| values with the t and Bonferroni limits.
 pub fn bars(title: &str, items: &[(String, f64)], lines: &[(String, f64)]) -> String {
-    let height = T + B + 22.0 * items.len().max(1) as f64;
+    let height = T + B + 13.0 * lines.len() as f64 + 22.0 * items.len().max(1) as f64;
     let mut s = frame(title, height);
     let max = items
         .iter()
@@ -50,28 +50,30 @@ pub fn bars(title: &str, items: &[(String, f64)], lines: &[(String, f64)]) -> St
         .chain(lines.iter().map(|x| x.1))
         .fold(0.0, f64::max)
         .max(1e-300);
-    let sx = |v: f64| L + 40.0 + (W - L - 40.0 - R) * v / max;
+    let sx = |v: f64| L + 80.0 + (W - L - 80.0 - R) * v / max;
     for (k, (label, v)) in items.iter().enumerate() {
         let y = T + 22.0 * k as f64;
         let _ = write!(
             s,
             "<text x=\"{}\" y=\"{}\" text-anchor=\"end\">{}</text><rect x=\"{}\" y=\"{}\" width=\"{:.1}\" height=\"16\" fill=\"#4a7ab7\"/>",
-            L + 35.0,
+            L + 75.0,
             y + 12.0,
             esc(label),
-            L + 40.0,
+            L + 80.0,
             y,
-            (sx(*v) - L - 40.0).max(0.0)
+            (sx(*v) - L - 80.0).max(0.0)
         );
     }
-    for (label, v) in lines {
+    for (n, (label, v)) in lines.iter().enumerate() {
         let x = sx(*v);
+        // Labels of neighbouring lines on alternate rows.
+        let row = 13.0 * n as f64;
         let _ = write!(
             s,
             "<line x1=\"{x:.1}\" y1=\"{T}\" x2=\"{x:.1}\" y2=\"{:.1}\" stroke=\"#c33\" stroke-dasharray=\"4 3\"/>\
              <text x=\"{x:.1}\" y=\"{:.1}\" text-anchor=\"middle\" fill=\"#c33\">{} {}</text>",
             height - B + 5.0,
-            height - B + 18.0,
+            height - B + 18.0 + row,
             esc(label),
             num(*v)
         );

@@ -150,6 +150,8 @@ pub struct Simulation {
     pool: Option<Arc<rayon::ThreadPool>>,
     /// Fewest particles for which the pool is used.
     par_min: usize,
+    /// Whether any particle has an external force or torque (set by `prepare`).
+    external: bool,
 }
 
 /// With `threads = 0`, scenes smaller than this stay on one thread (a parallel region costs a few
@@ -212,6 +214,7 @@ impl Simulation {
         Ok(Simulation {
             pool,
             par_min,
+            external: false,
             materials,
             options,
             particles: Particles::default(),
@@ -649,6 +652,8 @@ impl Simulation {
             warnings,
         });
         self.roll.resize(self.particles.len(), 0.0);
+        let p = &self.particles;
+        self.external = p.ext_force.iter().chain(&p.ext_torque).any(|v| *v != Vec3::ZERO);
         // Initial forces: no history increment (dt = 0) since no time has passed.
         self.compute_forces(0.0, None);
         // Positions were checked when added; only the rolling guard is wanted here.
@@ -972,15 +977,22 @@ impl Simulation {
             bonds,
             steps,
             time,
+            external,
             ..
         } = self;
         let opts = options.contact;
         let g = options.gravity;
+        // External loads are read only when some are set (a memory pass saved per step).
+        let external = *external;
         let init = |f: &mut [Vec3], t: &mut [Vec3], r: &mut [f64], im: &[f64], ef: &[Vec3], et: &[Vec3]| {
             for k in 0..f.len() {
                 f[k] = if im[k] > 0.0 { g / im[k] } else { Vec3::ZERO };
-                f[k] += ef[k];
-                t[k] = et[k];
+                if external {
+                    f[k] += ef[k];
+                    t[k] = et[k];
+                } else {
+                    t[k] = Vec3::ZERO;
+                }
                 r[k] = 0.0;
             }
         };
@@ -1210,6 +1222,8 @@ impl Simulation {
     pub(crate) fn import_state(&mut self, s: crate::output::checkpoint::SimState) {
         self.roll = vec![0.0; s.particles.len()];
         self.particles = s.particles;
+        let p = &self.particles;
+        self.external = p.ext_force.iter().chain(&p.ext_torque).any(|v| *v != Vec3::ZERO);
         self.planes = s.planes;
         // Same walls (shapes checked by the checkpoint's fingerprint): only their motion state.
         for (w, ws) in self.walls.iter_mut().zip(s.walls) {

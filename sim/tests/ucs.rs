@@ -2,21 +2,12 @@ use shovel_sim::calibrate::ucs::*;
 
 #[test]
 fn explore() {
-    let t = UcsTest::quick();
-    let c = compact_column(&t).unwrap();
-    println!(
-        "compact: n={} h={:.3}mm travel={:.3}mm phi={:.3} steps={} dt={:e} wall={:.1}s warn={:?}",
-        c.particles_inserted,
-        c.compaction_height * 1e3,
-        c.compaction_travel * 1e3,
-        c.solid_fraction,
-        c.steps,
-        c.time_step,
-        c.wall_time_s,
-        c.warnings
-    );
-    let r = run_ucs_on(&t, &c).unwrap();
-    println!("ucf={:.2} disp={:.3}mm strain={:.4} k={:?} bonds {} {} {} {} steps {} {} wall {:.1} qs {:?} stop {:?} H={:.2}mm", r.ucf, r.displacement_at_peak*1e3, r.strain_at_peak, r.stiffness, r.bonds_formed, r.bonds_intact_start, r.bonds_broken_at_peak, r.bonds_broken_end, r.steps, r.compression_steps, r.wall_time_s, r.quasi_static, r.stop_reason, r.column_height*1e3);
+    let mut t = UcsTest::quick();
+    if std::env::var("REL").is_ok() {
+        t.compaction_end = CompactionEnd::Release;
+    }
+    let r = run_ucs(&t).unwrap();
+    println!("ucf={:.2} disp={:.3}mm strain={:.4} k={:?} bonds {} {} {} {} before {} steps {} {} wall {:.1} qs {:?} stop {:?} H={:.2}mm Hc={:.2} phi={:.3} dt={:e}", r.ucf, r.displacement_at_peak*1e3, r.strain_at_peak, r.stiffness, r.bonds_formed, r.bonds_intact_start, r.bonds_broken_at_peak, r.bonds_broken_end, r.bonds_broken_before, r.steps, r.compression_steps, r.wall_time_s, r.quasi_static, r.stop_reason, r.column_height*1e3, r.compaction_height*1e3, r.solid_fraction, r.time_step);
     for w in &r.warnings {
         println!("warn {w}");
     }

@@ -184,7 +184,8 @@ pub struct FitOptions {
     /// Empty bins tolerated inside a flank (default 1); a longer gap ends it (particles that
     /// rolled away from the heap are not part of the flank).
     pub max_gap_bins: usize,
-    /// A flank fit with R² below this is flagged non-conical (default 0.9).
+    /// A flank fit with R² below this is flagged non-conical (default 0.8: the flanks of heaps of a
+    /// few layers of spheres are rough; a flat top or a standing column scores far lower).
     pub min_r2: f64,
     /// A flank whose fitted line, extended to the tube axis, passes above the heap height by more
     /// than this share of the heap height is flagged non-conical (default 0.3: a flat top).
@@ -199,7 +200,7 @@ impl Default for FitOptions {
             apex_exclusion: 0.1,
             toe_exclusion: 0.1,
             max_gap_bins: 1,
-            min_r2: 0.9,
+            min_r2: 0.8,
             max_apex_excess: 0.3,
             max_flank_spread_deg: 5.0,
         }
@@ -255,16 +256,22 @@ pub struct MeasureOptions {
     /// Half-thickness of the slab around each vertical plane (m), > 0: particles whose centre is
     /// within this distance of the plane make its profile.
     pub slab_half_width: f64,
+    /// Toe height (m), ≥ 0: the flank ends at its last bin higher than this (the bins beyond are the
+    /// one-layer skirt on the plate, whose top is one diameter). A heap no higher than this is a
+    /// flat layer and its flanks are its whole contiguous extent.
+    pub toe_height: f64,
     /// Flank delimitation, fit and warning thresholds.
     pub fit: FitOptions,
 }
 
 impl MeasureOptions {
-    /// Bins one mean particle diameter `d` wide in slabs of ±`d`, default fit settings.
+    /// Bins one mean particle diameter `d` wide in slabs of ±2`d`, toe height 1.25 `d` (a quarter
+    /// diameter above a single layer of spheres), default fit settings.
     pub fn for_diameter(d: f64) -> Self {
         MeasureOptions {
             bin_width: d,
-            slab_half_width: d,
+            slab_half_width: 2.0 * d,
+            toe_height: 1.25 * d,
             fit: FitOptions::default(),
         }
     }
@@ -282,6 +289,12 @@ impl MeasureOptions {
             self.slab_half_width,
             self.slab_half_width > 0.0,
             "> 0 m",
+        )?;
+        check(
+            || format!("{prefix}.toe_height"),
+            self.toe_height,
+            self.toe_height >= 0.0,
+            ">= 0 m",
         )?;
         self.fit.validate(&format!("{prefix}.fit"))
     }
@@ -352,8 +365,15 @@ pub struct ReposeTest {
     pub rayleigh_fraction: f64,
     /// Profile bin width in mean diameters (default 1).
     pub bin_width_diameters: f64,
-    /// Half-thickness of the profile slabs in mean diameters (default 1).
+    /// Half-thickness of the profile slabs in mean diameters (default 2). For a cone the highest top
+    /// at abscissa s over a slab is the one in the plane itself (the surface at distance
+    /// √(s² + p²) from the axis is lower), so a wider slab adds no bias, only more candidates for
+    /// the surface particle of each bin (fewer holes in the profile); a photograph's silhouette,
+    /// the study's contour, is the infinitely wide slab.
     pub slab_half_width_diameters: f64,
+    /// Toe height in mean diameters (default 1.25: a quarter diameter above one layer; keep it
+    /// above 1 + `radius_spread`).
+    pub toe_height_diameters: f64,
     /// Flank fit settings and warning thresholds.
     pub fit: FitOptions,
     /// Worker threads of the engine (0 = all cores; see [`SimOptions::threads`]).
@@ -414,7 +434,8 @@ impl ReposeTest {
             settle_max_time: 10.0,
             rayleigh_fraction: 0.3,
             bin_width_diameters: 1.0,
-            slab_half_width_diameters: 1.0,
+            slab_half_width_diameters: 2.0,
+            toe_height_diameters: 1.25,
             fit: FitOptions::default(),
             threads: 0,
             seed: 1,
@@ -436,7 +457,7 @@ impl ReposeTest {
         t.lift_speed = 0.05;
         t.max_lift_height = 0.050;
         t.plate_half_width = 0.06;
-        t.fill_layer_thickness = 0.015;
+        t.fill_layer_thickness = 0.025;
         t.fill_settle_max_time = 0.3;
         t.settle_max_time = 1.0;
         t.rayleigh_fraction = 0.35;
@@ -455,6 +476,7 @@ impl ReposeTest {
         MeasureOptions {
             bin_width: self.bin_width_diameters * d,
             slab_half_width: self.slab_half_width_diameters * d,
+            toe_height: self.toe_height_diameters * d,
             fit: self.fit,
         }
     }
@@ -569,6 +591,12 @@ impl ReposeTest {
         )?;
         pos("bin_width_diameters", self.bin_width_diameters)?;
         pos("slab_half_width_diameters", self.slab_half_width_diameters)?;
+        check(
+            f("toe_height_diameters"),
+            self.toe_height_diameters,
+            self.toe_height_diameters >= 0.0,
+            ">= 0",
+        )?;
         self.fit.validate("repose.fit")
     }
 }
@@ -697,10 +725,36 @@ pub struct FlankFit {
     pub line: Option<LineFit>,
 }
 
+impl FlankFit {
+    /// Distance from the axis to where the flank meets the plate (m): the root of the fitted line
+    /// (the base of the fitted cone), or, without a sloping fit on the flank's side, the outer edge
+    /// of the toe bin (`bin_width` wide).
+    pub fn base_distance(&self, bin_width: f64) -> f64 {
+        let toe = self.toe_s.abs() + 0.5 * bin_width;
+        match self.line {
+            Some(l) if l.slope.abs() > 1e-3 => {
+                let root = -l.intercept / l.slope;
+                let outward = match self.side {
+                    FlankSide::Negative => root < self.apex_s,
+                    FlankSide::Positive => root > self.apex_s,
+                };
+                if outward && root.is_finite() {
+                    root.abs()
+                } else {
+                    toe
+                }
+            }
+            _ => toe,
+        }
+    }
+}
+
 /// Delimits the flank of `profile` on `side` of its apex (the highest bin; the one nearest the
-/// axis among equal ones) and fits a line to it, leaving out the end shares of `opts`. `None` if the
-/// profile is empty.
-pub fn fit_flank(profile: &Profile, side: FlankSide, opts: &FitOptions) -> Option<FlankFit> {
+/// axis among equal ones) and fits a line to it, leaving out the end shares of `opts`. The flank
+/// runs outward from the apex up to a gap of more than `opts.max_gap_bins` empty bins; its toe is
+/// the last bin higher than `toe_height` (the whole run when the apex is not higher: a flat
+/// layer). `None` if the profile is empty.
+pub fn fit_flank(profile: &Profile, side: FlankSide, toe_height: f64, opts: &FitOptions) -> Option<FlankFit> {
     let pts = &profile.points;
     let apex = pts
         .iter()
@@ -723,6 +777,11 @@ pub fn fit_flank(profile: &Profile, side: FlankSide, opts: &FitOptions) -> Optio
         }
         flank.push(pts[j]);
         i = j;
+    }
+    // Cut the one-layer skirt beyond the last bin above the toe height (the apex is always kept).
+    if pts[apex].top > toe_height {
+        let last = flank.iter().rposition(|p| p.top > toe_height).unwrap_or(0);
+        flank.truncate(last + 1);
     }
     let (a, t) = (pts[apex], *flank.last().unwrap_or(&pts[apex]));
     let length = (t.s - a.s).abs();
@@ -893,7 +952,7 @@ pub struct HeapMeasurement {
     pub profiles: Vec<Profile>,
     /// Highest particle top above the plate (m).
     pub heap_height: f64,
-    /// Mean distance from the axis to the outer edge of the four toe bins (m).
+    /// Mean over the flanks of [`FlankFit::base_distance`] (m).
     pub base_radius: f64,
     /// Non-conical flanks, failed fits, spread between flanks.
     pub warnings: Vec<ReposeWarning>,
@@ -928,7 +987,7 @@ pub fn measure_heap(
     let mut flanks = Vec::with_capacity(4);
     for p in &profiles {
         for side in [FlankSide::Negative, FlankSide::Positive] {
-            flanks.extend(fit_flank(p, side, &opts.fit));
+            flanks.extend(fit_flank(p, side, opts.toe_height, &opts.fit));
         }
     }
     let mut warnings = Vec::new();
@@ -972,7 +1031,7 @@ pub fn measure_heap(
             max_deg: max,
         });
     }
-    let base_radius = flanks.iter().map(|f| f.toe_s.abs() + 0.5 * opts.bin_width).sum::<f64>() / flanks.len() as f64;
+    let base_radius = flanks.iter().map(|f| f.base_distance(opts.bin_width)).sum::<f64>() / flanks.len() as f64;
     Ok(HeapMeasurement {
         angle_deg: angles.iter().sum::<f64>() / angles.len() as f64,
         flanks,
@@ -994,7 +1053,7 @@ pub struct ReposeResult {
     pub profiles: Vec<Profile>,
     /// Heap height above the plate (m).
     pub heap_height: f64,
-    /// Heap base radius (m).
+    /// Heap base radius, the mean of [`FlankFit::base_distance`] (m).
     pub base_radius: f64,
     /// Particles in the heap at the end.
     pub particles: usize,
@@ -1039,12 +1098,22 @@ struct Run {
 }
 
 impl Run {
+    /// Mean translational kinetic energy per free particle (J). Rotation is left out on purpose:
+    /// without friction a sphere keeps its spin for ever (nothing can brake it), yet a spinning
+    /// sphere at rest does not change the heap.
     fn ke_per_particle(&self) -> f64 {
-        let n = self.sim.particles().len();
+        let p = self.sim.particles();
+        let (mut e, mut n) = (0.0, 0usize);
+        for (v, &im) in p.velocities().iter().zip(p.inv_masses()) {
+            if im > 0.0 {
+                e += 0.5 * v.norm2() / im;
+                n += 1;
+            }
+        }
         if n == 0 {
             0.0
         } else {
-            self.sim.kinetic_energy() / n as f64
+            e / n as f64
         }
     }
 
@@ -1254,6 +1323,15 @@ pub fn run_repose(test: &ReposeTest) -> Result<ReposeResult, ReposeError> {
     }
 
     let p = run.sim.particles();
+    if let Ok(path) = std::env::var("REPOSE_DUMP") {
+        let txt: String = p
+            .positions()
+            .iter()
+            .zip(p.radii())
+            .map(|(x, r)| format!("{} {} {} {}\n", x.x, x.y, x.z, r))
+            .collect();
+        let _ = std::fs::write(path, txt);
+    }
     let m = measure_heap(p.positions(), p.radii(), (0.0, 0.0), 0.0, &test.measure_options())?;
     warnings.extend(m.warnings);
     // A column that kept the tube's footprint and most of its height did not collapse.

@@ -86,10 +86,8 @@ pub const STIFFNESS_WINDOW: (f64, f64) = (0.1, 0.5);
 const APPROACH_GAP: f64 = 0.02;
 /// Speed of the approach through empty space (m/s): fast, it touches nothing.
 const APPROACH_SPEED: f64 = 0.5;
-/// Longest final settling after the fill (s).
-const SETTLE_MAX_TIME: f64 = 1.0;
-/// Settling is checked every this long (s).
-const SETTLE_CHUNK: f64 = 0.005;
+/// A fill whose rms particle speed is above this (m/s) when the compaction starts gets a warning.
+pub const SETTLED_SPEED: f64 = 0.01;
 
 /// Elastic constants of a material (EDEM inputs).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -231,6 +229,10 @@ pub struct UcsTest {
     pub compaction_load: f64,
     /// Top platen speed during compaction (m/s), > 0; default 0.05.
     pub compaction_speed: f64,
+    /// Compaction travel budget as a strain of `height`, in (0, 0.5]; default 0.3. The platen must
+    /// reach the load within this travel (at `compaction_speed`) after touching the fill; the bond
+    /// formation time is planned after it, so a slack budget costs simulated time.
+    pub compaction_max_strain: f64,
     /// What the top platen does at the compaction load; default [`CompactionEnd::Release`].
     pub compaction_end: CompactionEnd,
     /// Solid fraction of the random insertion, in (0, 0.35]; default 0.3 (RSA jams near 0.38).
@@ -239,9 +241,9 @@ pub struct UcsTest {
     pub fill_layers: usize,
     /// Settling after each layer (s), ≥ 0; default 0.05.
     pub layer_settle_time: f64,
-    /// The fill is settled until the rms particle speed √(2 KE / M) is below this (m/s), > 0
-    /// (at most 1 s); default 0.01.
-    pub settle_speed: f64,
+    /// Settling after the fill, before the compaction (s), ≥ 0; default 0.1. A warning is given when
+    /// the rms particle speed √(2 KE / M) is then above [`SETTLED_SPEED`].
+    pub settle_time: f64,
     /// Settling of the free column after the mould is removed (s), ≥ 0; default 0.01.
     pub mould_removal_settle: f64,
     /// Top platen speed during compression (m/s), > 0; default 0.02 (the lab's 0.5 mm/s would take
@@ -312,10 +314,11 @@ impl UcsTest {
             compaction_load: 660.0,
             compaction_speed: 0.05,
             compaction_end: CompactionEnd::Release,
+            compaction_max_strain: 0.3,
             fill_solid_fraction: 0.3,
             fill_layers: 3,
             layer_settle_time: 0.05,
-            settle_speed: 0.01,
+            settle_time: 0.1,
             mould_removal_settle: 0.01,
             compression_speed: 0.02,
             record_interval: 1e-4,
@@ -346,9 +349,10 @@ impl UcsTest {
             }),
             fill_layers: 2,
             layer_settle_time: 0.03,
+            settle_time: 0.06,
+            compaction_speed: 0.1,
             bond_formation_delay: 0.01,
             mould_removal_settle: 0.005,
-            compression_speed: 0.01,
             threads: 1,
             ..s
         }
@@ -367,7 +371,6 @@ impl UcsTest {
             ("bond_formation_delay", self.bond_formation_delay, "> 0 s"),
             ("compaction_load", self.compaction_load, "> 0 N"),
             ("compaction_speed", self.compaction_speed, "> 0 m/s"),
-            ("settle_speed", self.settle_speed, "> 0 m/s"),
             ("compression_speed", self.compression_speed, "> 0 m/s"),
             ("record_interval", self.record_interval, "> 0 s"),
         ];
@@ -377,6 +380,7 @@ impl UcsTest {
         let nonneg = [
             ("mould_friction", self.mould_friction, ">= 0"),
             ("layer_settle_time", self.layer_settle_time, ">= 0 s"),
+            ("settle_time", self.settle_time, ">= 0 s"),
             ("mould_removal_settle", self.mould_removal_settle, ">= 0 s"),
         ];
         for (name, v, expected) in nonneg {
@@ -388,6 +392,8 @@ impl UcsTest {
         check(f("solid_fraction"), phi, phi > 0.0 && phi < 0.74, "in (0, 0.74)")?;
         let pf = self.fill_solid_fraction;
         check(f("fill_solid_fraction"), pf, pf > 0.0 && pf <= 0.35, "in (0, 0.35]")?;
+        let cs = self.compaction_max_strain;
+        check(f("compaction_max_strain"), cs, cs > 0.0 && cs <= 0.5, "in (0, 0.5]")?;
         let rf = self.rayleigh_fraction;
         check(f("rayleigh_fraction"), rf, rf > 0.0 && rf <= 1.0, "in (0, 1]")?;
         check(f("fill_layers"), self.fill_layers as f64, self.fill_layers >= 1, ">= 1")?;
@@ -505,33 +511,6 @@ impl UcsTest {
             ..SimOptions::default()
         }
     }
-
-    /// The first field that differs from `other` among those that shape the compacted column, if any.
-    fn compaction_difference(&self, other: &UcsTest) -> Option<&'static str> {
-        let a = self;
-        let b = other;
-        let same = [
-            ("diameter", a.diameter == b.diameter),
-            ("height", a.height == b.height),
-            ("particle_radius", a.particle_radius == b.particle_radius),
-            ("radius_spread", a.radius_spread == b.radius_spread),
-            ("solid_fraction", a.solid_fraction == b.solid_fraction),
-            ("soil", a.soil == b.soil),
-            ("steel", a.steel == b.steel),
-            ("soil_soil", a.soil_soil == b.soil_soil),
-            ("soil_steel", a.soil_steel == b.soil_steel),
-            ("mould_friction", a.mould_friction == b.mould_friction),
-            ("compaction_load", a.compaction_load == b.compaction_load),
-            ("compaction_speed", a.compaction_speed == b.compaction_speed),
-            ("fill_solid_fraction", a.fill_solid_fraction == b.fill_solid_fraction),
-            ("fill_layers", a.fill_layers == b.fill_layers),
-            ("layer_settle_time", a.layer_settle_time == b.layer_settle_time),
-            ("settle_speed", a.settle_speed == b.settle_speed),
-            ("rayleigh_fraction", a.rayleigh_fraction == b.rayleigh_fraction),
-            ("seed", a.seed == b.seed),
-        ];
-        same.iter().find(|(_, ok)| !ok).map(|(n, _)| *n)
-    }
 }
 
 /// Maps the material table's field names ("material \"soil\"...", "interaction ...") to ours.
@@ -567,11 +546,6 @@ pub enum UcsError {
         /// The compaction load (N).
         load: f64,
     },
-    /// [`run_ucs_on`] was given a column compacted with a different value of this field.
-    ColumnMismatch {
-        /// The `UcsTest` field that differs.
-        field: &'static str,
-    },
 }
 
 impl fmt::Display for UcsError {
@@ -580,12 +554,8 @@ impl fmt::Display for UcsError {
             UcsError::Sim(e) => write!(f, "{e}"),
             UcsError::CompactionNotReached { reached, load } => write!(
                 f,
-                "compaction: the top platen reached half the column height at {reached:.3} N, below the \
-                 compaction load {load} N (too little soil: raise ucs.solid_fraction)"
-            ),
-            UcsError::ColumnMismatch { field } => write!(
-                f,
-                "the compacted column was made with another ucs.{field}; compact it again"
+                "compaction: the top platen ran out of travel (half the column height) or time (ucs.compaction_max_strain) at \
+                 {reached:.3} N, below the compaction load {load} N"
             ),
         }
     }
@@ -597,32 +567,6 @@ impl From<SimError> for UcsError {
     fn from(e: SimError) -> Self {
         UcsError::Sim(e)
     }
-}
-
-/// A compacted column in its mould, before bonding ([`compact_column`]); reusable for several bond
-/// and compression settings ([`run_ucs_on`]).
-#[derive(Debug, Clone)]
-pub struct CompactedColumn {
-    setup: UcsTest,
-    particles: Vec<ParticleSpec>,
-    /// Height of the top platen when the compaction load was reached (m).
-    pub compaction_height: f64,
-    /// Top platen travel from first touching the loose fill to the load (m).
-    pub compaction_travel: f64,
-    /// Particles inserted.
-    pub particles_inserted: usize,
-    /// Solid fraction at the compaction load: particle volume / (mould area × compaction height).
-    pub solid_fraction: f64,
-    /// Steps taken (fill, settling, compaction).
-    pub steps: u64,
-    /// Simulated time (s).
-    pub time: f64,
-    /// Time step (s).
-    pub time_step: f64,
-    /// Wall time (s).
-    pub wall_time_s: f64,
-    /// What looked wrong.
-    pub warnings: Vec<String>,
 }
 
 /// One recorded sample of the compression (forces averaged over the interval that ends here).
@@ -798,18 +742,75 @@ fn move_plane(sim: &mut Simulation, k: usize, dz: f64, speed: f64) -> Result<u64
     Ok(n)
 }
 
-/// Stage 1: fill the mould, settle, compact to the load. The returned column carries the particle
-/// state at the moment the load was reached.
-pub fn compact_column(t: &UcsTest) -> Result<CompactedColumn, UcsError> {
+/// Lifts plane `k` at `speed` until the particles have not touched it for [`COMPACTION_WINDOW`]
+/// steps (a slow unloading, as a press backing off), then fast to `clearance` above its start.
+fn withdraw(sim: &mut Simulation, k: usize, speed: f64, clearance: f64) -> Result<(), SimError> {
+    let z0 = sim.planes()[k].point().z;
+    set_plane_velocity(sim, k, Vec3::new(0.0, 0.0, speed));
+    let mut free = 0;
+    while free < COMPACTION_WINDOW && sim.planes()[k].point().z - z0 < clearance {
+        sim.step()?;
+        free = if plane_load(sim, k) == 0.0 { free + 1 } else { 0 };
+    }
+    set_plane_velocity(sim, k, Vec3::ZERO);
+    let left = clearance - (sim.planes()[k].point().z - z0);
+    if left > 0.0 {
+        move_plane(sim, k, left, APPROACH_SPEED)?;
+    }
+    Ok(())
+}
+
+/// The time step: the Rayleigh fraction of the smallest particle, at most the bond period / 20
+/// (reference §3.5), both taken from the engine's own check on a one-particle probe.
+fn time_step(t: &UcsTest, table: &MaterialTable, soil: MaterialId) -> Result<f64, SimError> {
+    let mut probe = Simulation::new(table.clone(), t.options())?;
+    let r_min = t.particle_radius * (1.0 - t.radius_spread);
+    probe.add_particle(ParticleSpec::new(Vec3::ZERO, r_min, soil))?;
+    let report = probe.time_step_report()?;
+    Ok(report.bond_period.map_or(report.dt, |p| report.dt.min(p / 20.0)))
+}
+
+/// Runs `sim` until its time reaches `until` (s).
+fn run_until(sim: &mut Simulation, until: f64) -> Result<(), SimError> {
+    while sim.time() < until {
+        sim.step()?;
+    }
+    Ok(())
+}
+
+/// Everything up to the compression: fill, settle, compact, bond, remove the mould, settle. One
+/// simulation throughout, so the contact history (friction that locks the compacted fabric)
+/// survives every stage; the bond formation time is planned in advance from the stage durations.
+fn make_specimen(t: &UcsTest) -> Result<Specimen, UcsError> {
     t.validate()?;
     let start = Instant::now();
-    let (table, [soil, steel, mould]) = t.materials(None)?;
-    let mut sim = Simulation::new(table, t.options())?;
     let radius = 0.5 * t.diameter;
     // Loose fill: the column's soil at the insertion solid fraction needs this much mould.
     let fill_height = t.height * t.solid_fraction / t.fill_solid_fraction;
+    // The schedule (absolute times): fill and settle, compaction within its travel budget, then
+    // the bonds form `bond_formation_delay` later.
+    let settled_at = t.fill_layers as f64 * t.layer_settle_time + t.settle_time;
+    let compaction_budget = t.compaction_max_strain * t.height / t.compaction_speed;
+    // Release: the platen backs off at the compaction speed until the column no longer touches it
+    // (it springs back by less than the compaction travel), then fast by a diameter.
+    let release_budget = match t.compaction_end {
+        CompactionEnd::Release => {
+            t.compaction_max_strain * t.height / t.compaction_speed + 3.0 * t.particle_radius / APPROACH_SPEED
+        }
+        CompactionEnd::Hold => 0.0,
+    };
+    let formation = settled_at + compaction_budget + release_budget + t.bond_formation_delay;
+    let (table, [soil, steel, mould]) = t.materials(Some(formation))?;
+    let dt = time_step(t, &table, soil)?;
+    let mut sim = Simulation::new(
+        table,
+        SimOptions {
+            time_step: TimeStep::Fixed(dt),
+            ..t.options()
+        },
+    )?;
     let bottom = sim.add_plane(Plane::new(Vec3::ZERO, Vec3::new(0.0, 0.0, 1.0), steel)?)?;
-    sim.add_wall(Wall::cylinder(
+    let mould_k = sim.add_wall(Wall::cylinder(
         Vec3::ZERO,
         Vec3::new(0.0, 0.0, 1.0),
         radius,
@@ -831,7 +832,12 @@ pub fn compact_column(t: &UcsTest) -> Result<CompactedColumn, UcsError> {
         t.seed,
     );
     let reports = generate::fill_in_layers(&mut sim, &fill, t.fill_layers, t.layer_settle_time)?;
-    let mut warnings = Vec::new();
+    let mut warnings: Vec<String> = sim
+        .time_step_report()?
+        .warnings
+        .iter()
+        .map(|w| format!("time step: {w}"))
+        .collect();
     let not_placed: usize = reports.iter().map(|r| r.not_placed).sum();
     if not_placed > 0 {
         warnings.push(format!(
@@ -839,21 +845,14 @@ pub fn compact_column(t: &UcsTest) -> Result<CompactedColumn, UcsError> {
         ));
     }
     sim.sort_spatially();
-    // Settle until the rms speed is low.
+    run_until(&mut sim, settled_at)?;
     let mass = total_mass(&sim);
-    let settle_start = sim.time();
-    loop {
-        let v_rms = (2.0 * sim.kinetic_energy() / mass).sqrt();
-        if v_rms < t.settle_speed {
-            break;
-        }
-        if sim.time() - settle_start > SETTLE_MAX_TIME {
-            warnings.push(format!(
-                "fill: still moving after {SETTLE_MAX_TIME} s of settling (rms speed {v_rms:.3e} m/s)"
-            ));
-            break;
-        }
-        run_for(&mut sim, SETTLE_CHUNK)?;
+    let v_rms = (2.0 * sim.kinetic_energy() / mass).sqrt();
+    if v_rms > SETTLED_SPEED {
+        warnings.push(format!(
+            "fill: rms particle speed {v_rms:.3e} m/s > {SETTLED_SPEED} m/s when compaction starts \
+             (raise ucs.settle_time)"
+        ));
     }
 
     // Compaction: a top platen just above the settled fill, moving down until the load.
@@ -886,7 +885,8 @@ pub fn compact_column(t: &UcsTest) -> Result<CompactedColumn, UcsError> {
                 break;
             }
         }
-        if z < 0.5 * t.height {
+        // Out of travel, or out of time before the planned bond formation.
+        if z < 0.5 * t.height || sim.time() >= settled_at + compaction_budget {
             return Err(UcsError::CompactionNotReached {
                 reached: best,
                 load: t.compaction_load,
@@ -894,17 +894,10 @@ pub fn compact_column(t: &UcsTest) -> Result<CompactedColumn, UcsError> {
         }
     }
     set_plane_velocity(&mut sim, top, Vec3::ZERO);
+    dbg_state(&sim, "compacted");
     let compaction_height = sim.planes()[top].point().z;
-    let _ = bottom;
-    let p = sim.particles();
-    let specs: Vec<ParticleSpec> = (0..p.len())
-        .map(|i| {
-            ParticleSpec::new(p.positions()[i], p.radii()[i], p.materials()[i])
-                .with_velocity(p.velocities()[i])
-                .with_angular_velocity(p.angular_velocities()[i])
-        })
-        .collect();
-    let v_particles: f64 = p.radii().iter().map(|r| 4.0 / 3.0 * PI * r.powi(3)).sum();
+    let compaction_travel = touch_z.map_or(0.0, |z| z - compaction_height);
+    let v_particles: f64 = sim.particles().radii().iter().map(|r| 4.0 / 3.0 * PI * r.powi(3)).sum();
     let solid_fraction = v_particles / (PI * radius * radius * compaction_height);
     let off = compaction_height / t.height - 1.0;
     if off.abs() > 0.05 {
@@ -917,94 +910,32 @@ pub fn compact_column(t: &UcsTest) -> Result<CompactedColumn, UcsError> {
             t.solid_fraction
         ));
     }
-    Ok(CompactedColumn {
-        setup: t.clone(),
-        particles_inserted: specs.len(),
-        particles: specs,
-        compaction_height,
-        compaction_travel: touch_z.map_or(0.0, |z| z - compaction_height),
-        solid_fraction,
-        steps: sim.step_count(),
-        time: sim.time(),
-        time_step: sim.time_step()?,
-        wall_time_s: start.elapsed().as_secs_f64(),
-        warnings,
-    })
-}
-
-/// A bonded column out of its mould, ready to be crushed.
-#[derive(Debug, Clone)]
-struct Specimen {
-    sim: Simulation,
-    top: usize,
-    bottom: usize,
-    bonds_formed: usize,
-    column_height: f64,
-    warnings: Vec<String>,
-    start: Instant,
-    compaction_wall: f64,
-    compaction_height: f64,
-    solid_fraction: f64,
-}
-
-/// Stage 2 up to the compression: bonds, mould removal, settling.
-fn make_specimen(t: &UcsTest, c: &CompactedColumn) -> Result<Specimen, UcsError> {
-    t.validate()?;
-    if let Some(field) = t.compaction_difference(&c.setup) {
-        return Err(UcsError::ColumnMismatch { field });
+    // Withdrawn far enough that the relaxing column (it springs back by less than the compaction
+    // travel) cannot reach it.
+    let clearance = compaction_travel + 2.0 * t.particle_radius;
+    if t.compaction_end == CompactionEnd::Release {
+        withdraw(&mut sim, top, t.compaction_speed, clearance)?;
     }
-    let start = Instant::now();
-    let (table, [_, steel, mould]) = t.materials(Some(t.bond_formation_delay))?;
-    let mut sim = Simulation::new(table, t.options())?;
-    let radius = 0.5 * t.diameter;
-    let fill_height = t.height * t.solid_fraction / t.fill_solid_fraction;
-    let bottom = sim.add_plane(Plane::new(Vec3::ZERO, Vec3::new(0.0, 0.0, 1.0), steel)?)?;
-    let mould_k = sim.add_wall(Wall::cylinder(
-        Vec3::ZERO,
-        Vec3::new(0.0, 0.0, 1.0),
-        radius,
-        fill_height,
-        CylinderSide::Inside,
-        mould,
-    )?)?;
-    // Withdrawn far enough that the relaxing column cannot reach it.
-    let clearance = (0.2 * t.height).max(4.0 * t.particle_radius);
-    let top_z = match t.compaction_end {
-        CompactionEnd::Release => c.compaction_height + clearance,
-        CompactionEnd::Hold => c.compaction_height,
-    };
-    let top = sim.add_plane(Plane::new(
-        Vec3::new(0.0, 0.0, top_z),
-        Vec3::new(0.0, 0.0, -1.0),
-        steel,
-    )?)?;
-    for s in &c.particles {
-        sim.add_particle(*s)?;
+    // Bond formation at the first evaluation at or after `formation`; one step more counts them.
+    dbg_state(&sim, "withdrawn");
+    while sim.time() < formation {
+        run_for(&mut sim, 0.002)?;
+        dbg_state(&sim, "wait");
     }
-    // Bonds can make the step: at most the bond period / 20 (reference §3.5).
-    let report = sim.time_step_report()?.clone();
-    if let Some(period) = report.bond_period {
-        if period / 20.0 < report.dt {
-            sim.set_time_step(TimeStep::Fixed(period / 20.0));
-        }
-    }
-    let mut warnings = c.warnings.clone();
-    warnings.extend(report.warnings.iter().map(|w| format!("time step: {w}")));
-    // Bond formation (first evaluation at or after the delay), then one more step to count them.
-    let dt = sim.time_step()?;
-    let n = (t.bond_formation_delay / dt).ceil() as u64 + 1;
-    for _ in 0..20 {
-        sim.run(n / 20)?;
-        dbg_state(&sim, "form");
-    }
-    sim.run(n % 20)?;
+    run_until(&mut sim, formation)?;
+    sim.step()?;
+    dbg_state(&sim, "formed");
     let bonds_formed = sim.bond_count_history().iter().map(|b| b.formed).sum();
     if t.bond.is_some() && bonds_formed == 0 {
         warnings.push("bonds: none formed (raise ucs.bond.contact_radius_scale)".into());
     }
     if t.compaction_end == CompactionEnd::Hold {
-        move_plane(&mut sim, top, clearance, APPROACH_SPEED)?;
+        withdraw(&mut sim, top, t.compaction_speed, clearance)?;
+        if sim.time() > formation {
+            warnings.push("release: the platen was still withdrawing when the bonds formed".into());
+        }
     }
+    dbg_state(&sim, "withdrawn2");
     sim.set_wall_enabled(mould_k, false);
     for _ in 0..10 {
         run_for(&mut sim, t.mould_removal_settle / 10.0)?;
@@ -1019,10 +950,23 @@ fn make_specimen(t: &UcsTest, c: &CompactedColumn) -> Result<Specimen, UcsError>
         column_height,
         warnings,
         start,
-        compaction_wall: c.wall_time_s,
-        compaction_height: c.compaction_height,
-        solid_fraction: c.solid_fraction,
+        compaction_height,
+        solid_fraction,
     })
+}
+
+/// A bonded column out of its mould, ready to be crushed.
+#[derive(Debug, Clone)]
+struct Specimen {
+    sim: Simulation,
+    top: usize,
+    bottom: usize,
+    bonds_formed: usize,
+    column_height: f64,
+    warnings: Vec<String>,
+    start: Instant,
+    compaction_height: f64,
+    solid_fraction: f64,
 }
 
 fn dbg_state(sim: &Simulation, what: &str) {
@@ -1216,7 +1160,7 @@ fn compress(t: &UcsTest, mut s: Specimen, speed: f64) -> Result<UcsResult, UcsEr
         time_step: dt,
         steps: sim.step_count(),
         compression_steps,
-        wall_time_s: s.compaction_wall + s.start.elapsed().as_secs_f64(),
+        wall_time_s: s.start.elapsed().as_secs_f64(),
         quasi_static: QuasiStatic {
             kinetic_to_work,
             inertial_number,
@@ -1230,20 +1174,10 @@ fn compress(t: &UcsTest, mut s: Specimen, speed: f64) -> Result<UcsResult, UcsEr
     })
 }
 
-/// Runs the whole test: [`compact_column`] then [`run_ucs_on`].
+/// Runs the whole test (see the module documentation).
 pub fn run_ucs(t: &UcsTest) -> Result<UcsResult, UcsError> {
-    let c = compact_column(t)?;
-    run_ucs_on(t, &c)
-}
-
-/// Bonds, frees and crushes a column compacted by [`compact_column`] with the same geometry,
-/// materials, contacts, fill and compaction ([`UcsError::ColumnMismatch`] names a differing field);
-/// bond, release and compression settings may differ. Steps and wall time include the compaction.
-pub fn run_ucs_on(t: &UcsTest, c: &CompactedColumn) -> Result<UcsResult, UcsError> {
-    let s = make_specimen(t, c)?;
-    let mut r = compress(t, s, t.compression_speed)?;
-    r.steps += c.steps;
-    Ok(r)
+    let s = make_specimen(t)?;
+    compress(t, s, t.compression_speed)
 }
 
 /// Crushes one bonded specimen (compacted, bonded and freed once) at the two `speeds` (m/s) and
@@ -1253,13 +1187,10 @@ pub fn quasi_static_check(t: &UcsTest, speeds: [f64; 2]) -> Result<QuasiStaticCh
     for (k, v) in speeds.iter().enumerate() {
         check(|| format!("speeds[{k}]"), *v, *v > 0.0, "> 0 m/s")?;
     }
-    let c = compact_column(t)?;
-    let s = make_specimen(t, &c)?;
+    let s = make_specimen(t)?;
     let mut results = Vec::with_capacity(2);
     for v in speeds {
-        let mut r = compress(t, s.clone(), v)?;
-        r.steps += c.steps;
-        results.push(r);
+        results.push(compress(t, s.clone(), v)?);
     }
     let ucf = [results[0].ucf, results[1].ucf];
     let relative_difference = (ucf[0] - ucf[1]).abs() / ucf[0].max(ucf[1]);

@@ -11,7 +11,9 @@
 //! - significance: PB-12 linear model, factors with p < `screening_alpha`; at least 3 (a
 //!   Box–Behnken needs 3; the largest |t| fill up) and at most `max_bbd_factors`;
 //! - factors not carried to the Box–Behnken stay at their narrowed centre;
-//! - optimum: of the target-hitting solutions, the one nearest the design centre.
+//! - optimum: the targets are taken in order of moisture; of each target's hitting solutions the
+//!   one nearest the previous target's (the first: nearest the design centre), so the parameter
+//!   sets move continuously with moisture instead of jumping along the target contour.
 
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -19,7 +21,7 @@ use serde::{Deserialize, Serialize};
 use super::store::{RunStore, StoreError};
 use crate::doe::design::{box_behnken, central_composite, plackett_burman, Alpha, CcdFace, CcdOptions, Factor};
 use crate::doe::fit::{fit, Fit, Model, Pareto, Term};
-use crate::doe::optimise::{hit_target, Bounds, OptimiseOptions};
+use crate::doe::optimise::{hit_target, Bounds, FnSurface, OptimiseOptions, Surface};
 use crate::doe::DoeError;
 
 /// An experiment: one response from actual factor values (in the chain's factor order). `seed`
@@ -283,27 +285,40 @@ fn poisoned() -> ChainError {
     }
 }
 
-/// The target-hitting point of `fit` nearest the centre of the coded cube, if any solution is
-/// within `tol` of the target.
-fn solve(fit: &Fit, target: f64) -> Result<Vec<f64>, ChainError> {
+/// The target-hitting point of `fit` nearest `anchor` (coded), if any solution is within the
+/// optimiser's tolerance of the target.
+fn solve(fit: &Fit, target: f64, anchor: &[f64]) -> Result<Vec<f64>, ChainError> {
     let k = fit.model.factors;
     let bounds = Bounds::cube(k);
-    let sols = hit_target(fit, target, &bounds, &OptimiseOptions::default())?;
-    let best = sols.first().map(|s| s.objective).unwrap_or(f64::INFINITY);
-    // Solutions as good as the best (within the response's own noise scale), nearest the centre.
-    let tol = best.max(1e-12) * 4.0 + 1e-10 * target.abs().max(1.0).powi(2);
-    sols.iter()
-        .filter(|s| s.objective <= tol)
-        .min_by(|a, b| {
-            let na: f64 = a.coded.iter().map(|x| x * x).sum();
-            let nb: f64 = b.coded.iter().map(|x| x * x).sum();
-            na.total_cmp(&nb)
-        })
-        .map(|s| s.coded.clone())
-        .ok_or_else(|| ChainError::Invalid {
-            field: "targets".into(),
-            message: format!("no solution for target {target}"),
-        })
+    let mut opts = OptimiseOptions::default();
+    opts.starts.push(anchor.to_vec());
+    // The point of the target contour nearest the anchor: minimise (ŷ − target)² + λ|x − anchor|²
+    // with λ small enough that the pull costs ~1e-6 of the target (λ d / |∇ŷ| off the contour).
+    let lambda = 1e-6 * target * target;
+    let penalised = FnSurface::new(k, |x: &[f64]| {
+        let d2: f64 = x.iter().zip(anchor).map(|(a, b)| (a - b) * (a - b)).sum();
+        ((fit.value(x) - target).powi(2) + lambda * d2).sqrt()
+    });
+    let sols = hit_target(&penalised, 0.0, &bounds, &opts)?;
+    let best = sols.first().ok_or_else(|| ChainError::Invalid {
+        field: "targets".into(),
+        message: format!("no solution for target {target}"),
+    })?;
+    Ok(best.coded.clone())
+}
+
+/// Solutions for every target, taken in order of moisture, each nearest the previous one.
+fn solve_path(fit: &Fit, targets: &[Target]) -> Result<Vec<Vec<f64>>, ChainError> {
+    let mut order: Vec<usize> = (0..targets.len()).collect();
+    order.sort_by(|&a, &b| targets[a].moisture_pct_wet.total_cmp(&targets[b].moisture_pct_wet));
+    let mut out = vec![Vec::new(); targets.len()];
+    let mut anchor = vec![0.0; fit.model.factors];
+    for i in order {
+        let c = solve(fit, targets[i].value, &anchor)?;
+        anchor = c.clone();
+        out[i] = c;
+    }
+    Ok(out)
 }
 
 /// Runs the chain for `factors` (wide ranges) and `targets`.
@@ -359,10 +374,7 @@ pub fn run_chain(
     let ccd = ctx.stage("ccd", ccd_design.runs, &all, ctx.factors, &centre, Model::quadratic(k))?;
 
     // 2. Narrow every range around the targets' solutions on the CCD surface.
-    let sols: Vec<Vec<f64>> = targets
-        .iter()
-        .map(|t| solve(&ccd.fit, t.value))
-        .collect::<Result<_, _>>()?;
+    let sols = solve_path(&ccd.fit, targets)?;
     let mut narrowed = Vec::with_capacity(k);
     for (j, f) in factors.iter().enumerate() {
         let lo = sols.iter().map(|s| s[j]).fold(f64::INFINITY, f64::min) - options.narrow_margin;
@@ -430,8 +442,7 @@ pub fn run_chain(
 
     // 5. Optimise to each target, verify by an independent run.
     let mut plan = Vec::new();
-    for t in targets {
-        let c = solve(&bbd.fit, t.value)?;
+    for (t, c) in targets.iter().zip(solve_path(&bbd.fit, targets)?) {
         let mut x = narrowed_centre.clone();
         for (ci, &j) in chosen.iter().enumerate() {
             x[j] = narrowed[j].to_actual(c[ci]);
