@@ -50,7 +50,11 @@ pub(crate) struct PairList {
     /// storage order and the interacting pairs, not on when the list was built.
     pub(crate) pairs: Vec<(u32, u32)>,
     /// History per entry (default when not in contact).
-    pub(crate) hist: Vec<ContactHistory>,
+    /// Tangential spring per entry (zero when not in contact).
+    pub(crate) shear: Vec<Vec3>,
+    /// Elastic rolling moment per entry (EPSD only; stays zero with type A, and is then never
+    /// read or written by the force loop: half the history traffic saved).
+    pub(crate) rolling: Vec<Vec3>,
     /// Entry in contact at the last evaluation.
     pub(crate) active: Vec<bool>,
     pub(crate) n_active: usize,
@@ -77,13 +81,14 @@ impl PairList {
             for (k, &(a, b)) in self.pairs.iter().enumerate() {
                 if self.active[k] {
                     let (ia, ib) = (ids[a as usize], ids[b as usize]);
-                    self.carry.push((pair_key(ia, ib), oriented(self.hist[k], ia > ib)));
+                    self.carry.push((pair_key(ia, ib), oriented(self.history(k), ia > ib)));
                 }
             }
             self.carry.sort_unstable_by_key(|x| x.0);
         }
         self.pairs.clear();
-        self.hist.clear();
+        self.shear.clear();
+        self.rolling.clear();
         self.active.clear();
         self.n_active = 0;
         self.valid = false;
@@ -139,13 +144,16 @@ impl PairList {
             }
         });
         pairs.sort_unstable();
-        self.hist.resize(pairs.len(), ContactHistory::default());
+        self.shear.resize(pairs.len(), Vec3::ZERO);
+        self.rolling.resize(pairs.len(), Vec3::ZERO);
         self.active.resize(pairs.len(), false);
         if !self.carry.is_empty() {
             for (k, &(a, b)) in pairs.iter().enumerate() {
                 let (ia, ib) = (ids[a as usize], ids[b as usize]);
                 if let Ok(x) = self.carry.binary_search_by_key(&pair_key(ia, ib), |c| c.0) {
-                    self.hist[k] = oriented(self.carry[x].1, ia > ib);
+                    let h = oriented(self.carry[x].1, ia > ib);
+                    self.shear[k] = h.shear;
+                    self.rolling[k] = h.rolling;
                     // Marked in contact so the evaluation resets the history if it has ended.
                     self.active[k] = true;
                 }
@@ -168,11 +176,19 @@ impl PairList {
         }
     }
 
+    /// The history of entry `k`.
+    pub(crate) fn history(&self, k: usize) -> ContactHistory {
+        ContactHistory {
+            shear: self.shear[k],
+            rolling: self.rolling[k],
+        }
+    }
+
     /// Heap bytes held (capacities).
     pub(crate) fn memory_bytes(&self) -> usize {
         use core::mem::size_of;
         self.pairs.capacity() * size_of::<(u32, u32)>()
-            + self.hist.capacity() * size_of::<ContactHistory>()
+            + (self.shear.capacity() + self.rolling.capacity()) * size_of::<Vec3>()
             + self.active.capacity()
             + self.ref_pos.capacity() * size_of::<Vec3>()
             + self.hot.capacity() * size_of::<Hot>()
@@ -195,7 +211,7 @@ impl PairList {
         for (k, &(a, b)) in self.pairs.iter().enumerate() {
             if self.active[k] {
                 let (ia, ib) = (ids[a as usize], ids[b as usize]);
-                v.push((pair_key(ia, ib), oriented(self.hist[k], ia > ib)));
+                v.push((pair_key(ia, ib), oriented(self.history(k), ia > ib)));
             }
         }
         v.sort_unstable_by_key(|x| x.0);
@@ -334,6 +350,31 @@ impl Hot {
     }
 }
 
+/// One list entry's history and contact flag, borrowed for an evaluation.
+struct Slot<'a> {
+    shear: &'a mut Vec3,
+    rolling: &'a mut Vec3,
+    active: &'a mut bool,
+}
+
+/// A block of list entries' histories and flags.
+struct Hist<'a> {
+    shear: &'a mut [Vec3],
+    rolling: &'a mut [Vec3],
+    active: &'a mut [bool],
+}
+
+impl Hist<'_> {
+    #[inline(always)]
+    fn slot(&mut self, k: usize) -> Slot<'_> {
+        Slot {
+            shear: &mut self.shear[k],
+            rolling: &mut self.rolling[k],
+            active: &mut self.active[k],
+        }
+    }
+}
+
 /// The pair kernel: packed particle state plus the laws.
 #[derive(Clone, Copy)]
 struct Kernel<'a> {
@@ -346,12 +387,23 @@ struct Kernel<'a> {
 impl Kernel<'_> {
     /// Evaluates pair (a, b), updating its history (reset when out of contact).
     #[inline(always)]
-    fn eval(&self, a: usize, b: usize, hist: &mut ContactHistory, active: &mut bool) -> Option<Contribution> {
-        let c = self.contact(a, b, hist);
-        if c.is_none() && *active {
-            *hist = ContactHistory::default();
+    fn eval(&self, a: usize, b: usize, h: Slot<'_>) -> Option<Contribution> {
+        let epsd = matches!(self.opts.rolling, RollingModel::Epsd { .. });
+        let mut hist = ContactHistory {
+            shear: *h.shear,
+            rolling: if epsd { *h.rolling } else { Vec3::ZERO },
+        };
+        let c = self.contact(a, b, &mut hist);
+        if c.is_some() {
+            *h.shear = hist.shear;
+            if epsd {
+                *h.rolling = hist.rolling;
+            }
+        } else if *h.active {
+            *h.shear = Vec3::ZERO;
+            *h.rolling = Vec3::ZERO;
         }
-        *active = c.is_some();
+        *h.active = c.is_some();
         c
     }
 
@@ -446,6 +498,21 @@ impl Kernel<'_> {
     }
 }
 
+/// The histories and flags cut into pair blocks at `bounds`.
+fn blocks<'a>(
+    shear: &'a mut [Vec3],
+    rolling: &'a mut [Vec3],
+    active: &'a mut [bool],
+    bounds: &[usize],
+) -> Vec<Hist<'a>> {
+    split_at_bounds(shear, bounds)
+        .into_iter()
+        .zip(split_at_bounds(rolling, bounds))
+        .zip(split_at_bounds(active, bounds))
+        .map(|((shear, rolling), active)| Hist { shear, rolling, active })
+        .collect()
+}
+
 /// Cuts `s` at the (ascending) `bounds` (first 0, last `s.len()`) into `bounds.len() − 1` blocks.
 fn split_at_bounds<'a, T>(mut s: &'a mut [T], bounds: &[usize]) -> Vec<&'a mut [T]> {
     let mut out = Vec::with_capacity(bounds.len().saturating_sub(1));
@@ -463,8 +530,7 @@ fn split_at_bounds<'a, T>(mut s: &'a mut [T], bounds: &[usize]) -> Vec<&'a mut [
 fn inner_pairs_body(
     ctx: &Kernel<'_>,
     pairs: &[(u32, u32)],
-    hist: &mut [ContactHistory],
-    active: &mut [bool],
+    hist: &mut Hist<'_>,
     hi: usize,
     acc: &mut Acc<'_>,
 ) -> usize {
@@ -474,7 +540,7 @@ fn inner_pairs_body(
         if b >= hi {
             continue;
         }
-        if let Some(c) = ctx.eval(a, b, &mut hist[k], &mut active[k]) {
+        if let Some(c) = ctx.eval(a, b, hist.slot(k)) {
             acc.add_a(a, &c);
             acc.add_b(b, &c);
             count += 1;
@@ -489,8 +555,7 @@ fn inner_pairs_body(
 fn crossing_pairs_body(
     ctx: &Kernel<'_>,
     pairs: &[(u32, u32)],
-    hist: &mut [ContactHistory],
-    active: &mut [bool],
+    hist: &mut Hist<'_>,
     hi: usize,
     buf: &mut Vec<(u32, u32, Contribution)>,
 ) -> usize {
@@ -499,7 +564,7 @@ fn crossing_pairs_body(
         if (b as usize) < hi {
             continue;
         }
-        if let Some(c) = ctx.eval(a as usize, b as usize, &mut hist[k], &mut active[k]) {
+        if let Some(c) = ctx.eval(a as usize, b as usize, hist.slot(k)) {
             buf.push((a, b, c));
         }
     }
@@ -517,24 +582,22 @@ mod avx2 {
     pub(super) fn inner_pairs(
         ctx: &Kernel<'_>,
         pairs: &[(u32, u32)],
-        hist: &mut [ContactHistory],
-        active: &mut [bool],
+        hist: &mut Hist<'_>,
         hi: usize,
         acc: &mut Acc<'_>,
     ) -> usize {
-        inner_pairs_body(ctx, pairs, hist, active, hi, acc)
+        inner_pairs_body(ctx, pairs, hist, hi, acc)
     }
 
     #[target_feature(enable = "avx2")]
     pub(super) fn crossing_pairs(
         ctx: &Kernel<'_>,
         pairs: &[(u32, u32)],
-        hist: &mut [ContactHistory],
-        active: &mut [bool],
+        hist: &mut Hist<'_>,
         hi: usize,
         buf: &mut Vec<(u32, u32, Contribution)>,
     ) -> usize {
-        crossing_pairs_body(ctx, pairs, hist, active, hi, buf)
+        crossing_pairs_body(ctx, pairs, hist, hi, buf)
     }
 }
 
@@ -550,36 +613,28 @@ fn has_avx2() -> bool {
     }
 }
 
-fn inner_pairs(
-    ctx: &Kernel<'_>,
-    pairs: &[(u32, u32)],
-    hist: &mut [ContactHistory],
-    active: &mut [bool],
-    hi: usize,
-    acc: &mut Acc<'_>,
-) -> usize {
+fn inner_pairs(ctx: &Kernel<'_>, pairs: &[(u32, u32)], hist: &mut Hist<'_>, hi: usize, acc: &mut Acc<'_>) -> usize {
     #[cfg(target_arch = "x86_64")]
     if has_avx2() {
         // SAFETY: the CPU supports AVX2 (checked just above).
-        return unsafe { avx2::inner_pairs(ctx, pairs, hist, active, hi, acc) };
+        return unsafe { avx2::inner_pairs(ctx, pairs, hist, hi, acc) };
     }
-    inner_pairs_body(ctx, pairs, hist, active, hi, acc)
+    inner_pairs_body(ctx, pairs, hist, hi, acc)
 }
 
 fn crossing_pairs(
     ctx: &Kernel<'_>,
     pairs: &[(u32, u32)],
-    hist: &mut [ContactHistory],
-    active: &mut [bool],
+    hist: &mut Hist<'_>,
     hi: usize,
     buf: &mut Vec<(u32, u32, Contribution)>,
 ) -> usize {
     #[cfg(target_arch = "x86_64")]
     if has_avx2() {
         // SAFETY: the CPU supports AVX2 (checked just above).
-        return unsafe { avx2::crossing_pairs(ctx, pairs, hist, active, hi, buf) };
+        return unsafe { avx2::crossing_pairs(ctx, pairs, hist, hi, buf) };
     }
-    crossing_pairs_body(ctx, pairs, hist, active, hi, buf)
+    crossing_pairs_body(ctx, pairs, hist, hi, buf)
 }
 
 impl PairList {
@@ -624,14 +679,12 @@ impl PairList {
                 roll,
                 epsd,
             };
-            self.n_active = inner_pairs(
-                &ctx,
-                &self.pairs,
-                &mut self.hist,
-                &mut self.active,
-                usize::MAX,
-                &mut acc,
-            );
+            let mut hist = Hist {
+                shear: &mut self.shear,
+                rolling: &mut self.rolling,
+                active: &mut self.active,
+            };
+            self.n_active = inner_pairs(&ctx, &self.pairs, &mut hist, usize::MAX, &mut acc);
             return;
         };
         // Particle ranges holding about equal numbers of pairs (by their first particle), and the
@@ -652,33 +705,27 @@ impl PairList {
         let ctx = &ctx;
         pool.install(|| {
             // Phase 1: the pairs that reach into a higher range, into per-block buffers.
-            let hist_blocks = split_at_bounds(&mut self.hist, &kb);
-            let active_blocks = split_at_bounds(&mut self.active, &kb);
-            hist_blocks
+            blocks(&mut self.shear, &mut self.rolling, &mut self.active, &kb)
                 .into_par_iter()
-                .zip(active_blocks)
                 .zip(cross.par_iter_mut())
                 .zip(counts.par_iter_mut())
                 .enumerate()
-                .for_each(|(r, (((hist, active), buf), count))| {
-                    *count += crossing_pairs(ctx, &pairs[kb[r]..kb[r + 1]], hist, active, pb[r + 1], buf);
+                .for_each(|(r, ((mut hist, buf), count))| {
+                    *count += crossing_pairs(ctx, &pairs[kb[r]..kb[r + 1]], &mut hist, pb[r + 1], buf);
                 });
             // Phase 2: each range adds its lower crossings, its inner pairs, its upper crossings.
             let cross = &*cross;
-            let hist_blocks = split_at_bounds(&mut self.hist, &kb);
-            let active_blocks = split_at_bounds(&mut self.active, &kb);
             let f_blocks = split_at_bounds(force, &pb);
             let t_blocks = split_at_bounds(torque, &pb);
             let r_blocks = split_at_bounds(roll, &pb);
-            hist_blocks
+            blocks(&mut self.shear, &mut self.rolling, &mut self.active, &kb)
                 .into_par_iter()
-                .zip(active_blocks)
                 .zip(f_blocks)
                 .zip(t_blocks)
                 .zip(r_blocks)
                 .zip(counts.par_iter_mut())
                 .enumerate()
-                .for_each(|(r, (((((hist, active), force), torque), roll), count))| {
+                .for_each(|(r, ((((mut hist, force), torque), roll), count))| {
                     let (lo, hi) = (pb[r], pb[r + 1]);
                     let mut acc = Acc {
                         lo,
@@ -695,7 +742,7 @@ impl PairList {
                             }
                         }
                     }
-                    *count += inner_pairs(ctx, &pairs[kb[r]..kb[r + 1]], hist, active, hi, &mut acc);
+                    *count += inner_pairs(ctx, &pairs[kb[r]..kb[r + 1]], &mut hist, hi, &mut acc);
                     for (a, _, c) in &cross[r] {
                         acc.add_a(*a as usize, c);
                     }

@@ -409,12 +409,11 @@ impl Simulation {
         let listed = l
             .pairs
             .iter()
-            .zip(&l.hist)
-            .zip(&l.active)
-            .filter(|x| *x.1)
-            .map(move |((&(a, b), h), _)| {
+            .enumerate()
+            .filter(|(k, _)| l.active[*k])
+            .map(move |(k, &(a, b))| {
                 let (x, y) = (ids[a as usize], ids[b as usize]);
-                (x.min(y), x.max(y), crate::pairs::oriented(*h, x > y))
+                (x.min(y), x.max(y), crate::pairs::oriented(l.history(k), x > y))
             });
         carried.chain(listed)
     }
