@@ -8,7 +8,8 @@
 //!
 //! ```toml
 //! [experiment]
-//! kind = "analytic"            # or "repose" with an [experiment.repose] table (ReposeTest fields)
+//! kind = "analytic"            # or "repose" / "ucs" with an [experiment.repose] / [experiment.ucs]
+//!                              # table (ReposeTest / UcsTest fields)
 //! intercept = 20.0             # analytic only: y = intercept + Σ linear·x + Σ quadratic·x² + Σ a·b·c
 //! linear = { static_friction = 20.0 }
 //! quadratic = { surface_energy = -0.04 }
@@ -76,7 +77,8 @@ pub struct AnalyticInteraction {
 #[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct PlanExperiment {
-    /// `analytic` (a closed-form response, for checking the chain) or `repose`.
+    /// `analytic` (a closed-form response, for checking the chain), `repose` (angle of repose, °)
+    /// or `ucs` (unconfined compression force, N).
     pub kind: String,
     /// Analytic: constant term.
     #[serde(default)]
@@ -93,6 +95,9 @@ pub struct PlanExperiment {
     /// Repose: the base [`shovel_sim::calibrate::repose::ReposeTest`] (fields not given keep their defaults).
     #[serde(default)]
     pub repose: Option<toml::Value>,
+    /// Ucs: the base [`shovel_sim::calibrate::ucs::UcsTest`] (fields not given keep their defaults).
+    #[serde(default)]
+    pub ucs: Option<toml::Value>,
 }
 
 /// A calibration plan.
@@ -125,7 +130,7 @@ impl Plan {
 }
 
 /// Sets the number at dotted `path` in `v` (tables created as needed).
-fn set_path(v: &mut toml::Value, path: &str, x: f64) -> Result<()> {
+fn set_path(v: &mut toml::Value, path: &str, x: toml::Value) -> Result<()> {
     let mut cur = v;
     let parts: Vec<&str> = path.split('.').collect();
     for (k, p) in parts.iter().enumerate() {
@@ -133,7 +138,7 @@ fn set_path(v: &mut toml::Value, path: &str, x: f64) -> Result<()> {
             .as_table_mut()
             .ok_or_else(|| anyhow!("factor path {path}: {} is not a table", parts[..k].join(".")))?;
         if k + 1 == parts.len() {
-            t.insert(p.to_string(), toml::Value::Float(x));
+            t.insert(p.to_string(), x);
             return Ok(());
         }
         cur = t
@@ -161,6 +166,65 @@ impl Experiment for Analytic {
             y += c * x[a] * x[b];
         }
         Ok(y)
+    }
+}
+
+/// Which DEM virtual test a plan calibrates.
+#[derive(Clone, Copy)]
+enum Test {
+    /// Static angle of repose (degrees).
+    Repose,
+    /// Unconfined compression force (N).
+    Ucs,
+}
+
+/// A DEM virtual test: the base configuration with the factors written at their paths.
+struct Dem {
+    test: Test,
+    base: toml::Value,
+    paths: Vec<String>,
+}
+
+impl Dem {
+    /// The test's configuration for factor values `x` and run seed `seed`.
+    fn configure(&self, x: &[f64], seed: u64) -> Result<toml::Value> {
+        let mut v = self.base.clone();
+        for (p, &val) in self.paths.iter().zip(x) {
+            set_path(&mut v, p, toml::Value::Float(val))?;
+        }
+        // TOML integers are i64: the seed keeps 63 bits.
+        set_path(&mut v, "seed", toml::Value::Integer((seed >> 1) as i64))?;
+        Ok(v)
+    }
+}
+
+impl Experiment for Dem {
+    fn run(&self, x: &[f64], seed: u64) -> Result<f64, String> {
+        use shovel_sim::calibrate::repose::{run_repose, ReposeTest, ReposeWarning};
+        use shovel_sim::calibrate::ucs::{run_ucs, UcsTest};
+        let v = self.configure(x, seed).map_err(|e| e.to_string())?;
+        match self.test {
+            Test::Repose => {
+                let t: ReposeTest = v.try_into().map_err(|e: toml::de::Error| e.to_string())?;
+                let r = run_repose(&t).map_err(|e| e.to_string())?;
+                // A heap that did not form has no angle to fit a surface to: the run fails, naming why.
+                if let Some(w) = r.warnings.iter().find(|w| {
+                    matches!(
+                        w,
+                        ReposeWarning::ColumnStanding { .. }
+                            | ReposeWarning::NotSettled { .. }
+                            | ReposeWarning::CylinderNotCleared { .. }
+                    )
+                }) {
+                    return Err(format!("{w}"));
+                }
+                Ok(r.angle_deg)
+            }
+            Test::Ucs => {
+                let t: UcsTest = v.try_into().map_err(|e: toml::de::Error| e.to_string())?;
+                run_ucs(&t).map(|r| r.ucf).map_err(|e| e.to_string())
+            }
+        }
     }
 }
 
@@ -201,7 +265,28 @@ fn experiment(plan: &Plan) -> Result<Box<dyn Experiment>> {
                 interaction,
             }))
         }
-        k => bail!("experiment.kind: unknown {k:?} (analytic or repose)"),
+        kind @ ("repose" | "ucs") => {
+            let (test, base) = if kind == "repose" {
+                (Test::Repose, plan.experiment.repose.clone())
+            } else {
+                (Test::Ucs, plan.experiment.ucs.clone())
+            };
+            let paths = plan
+                .factor
+                .iter()
+                .map(|f| {
+                    f.path
+                        .clone()
+                        .ok_or_else(|| anyhow!("factor {}: a {kind} factor needs a path", f.name))
+                })
+                .collect::<Result<_>>()?;
+            Ok(Box::new(Dem {
+                test,
+                base: base.unwrap_or_else(|| toml::Value::Table(Default::default())),
+                paths,
+            }))
+        }
+        k => bail!("experiment.kind: unknown {k:?} (analytic, repose or ucs)"),
     }
 }
 
@@ -348,4 +433,78 @@ fn parameters_toml(cal: &Calibration, plan: &Plan) -> Result<String> {
         moisture_model: &cal.moisture_model,
     };
     Ok(toml::to_string(&f)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shovel_sim::calibrate::repose::ReposeTest;
+    use shovel_sim::calibrate::ucs::UcsTest;
+
+    fn example(name: &str) -> Plan {
+        Plan::load(
+            &Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../examples/calibrate")
+                .join(name),
+        )
+        .unwrap()
+    }
+
+    fn dem(plan: &Plan, test: Test, base: Option<toml::Value>) -> Dem {
+        Dem {
+            test,
+            base: base.unwrap_or_else(|| toml::Value::Table(Default::default())),
+            paths: plan.factor.iter().map(|f| f.path.clone().unwrap()).collect(),
+        }
+    }
+
+    #[test]
+    fn example_plans_load_and_write_their_factors_into_the_tests() {
+        for name in ["analytic.toml", "repose.toml", "ucs.toml"] {
+            let plan = example(name);
+            assert!(experiment(&plan).is_ok(), "{name}");
+            assert_eq!(plan.target.len(), 6, "{name}");
+        }
+        let plan = example("repose.toml");
+        let d = dem(&plan, Test::Repose, plan.experiment.repose.clone());
+        let t: ReposeTest = d.configure(&[0.31, 0.52, 0.13, 0.07], 99).unwrap().try_into().unwrap();
+        assert_eq!(
+            (
+                t.soil_soil.restitution,
+                t.soil_soil.static_friction,
+                t.soil_soil.rolling_friction,
+                t.soil_soil.surface_energy
+            ),
+            (0.31, 0.52, 0.13, 0.07)
+        );
+        assert_eq!(t.seed, 49);
+        assert_eq!(t.threads, 1);
+        let plan = example("ucs.toml");
+        let d = dem(&plan, Test::Ucs, plan.experiment.ucs.clone());
+        let t: UcsTest = d
+            .configure(&[2e10, 3e10, 1e6, 2e6, 8e-4], 7)
+            .unwrap()
+            .try_into()
+            .unwrap();
+        let b = t.bond.unwrap();
+        assert_eq!(
+            (
+                b.normal_stiffness,
+                b.shear_stiffness,
+                b.critical_normal_stress,
+                b.critical_shear_stress,
+                b.disk_radius
+            ),
+            (2e10, 3e10, 1e6, 2e6, 8e-4)
+        );
+    }
+
+    #[test]
+    fn a_path_through_a_number_is_an_error() {
+        let mut v: toml::Value = toml::from_str("a = 1.0").unwrap();
+        let e = set_path(&mut v, "a.b", toml::Value::Float(2.0))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("a.b") && e.contains("not a table"), "{e}");
+    }
 }

@@ -319,6 +319,8 @@ pub(crate) struct PairCtx<'a> {
     pub(crate) opts: ContactOptions,
     /// Tangential-history increment time (s).
     pub(crate) dt: f64,
+    /// Widest JKR cut-off gap of any particle pair in the scene (m, ≥ 0).
+    pub(crate) max_gap: f64,
 }
 
 /// What the contact law reads of one particle, packed together (96 bytes): a pair then touches
@@ -382,6 +384,8 @@ struct Kernel<'a> {
     materials: &'a MaterialTable,
     opts: ContactOptions,
     dt: f64,
+    /// Widest JKR cut-off gap of any pair in the scene (m, ≥ 0).
+    max_gap: f64,
 }
 
 impl Kernel<'_> {
@@ -423,6 +427,11 @@ impl Kernel<'_> {
             }
             None
         } else {
+            // The widest JKR gap of the scene first: most entries fail it without a cube root.
+            let outer = sum + self.max_gap;
+            if dist2.is_nan() || dist2 >= outer * outer {
+                return None;
+            }
             let r_eff = ri * rj / sum;
             let reach = sum - pair.jkr_cutoff(r_eff);
             if dist2.is_nan() || dist2 >= reach * reach {
@@ -670,6 +679,7 @@ impl PairList {
             materials: ctx.materials,
             opts: ctx.opts,
             dt: ctx.dt,
+            max_gap: ctx.max_gap,
         };
         let (Some(pool), true) = (pool, threads > 1 && np >= 2 * threads) else {
             let mut acc = Acc {

@@ -977,6 +977,7 @@ impl Simulation {
             steps,
             time,
             external,
+            max_gap,
             ..
         } = self;
         let opts = options.contact;
@@ -1028,6 +1029,7 @@ impl Simulation {
                 materials,
                 opts,
                 dt,
+                max_gap: *max_gap,
             };
             pp_contacts.accumulate(ctx, force, torque, roll, par);
         }

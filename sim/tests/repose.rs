@@ -43,8 +43,9 @@ fn cone(deg: f64, base: f64, seed: u64) -> (Vec<Vec3>, Vec<f64>) {
 #[test]
 fn profile_keeps_the_highest_top_per_bin_within_the_slab() {
     let pos = [
+        // Bins are one diameter (2 mm) wide, the slab ±4 mm.
         Vec3::new(0.0005, 0.0, 0.004),    // bin 0, top 5 mm
-        Vec3::new(0.0015, 0.001, 0.002),  // bin 0 (1 mm wide bins? no: 2 mm), lower
+        Vec3::new(0.0015, 0.001, 0.002),  // bin 0, top 3 mm: not the highest
         Vec3::new(-0.0010, 0.0, 0.003),   // bin -1, top 4 mm
         Vec3::new(0.0050, 0.0, 0.010),    // bin 2, top 11 mm, but ...
         Vec3::new(0.0050, 0.0041, 0.020), // ... this one is outside the ±4 mm slab
@@ -59,8 +60,8 @@ fn profile_keeps_the_highest_top_per_bin_within_the_slab() {
         assert_eq!(g.0, w.0);
         assert!((g.1 - w.1).abs() < 1e-12 && (g.2 - w.2).abs() < 1e-12, "{g:?} vs {w:?}");
     }
-    // The y–z plane sees the same spheres by their y: the fifth is now in (its x is 5 mm > 4 mm? no:
-    // its offset from the y–z plane is x = 5 mm, outside the slab), the first four are at y ≤ 1 mm.
+    // In the y–z plane the slab is |x| ≤ 4 mm: the last two spheres (x = 5 mm) are out, the first
+    // three (y = 0, 1, 0 mm) all fall in bin 0, whose highest top is 5 mm.
     let q = surface_profile(&pos, &radii, (0.0, 0.0), 0.0, ProfilePlane::Yz, D, 2.0 * D);
     let tops: Vec<(i64, f64)> = q.points.iter().map(|p| (p.bin, p.top)).collect();
     assert_eq!(tops.len(), 1, "{tops:?}");
@@ -139,43 +140,37 @@ fn field_of(t: &ReposeTest) -> String {
     }
 }
 
+/// A change to a test that makes it invalid.
+type Edit = fn(&mut ReposeTest);
+
 #[test]
 fn bad_input_is_an_error_naming_the_field() {
     let q = ReposeTest::quick();
-    let cases: Vec<(Box<dyn Fn(&mut ReposeTest)>, &str)> = vec![
-        (Box::new(|t| t.particle_radius = -0.001), "repose.particle_radius"),
+    let cases: [(Edit, &str); 12] = [
+        (|t| t.particle_radius = -0.001, "repose.particle_radius"),
+        (|t| t.fill_height = t.cylinder_height + 0.01, "repose.fill_height"),
         (
-            Box::new(|t| t.fill_height = t.cylinder_height + 0.01),
-            "repose.fill_height",
-        ),
-        (
-            Box::new(|t| t.cylinder_inner_diameter = 3.0 * t.particle_radius),
+            |t| t.cylinder_inner_diameter = 3.0 * t.particle_radius,
             "repose.cylinder_inner_diameter",
         ),
-        (Box::new(|t| t.radius_spread = 1.0), "repose.radius_spread"),
-        (Box::new(|t| t.lift_speed = 0.0), "repose.lift_speed"),
+        (|t| t.radius_spread = 1.0, "repose.radius_spread"),
+        (|t| t.lift_speed = 0.0, "repose.lift_speed"),
         (
-            Box::new(|t| t.soil_soil.static_friction = -0.1),
+            |t| t.soil_soil.static_friction = -0.1,
             "repose.soil_soil.static_friction",
         ),
+        (|t| t.soil_steel.restitution = 1.5, "repose.soil_steel.restitution"),
         (
-            Box::new(|t| t.soil_steel.restitution = 1.5),
-            "repose.soil_steel.restitution",
-        ),
-        (
-            Box::new(|t| t.soil_soil.surface_energy = f64::NAN),
+            |t| t.soil_soil.surface_energy = f64::NAN,
             "repose.soil_soil.surface_energy",
         ),
+        (|t| t.particle.poisson_ratio = 0.5, "repose.particle.poisson_ratio"),
         (
-            Box::new(|t| t.particle.poisson_ratio = 0.5),
-            "repose.particle.poisson_ratio",
-        ),
-        (
-            Box::new(|t| t.plate_half_width = t.cylinder_inner_diameter / 2.0),
+            |t| t.plate_half_width = t.cylinder_inner_diameter / 2.0,
             "repose.plate_half_width",
         ),
-        (Box::new(|t| t.rayleigh_fraction = 0.0), "repose.rayleigh_fraction"),
-        (Box::new(|t| t.fit.min_r2 = 2.0), "repose.fit.min_r2"),
+        (|t| t.rayleigh_fraction = 0.0, "repose.rayleigh_fraction"),
+        (|t| t.fit.min_r2 = 2.0, "repose.fit.min_r2"),
     ];
     for (f, want) in cases {
         let mut t = q.clone();
@@ -315,49 +310,4 @@ fn a_strongly_cohesive_column_stands_and_is_flagged() {
         r.warnings
     );
     assert!(r.heap_height > 0.8 * t.fill_height, "{}", r.heap_height);
-}
-
-#[test]
-#[ignore]
-fn scratch() {
-    let mut t = ReposeTest::quick();
-    if let Ok(v) = std::env::var("MUS") {
-        t.soil_soil.static_friction = v.parse().unwrap();
-    }
-    if let Ok(v) = std::env::var("MUR") {
-        t.soil_soil.rolling_friction = v.parse().unwrap();
-    }
-    if let Ok(v) = std::env::var("GAM") {
-        t.soil_soil.surface_energy = v.parse().unwrap();
-    }
-    let r = run_repose(&t).unwrap();
-    println!(
-        "angle {:.2} H {:.4} R {:.4} n {} lost {} phi {:.3} lift {:.4} t {:.3} steps {} dt {:.3e} wall {:.2}",
-        r.angle_deg,
-        r.heap_height,
-        r.base_radius,
-        r.particles,
-        r.particles_lost,
-        r.fill_solid_fraction,
-        r.lift_height,
-        r.simulated_time,
-        r.steps,
-        r.time_step,
-        r.wall_time_s
-    );
-    for f in &r.flanks {
-        println!("{:?}", f.line);
-    }
-    for w in &r.warnings {
-        println!("W {w}");
-    }
-    for p in &r.profiles {
-        println!(
-            "{:?}",
-            p.points
-                .iter()
-                .map(|q| (q.bin, (q.top * 1e3).round()))
-                .collect::<Vec<_>>()
-        );
-    }
 }

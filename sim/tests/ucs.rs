@@ -1,24 +1,297 @@
+//! The unconfined-compression virtual test (issue 4) against physics on the small column
+//! ([`UcsTest::quick`]): an unbonded, cohesionless column has no unconfined strength; the elastic
+//! branch of a bonded column scales with the bond stiffness (bond springs in parallel with the
+//! Hertz contacts); the UCF rises with the bond strengths and bonds break at the collapse; the two
+//! platens carry the same force when the test is quasi-static; bad input names its field.
+//!
+//! Every run uses the same seed and time step, so the columns are identical up to the bond
+//! formation and the runs differ only in the quantity varied.
+
+use std::sync::OnceLock;
+
 use shovel_sim::calibrate::ucs::*;
 
-#[test]
-fn explore() {
-    let mut t = UcsTest::quick();
-    if std::env::var("REL").is_ok() {
-        t.compaction_end = CompactionEnd::Release;
+/// The small column at a time step every variant below accepts (the doubled bond stiffness
+/// shortens the bond period; the same step keeps the pre-bond history identical).
+fn quick() -> UcsTest {
+    UcsTest {
+        rayleigh_fraction: 0.18,
+        ..UcsTest::quick()
     }
-    let r = run_ucs(&t).unwrap();
-    println!("ucf={:.2} disp={:.3}mm strain={:.4} k={:?} bonds {} {} {} {} before {} steps {} {} wall {:.1} qs {:?} stop {:?} H={:.2}mm Hc={:.2} phi={:.3} dt={:e}", r.ucf, r.displacement_at_peak*1e3, r.strain_at_peak, r.stiffness, r.bonds_formed, r.bonds_intact_start, r.bonds_broken_at_peak, r.bonds_broken_end, r.bonds_broken_before, r.steps, r.compression_steps, r.wall_time_s, r.quasi_static, r.stop_reason, r.column_height*1e3, r.compaction_height*1e3, r.solid_fraction, r.time_step);
-    for w in &r.warnings {
-        println!("warn {w}");
-    }
-    for s in r.curve.iter().step_by(5) {
+}
+
+/// Least-squares slope of y on x (independent of the library's own fit).
+fn least_squares_slope(pts: &[(f64, f64)]) -> f64 {
+    let n = pts.len() as f64;
+    let (sx, sy) = pts.iter().fold((0.0, 0.0), |a, p| (a.0 + p.0, a.1 + p.1));
+    let (sxx, sxy) = pts.iter().fold((0.0, 0.0), |a, p| (a.0 + p.0 * p.0, a.1 + p.0 * p.1));
+    (n * sxy - sx * sy) / (n * sxx - sx * sx)
+}
+
+fn bond(t: &UcsTest) -> UcsBond {
+    t.bond.expect("the quick preset is bonded")
+}
+
+/// The bonded reference run, shared by the tests.
+fn base() -> &'static UcsResult {
+    static BASE: OnceLock<UcsResult> = OnceLock::new();
+    BASE.get_or_init(|| {
+        let r = run_ucs(&quick()).unwrap();
         println!(
-            "{:.4} {:.2} {:.2} {} {}",
-            s.displacement * 1e3,
-            s.force_top,
-            s.force_bottom,
-            s.bonds_intact,
-            s.bonds_broken
+            "base: ucf {:.2} N at strain {:.4}, stiffness {:?} N/m, bonds formed {}, broken at peak {}, end {}, \
+             particles {}, steps {}, wall {:.1} s, {:?}, warnings {:?}",
+            r.ucf,
+            r.strain_at_peak,
+            r.stiffness,
+            r.bonds_formed,
+            r.bonds_broken_at_peak,
+            r.bonds_broken_end,
+            r.particles,
+            r.steps,
+            r.wall_time_s,
+            r.quasi_static,
+            r.warnings
         );
+        r
+    })
+}
+
+#[test]
+fn unbonded_cohesionless_column_has_almost_no_strength() {
+    let t = UcsTest { bond: None, ..quick() };
+    assert_eq!(t.soil_soil.surface_energy, 0.0);
+    let r = run_ucs(&t).unwrap();
+    let b = base();
+    println!(
+        "unbonded: peak {:.3} N ({:?}), bonded {:.2} N",
+        r.ucf, r.stop_reason, b.ucf
+    );
+    // A cohesionless column cannot stand without lateral support: once the mould is removed it
+    // slumps (free fall of its height takes ~60 ms, faster than the platen), so the platen meets
+    // nothing that resists.
+    assert_eq!(r.bonds_formed, 0);
+    assert!(r.ucf < 0.1 * b.ucf, "unbonded {} N vs bonded {} N", r.ucf, b.ucf);
+}
+
+#[test]
+fn elastic_slope_scales_with_bond_normal_stiffness() {
+    let t = quick();
+    let b = bond(&t);
+    let stiff = UcsTest {
+        bond: Some(UcsBond {
+            normal_stiffness: 2.0 * b.normal_stiffness,
+            ..b
+        }),
+        ..t.clone()
+    };
+    let r2 = run_ucs(&stiff).unwrap();
+    let r1 = base();
+    assert_eq!(r1.time_step, r2.time_step, "the variants must share the time step");
+    assert_eq!(
+        r1.bonds_formed, r2.bonds_formed,
+        "the same column must form the same bonds"
+    );
+    // The elastic branch: samples before the first bond breaks, in a force window common to both
+    // runs (above the seating of the rough top, below the smaller peak).
+    let f_max = 0.6 * r1.ucf.min(r2.ucf);
+    let slope_of = |r: &UcsResult| {
+        let pts: Vec<(f64, f64)> = r
+            .curve
+            .iter()
+            .take_while(|s| s.bonds_broken == 0)
+            .filter(|s| s.force_top >= 0.15 * f_max && s.force_top <= f_max)
+            .map(|s| (s.displacement, s.force_top))
+            .collect();
+        assert!(pts.len() >= 10, "{} samples on the elastic branch", pts.len());
+        least_squares_slope(&pts)
+    };
+    let (k1, k2) = (slope_of(r1), slope_of(&r2));
+    let ratio = k2 / k1;
+    println!("elastic slope Sn: {k1:.4e} N/m, 2 Sn: {k2:.4e} N/m, ratio {ratio:.3}");
+    // Bond springs (∝ Sn) act in parallel with the Hertz contacts between bonded grains and in series
+    // with the unbonded Hertz contacts under the platens, neither of which depends on Sn: doubling Sn
+    // raises the slope by less than 2×. With the bonds carrying most of the column's compliance
+    // (Sn·A = 1.8e4 N/m per bond against a few 1e3 N/m for a Hertz contact at the self-weight) the
+    // ratio would be close to 2; in this small column the platen contacts of its rough top (soil–
+    // steel Hertz, in series) take a large share of the compliance, so only a clear rise is
+    // required: ratio in [1.1, 2.1] (the upper 5 % for sampling noise).
+    assert!((1.1..=2.1).contains(&ratio), "ratio {ratio}");
+}
+
+#[test]
+fn ucf_rises_with_bond_strength_and_bonds_break() {
+    let t = quick();
+    let b = bond(&t);
+    let strong = UcsTest {
+        bond: Some(UcsBond {
+            critical_normal_stress: 2.0 * b.critical_normal_stress,
+            critical_shear_stress: 2.0 * b.critical_shear_stress,
+            ..b
+        }),
+        ..t.clone()
+    };
+    let r2 = run_ucs(&strong).unwrap();
+    let r1 = base();
+    println!(
+        "ucf sigma_c {:.0e} Pa: {:.2} N (broken at peak {}, end {}); 2x: {:.2} N (broken at peak {}, end {})",
+        b.critical_normal_stress,
+        r1.ucf,
+        r1.bonds_broken_at_peak,
+        r1.bonds_broken_end,
+        r2.ucf,
+        r2.bonds_broken_at_peak,
+        r2.bonds_broken_end
+    );
+    // Strength of a bonded packing grows with the bond strength (proportionally where bonds govern,
+    // less where friction adds a part that does not change): require a clear rise.
+    assert!(r2.ucf > 1.3 * r1.ucf, "{} vs {}", r2.ucf, r1.ucf);
+    for r in [r1, &r2] {
+        assert_eq!(r.stop_reason, StopReason::PostPeak, "no collapse");
+        assert!(r.bonds_broken_end > 0, "no bond broke at the collapse");
+        // The collapse is bond breakage: many more bonds break after the peak than before it.
+        assert!(r.bonds_broken_end > r.bonds_broken_at_peak);
+        // Bookkeeping: every formed bond is intact or broken.
+        assert!(r.bonds_intact_start + r.bonds_broken_before as usize == r.bonds_formed);
     }
+}
+
+#[test]
+fn platen_forces_balance_when_quasi_static() {
+    let r = base();
+    // Quasi-static by the two indicators that do not involve the forces compared below.
+    let q = r.quasi_static;
+    assert!(q.inertial_number < 1e-3, "{q:?}");
+    assert!(q.wave_transits_to_peak.is_some_and(|n| n >= 20.0), "{q:?}");
+    // Static equilibrium of the column: bottom force = top force + weight (the weight, ~0.1 N, is
+    // below 0.5 % of the forces compared). Checked over the loaded part of the rising branch, on the
+    // samples without a bond break in them or the one before (a break sends a stress wave through).
+    let peak = r.curve.iter().position(|s| s.force_top == r.ucf).unwrap();
+    let calm: Vec<_> = r.curve[..=peak]
+        .windows(3)
+        .filter(|w| w[2].force_top > 0.3 * r.ucf && w[2].bonds_broken == w[0].bonds_broken)
+        .map(|w| w[2])
+        .collect();
+    assert!(calm.len() > 10, "{} samples", calm.len());
+    // Per sample (0.1 ms) grain rattling makes the platen forces fluctuate; the balance is a
+    // statement about the mean, so compare 1 ms blocks (10 samples) and the whole branch.
+    let imbalance = |ss: &[UcsSample]| {
+        let top: f64 = ss.iter().map(|s| s.force_top).sum();
+        let bottom: f64 = ss.iter().map(|s| s.force_bottom).sum();
+        (bottom - top).abs() / top
+    };
+    let worst = calm.chunks(10).map(imbalance).fold(0.0, f64::max);
+    let overall = imbalance(&calm);
+    println!(
+        "platen imbalance on the calm loaded branch: overall {overall:.4}, worst 1 ms block {worst:.4} ({} samples)",
+        calm.len()
+    );
+    assert!(overall < 0.01 && worst < 0.05, "overall {overall}, worst block {worst}");
+}
+
+fn field_of(t: &UcsTest) -> String {
+    match run_ucs(t) {
+        Err(UcsError::Sim(shovel_sim::SimError::InvalidParameter { field, .. })) => field,
+        other => panic!("expected an invalid-parameter error, got {other:?}"),
+    }
+}
+
+#[test]
+fn bad_input_names_the_field() {
+    let q = quick();
+    let b = bond(&q);
+    let cases: Vec<(UcsTest, &str)> = vec![
+        (
+            UcsTest {
+                diameter: -0.02,
+                ..q.clone()
+            },
+            "ucs.diameter",
+        ),
+        (
+            UcsTest {
+                height: 0.0,
+                ..q.clone()
+            },
+            "ucs.height",
+        ),
+        (
+            UcsTest {
+                compression_speed: f64::NAN,
+                ..q.clone()
+            },
+            "ucs.compression_speed",
+        ),
+        (
+            UcsTest {
+                compaction_load: 0.0,
+                ..q.clone()
+            },
+            "ucs.compaction_load",
+        ),
+        (
+            UcsTest {
+                solid_fraction: 0.8,
+                ..q.clone()
+            },
+            "ucs.solid_fraction",
+        ),
+        (
+            UcsTest {
+                stop: StopCriterion {
+                    post_peak_fraction: 1.5,
+                    ..q.stop
+                },
+                ..q.clone()
+            },
+            "ucs.stop.post_peak_fraction",
+        ),
+        (
+            UcsTest {
+                bond: Some(UcsBond {
+                    critical_normal_stress: 0.0,
+                    ..b
+                }),
+                ..q.clone()
+            },
+            "ucs.bond.critical_normal_stress",
+        ),
+        (
+            UcsTest {
+                bond: Some(UcsBond { disk_radius: -1.0, ..b }),
+                ..q.clone()
+            },
+            "ucs.bond.disk_radius",
+        ),
+        (
+            UcsTest {
+                soil: UcsMaterial {
+                    poisson_ratio: 0.6,
+                    ..q.soil
+                },
+                ..q.clone()
+            },
+            "ucs.soil.poisson_ratio",
+        ),
+        (
+            UcsTest {
+                soil_soil: UcsInteraction {
+                    restitution: 0.0,
+                    ..q.soil_soil
+                },
+                ..q.clone()
+            },
+            "ucs.soil_soil.restitution",
+        ),
+    ];
+    for (t, want) in cases {
+        assert_eq!(field_of(&t), want);
+    }
+    // The two-speed check validates its speeds.
+    match quasi_static_check(&q, [0.02, -1.0]) {
+        Err(UcsError::Sim(e)) => assert!(e.to_string().contains("speeds[1]"), "{e}"),
+        other => panic!("{other:?}"),
+    }
+    // In TOML, an unknown key is an error naming it.
+    let e = toml::from_str::<UcsTest>("compresion_speed = 0.02").unwrap_err();
+    assert!(e.to_string().contains("compresion_speed"), "{e}");
 }

@@ -18,10 +18,11 @@
 //! and fitted its two contours, both flanks each; the angle is the mean of the four. Here the
 //! contour is the heap's surface profile in the two orthogonal vertical planes through the tube
 //! axis (x–z and y–z, [`surface_profile`]): particles whose centre lies within a thin slab around
-//! the plane are binned along the plane's horizontal axis and each bin keeps the highest particle
-//! top (z + r). Each side of the apex (the highest bin) is a flank ([`fit_flank`]) reaching out to
-//! the toe, the last occupied bin before a gap of empty bins; a straight line is fitted (least
-//! squares) to the bins between toe and apex, leaving out [`FitOptions::apex_exclusion`] and
+//! the plane (±2 diameters by default) are binned along the plane's horizontal axis (one diameter
+//! per bin) and each bin keeps the highest particle top (z + r). Each side of the apex (the highest
+//! bin) is a flank ([`fit_flank`]) reaching out to the toe: the last bin higher than the toe height
+//! (1.25 diameters: above the one-layer skirt on the plate) before a gap of empty bins; a straight
+//! line is fitted (least squares) to the bins between toe and apex, leaving out [`FitOptions::apex_exclusion`] and
 //! [`FitOptions::toe_exclusion`] of the flank length at the two ends (the rounded apex and the
 //! skirt of the toe are not part of the slope); the flank angle is atan(|slope|) and the fit's R²
 //! is kept. [`measure_heap`] does both planes and both flanks. Heaps that are not cones get
@@ -32,9 +33,14 @@
 //! the column left inside the tube's footprint) when its apex is no higher than the column,
 //! R tanθ ≤ h, i.e. R ≥ √3·a, which bounds the measurable angle by tanθ ≤ h/(√3·a). With a = 21 mm
 //! and h = 60 mm that is 58.8°, far above the study's 28.7–39.7°; a 35° heap then has a base radius
-//! of 48 mm (12 particle diameters of flank, about 10 fitted bins) and a 25° one 55 mm, both well on
-//! the 150 mm plate. A lower fill shortens the flanks below what a line fit through 2 mm spheres
-//! can resolve; a higher one costs particles (≈1500 at 60 mm) and, above all, lift time.
+//! of 48 mm (12 particle diameters of flank; 8–9 bins are fitted once the ends are left out) and a
+//! 25° one 55 mm, both well on the 300 mm plate. A lower fill shortens the flanks below what a line
+//! fit through 2 mm spheres can resolve; a higher one costs particles (≈1200 at 60 mm) and, above
+//! all, lift time (the tube must rise past the column's remaining top at 0.01 m/s).
+//!
+//! **Settling.** Settled means the mean *translational* kinetic energy per particle is below
+//! [`ReposeTest::settle_ke_ratio`] × m̄·g·r̄; rotation is left out because a frictionless sphere
+//! keeps its spin for ever without changing the heap.
 //!
 //! **Stiffness.** The paper's material table is lost; the particle shear modulus defaults to
 //! 1e7 Pa, a reduced value usual in soil DEM (the static angle is insensitive to G once overlaps are
@@ -443,7 +449,7 @@ impl ReposeTest {
     }
 
     /// A reduced scene for tests, a few seconds in a debug build: the study's shape at half the
-    /// scale (20 mm tube, 1 mm spheres: the same 10 diameters across), a 20 mm fill (≈ 900
+    /// scale (20 mm tube, 1 mm spheres: the same 10 diameters across), a 20 mm fill (≈ 750
     /// particles; cone-measurable up to 49°), G = 1e6 Pa and 35 % of the Rayleigh time, the tube
     /// lifted at 0.05 m/s (5× the study's speed: the collapse of a frictional heap at these speeds
     /// is still quasi-static, and it keeps the test short), one thread, settling capped at 1 s.
@@ -862,8 +868,8 @@ pub enum ReposeWarning {
     ColumnStanding {
         /// Heap height (m).
         heap_height: f64,
-        /// Heap base radius (m).
-        base_radius: f64,
+        /// Share of the particles still within the tube's radius of the axis.
+        footprint_share: f64,
     },
     /// Particles fell off the plate and were removed.
     ParticlesLost {
@@ -913,12 +919,12 @@ impl fmt::Display for ReposeWarning {
             }
             ReposeWarning::ColumnStanding {
                 heap_height,
-                base_radius,
+                footprint_share,
             } => write!(
                 f,
-                "the column did not collapse (height {:.1} mm, base radius {:.1} mm)",
+                "the column did not collapse (height {:.1} mm, {:.0} % of the particles on the tube's footprint)",
                 heap_height * 1e3,
-                base_radius * 1e3
+                footprint_share * 100.0
             ),
             ReposeWarning::ParticlesLost { count } => write!(f, "{count} particles fell off the plate"),
             ReposeWarning::NotSettled {
@@ -1237,13 +1243,7 @@ pub fn run_repose(test: &ReposeTest) -> Result<ReposeResult, ReposeError> {
             run.check_steps = ((test.settle_check_interval / dt).ceil() as u64).max(1);
         }
         // Layers that do not settle in time are caught by the final settling after striking off.
-        let _x = run.settle(test.settle_min_time, test.fill_settle_max_time)?;
-        eprintln!(
-            "DBG layer {layer} t {:.3} n {} settled {:?}",
-            run.sim.time(),
-            run.sim.particles().len(),
-            _x
-        );
+        run.settle(test.settle_min_time, test.fill_settle_max_time)?;
     }
     let reached = run.max_top();
     if reached < test.fill_height {
@@ -1285,7 +1285,6 @@ pub fn run_repose(test: &ReposeTest) -> Result<ReposeResult, ReposeError> {
     let fill_solid_fraction = fill_volume / (PI * a * a * h);
 
     // Lift until the bottom rim clears the material by the clearance.
-    eprintln!("DBG filled t {:.3}", run.sim.time());
     let clearance = test.lift_clearance_diameters * 2.0 * r_mean;
     let lift_start = run.sim.walls()[tube].origin().z;
     if let Some(wall) = run.sim.wall_mut(tube) {
@@ -1307,13 +1306,7 @@ pub fn run_repose(test: &ReposeTest) -> Result<ReposeResult, ReposeError> {
     }
     // Out of reach now; disabled, it costs nothing (and anything stuck to it falls).
     run.sim.set_wall_enabled(tube, false);
-    eprintln!("DBG lifted t {:.3}", run.sim.time());
     let (settled, ke) = run.settle(test.settle_min_time, test.settle_max_time)?;
-    eprintln!(
-        "DBG settled t {:.3} {settled} {ke:e} thr {:e}",
-        run.sim.time(),
-        run.threshold
-    );
     if !settled {
         warnings.push(ReposeWarning::NotSettled {
             phase: "heap".into(),
@@ -1323,22 +1316,22 @@ pub fn run_repose(test: &ReposeTest) -> Result<ReposeResult, ReposeError> {
     }
 
     let p = run.sim.particles();
-    if let Ok(path) = std::env::var("REPOSE_DUMP") {
-        let txt: String = p
-            .positions()
-            .iter()
-            .zip(p.radii())
-            .map(|(x, r)| format!("{} {} {} {}\n", x.x, x.y, x.z, r))
-            .collect();
-        let _ = std::fs::write(path, txt);
-    }
     let m = measure_heap(p.positions(), p.radii(), (0.0, 0.0), 0.0, &test.measure_options())?;
     warnings.extend(m.warnings);
-    // A column that kept the tube's footprint and most of its height did not collapse.
-    if m.base_radius < 1.3 * a && m.heap_height > 0.8 * h {
+    // A column that kept most of its height with nine tenths of its particles still on the tube's
+    // footprint did not collapse (a full cone of the same volume has R ≥ √3·a and holds at most
+    // 3(a/R)² − 2(a/R)³ ≤ 62 % of its volume within r ≤ a).
+    let p = run.sim.particles();
+    let on_footprint = p
+        .positions()
+        .iter()
+        .zip(p.radii())
+        .filter(|(x, r)| x.x.hypot(x.y) <= a + **r)
+        .count();
+    if m.heap_height > 0.8 * h && on_footprint as f64 > 0.9 * p.len() as f64 {
         warnings.push(ReposeWarning::ColumnStanding {
             heap_height: m.heap_height,
-            base_radius: m.base_radius,
+            footprint_share: on_footprint as f64 / p.len() as f64,
         });
     }
     if run.lost > 0 {

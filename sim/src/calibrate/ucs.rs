@@ -6,28 +6,35 @@
 //! mould and crushed between platens at 0.5 mm/s; the force at the collapse is the UCF. The study's
 //! "50 × 50 mm" is read as **diameter × height** (the text: "5 cm in diameter, 5 cm in height").
 //!
-//! [`run_ucs`] does the same in the DEM, in two simulations:
+//! [`run_ucs`] does the same in the DEM, in one simulation (so the contact history — the friction
+//! that locks a compacted fabric — survives every stage):
 //!
-//! 1. **Fill and compact** ([`compact_column`]): a steel bottom platen (plane z = 0) and a mould
-//!    (inside of a vertical cylinder, lubricated: its own soil–mould friction
-//!    [`UcsTest::mould_friction`]); the amount of soil that makes a column of [`UcsTest::height`] at
-//!    [`UcsTest::solid_fraction`] is inserted by random sequential insertion in
-//!    [`UcsTest::fill_layers`] layers with settling, settled until the rms speed falls below
-//!    [`UcsTest::settle_speed`]; a steel top platen then moves down at
-//!    [`UcsTest::compaction_speed`] until the force on it (mean over the last
-//!    [`COMPACTION_WINDOW`] steps) reaches [`UcsTest::compaction_load`].
-//! 2. **Bond and crush** ([`run_ucs_on`]): the particle state is carried into a simulation whose
-//!    soil–soil pair has bond parameters with the formation time [`UcsTest::bond_formation_delay`]
-//!    (the engine's bonds form at a fixed time, which is only known once compaction has ended;
-//!    tangential contact springs are not carried over — they rebuild within a few steps, and the
-//!    mould still confines the column then). After compaction the top platen is withdrawn
-//!    ([`CompactionEnd::Release`], as the lab) or held in place until the bonds have formed and then
-//!    withdrawn ([`CompactionEnd::Hold`]). Bonds form; the mould is removed
-//!    ([`Simulation::set_wall_enabled`]); the free column settles for
-//!    [`UcsTest::mould_removal_settle`]; the top platen is brought to just above the column and moves
-//!    down at [`UcsTest::compression_speed`]. The forces on both platens are averaged over every
-//!    [`UcsTest::record_interval`] and recorded with the displacement, bond counts and kinetic
-//!    energy, until the [`StopCriterion`] ends the test.
+//! 1. **Fill**: a steel bottom platen (plane z = 0) and a mould (inside of a vertical cylinder,
+//!    lubricated: its own soil–mould friction [`UcsTest::mould_friction`]); the amount of soil that
+//!    makes a column of [`UcsTest::height`] at [`UcsTest::solid_fraction`] is inserted by random
+//!    sequential insertion in [`UcsTest::fill_layers`] layers with settling, then settled for
+//!    [`UcsTest::settle_time`].
+//! 2. **Compaction**: a steel top platen moves down at [`UcsTest::compaction_speed`] until the force
+//!    on it (mean over the last [`COMPACTION_WINDOW`] steps) reaches [`UcsTest::compaction_load`].
+//! 3. **Release** ([`CompactionEnd::Release`], the default, as the lab: "immediately retracted"): the
+//!    platen backs off at the compaction speed until the column no longer touches it, then clears
+//!    it. Or [`CompactionEnd::Hold`]: held until the bonds have formed, then backed off — the bonds
+//!    then lock in the Hertz pre-stress of the compaction, and the column bursts when the mould is
+//!    removed (measured on the quick column), so it is an option only.
+//! 4. **Bonds** form [`UcsTest::bond_formation_delay`] after the end of the planned compaction and
+//!    release budget (the engine forms bonds at a fixed time, set before the run: the schedule
+//!    reserves [`UcsTest::compaction_max_strain`] × height of platen travel for each).
+//! 5. **Mould removed** ([`Simulation::set_wall_enabled`]); the free column settles for
+//!    [`UcsTest::mould_removal_settle`].
+//! 6. **Compression**: the top platen is brought fast to just above the column and moves down at
+//!    [`UcsTest::compression_speed`]. The forces on both platens are averaged over every
+//!    [`UcsTest::record_interval`] and recorded with the displacement, bond counts, kinetic energy
+//!    and work, until the [`StopCriterion`] ends the test.
+//!
+//! Why release before bonding: Hertz contacts are elastic, so a DEM column compacted at the
+//! study's 336 kPa stores its compaction as contact overlaps (the quick column springs back by about
+//! 9 % of its height when released). Bonds formed after the release hold the relaxed, compacted
+//! fabric; bonds formed under load hold a pre-stress that exceeds their strength when unconfined.
 //!
 //! **UCF** is the peak of the recorded (interval-averaged) top-platen force. Displacements are
 //! measured from the first recorded contact (top force above [`CONTACT_FRACTION`] × the compaction
@@ -66,8 +73,9 @@ use crate::sim::{SimOptions, Simulation, TimeStep};
 use crate::vec3::Vec3;
 use core::f64::consts::PI;
 
-/// Largest kinetic energy over platen work at the peak for a quasi-static test.
-pub const MAX_KINETIC_TO_WORK: f64 = 0.01;
+/// Largest kinetic energy over platen work at the peak for a quasi-static test (a few per cent: the
+/// kinetic energy includes the rattling of grains freed by bonds broken before the peak).
+pub const MAX_KINETIC_TO_WORK: f64 = 0.05;
 /// Largest inertial number at the peak for a quasi-static test (GDR MiDi 2004: I < 10⁻³).
 pub const MAX_INERTIAL_NUMBER: f64 = 1e-3;
 /// Fewest stress-wave transits of the column up to the peak for a quasi-static test.
@@ -329,14 +337,17 @@ impl UcsTest {
         }
     }
 
-    /// A small column for tests: 20 mm × 20 mm of 1.5 mm spheres (about 260), the study's compaction
-    /// pressure (660 N × (20/50)²), no JKR cohesion, one thread; seconds in a debug build.
+    /// A small column for tests: 20 mm × 20 mm of 1.5 mm spheres (about 240), the study's compaction
+    /// pressure (660 N × (20/50)²), no JKR cohesion, one thread; about ten seconds in a debug build.
+    /// Its solid fraction is 0.53: a mould only 6.7 particle diameters wide packs looser (wall
+    /// effect), and 0.59 would overshoot the height by about 12 %.
     pub fn quick() -> Self {
         let s = UcsTest::study();
         UcsTest {
             diameter: 0.02,
             height: 0.02,
             particle_radius: 1.5e-3,
+            solid_fraction: 0.53,
             radius_spread: 0.1,
             compaction_load: 660.0 * 0.16,
             soil_soil: UcsInteraction {
@@ -894,7 +905,6 @@ fn make_specimen(t: &UcsTest) -> Result<Specimen, UcsError> {
         }
     }
     set_plane_velocity(&mut sim, top, Vec3::ZERO);
-    dbg_state(&sim, "compacted");
     let compaction_height = sim.planes()[top].point().z;
     let compaction_travel = touch_z.map_or(0.0, |z| z - compaction_height);
     let v_particles: f64 = sim.particles().radii().iter().map(|r| 4.0 / 3.0 * PI * r.powi(3)).sum();
@@ -915,32 +925,22 @@ fn make_specimen(t: &UcsTest) -> Result<Specimen, UcsError> {
     let clearance = compaction_travel + 2.0 * t.particle_radius;
     if t.compaction_end == CompactionEnd::Release {
         withdraw(&mut sim, top, t.compaction_speed, clearance)?;
+        if sim.time() > formation {
+            warnings.push("release: the platen was still withdrawing when the bonds formed".into());
+        }
     }
     // Bond formation at the first evaluation at or after `formation`; one step more counts them.
-    dbg_state(&sim, "withdrawn");
-    while sim.time() < formation {
-        run_for(&mut sim, 0.002)?;
-        dbg_state(&sim, "wait");
-    }
     run_until(&mut sim, formation)?;
     sim.step()?;
-    dbg_state(&sim, "formed");
     let bonds_formed = sim.bond_count_history().iter().map(|b| b.formed).sum();
     if t.bond.is_some() && bonds_formed == 0 {
         warnings.push("bonds: none formed (raise ucs.bond.contact_radius_scale)".into());
     }
     if t.compaction_end == CompactionEnd::Hold {
         withdraw(&mut sim, top, t.compaction_speed, clearance)?;
-        if sim.time() > formation {
-            warnings.push("release: the platen was still withdrawing when the bonds formed".into());
-        }
     }
-    dbg_state(&sim, "withdrawn2");
     sim.set_wall_enabled(mould_k, false);
-    for _ in 0..10 {
-        run_for(&mut sim, t.mould_removal_settle / 10.0)?;
-        dbg_state(&sim, "removal");
-    }
+    run_for(&mut sim, t.mould_removal_settle)?;
     let column_height = column_top(&sim);
     Ok(Specimen {
         sim,
@@ -969,16 +969,9 @@ struct Specimen {
     solid_fraction: f64,
 }
 
-fn dbg_state(sim: &Simulation, what: &str) {
-    let p = sim.particles();
-    let zmin = p.positions().iter().map(|x| x.z).fold(f64::INFINITY, f64::min);
-    let zmax = p.positions().iter().map(|x| x.z).fold(f64::NEG_INFINITY, f64::max);
-    let rmax = p
-        .positions()
-        .iter()
-        .map(|x| x.x.hypot(x.y))
-        .fold(f64::NEG_INFINITY, f64::max);
-    eprintln!("{what} t={:.4} n={} zmin={:.2}mm zmax={:.2}mm rmax={:.2}mm ke={:.3e} bottom={:.3} top={:.3} bonds={} broken={}", sim.time(), p.len(), zmin*1e3, zmax*1e3, rmax*1e3, sim.kinetic_energy(), plane_load(sim,0), plane_load(sim, 1), sim.bonds_intact(), sim.bonds_broken());
+/// `x` ≤ `limit`, false for NaN (a diagnostic that could not be computed fails).
+fn within(x: f64, limit: f64) -> bool {
+    x <= limit
 }
 
 /// Least-squares slope of y on x.
@@ -1116,11 +1109,11 @@ fn compress(t: &UcsTest, mut s: Specimen, speed: f64) -> Result<UcsResult, UcsEr
         }
     };
     flag(
-        !(kinetic_to_work <= MAX_KINETIC_TO_WORK),
+        !within(kinetic_to_work, MAX_KINETIC_TO_WORK),
         format!("kinetic energy / work = {kinetic_to_work:.3e} > {MAX_KINETIC_TO_WORK}"),
     );
     flag(
-        !(inertial_number <= MAX_INERTIAL_NUMBER),
+        !within(inertial_number, MAX_INERTIAL_NUMBER),
         format!("inertial number = {inertial_number:.3e} > {MAX_INERTIAL_NUMBER}"),
     );
     flag(
@@ -1128,7 +1121,7 @@ fn compress(t: &UcsTest, mut s: Specimen, speed: f64) -> Result<UcsResult, UcsEr
         format!("wave transits to the peak = {wave_transits_to_peak:.3?} < {MIN_WAVE_TRANSITS}"),
     );
     flag(
-        !(force_imbalance <= MAX_FORCE_IMBALANCE),
+        !within(force_imbalance, MAX_FORCE_IMBALANCE),
         format!("platen force imbalance = {force_imbalance:.3e} > {MAX_FORCE_IMBALANCE}"),
     );
     if contact.is_none() {

@@ -5,6 +5,8 @@
 //! [`RunStore`], so an interrupted calibration resumes; runs of a stage execute in parallel.
 //!
 //! Choices where the study is silent (documented in `docs/calibration.md`):
+//! - the CCD is inscribed (axial points at the range ends, factorial points at ±1/α): the wide
+//!   ranges are physical bounds (γ ≥ 0, e ≤ 1) that a circumscribed design would step over;
 //! - narrowing: the CCD's quadratic surface is solved for every target; each factor's narrowed
 //!   range spans the solutions' values ± `narrow_margin` (coded), at least `narrow_min_width`
 //!   wide, inside the wide range;
@@ -365,7 +367,7 @@ pub fn run_chain(
     let ccd_design = central_composite(
         k,
         &CcdOptions {
-            face: CcdFace::Circumscribed,
+            face: CcdFace::Inscribed,
             alpha: Alpha::Rotatable,
             centre: options.ccd_centre,
             generators: Vec::new(),
