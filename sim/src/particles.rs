@@ -172,6 +172,11 @@ impl Particles {
         &mut self.ext_torque
     }
 
+    /// Whether any particle has a non-zero external force or torque.
+    pub fn has_external_loads(&self) -> bool {
+        self.ext_force.iter().chain(&self.ext_torque).any(|v| *v != Vec3::ZERO)
+    }
+
     /// Radii (m).
     pub fn radii(&self) -> &[f64] {
         &self.radius

@@ -154,6 +154,11 @@ pub struct Simulation {
     external: bool,
 }
 
+/// The pool when a scene of `n` particles is large enough to use it.
+fn active_pool(pool: &Option<Arc<rayon::ThreadPool>>, n: usize, par_min: usize) -> Option<&rayon::ThreadPool> {
+    pool.as_deref().filter(|_| n >= par_min)
+}
+
 /// With `threads = 0`, scenes smaller than this stay on one thread (a parallel region costs a few
 /// microseconds; a particle-step a fraction of one).
 const AUTO_PARALLEL_MIN: usize = 4000;
@@ -651,8 +656,7 @@ impl Simulation {
             warnings,
         });
         self.roll.resize(self.particles.len(), 0.0);
-        let p = &self.particles;
-        self.external = p.ext_force.iter().chain(&p.ext_torque).any(|v| *v != Vec3::ZERO);
+        self.external = self.particles.has_external_loads();
         // Initial forces: no history increment (dt = 0) since no time has passed.
         self.compute_forces(0.0, None);
         // Positions were checked when added; only the rolling guard is wanted here.
@@ -776,7 +780,7 @@ impl Simulation {
     /// when the list has none to compare with).
     fn kick_drift(&mut self, h: f64, dt: f64) -> Option<bool> {
         let chunk = self.chunk();
-        let par = self.pool.as_deref().filter(|_| self.particles.len() >= self.par_min);
+        let par = active_pool(&self.pool, self.particles.len(), self.par_min);
         let refs = self.pp_contacts.reference();
         let p = &mut self.particles;
         #[allow(clippy::too_many_arguments)]
@@ -850,7 +854,7 @@ impl Simulation {
     /// driving torque is below μr Fn R stays at rest instead of creeping.
     fn finish_step(&mut self, kick: Option<f64>) -> Result<()> {
         let chunk = self.chunk();
-        let par = self.pool.as_deref().filter(|_| self.particles.len() >= self.par_min);
+        let par = active_pool(&self.pool, self.particles.len(), self.par_min);
         let step_dt = self.dt;
         let p = &mut self.particles;
         let roll = &self.roll;
@@ -959,8 +963,8 @@ impl Simulation {
         // The rolling guard always uses the integration step (also when `dt` = 0 on re-preparation).
         let step_dt = self.dt;
         let chunk = self.chunk();
-        let par = self.pool.clone().filter(|_| self.particles.len() >= self.par_min);
-        let par = par.as_deref();
+        let pool = self.pool.clone();
+        let par = active_pool(&pool, self.particles.len(), self.par_min);
         let Simulation {
             materials,
             options,
@@ -1223,8 +1227,7 @@ impl Simulation {
     pub(crate) fn import_state(&mut self, s: crate::output::checkpoint::SimState) {
         self.roll = vec![0.0; s.particles.len()];
         self.particles = s.particles;
-        let p = &self.particles;
-        self.external = p.ext_force.iter().chain(&p.ext_torque).any(|v| *v != Vec3::ZERO);
+        self.external = self.particles.has_external_loads();
         self.planes = s.planes;
         // Same walls (shapes checked by the checkpoint's fingerprint): only their motion state.
         for (w, ws) in self.walls.iter_mut().zip(s.walls) {

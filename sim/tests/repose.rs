@@ -228,6 +228,17 @@ fn frictionless_spheres_collapse_to_a_flat_layer() {
     assert!(r.steps > 0 && r.simulated_time > 0.0);
 }
 
+/// Low < middle < high in angle.
+fn rises_over_three(lo: &ReposeResult, mid: &ReposeResult, hi: &ReposeResult) {
+    assert!(
+        lo.angle_deg < mid.angle_deg && mid.angle_deg < hi.angle_deg,
+        "{} {} {}",
+        lo.angle_deg,
+        mid.angle_deg,
+        hi.angle_deg
+    );
+}
+
 #[test]
 fn the_angle_rises_with_static_friction() {
     let hi = quick(0.9, 0.1, 0.0);
@@ -242,16 +253,7 @@ fn the_angle_rises_with_static_friction() {
 #[test]
 #[ignore = "a third quick run (~10 s in a debug build); cargo test -- --ignored"]
 fn the_angle_rises_with_static_friction_over_three_values() {
-    let lo = quick(0.1, 0.1, 0.0);
-    let hi = quick(0.9, 0.1, 0.0);
-    let mid = base();
-    assert!(
-        lo.angle_deg < mid.angle_deg && mid.angle_deg < hi.angle_deg,
-        "{} {} {}",
-        lo.angle_deg,
-        mid.angle_deg,
-        hi.angle_deg
-    );
+    rises_over_three(&quick(0.1, 0.1, 0.0), base(), &quick(0.9, 0.1, 0.0));
 }
 
 #[test]
@@ -268,16 +270,7 @@ fn the_angle_rises_with_rolling_friction() {
 #[test]
 #[ignore = "a third quick run (~10 s in a debug build); cargo test -- --ignored"]
 fn the_angle_rises_with_rolling_friction_over_three_values() {
-    let lo = quick(0.3, 0.0, 0.0);
-    let hi = quick(0.3, 0.3, 0.0);
-    let mid = base();
-    assert!(
-        lo.angle_deg < mid.angle_deg && mid.angle_deg < hi.angle_deg,
-        "{} {} {}",
-        lo.angle_deg,
-        mid.angle_deg,
-        hi.angle_deg
-    );
+    rises_over_three(&quick(0.3, 0.0, 0.0), base(), &quick(0.3, 0.3, 0.0));
 }
 
 #[test]

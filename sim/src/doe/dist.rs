@@ -197,36 +197,30 @@ fn f_beta_args(x: f64, d1: f64, d2: f64) -> (f64, f64) {
     (d2 / s, d1 * x / s)
 }
 
-/// CDF of the F distribution with `(d1, d2)` degrees of freedom at `x`.
-pub fn f_cdf(x: f64, d1: f64, d2: f64) -> f64 {
+/// (P(F > x), P(F ≤ x)) of the F distribution: I_{d1 x / (d1 x + d2)}(d1/2, d2/2) and its
+/// complement, each taken in its own argument so neither loses digits.
+fn f_tails(x: f64, d1: f64, d2: f64) -> (f64, f64) {
     if !valid_df(d1) || !valid_df(d2) || x.is_nan() {
-        return f64::NAN;
+        return (f64::NAN, f64::NAN);
     }
     if x <= 0.0 {
-        return 0.0;
+        return (1.0, 0.0);
     }
     if x.is_infinite() {
-        return 1.0;
+        return (0.0, 1.0);
     }
-    // P(F ≤ x) = I_{d1 x / (d1 x + d2)}(d1/2, d2/2); the complement is taken in the other argument
-    // so neither form loses digits.
     let (u, v) = f_beta_args(x, d1, d2);
-    inc_beta_pair_xy(d2 / 2.0, d1 / 2.0, u, v).1
+    inc_beta_pair_xy(d2 / 2.0, d1 / 2.0, u, v)
+}
+
+/// CDF of the F distribution with `(d1, d2)` degrees of freedom at `x`.
+pub fn f_cdf(x: f64, d1: f64, d2: f64) -> f64 {
+    f_tails(x, d1, d2).1
 }
 
 /// Upper tail `P(F > x)` of the F distribution: the p-value of an F statistic.
 pub fn f_sf(x: f64, d1: f64, d2: f64) -> f64 {
-    if !valid_df(d1) || !valid_df(d2) || x.is_nan() {
-        return f64::NAN;
-    }
-    if x <= 0.0 {
-        return 1.0;
-    }
-    if x.is_infinite() {
-        return 0.0;
-    }
-    let (u, v) = f_beta_args(x, d1, d2);
-    inc_beta_pair_xy(d2 / 2.0, d1 / 2.0, u, v).0
+    f_tails(x, d1, d2).0
 }
 
 /// Quantile of the F distribution: the `x` with `f_cdf(x, d1, d2) = p`.
