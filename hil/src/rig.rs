@@ -166,6 +166,17 @@ pub struct Rig {
 impl Rig {
     /// Powers up a unit with the given flash image (its journal survives across rigs).
     pub fn new(flash: VecFlash, shank: ShankModel, cfg: NodeConfig) -> Result<Rig, String> {
+        Rig::with_calibration(flash, shank, shank.factory_calibration(), cfg)
+    }
+
+    /// Powers up a unit whose shank is `shank` but whose calibration record is `calibration` — a
+    /// unit that drifted since its factory calibration (span or zero-tempco error).
+    pub fn with_calibration(
+        flash: VecFlash,
+        shank: ShankModel,
+        calibration: Calibration,
+        cfg: NodeConfig,
+    ) -> Result<Rig, String> {
         let sim = SimAds131::new();
         let config = Config {
             osr: osr_for(cfg.adc_rate_hz)?,
@@ -176,15 +187,8 @@ impl Rig {
         adc.init().map_err(|e| format!("ADC init: {e:?}"))?;
         let shunt = Rc::new(Cell::new(false));
         let size = flash.bytes().len() as u32;
-        let node = Node::new(
-            adc,
-            flash,
-            size,
-            ShuntPin(shunt.clone()),
-            shank.factory_calibration(),
-            cfg,
-        )
-        .map_err(|e| format!("node start: {e:?}"))?;
+        let node = Node::new(adc, flash, size, ShuntPin(shunt.clone()), calibration, cfg)
+            .map_err(|e| format!("node start: {e:?}"))?;
         Ok(Rig {
             node,
             sim,

@@ -117,6 +117,7 @@ pub async fn run(out: &Path, speed: f64, progress: bool) -> Result<DemoSummary> 
         linger: Duration::from_secs(120),
         flash: Some(flash.clone()),
         drop_every: 0,
+        shank_truth: None,
     };
     let unit = tokio::spawn(async move { simulate::run(&sim_opts).await });
     let logged = logger.await.context("logger task")??;

@@ -272,6 +272,7 @@ pub fn write_trace(trace: Trace, sheet: &RunSheet, digest: String, campaign: &Pa
         Some(i) => extra.remove(i).1,
         None => run.index.iter().map(|&i| (i - first) as f64 / rate).collect(),
     };
+    let ground_speed = ground_speed(&trace.frames, &run.samples, &time);
     let col = |f: fn(&crate::decode::Sample) -> f64| run.samples.iter().map(f).collect::<Vec<f64>>();
     let t0 = trace.t0_ns;
     let rx: Vec<f64> = run
@@ -345,7 +346,8 @@ pub fn write_trace(trace: Trace, sheet: &RunSheet, digest: String, campaign: &Pa
     for (name, v) in extra {
         channels.push(ch(&name, "", "extra CSV column", ChannelData::F64(v)));
     }
-    let (mut attrs, moisture, density) = sheet_to_store(sheet)?;
+    let sheet_rows = sheet_to_store(sheet)?;
+    let mut attrs = sheet_rows.attrs;
     let m = &run.meta;
     let s = &run.stats;
     let opt = |v: Option<i64>| v.unwrap_or(-1);
@@ -414,8 +416,10 @@ pub fn write_trace(trace: Trace, sheet: &RunSheet, digest: String, campaign: &Pa
                 missing: g.missing,
             })
             .collect(),
-        moisture,
-        density,
+        moisture: sheet_rows.moisture,
+        density: sheet_rows.density,
+        depth: sheet_rows.depth,
+        ground_speed,
     };
     let outcome = store::write_run(campaign, &record, replace)?;
     let (mm, basis) = mean_moisture_any(sheet);
@@ -438,7 +442,63 @@ pub fn write_trace(trace: Trace, sheet: &RunSheet, digest: String, campaign: &Pa
     })
 }
 
-type SheetStore = (Vec<(String, Attr)>, Vec<store::MoistureRow>, Vec<store::DensityRow>);
+/// The run sheet as stored: attributes and tables.
+pub struct SheetStore {
+    /// Run attributes from the sheet.
+    pub attrs: Vec<(String, Attr)>,
+    /// Moisture table.
+    pub moisture: Vec<store::MoistureRow>,
+    /// Bulk density table.
+    pub density: Vec<store::DensityRow>,
+    /// Working-depth table.
+    pub depth: Vec<store::DepthRow>,
+}
+
+/// The tractor's GBSD messages among `frames`, each placed on the run's time axis by interpolating
+/// between the sample frames received just before and after it (host receive times), so the
+/// placement holds whatever the replay speed. Messages outside the sampled span are left out;
+/// distance counts from the first message kept (its 32-bit counter unwrapped).
+pub fn ground_speed(frames: &[FrameRow], samples: &[crate::decode::Sample], time: &[f64]) -> Vec<store::SpeedRow> {
+    let stamps: Vec<(i64, f64)> = samples
+        .iter()
+        .zip(time)
+        .filter(|(s, _)| s.rx_ns != 0)
+        .map(|(s, &t)| (s.rx_ns, t))
+        .collect();
+    let mut out: Vec<store::SpeedRow> = Vec::new();
+    let mut last_raw = f64::NAN;
+    let mut dist = 0.0;
+    for f in frames {
+        if f.flags & 1 == 0 || !crate::isobus::is_gbsd(f.id) {
+            continue;
+        }
+        let Some(m) = crate::isobus::decode_gbsd(&f.data[..usize::from(f.len.min(8))]) else {
+            continue;
+        };
+        let i = stamps.partition_point(|&(t, _)| t <= f.t_ns);
+        if i == 0 || i >= stamps.len() {
+            continue;
+        }
+        let ((ta, ya), (tb, yb)) = (stamps[i - 1], stamps[i]);
+        let w = if tb > ta {
+            (f.t_ns - ta) as f64 / (tb - ta) as f64
+        } else {
+            0.0
+        };
+        if m.distance_m.is_finite() {
+            if last_raw.is_finite() {
+                dist += (m.distance_m - last_raw).rem_euclid(4_211_081.216);
+            }
+            last_raw = m.distance_m;
+        }
+        out.push(store::SpeedRow {
+            time: ya + (yb - ya) * w,
+            speed_m_per_s: m.speed_m_per_s,
+            distance_m: dist,
+        });
+    }
+    out
+}
 
 /// The run sheet as group attributes and tables.
 pub fn sheet_to_store(sheet: &RunSheet) -> Result<SheetStore> {
@@ -501,7 +561,23 @@ pub fn sheet_to_store(sheet: &RunSheet) -> Result<SheetStore> {
             })
         })
         .collect::<Result<Vec<_>>>()?;
-    Ok((attrs, moisture, density))
+    let depth = sheet
+        .depth
+        .iter()
+        .map(|d| {
+            Ok(store::DepthRow {
+                position_m: d.position_m,
+                depth_m: d.depth_m,
+                method: store::vlu(&d.method)?,
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    Ok(SheetStore {
+        attrs,
+        moisture,
+        density,
+        depth,
+    })
 }
 
 /// Mean moisture in the basis most samples use (wet on a tie).

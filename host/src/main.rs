@@ -165,6 +165,8 @@ enum Cmd {
         #[command(subcommand)]
         cmd: shovel::simcli::SimCmd,
     },
+    #[command(flatten)]
+    Field(shovel::fieldcli::FieldCmd),
     /// Calibrates DEM parameters against targets (CCD → Plackett–Burman → Box–Behnken →
     /// optimisation → verification), resumable; writes report.html/.json and parameters.toml.
     Calibrate {
@@ -326,6 +328,7 @@ async fn main() -> std::process::ExitCode {
 
 async fn run(cli: Cli) -> Result<()> {
     match cli.cmd {
+        Cmd::Field(c) => shovel::fieldcli::run(c).await?,
         Cmd::Demo { out, speed, json } => {
             let s = shovel::demo::run(&out, speed, !json).await?;
             print(json, &s, |s| s.print())?;
@@ -362,6 +365,7 @@ async fn run(cli: Cli) -> Result<()> {
                 linger: Duration::from_secs_f64(linger),
                 flash,
                 drop_every,
+                shank_truth: None,
             };
             let r = shovel::simulate::run(&opts).await?;
             eprintln!(

@@ -124,6 +124,18 @@ pub struct BulkDensitySample {
     pub method: String,
 }
 
+/// A working-depth reading along the track (a profile meter or ruler in the furrow after the pass,
+/// or a depth wheel), the depth the tool actually worked at there.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct DepthSample {
+    /// Position along the track, m.
+    pub position_m: f64,
+    /// Working depth below the undisturbed surface, m.
+    pub depth_m: f64,
+    /// How it was measured, e.g. `profile-meter`.
+    pub method: String,
+}
+
 /// The calibration in force for the run.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct Calibration {
@@ -169,6 +181,9 @@ pub struct RunSheet {
     /// Bulk density samples.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub bulk_density: Vec<BulkDensitySample>,
+    /// Working-depth readings along the track (empty: the set-point holds everywhere).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub depth: Vec<DepthSample>,
 }
 
 // The file as read, with spans so that checks after parsing can still name a line.
@@ -188,6 +203,16 @@ struct RawSheet {
     moisture: Vec<RawMoisture>,
     #[serde(default)]
     bulk_density: Vec<RawDensity>,
+    #[serde(default)]
+    depth: Vec<RawDepth>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawDepth {
+    position_m: Spanned<f64>,
+    depth_m: Spanned<f64>,
+    method: Spanned<String>,
 }
 
 #[derive(Deserialize)]
@@ -410,6 +435,19 @@ impl RunSheet {
                 }
             })
             .collect();
+        let depth = raw
+            .depth
+            .into_iter()
+            .enumerate()
+            .map(|(i, d)| {
+                let p = format!("depth[{i}]");
+                DepthSample {
+                    position_m: l.take(format!("{p}.position_m"), d.position_m),
+                    depth_m: l.take(format!("{p}.depth_m"), d.depth_m),
+                    method: l.take(format!("{p}.method"), d.method),
+                }
+            })
+            .collect();
         let sheet = RunSheet {
             run_id: l.take("run_id".into(), raw.run_id),
             site: l.take("site".into(), raw.site),
@@ -422,6 +460,7 @@ impl RunSheet {
             calibration,
             moisture,
             bulk_density,
+            depth,
         };
         // Values that failed to convert above are already reported; do not report them twice.
         let failed: Vec<String> = issues.iter().map(|i| i.field.clone()).collect();
@@ -512,6 +551,12 @@ impl RunSheet {
                 }
             }
         }
+        for (i, d) in self.depth.iter().enumerate() {
+            let p = format!("depth[{i}]");
+            push(format!("{p}.position_m"), finite(d.position_m, "m"));
+            push(format!("{p}.depth_m"), non_negative(d.depth_m, "m"));
+            push(format!("{p}.method"), non_empty(&d.method));
+        }
         out
     }
 
@@ -556,6 +601,12 @@ notes = ""
 # depth_m = 0.175
 # value_kg_per_m3 = 1450.0
 # method = "core-100cm3"
+
+# One table per working-depth reading along the track (furrow depth after the pass).
+# [[depth]]
+# position_m = 0.0
+# depth_m = 0.175
+# method = "profile-meter"
 "#,
             id = q(run_id),
             date = q(date),

@@ -31,6 +31,9 @@ pub struct SimOptions {
     pub flash: Option<PathBuf>,
     /// Drop every Nth frame on the way to the bus (0 = none).
     pub drop_every: u64,
+    /// The shank as it really is when it differs from its calibration record (which stays the
+    /// factory calibration of [`ShankModel::default`]): a unit with a span or zero-tempco error.
+    pub shank_truth: Option<ShankModel>,
 }
 
 /// What the simulated unit did.
@@ -50,6 +53,9 @@ pub struct Trace {
     pub time: Vec<f64>,
     /// Loads.
     pub loads: Vec<Load>,
+    /// The tractor's ground speed, m/s, when the trace has a `ground_speed` column: the rig's
+    /// tractor then broadcasts it as ISO 11783-7 GBSD every 100 ms.
+    pub ground_speed: Option<Vec<f64>>,
 }
 
 impl Trace {
@@ -63,6 +69,11 @@ impl Trace {
             .find(|(n, _)| n == "__time")
             .map(|(_, v)| v.clone())
             .context("trace without time")?;
+        let ground_speed = t
+            .extra
+            .iter()
+            .find(|(n, _)| n == "ground_speed")
+            .map(|(_, v)| v.clone());
         let z = |x: f64, d: f64| if x.is_finite() { x as f32 } else { d as f32 };
         let loads = t
             .run
@@ -75,7 +86,11 @@ impl Trace {
                 temp_c: z(s.temp, 20.0),
             })
             .collect();
-        Ok(Trace { time, loads })
+        Ok(Trace {
+            time,
+            loads,
+            ground_speed,
+        })
     }
 
     /// Load at time `t` (linear interpolation, held at the ends).
@@ -97,6 +112,20 @@ impl Trace {
             lateral: l(a.lateral, b.lateral),
             temp_c: l(a.temp_c, b.temp_c),
         }
+    }
+
+    /// Ground speed at `t` (linear interpolation, held at the ends), if the trace has it.
+    pub fn speed_at(&self, t: f64) -> Option<f64> {
+        let v = self.ground_speed.as_ref()?;
+        let i = self.time.partition_point(|&x| x <= t);
+        if i == 0 {
+            return v.first().copied();
+        }
+        if i >= self.time.len() {
+            return v.last().copied();
+        }
+        let (t0, t1) = (self.time[i - 1], self.time[i]);
+        Some(v[i - 1] + (v[i] - v[i - 1]) * (t - t0) / (t1 - t0))
     }
 
     /// Duration, s.
@@ -155,7 +184,14 @@ fn node_loop(
         None => VecFlash::new(FLASH_SIZE),
     };
     let cfg = NodeConfig::default();
-    let mut rig = Rig::new(flash, ShankModel::default(), cfg).map_err(anyhow::Error::msg)?;
+    let mut rig = match opts.shank_truth {
+        Some(truth) => Rig::with_calibration(flash, truth, ShankModel::default().factory_calibration(), cfg),
+        None => Rig::new(flash, ShankModel::default(), cfg),
+    }
+    .map_err(anyhow::Error::msg)?;
+    // The tractor: GBSD every 100 ms of device time, distance integrated from the speed.
+    let gbsd_every = u64::from(cfg.adc_rate_hz) / 10;
+    let mut distance = 0.0;
     let per_tick = u64::from(cfg.decimation); // conversions per output sample
     let tick_s = 1.0 / f64::from(cfg.output_rate_hz());
     let wall0 = Instant::now();
@@ -190,6 +226,21 @@ fn node_loop(
                 },
             };
             let now_ms = (t_dev * 1000.0) as u64;
+            if conv.is_multiple_of(gbsd_every) {
+                let t_trace = run_t0.map_or(0.0, |c0| (conv - c0) as f64 / f64::from(cfg.adc_rate_hz));
+                if let Some(v) = trace.speed_at(t_trace) {
+                    batch.push(CanFrame::data_frame(
+                        crate::isobus::gbsd_id(crate::isobus::TECU_ADDRESS),
+                        true,
+                        &crate::isobus::encode_gbsd(&crate::isobus::Gbsd {
+                            speed_m_per_s: v,
+                            distance_m: distance,
+                            forward: true,
+                        }),
+                    ));
+                    distance += v * 0.1;
+                }
+            }
             rig.step(&load, now_ms, unix0 + t_dev as u32, &mut |f| {
                 batch.push(CanFrame::from(*f));
                 true

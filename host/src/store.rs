@@ -121,6 +121,31 @@ pub struct DensityRow {
     pub method: VarLenUnicode,
 }
 
+/// One row of the `depth` table: working depth read along the track.
+#[derive(H5Type, Clone, Debug, PartialEq)]
+#[repr(C)]
+pub struct DepthRow {
+    /// Position along the track, m.
+    pub position_m: f64,
+    /// Working depth, m.
+    pub depth_m: f64,
+    /// Method (e.g. `profile-meter`).
+    pub method: VarLenUnicode,
+}
+
+/// One row of the `ground_speed` table: the tractor's ISO 11783-7 Ground-based Speed and Distance
+/// message (PGN 65097) as logged on the bus, on the run's time axis.
+#[derive(H5Type, Clone, Copy, Debug, PartialEq)]
+#[repr(C)]
+pub struct SpeedRow {
+    /// Time on the run's axis, s (placed between the sample frames received around it).
+    pub time: f64,
+    /// Ground-based machine speed, m/s.
+    pub speed_m_per_s: f64,
+    /// Ground-based distance since the run's first message, m.
+    pub distance_m: f64,
+}
+
 /// Everything written for one run.
 #[derive(Clone, Debug, Default)]
 pub struct RunRecord {
@@ -140,6 +165,10 @@ pub struct RunRecord {
     pub moisture: Vec<MoistureRow>,
     /// Bulk density samples.
     pub density: Vec<DensityRow>,
+    /// Working-depth readings.
+    pub depth: Vec<DepthRow>,
+    /// Tractor ground speed.
+    pub ground_speed: Vec<SpeedRow>,
 }
 
 /// What an ingest did.
@@ -317,6 +346,13 @@ pub fn write_run(path: &Path, run: &RunRecord, replace: bool) -> Result<Outcome>
         )?;
         write_table(&g, "moisture", &run.moisture, 256)?;
         write_table(&g, "bulk_density", &run.density, 256)?;
+        write_table(&g, "depth", &run.depth, 256)?;
+        let ds = write_table(&g, "ground_speed", &run.ground_speed, 1024)?;
+        write_attr(
+            &ds,
+            "long_name",
+            &Attr::Str("tractor ground-based speed and distance (ISO 11783-7 PGN 65097)".into()),
+        )?;
         file.flush()?;
         file.close()?;
         std::fs::File::open(&tmp)?.sync_all()?;

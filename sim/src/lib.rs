@@ -67,6 +67,7 @@ mod boundary;
 pub mod calibrate;
 pub mod contact;
 pub mod doe;
+pub mod earthmoving;
 pub mod error;
 pub mod generate;
 pub mod geometry;

@@ -1,0 +1,425 @@
+//! The simulation surrogate: a response surface of mean draft over speed, depth and moisture,
+//! fitted with the DOE library to runs of a draft source, stored with its provenance, so that the
+//! prediction along a measured run (every sample, conditions varying) is instant.
+//!
+//! Sources: `analytic` — the Godwin–O'Dogherty narrow-tine estimate (`shovel_sim::earthmoving`)
+//! with a soil-strength-versus-moisture table from the plan. The DEM soil bin is the intended
+//! source; until its runs exist, a surrogate says plainly which source it came from.
+
+use anyhow::{bail, Context, Result};
+use serde::{Deserialize, Serialize};
+use shovel_sim::doe::design::{central_composite, CcdFace, CcdOptions, Factor};
+use shovel_sim::doe::fit::{fit, Model, Term};
+use std::path::Path;
+
+/// File format name.
+pub const FORMAT: &str = "shovel-surrogate";
+
+/// The surrogate's factors, in this order.
+pub const FACTORS: [&str; 3] = ["speed_m_per_s", "depth_m", "moisture_pct_wet"];
+
+/// A factor's range.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Range {
+    /// Factor name (one of [`FACTORS`]).
+    pub name: String,
+    /// Low end (coded −1).
+    pub low: f64,
+    /// High end (coded +1).
+    pub high: f64,
+}
+
+/// Where a surrogate came from.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Provenance {
+    /// Draft source, e.g. `analytic:godwin-odogherty`.
+    pub source: String,
+    /// The command that made it.
+    pub command: String,
+    /// shovel version.
+    pub version: String,
+    /// The plan file's text digest (SHA-256) and name.
+    pub plan: String,
+    /// What the source assumes.
+    pub notes: String,
+}
+
+/// Goodness of fit on the source's runs.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FitSummary {
+    /// Runs fitted.
+    pub runs: usize,
+    /// R².
+    pub r2: f64,
+    /// Adjusted R².
+    pub adj_r2: f64,
+    /// Predicted R² (PRESS).
+    pub pred_r2: f64,
+    /// Largest |residual| at the runs, N.
+    pub max_abs_residual_n: f64,
+}
+
+/// A fitted surrogate (a `surrogate.toml` file).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Surrogate {
+    /// Always [`FORMAT`].
+    pub format: String,
+    /// Format version (1).
+    pub format_version: u32,
+    /// Response, `draft_force`, N (mean steady-state horizontal force).
+    pub response: String,
+    /// The moisture of the single calibrated parameter set a plain simulation of the soil uses,
+    /// % wet basis (the study simulated its field run with its 8 % set).
+    pub calibrated_moisture_pct_wet: f64,
+    /// Factor ranges (speed, depth, moisture).
+    pub factors: Vec<Range>,
+    /// Model terms in coded units (`Intercept`, `A`, `AB`, `A^2`, …).
+    pub terms: Vec<String>,
+    /// Their coefficients, N.
+    pub coefficients: Vec<f64>,
+    /// Fit on the source's runs.
+    pub fit: FitSummary,
+    /// Provenance.
+    pub provenance: Provenance,
+    #[serde(skip)]
+    parsed: Vec<Term>,
+}
+
+impl Surrogate {
+    fn parse_terms(&mut self) -> Result<()> {
+        if self.format != FORMAT {
+            bail!("format is `{}`, not `{FORMAT}`", self.format);
+        }
+        if self.factors.len() != 3 || self.factors.iter().zip(FACTORS).any(|(f, n)| f.name != n) {
+            bail!("factors must be {FACTORS:?} in this order");
+        }
+        for f in &self.factors {
+            if !(f.low.is_finite() && f.high.is_finite() && f.high > f.low) {
+                bail!("factor `{}`: low {} must be below high {}", f.name, f.low, f.high);
+            }
+        }
+        if self.terms.len() != self.coefficients.len() {
+            bail!(
+                "{} terms but {} coefficients",
+                self.terms.len(),
+                self.coefficients.len()
+            );
+        }
+        self.parsed = self
+            .terms
+            .iter()
+            .map(|t| {
+                if t == "Intercept" {
+                    Ok(Term::intercept(3))
+                } else {
+                    Term::parse(t, 3).map_err(|e| anyhow::anyhow!("term `{t}`: {e}"))
+                }
+            })
+            .collect::<Result<_>>()?;
+        Ok(())
+    }
+
+    /// Loads a surrogate file. Errors name the file and the field.
+    pub fn load(path: &Path) -> Result<Surrogate> {
+        let text = std::fs::read_to_string(path).with_context(|| format!("{}: cannot read", path.display()))?;
+        Surrogate::parse(&text, &path.display().to_string())
+    }
+
+    /// Parses surrogate text; `name` is used in errors.
+    pub fn parse(text: &str, name: &str) -> Result<Surrogate> {
+        let mut s: Surrogate = toml::from_str(text).with_context(|| format!("{name}: not a surrogate file"))?;
+        s.parse_terms().with_context(|| name.to_string())?;
+        Ok(s)
+    }
+
+    /// Writes the surrogate atomically (a temporary file renamed over `path`).
+    pub fn save(&self, path: &Path) -> Result<()> {
+        let text = toml::to_string(self)?;
+        crate::fsutil::write_atomic(path, text.as_bytes())
+    }
+
+    fn coded(&self, x: [f64; 3]) -> [f64; 3] {
+        let mut c = [0.0; 3];
+        for (i, f) in self.factors.iter().enumerate() {
+            c[i] = (x[i] - 0.5 * (f.low + f.high)) / (0.5 * (f.high - f.low));
+        }
+        c
+    }
+
+    /// Predicted mean draft, N, at speed m/s, depth m and moisture % wet basis. Outside the fitted
+    /// ranges the polynomial is extrapolated; [`Surrogate::outside`] says when.
+    pub fn predict(&self, speed: f64, depth: f64, moisture_pct_wet: f64) -> f64 {
+        let c = self.coded([speed, depth, moisture_pct_wet]);
+        self.parsed
+            .iter()
+            .zip(&self.coefficients)
+            .map(|(t, b)| b * t.eval(&c))
+            .sum()
+    }
+
+    /// Partial derivative of the prediction by depth, N/m (central difference).
+    pub fn d_depth(&self, speed: f64, depth: f64, moisture_pct_wet: f64) -> f64 {
+        let h = 1e-4;
+        (self.predict(speed, depth + h, moisture_pct_wet) - self.predict(speed, depth - h, moisture_pct_wet))
+            / (2.0 * h)
+    }
+
+    /// The factors (by name) at which a point lies outside the fitted ranges (5 % slack).
+    pub fn outside(&self, x: [f64; 3]) -> Vec<&str> {
+        self.factors
+            .iter()
+            .zip(x)
+            .filter(|(f, v)| {
+                let slack = 0.05 * (f.high - f.low);
+                !(f.low - slack..=f.high + slack).contains(v)
+            })
+            .map(|(f, _)| f.name.as_str())
+            .collect()
+    }
+}
+
+/// How the source's runs are laid out: a face-centred central composite over the three factors
+/// (15 distinct points) with `centre` centre points — a deterministic source needs only one.
+pub fn design_points(ranges: &[Range], centre: usize) -> Result<Vec<[f64; 3]>> {
+    let d = central_composite(
+        3,
+        &CcdOptions {
+            face: CcdFace::FaceCentred,
+            centre: (centre, 0),
+            ..CcdOptions::default()
+        },
+    )?;
+    let factors: Vec<Factor> = ranges
+        .iter()
+        .map(|r| Factor::new(r.name.clone(), r.low, r.high))
+        .collect::<std::result::Result<_, _>>()?;
+    Ok(d.runs
+        .iter()
+        .map(|r| {
+            [
+                factors[0].to_actual(r[0]),
+                factors[1].to_actual(r[1]),
+                factors[2].to_actual(r[2]),
+            ]
+        })
+        .collect())
+}
+
+/// Fits the full quadratic surrogate to `y` measured at `points`.
+pub fn fit_surrogate(
+    ranges: Vec<Range>,
+    points: &[[f64; 3]],
+    y: &[f64],
+    calibrated_moisture_pct_wet: f64,
+    provenance: Provenance,
+) -> Result<Surrogate> {
+    let factors: Vec<Factor> = ranges
+        .iter()
+        .map(|r| Factor::new(r.name.clone(), r.low, r.high))
+        .collect::<std::result::Result<_, _>>()?;
+    let coded: Vec<Vec<f64>> = points
+        .iter()
+        .map(|p| (0..3).map(|i| factors[i].to_coded(p[i])).collect())
+        .collect();
+    let model = Model::quadratic(3);
+    let f = fit(&coded, y, &model)?;
+    let mut s = Surrogate {
+        format: FORMAT.into(),
+        format_version: 1,
+        response: "draft_force".into(),
+        calibrated_moisture_pct_wet,
+        factors: ranges,
+        terms: f.coefficients.iter().map(|c| c.term.clone()).collect(),
+        coefficients: f.coefficients.iter().map(|c| c.estimate).collect(),
+        fit: FitSummary {
+            runs: y.len(),
+            r2: f.stats.r_squared.unwrap_or(f64::NAN),
+            adj_r2: f.stats.adj_r_squared.unwrap_or(f64::NAN),
+            pred_r2: f.stats.pred_r_squared.unwrap_or(f64::NAN),
+            max_abs_residual_n: f.residuals.iter().fold(0.0, |m: f64, r| m.max(r.abs())),
+        },
+        provenance,
+        parsed: Vec::new(),
+    };
+    s.parse_terms()?;
+    Ok(s)
+}
+
+/// A surrogate plan (`surrogate fit plan.toml`).
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Plan {
+    /// The draft source.
+    pub source: SourcePlan,
+    /// Factor ranges (speed, depth, moisture in this order).
+    pub factor: Vec<Range>,
+    /// Moisture of the single calibrated set a plain simulation uses, % wet basis.
+    pub calibrated_moisture_pct_wet: f64,
+    /// Centre points of the design (1 for a deterministic source).
+    #[serde(default = "one")]
+    pub centre_points: usize,
+}
+
+fn one() -> usize {
+    1
+}
+
+/// The draft source of a plan.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum SourcePlan {
+    /// The analytic narrow-tine estimate with soil strength tabulated against moisture.
+    Analytic(AnalyticSource),
+}
+
+/// The analytic source: tool geometry and soil strength against moisture (piecewise linear in
+/// moisture, % wet basis; held beyond the table's ends).
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AnalyticSource {
+    /// Tool width, m.
+    pub width_m: f64,
+    /// Rake angle (face to horizontal), degrees.
+    pub rake_angle_deg: f64,
+    /// Moisture points of the tables, % wet basis, increasing.
+    pub moisture_pct_wet: Vec<f64>,
+    /// Cohesion at those moistures, Pa.
+    pub cohesion_pa: Vec<f64>,
+    /// Soil–steel adhesion, Pa.
+    pub adhesion_pa: Vec<f64>,
+    /// Internal friction angle, degrees.
+    pub internal_friction_deg: Vec<f64>,
+    /// Soil–steel friction angle, degrees.
+    pub soil_metal_friction_deg: Vec<f64>,
+    /// Dry bulk density, kg/m³ (the wet density follows from the moisture).
+    pub dry_bulk_density_kg_per_m3: f64,
+    /// Where the tables come from (stored in the provenance).
+    pub notes: String,
+}
+
+impl AnalyticSource {
+    /// Mean horizontal draft, N, of the narrow-tine estimate at speed, depth and moisture.
+    pub fn draft(&self, speed: f64, depth: f64, moisture_pct_wet: f64) -> Result<f64> {
+        let n = self.moisture_pct_wet.len();
+        for (name, t) in [
+            ("cohesion_pa", &self.cohesion_pa),
+            ("adhesion_pa", &self.adhesion_pa),
+            ("internal_friction_deg", &self.internal_friction_deg),
+            ("soil_metal_friction_deg", &self.soil_metal_friction_deg),
+        ] {
+            if t.len() != n {
+                bail!("source.{name}: {} values for {n} moisture points", t.len());
+            }
+        }
+        if n == 0 || self.moisture_pct_wet.windows(2).any(|w| w[1] <= w[0]) {
+            bail!("source.moisture_pct_wet: must be a non-empty increasing list");
+        }
+        let at = |t: &[f64]| crate::conditions::interp(&self.moisture_pct_wet, t, moisture_pct_wet);
+        let w = moisture_pct_wet / 100.0;
+        let tool = shovel_sim::earthmoving::Tool {
+            width_m: self.width_m,
+            rake_angle_rad: self.rake_angle_deg.to_radians(),
+        };
+        let soil = shovel_sim::earthmoving::Soil {
+            // Wet bulk density: dry density times (1 + dry-basis moisture).
+            bulk_density_kg_per_m3: self.dry_bulk_density_kg_per_m3 / (1.0 - w),
+            internal_friction_rad: at(&self.internal_friction_deg).to_radians(),
+            cohesion_pa: at(&self.cohesion_pa),
+            adhesion_pa: at(&self.adhesion_pa),
+            soil_metal_friction_rad: at(&self.soil_metal_friction_deg).to_radians(),
+            surcharge_pa: 0.0,
+        };
+        let e = shovel_sim::earthmoving::narrow_tine(&tool, &soil, depth, speed).map_err(|e| {
+            anyhow::anyhow!("analytic source at v = {speed} m/s, d = {depth} m, moisture {moisture_pct_wet} %: {e}")
+        })?;
+        Ok(e.horizontal_n)
+    }
+}
+
+/// Runs a plan: evaluates the source on the design and fits the surrogate. `plan_text` is the
+/// plan file's text (its digest goes into the provenance).
+pub fn run_plan(plan_path: &Path, command: &str) -> Result<Surrogate> {
+    use sha2::{Digest, Sha256};
+    let text = std::fs::read_to_string(plan_path).with_context(|| format!("{}: cannot read", plan_path.display()))?;
+    let plan: Plan = toml::from_str(&text).with_context(|| format!("{}: not a surrogate plan", plan_path.display()))?;
+    if plan.factor.len() != 3 || plan.factor.iter().zip(FACTORS).any(|(f, n)| f.name != n) {
+        bail!("{}: factor: must be {FACTORS:?} in this order", plan_path.display());
+    }
+    let points = design_points(&plan.factor, plan.centre_points.max(1))?;
+    let SourcePlan::Analytic(src) = &plan.source;
+    let y = points
+        .iter()
+        .map(|p| src.draft(p[0], p[1], p[2]))
+        .collect::<Result<Vec<f64>>>()
+        .with_context(|| format!("{}", plan_path.display()))?;
+    let digest = Sha256::digest(text.as_bytes());
+    let provenance = Provenance {
+        source: "analytic:godwin-odogherty".into(),
+        command: command.into(),
+        version: env!("CARGO_PKG_VERSION").into(),
+        plan: format!(
+            "{} sha256:{}",
+            plan_path.display(),
+            digest.iter().map(|b| format!("{b:02x}")).collect::<String>()
+        ),
+        notes: src.notes.clone(),
+    };
+    fit_surrogate(plan.factor, &points, &y, plan.calibrated_moisture_pct_wet, provenance)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ranges() -> Vec<Range> {
+        [(0.1, 0.7), (0.08, 0.25), (1.0, 20.0)]
+            .iter()
+            .zip(FACTORS)
+            .map(|(&(low, high), n)| Range {
+                name: n.into(),
+                low,
+                high,
+            })
+            .collect()
+    }
+
+    fn prov() -> Provenance {
+        Provenance {
+            source: "test".into(),
+            command: String::new(),
+            version: String::new(),
+            plan: String::new(),
+            notes: String::new(),
+        }
+    }
+
+    #[test]
+    fn a_quadratic_source_is_reproduced_exactly_and_round_trips() {
+        // A response that is itself quadratic in actual units: the fit must return it everywhere.
+        let g = |v: f64, d: f64, m: f64| 300.0 + 900.0 * v * v + 4.0e4 * d * d + 25.0 * m * d * 100.0 - 2.0 * m * m;
+        let pts = design_points(&ranges(), 1).unwrap();
+        assert_eq!(pts.len(), 15);
+        let y: Vec<f64> = pts.iter().map(|p| g(p[0], p[1], p[2])).collect();
+        let s = fit_surrogate(ranges(), &pts, &y, 8.0, prov()).unwrap();
+        for &(v, d, m) in &[(0.33, 0.17, 9.56), (0.1, 0.25, 1.0), (0.6, 0.1, 15.0)] {
+            assert!((s.predict(v, d, m) - g(v, d, m)).abs() < 1e-6 * g(v, d, m).abs());
+        }
+        let dd = 2.0 * 4.0e4 * 0.17 + 25.0 * 9.56 * 100.0;
+        assert!((s.d_depth(0.33, 0.17, 9.56) - dd).abs() < 1e-3 * dd);
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("s.toml");
+        s.save(&p).unwrap();
+        let back = Surrogate::load(&p).unwrap();
+        assert_eq!(back.predict(0.33, 0.17, 9.56), s.predict(0.33, 0.17, 9.56));
+        assert_eq!(s.outside([0.33, 0.3, 9.56]), vec!["depth_m"]);
+    }
+
+    #[test]
+    fn bad_files_are_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("bad.toml");
+        std::fs::write(&p, "format = \"x\"").unwrap();
+        let e = format!("{:#}", Surrogate::load(&p).unwrap_err());
+        assert!(e.contains("bad.toml"), "{e}");
+    }
+}
