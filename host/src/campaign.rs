@@ -37,6 +37,10 @@ pub struct Options {
     /// Moisture of the field where no moisture effect is hidden, % wet basis (default: the
     /// surrogate's calibrated set, so the plain simulation is right).
     pub field_moisture_pct_wet: Option<f64>,
+    /// Amplitude, N, of an effect outside the library: draft rising and falling along the track
+    /// with a 6 m period (wheel-traffic compaction). 0 for none; for testing what the diagnosis
+    /// says about a residual it cannot explain.
+    pub unmodelled_n: f64,
 }
 
 impl Default for Options {
@@ -49,6 +53,7 @@ impl Default for Options {
             duration_s: 30.0,
             speed: 2000.0,
             field_moisture_pct_wet: None,
+            unmodelled_n: 0.0,
         }
     }
 }
@@ -136,6 +141,7 @@ fn make_run(
     duration: f64,
     m_field: f64,
     m_offset: f64,
+    unmodelled_n: f64,
 ) -> RunText {
     let dt = 1.0 / TRACE_RATE_HZ;
     let n = (duration * TRACE_RATE_HZ).round() as usize + 1;
@@ -197,6 +203,7 @@ fn make_run(
         let d = depth_at(xq) + d_off;
         let mut f = s.predict(vq, d, moist_at(xq)) * density_factor(grad_rho, d, NOMINAL_DENSITY) + c_v * vq * vq;
         f *= 1.0 + 0.015 * het[i];
+        f += unmodelled_n * (std::f64::consts::TAU * xq / 6.0).sin();
         // Entering and leaving the soil over 1.5 s.
         f *= smoothstep(t[i] / 1.5) * smoothstep((duration - t[i]) / 1.5);
         level[i] = f;
@@ -375,6 +382,7 @@ pub async fn generate(s: &Surrogate, opts: &Options, dir: &Path) -> Result<Gener
             opts.duration_s,
             m_field,
             m_off,
+            opts.unmodelled_n,
         );
         dep_sum += text.moisture_dep;
         let trace = dir.join(format!("{run_id}.csv"));

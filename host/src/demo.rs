@@ -1,7 +1,12 @@
-//! `shovel demo`: the whole field chain on bundled data, in one command. A simulated DAQ unit
-//! streams the bundled force trace over a virtual bus; the logger records it; the run is then
-//! uploaded from the unit's journal; both are ingested with the run sheet into one HDF5 campaign;
-//! and the live and uploaded runs are compared sample for sample.
+//! `shovel demo`: the whole story on bundled data, in one command.
+//!
+//! 1. The DAQ chain: a simulated DAQ unit streams the bundled force trace over a virtual bus; the
+//!    logger records it; the run is uploaded from the unit's journal; both are ingested with the run
+//!    sheet into one HDF5 campaign and compared sample for sample.
+//! 2. The study's case: a field campaign at the field's moisture (9.56 %, 1.56 % above the 8 % set
+//!    the simulation uses) goes through unit → virtual CAN → log → HDF5; the plain simulation
+//!    predicts it; the comparison and the diagnosis say what is wrong, the extension (the continuous
+//!    moisture model) and its held-out gain, ending with the reports' paths.
 
 use crate::bus::{vbus, BusSpec};
 use crate::ingest;
@@ -35,6 +40,29 @@ pub struct DemoSummary {
     pub samples_equal: usize,
     /// Samples compared.
     pub samples_compared: usize,
+    /// The study's case.
+    pub study: StudyCase,
+}
+
+/// The study's case as the demo ran it.
+#[derive(Clone, Debug, Serialize)]
+pub struct StudyCase {
+    /// Its campaign file.
+    pub campaign: String,
+    /// The moisture the field really had, mean over the runs, % wet basis.
+    pub field_moisture_pct_wet: f64,
+    /// The simulation's set, % wet basis.
+    pub sim_moisture_pct_wet: f64,
+    /// One line per run of the comparison.
+    pub comparison: Vec<String>,
+    /// The comparison report.
+    pub compare_report: String,
+    /// The diagnosis.
+    pub verdict: crate::diagnose::Verdict,
+    /// Its gain.
+    pub gain: crate::diagnose::Gain,
+    /// The diagnosis report.
+    pub diagnosis_report: String,
 }
 
 impl DemoSummary {
@@ -65,6 +93,20 @@ impl DemoSummary {
             "  live = upload {} of {} samples identical",
             self.samples_equal, self.samples_compared
         );
+        let st = &self.study;
+        println!(
+            "\nthe study's case: field at {:.2} % moisture, simulation with the {} % set",
+            st.field_moisture_pct_wet, st.sim_moisture_pct_wet
+        );
+        println!("  campaign      {}", st.campaign);
+        for c in &st.comparison {
+            println!("  compare       {c}");
+        }
+        println!("  diagnosis     {}", st.verdict.summary);
+        println!("  extension     {}", st.verdict.extension);
+        println!("  gain          {}", st.gain.describe());
+        println!("  reports       {}", st.compare_report);
+        println!("                {}", st.diagnosis_report);
     }
 }
 
@@ -166,6 +208,7 @@ pub async fn run(out: &Path, speed: f64, progress: bool) -> Result<DemoSummary> 
     if compared == 0 {
         bail!("the live and uploaded runs share no sample");
     }
+    let study = study_case(&out.join("study"), progress).await?;
     Ok(DemoSummary {
         campaign: campaign.display().to_string(),
         log: log.display().to_string(),
@@ -174,5 +217,46 @@ pub async fn run(out: &Path, speed: f64, progress: bool) -> Result<DemoSummary> 
         uploaded,
         samples_equal: equal,
         samples_compared: compared,
+        study,
+    })
+}
+
+/// The field's moisture in the study, % wet basis (paper-facts.md).
+const FIELD_MOISTURE: f64 = 9.56;
+
+/// The study's case on the bundled surrogate: four runs at the field's moisture, compared with the
+/// plain simulation at the surrogate's calibrated set, then diagnosed.
+async fn study_case(dir: &Path, progress: bool) -> Result<StudyCase> {
+    let s = crate::fieldcli::bundled_surrogate()?;
+    let m_set = s.calibrated_moisture_pct_wet;
+    if progress {
+        eprintln!("the study's case: four field runs at {FIELD_MOISTURE} % moisture through unit → vbus → log → HDF5");
+    }
+    let opts = crate::campaign::Options {
+        seed: 2397,
+        effect: Some(crate::effects::Effect::Moisture),
+        magnitude: Some(FIELD_MOISTURE - m_set),
+        runs: 4,
+        ..Default::default()
+    };
+    let g = crate::campaign::generate(&s, &opts, dir).await?;
+    let campaign = Path::new(&g.campaign);
+    let runs = g
+        .runs
+        .iter()
+        .map(|r| crate::conditions::read(campaign, r))
+        .collect::<Result<Vec<_>>>()?;
+    let cmp = crate::diagreport::compare_runs(&runs, &s, m_set, &dir.join("compare"))?;
+    let d = crate::diagnose::diagnose(campaign, &s, &crate::diagnose::Options::default())?;
+    let report = crate::diagreport::write_diagnosis(&d, &dir.join("diagnosis"))?;
+    Ok(StudyCase {
+        campaign: g.campaign.clone(),
+        field_moisture_pct_wet: m_set + g.hidden.magnitude,
+        sim_moisture_pct_wet: m_set,
+        comparison: cmp.comparisons.iter().map(crate::diagreport::headline).collect(),
+        compare_report: cmp.report.display().to_string(),
+        verdict: d.verdict,
+        gain: d.gain,
+        diagnosis_report: report.display().to_string(),
     })
 }

@@ -12,7 +12,7 @@
 //!    leave-one-run-out with three runs or more, else five contiguous blocks.
 //! 4. An effect is *significant* when its AIC beats the baseline's by at least `aic_threshold` on all
 //!    segments and its held-out squared-error reduction has a paired t of at least `t_threshold`.
-//!    The verdict is the significant effect with the lowest held-out error; vibration, which leaves
+//!    The verdict is the significant effect with the best ΔAIC; vibration, which leaves
 //!    segment means alone, is judged on the residual's spectrum (a narrow peak standing
 //!    `vibration_ratio` times above its local background) when no other effect is significant.
 //! 5. The gain is measured on held-out samples: RMSE and mean relative error of the means before
@@ -71,6 +71,12 @@ const LINEAR: [Effect; 6] = [
     Effect::ThermalDrift,
     Effect::GainError,
 ];
+
+/// Index of the moisture effect in [`LINEAR`].
+const MOISTURE: usize = 2;
+
+/// ΔAIC within which two explanations are indistinguishable on this campaign.
+const TIE_AIC: f64 = 10.0;
 
 /// Hampel threshold for impact spikes, robust standard deviations.
 const OUTLIER_K: f64 = 8.0;
@@ -143,6 +149,9 @@ pub struct Verdict {
     pub frequency_hz: Option<f64>,
     /// What the extension does.
     pub extension: String,
+    /// Other significant effects within 10 AIC units of the verdict: this campaign cannot tell them
+    /// apart from it (a spread of depths, speeds and moistures can).
+    pub alternatives: Vec<String>,
     /// The residual after the verdict is larger than noise explains.
     pub unexplained: bool,
     /// Structure ratio of the held-out segment residual after the verdict (≈ 1 for noise).
@@ -258,6 +267,22 @@ pub struct RunSeries {
     pub before: Vec<f64>,
     /// Extended prediction (or corrected measurement mapped onto it), N.
     pub after: Vec<f64>,
+}
+
+impl Gain {
+    /// One line: held-out RMSE with its interval and mean relative error, before → after.
+    pub fn describe(&self) -> String {
+        let ci = |i: &Interval| format!("[{:.1}, {:.1}]", i.lo, i.hi);
+        format!(
+            "held-out RMSE {:.1} N {} → {:.1} N {}; mean relative error {:.2} % → {:.2} %",
+            self.rmse_before_n,
+            ci(&self.rmse_before_ci),
+            self.rmse_after_n,
+            ci(&self.rmse_after_ci),
+            self.mean_rel_error_before_pct,
+            self.mean_rel_error_after_pct
+        )
+    }
 }
 
 fn mean_of(v: impl Iterator<Item = f64>) -> f64 {
@@ -729,11 +754,21 @@ pub fn diagnose(campaign: &Path, surrogate: &Surrogate, opts: &Options) -> Resul
 
     let mut cands = Vec::new();
     let mut thetas = Vec::new();
+    // Moisture is also tried as the moisture model stands (factor 1, nothing fitted): when that
+    // predicts as well, it is the better explanation — a span error fitted to a bias is not.
+    let mut moisture_fixed = false;
     for (j, e) in LINEAR.iter().enumerate() {
-        let th = slope(segs.iter().map(|s| (s.z[j], s.r)));
+        let mut th = slope(segs.iter().map(|s| (s.z[j], s.r)));
         let fitted: Vec<f64> = segs.iter().map(|s| th * s.z[j]).collect();
         let ho = held_out_linear(&segs, &fold, nf, j);
-        let (da, t, frac) = score(&segs, &fitted, &ho.pred, 1.0);
+        let (mut da, mut t, mut frac) = score(&segs, &fitted, &ho.pred, 1.0);
+        if *e == Effect::Moisture {
+            let z: Vec<f64> = segs.iter().map(|s| s.z[j]).collect();
+            let (da1, t1, frac1) = score(&segs, &z, &z, 0.0);
+            if da1 >= da {
+                (da, t, frac, th, moisture_fixed) = (da1, t1, frac1, 1.0, true);
+            }
+        }
         let spread = ho.params.iter().map(|p| (p - th).abs()).fold(0.0, f64::max);
         let (magnitude, evidence) = match e {
             Effect::Moisture => {
@@ -747,8 +782,12 @@ pub fn diagnose(campaign: &Path, surrogate: &Surrogate, opts: &Options) -> Resul
                     (
                         th * dep,
                         format!(
-                            "logged moisture departs {dep:.2} % from the {m_set} % set; the moisture model's \
-                             draft change fits with factor {th:.2} (1 = as the model predicts)"
+                            "logged moisture departs {dep:.2} % from the {m_set} % set; {}",
+                            if moisture_fixed {
+                                "the moisture model's draft change, as it stands, explains the residual".to_string()
+                            } else {
+                                format!("the moisture model's draft change fits with factor {th:.2} (1 = as it stands)")
+                            }
                         ),
                     )
                 } else {
@@ -821,13 +860,31 @@ pub fn diagnose(campaign: &Path, surrogate: &Surrogate, opts: &Options) -> Resul
         ),
     });
 
-    // The verdict: the significant mean effect with the best held-out score, else vibration.
-    let best_mean = cands
+    // The verdict: the significant mean effect with the best ΔAIC, else vibration. The moisture model
+    // as it stands, when significant and within TIE_AIC of the best, wins over fitted terms: it
+    // predicted the residual from the logged moisture, the others were fitted to it.
+    let mut best_mean = cands
         .iter()
         .enumerate()
         .filter(|(_, c)| c.significant && c.effect != Effect::Vibration.name())
-        .max_by(|a, b| a.1.score.total_cmp(&b.1.score))
+        .max_by(|a, b| a.1.delta_aic.total_cmp(&b.1.delta_aic))
         .map(|(i, _)| i);
+    if let Some(b) = best_mean {
+        let m = &cands[MOISTURE];
+        if moisture_fixed && m.significant && cands[b].delta_aic - m.delta_aic <= TIE_AIC {
+            best_mean = Some(MOISTURE);
+        }
+    }
+    let alternatives: Vec<String> = best_mean
+        .map(|b| {
+            cands
+                .iter()
+                .enumerate()
+                .filter(|(i, c)| *i != b && c.significant && (cands[b].delta_aic - c.delta_aic).abs() <= TIE_AIC)
+                .map(|(_, c)| c.effect.clone())
+                .collect()
+        })
+        .unwrap_or_default();
     let chosen: Option<(Effect, f64)> = match best_mean {
         Some(i) => {
             let e: Effect = cands[i].effect.parse().map_err(anyhow::Error::msg)?;
@@ -855,6 +912,7 @@ pub fn diagnose(campaign: &Path, surrogate: &Surrogate, opts: &Options) -> Resul
                 lags[best_lag(&train, &sub, |_| true)]
             }
             Some((Effect::Vibration, a)) => a,
+            Some((Effect::Moisture, _)) if moisture_fixed => 1.0,
             Some((e, _)) => {
                 let j = LINEAR.iter().position(|x| *x == e).unwrap_or(0);
                 slope(train.iter().map(|s| (s.z[j], s.r)))
@@ -935,6 +993,7 @@ pub fn diagnose(campaign: &Path, surrogate: &Surrogate, opts: &Options) -> Resul
             let ho = held_out_lag(&segs, &fold, nf, &zlag);
             segs.iter().zip(&ho.pred).map(|(s, h)| s.r - h).collect()
         }
+        Some((Effect::Moisture, _)) if moisture_fixed => segs.iter().map(|s| s.r - s.z[MOISTURE]).collect(),
         Some((e, _)) => {
             let j = LINEAR.iter().position(|x| *x == e).unwrap_or(0);
             let ho = held_out_linear(&segs, &fold, nf, j);
@@ -973,18 +1032,21 @@ pub fn diagnose(campaign: &Path, surrogate: &Surrogate, opts: &Options) -> Resul
     };
     let summary = match chosen {
         None if unexplained => format!(
-            "no effect of the library explains the residual, and it is {ratio:.1}× what noise leaves: unexplained"
+            "no effect of the library explains the residual, which keeps structure (von Neumann ratio {ratio:.1}, \
+             about 1 for noise): unexplained"
         ),
         None => "the simulation agrees with the measurement within noise: none".to_string(),
         Some((e, _)) => format!(
-            "{} ({:.4} {}): held-out RMSE {:.1} → {:.1} N, mean relative error {:.2} → {:.2} %{}",
+            "{} ({:.4} {}): {}{}{}",
             e.name(),
             magnitude.unwrap_or(f64::NAN),
             unit,
-            gain.rmse_before_n,
-            gain.rmse_after_n,
-            gain.mean_rel_error_before_pct,
-            gain.mean_rel_error_after_pct,
+            gain.describe(),
+            if alternatives.is_empty() {
+                String::new()
+            } else {
+                format!("; this campaign cannot tell it from {}", alternatives.join(", "))
+            },
             if unexplained {
                 "; a residual beyond noise remains unexplained"
             } else {
@@ -1006,6 +1068,7 @@ pub fn diagnose(campaign: &Path, surrogate: &Surrogate, opts: &Options) -> Resul
             unit,
             frequency_hz: freq,
             extension: chosen.map_or_else(|| "none".to_string(), |c| c.0.extension().to_string()),
+            alternatives,
             unexplained,
             unexplained_ratio: ratio,
             summary,

@@ -146,6 +146,10 @@ pub enum CampaignCmd {
         /// Surrogate file (default: the bundled one).
         #[arg(long)]
         surrogate: Option<PathBuf>,
+        /// Amplitude, N, of an effect outside the library (draft varying along the track with a
+        /// 6 m period); for testing what the diagnosis says about it.
+        #[arg(long, default_value_t = 0.0)]
+        unmodelled_n: f64,
         /// Print the result as JSON.
         #[arg(long)]
         json: bool,
@@ -371,6 +375,7 @@ pub async fn run(cmd: FieldCmd) -> Result<()> {
                     runs,
                     duration,
                     surrogate,
+                    unmodelled_n,
                     json,
                 },
         } => {
@@ -381,6 +386,7 @@ pub async fn run(cmd: FieldCmd) -> Result<()> {
                 magnitude,
                 runs,
                 duration_s: duration,
+                unmodelled_n,
                 ..Default::default()
             };
             let g = crate::campaign::generate(&s, &opts, &out).await?;

@@ -1,0 +1,148 @@
+//! The analysis commands end to end through the `shovel` binary: a generated campaign (unit →
+//! virtual bus → log → ingest), its new tables read back by h5py, `predict`, `compare`, `diagnose`,
+//! the study's case in `shovel demo`, and bad input.
+
+use shovel_tests::{ok, python, shovel};
+use std::path::Path;
+
+fn json(out: &std::process::Output) -> serde_json::Value {
+    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&out.stdout)))
+}
+
+fn generate(dir: &Path, effect: &str, extra: &[&str]) -> std::path::PathBuf {
+    ok(shovel()
+        .args(["campaign", "generate", "--out"])
+        .arg(dir)
+        .args([
+            "--seed",
+            "11",
+            "--effect",
+            effect,
+            "--runs",
+            "4",
+            "--duration",
+            "20",
+            "--json",
+        ])
+        .args(extra));
+    dir.join("campaign.h5")
+}
+
+#[test]
+fn a_generated_campaign_is_predicted_compared_and_diagnosed() {
+    let dir = tempfile::tempdir().unwrap();
+    let c = generate(dir.path(), "speed", &["--magnitude", "3000"]);
+    // h5py sees the tractor's speed and the depth readings as tables, speeds near the set-points.
+    ok(python().args(["-c", "import h5py,sys,numpy as np\nf=h5py.File(sys.argv[1])\nfor k in f['runs']:\n g=f['runs'][k]; gs=g['ground_speed'][:]; d=g['depth'][:]\n assert len(gs)>150 and np.all(np.diff(gs['time'])>0) and np.all(np.diff(gs['distance_m'])>=0), k\n assert abs(gs['speed_m_per_s'].mean()-g.attrs['speed_m_per_s'])<0.05*g.attrs['speed_m_per_s']+0.01, k\n assert len(d)>=2 and abs(d['depth_m'].mean()-g.attrs['depth_setpoint_m'])<0.02, k"]).arg(&c));
+
+    let pred = dir.path().join("pred");
+    let out = ok(shovel().arg("predict").arg(&c).arg("--out").arg(&pred).arg("--json"));
+    let p = json(&out);
+    assert_eq!(p.as_array().unwrap().len(), 4);
+    let csv = std::fs::read_to_string(pred.join("run-01.csv")).unwrap();
+    assert!(csv.starts_with("time,speed_m_per_s,depth_m,moisture_pct_wet,predicted_draft_n"));
+    // 20 s at 200 Hz, one line per sample plus the header.
+    assert!(
+        (csv.lines().count() as i64 - 4001).abs() <= 5,
+        "{}",
+        csv.lines().count()
+    );
+
+    let rep = dir.path().join("cmp");
+    let out = ok(shovel().arg("compare").arg(&c).arg("--out").arg(&rep).arg("--json"));
+    let cmp = json(&out);
+    // The hidden v² term the simulation lacks makes every run's simulated mean low.
+    for r in cmp.as_array().unwrap() {
+        assert!(r["relative_error_pct"].as_f64().unwrap() < -3.0, "{r}");
+    }
+    let html = std::fs::read_to_string(rep.join("report.html")).unwrap();
+    assert!(html.starts_with("<!DOCTYPE html>") && html.matches("<svg").count() >= 8);
+
+    let diag = dir.path().join("diag");
+    let out = ok(shovel().arg("diagnose").arg(&c).arg("--out").arg(&diag).arg("--json"));
+    let d = json(&out);
+    assert_eq!(d["verdict"]["effect"], "speed", "{d}");
+    let m = d["verdict"]["magnitude"].as_f64().unwrap();
+    assert!((m - 3000.0).abs() < 450.0, "{m}");
+    assert!(d["gain"]["rmse_after_n"].as_f64() < d["gain"]["rmse_before_n"].as_f64());
+    assert!(diag.join("report.html").exists() && diag.join("diagnosis.json").exists());
+}
+
+#[test]
+fn a_residual_outside_the_library_is_called_unexplained() {
+    let dir = tempfile::tempdir().unwrap();
+    let c = generate(dir.path(), "none", &["--unmodelled-n", "150"]);
+    let out = ok(shovel()
+        .arg("diagnose")
+        .arg(&c)
+        .arg("--out")
+        .arg(dir.path().join("d"))
+        .arg("--json"));
+    let d = json(&out);
+    assert_eq!(d["verdict"]["unexplained"], true, "{}", d["verdict"]);
+}
+
+#[test]
+fn the_demo_tells_the_studys_case() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = ok(shovel()
+        .arg("demo")
+        .arg("--out")
+        .arg(dir.path())
+        .args(["--speed", "20", "--json"]));
+    let d = json(&out);
+    let st = &d["study"];
+    assert_eq!(st["verdict"]["effect"], "moisture", "{}", st["verdict"]);
+    // The field was 1.56 % wetter than the set on average (±0.5 % between runs by construction).
+    let m = st["verdict"]["magnitude"].as_f64().unwrap();
+    assert!((m - 1.56).abs() < 0.35, "{m}");
+    assert!(st["gain"]["rmse_after_n"].as_f64() < st["gain"]["rmse_before_n"].as_f64());
+    assert!(st["gain"]["mean_rel_error_after_pct"].as_f64() < st["gain"]["mean_rel_error_before_pct"].as_f64());
+    assert!(Path::new(st["diagnosis_report"].as_str().unwrap()).exists());
+}
+
+#[test]
+fn bad_input_is_named_and_fails() {
+    let dir = tempfile::tempdir().unwrap();
+    let not_h5 = dir.path().join("x.h5");
+    std::fs::write(&not_h5, "not hdf5").unwrap();
+    let out = shovel().arg("diagnose").arg(&not_h5).arg("--json").output().unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("x.h5"));
+
+    let csv = dir.path().join("cond.csv");
+    std::fs::write(&csv, "time,speed_m_per_s,depth_m\n0,0.2,0.15\n0.1,0.2,oops\n").unwrap();
+    let out = shovel()
+        .arg("predict")
+        .arg(&csv)
+        .args(["--moisture", "9", "--out"])
+        .arg(dir.path().join("p.csv"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(e.contains("cond.csv:3") && e.contains("depth_m"), "{e}");
+    assert!(!dir.path().join("p.csv").exists());
+
+    let bad = dir.path().join("s.toml");
+    std::fs::write(&bad, "format = \"shovel-surrogate\"\n").unwrap();
+    let out = shovel()
+        .arg("predict")
+        .arg(&csv)
+        .args(["--moisture", "9", "--surrogate"])
+        .arg(&bad)
+        .arg("--out")
+        .arg(dir.path().join("p.csv"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("s.toml"));
+
+    let out = shovel()
+        .args(["campaign", "generate", "--effect", "humidity", "--out"])
+        .arg(dir.path().join("g"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("thermal-drift"));
+}
