@@ -321,7 +321,7 @@ fn shank_for(effect: Option<Effect>, mag: f64) -> Option<ShankModel> {
 
 /// Generates a campaign in `dir` (created; an existing campaign there is replaced).
 pub async fn generate(s: &Surrogate, opts: &Options, dir: &Path) -> Result<Generated> {
-    if opts.runs == 0 || !(opts.duration_s >= 8.0) {
+    if opts.runs == 0 || opts.duration_s.is_nan() || opts.duration_s < 8.0 {
         bail!("a campaign needs at least one run of at least 8 s");
     }
     std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
@@ -360,10 +360,10 @@ pub async fn generate(s: &Surrogate, opts: &Options, dir: &Path) -> Result<Gener
     };
     let mut ids = Vec::new();
     let mut dep_sum = 0.0;
-    for k in 0..r {
+    for (k, &slot) in order.iter().enumerate() {
         let run_id = format!("run-{:02}", k + 1);
         let speed_sp = 0.2 + 0.4 * frac(k);
-        let depth_sp = 0.11 + 0.10 * frac(order[k]);
+        let depth_sp = 0.11 + 0.10 * frac(slot);
         // Moisture offset of this run about the campaign's hidden departure (±0.5 %).
         let m_off = if opts.effect == Some(Effect::Moisture) {
             mag + 0.5 * (2.0 * rng.uniform() - 1.0)

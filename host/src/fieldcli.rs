@@ -197,7 +197,7 @@ struct PredictSummary {
 
 fn write_prediction(c: &RunConditions, pred: &[f64], path: &Path) -> Result<()> {
     let mut text = String::from("time,speed_m_per_s,depth_m,moisture_pct_wet,predicted_draft_n,measured_draft_n\n");
-    for i in 0..c.time.len() {
+    for (i, p) in pred.iter().enumerate() {
         let meas = c.draft.get(i).copied().unwrap_or(f64::NAN);
         let _ = writeln!(
             text,
@@ -206,7 +206,7 @@ fn write_prediction(c: &RunConditions, pred: &[f64], path: &Path) -> Result<()> 
             c.speed[i],
             c.depth[i],
             c.moisture_pct_wet[i],
-            pred[i],
+            p,
             if meas.is_finite() {
                 format!("{meas:.2}")
             } else {
