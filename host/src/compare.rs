@@ -813,36 +813,36 @@ fn run_section(s: &mut String, c: &Comparison) {
         "<table><tr><th></th><th>n kept</th><th>missing</th><th>outliers</th><th>mean (N)</th><th>95 % CI (N)</th>\
          <th>std (N)</th><th>lag-1 ρ</th><th>n_eff</th><th>spectral peaks (Hz)</th></tr>",
     );
+    // The mean, its interval, spread and autocorrelation: the same five cells in every row.
+    let mean_cells = |m: &MeanCi| {
+        format!(
+            "<td>{}</td><td>[{}, {}]</td><td>{}</td><td>{}</td><td>{}</td>",
+            fmt(m.mean, 1),
+            fmt(m.lo, 1),
+            fmt(m.hi, 1),
+            fmt(m.std, 1),
+            fmt(m.lag1, 3),
+            fmt(m.n_eff, 1)
+        )
+    };
     for (label, t) in [("measured", &c.measured), ("predicted", &c.predicted)] {
         let peaks: Vec<String> = t.peaks.iter().map(|p| fmt(p.freq_hz, 2)).collect();
         let _ = write!(
             s,
-            "<tr><td>{label}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>[{}, {}]</td><td>{}</td><td>{}</td>\
-             <td>{}</td><td>{}</td></tr>",
+            "<tr><td>{label}</td><td>{}</td><td>{}</td><td>{}</td>{}<td>{}</td></tr>",
             t.mean.n,
             t.missing,
             t.outliers,
-            fmt(t.mean.mean, 1),
-            fmt(t.mean.lo, 1),
-            fmt(t.mean.hi, 1),
-            fmt(t.mean.std, 1),
-            fmt(t.mean.lag1, 3),
-            fmt(t.mean.n_eff, 1),
+            mean_cells(&t.mean),
             peaks.join(", ")
         );
     }
     let r = &c.residual;
     let _ = write!(
         s,
-        "<tr><td>residual</td><td>{}</td><td></td><td></td><td>{}</td><td>[{}, {}]</td><td>{}</td><td>{}</td><td>{}</td>\
-         <td></td></tr></table>",
+        "<tr><td>residual</td><td>{}</td><td></td><td></td>{}<td></td></tr></table>",
         r.n,
-        fmt(r.mean.mean, 1),
-        fmt(r.mean.lo, 1),
-        fmt(r.mean.hi, 1),
-        fmt(r.mean.std, 1),
-        fmt(r.mean.lag1, 3),
-        fmt(r.mean.n_eff, 1)
+        mean_cells(&r.mean)
     );
     let _ = write!(
         s,

@@ -96,12 +96,19 @@ struct Prepared {
     /// Samples used: in the steady window, finite, not outliers.
     ok: Vec<bool>,
     /// Segments as index ranges.
-    segments: Vec<(usize, usize)>,
+    segments: Vec<Segment>,
     rate_hz: f64,
     /// Mean moisture departure from the set, per sample (NaN without readings).
     moisture_dep: Vec<f64>,
     rho0: f64,
     covariates: Vec<(&'static str, &'static str, Vec<f64>)>,
+}
+
+/// A segment of a run: its sample range and the samples used in it.
+struct Segment {
+    a: usize,
+    b: usize,
+    idx: Vec<usize>,
 }
 
 /// One segment's means.
@@ -360,11 +367,16 @@ fn prepare(c: &RunConditions, s: &Surrogate, m_set: f64, segment_s: f64) -> Resu
     } else {
         1.0 / stats::sample_interval(&c.time).unwrap_or(1.0)
     };
+    // Segments with at least half their samples usable and finite regressors; every later pass
+    // (fits, lags, folds, trends, figures) walks this one list.
     let mut segments = Vec::new();
     let len = (segment_s * rate).round().max(2.0) as usize;
     let mut i = a;
     while i + len <= b {
-        segments.push((i, i + len));
+        let idx: Vec<usize> = (i..i + len).filter(|&k| ok[k]).collect();
+        if idx.len() * 2 >= len && z.iter().all(|zj| idx.iter().all(|&k| zj[k].is_finite())) {
+            segments.push(Segment { a: i, b: i + len, idx });
+        }
         i += len;
     }
     let moisture_dep = c.moisture_pct_wet.iter().map(|m| m - m_set).collect();
@@ -394,18 +406,12 @@ fn prepare(c: &RunConditions, s: &Surrogate, m_set: f64, segment_s: f64) -> Resu
 fn segments_of(runs: &[Prepared]) -> Vec<Seg> {
     let mut out = Vec::new();
     for (k, p) in runs.iter().enumerate() {
-        for &(a, b) in &p.segments {
-            let idx: Vec<usize> = (a..b).filter(|&i| p.ok[i]).collect();
-            if idx.len() * 2 < b - a {
-                continue;
-            }
+        for sg in &p.segments {
+            let idx = &sg.idx;
             let res: Vec<f64> = idx.iter().map(|&i| p.measured[i] - p.p0[i]).collect();
             let mut z = [0.0; 6];
             for (j, zj) in z.iter_mut().enumerate() {
                 *zj = mean_of(idx.iter().map(|&i| p.z[j][i]));
-            }
-            if z.iter().any(|v| !v.is_finite()) {
-                continue;
             }
             out.push(Seg {
                 run: k,
@@ -453,14 +459,11 @@ fn slope(pairs: impl Iterator<Item = (f64, f64)>) -> f64 {
 fn lag_regressors(runs: &[Prepared], lags: &[f64]) -> Vec<Vec<f64>> {
     let mut out = vec![Vec::new(); lags.len()];
     for p in runs {
-        for &(a, b) in &p.segments {
-            let idx: Vec<usize> = (a..b).filter(|&i| p.ok[i]).collect();
-            if idx.len() * 2 < b - a {
-                continue;
-            }
+        for sg in &p.segments {
             for (l, &tau) in lags.iter().enumerate() {
                 let z = mean_of(
-                    idx.iter()
+                    sg.idx
+                        .iter()
                         .map(|&i| conditions::interp(&p.time, &p.p0, p.time[i] - tau) - p.p0[i]),
                 );
                 out[l].push(z);
@@ -569,8 +572,10 @@ fn residual_spectrum(runs: &[Prepared]) -> Spectrum {
     let mut acc: Option<(Vec<f64>, Vec<f64>)> = None;
     let mut count = 0.0;
     for p in runs {
-        let Some(&(a, _)) = p.segments.first() else { continue };
-        let b = p.segments.last().map_or(a, |s| s.1);
+        let Some(a) = p.segments.first().map(|s| s.a) else {
+            continue;
+        };
+        let b = p.segments.last().map_or(a, |s| s.b);
         // Outliers and lost samples become the baseline (zero residual) so segments stay usable.
         let res: Vec<f64> = (a..b)
             .map(|i| if p.ok[i] { p.measured[i] - p.p0[i] } else { f64::NAN })
@@ -709,9 +714,9 @@ fn extended(p: &Prepared, effect: Option<Effect>, theta: f64, spec: &Spectrum) -
     (meas, pred)
 }
 
-/// RMSE and relative error of the means over the used samples of one run.
-fn errors(p: &Prepared, meas: &[f64], pred: &[f64]) -> (f64, f64) {
-    let idx: Vec<usize> = (0..meas.len()).filter(|&i| p.ok[i] && meas[i].is_finite()).collect();
+/// RMSE and relative error of the means over the `used` samples of one run.
+fn errors(used: &[bool], meas: &[f64], pred: &[f64]) -> (f64, f64) {
+    let idx: Vec<usize> = (0..meas.len()).filter(|&i| used[i] && meas[i].is_finite()).collect();
     let res: Vec<f64> = idx.iter().map(|&i| meas[i] - pred[i]).collect();
     let mm = mean_of(idx.iter().map(|&i| meas[i]));
     let mp = mean_of(idx.iter().map(|&i| pred[i]));
@@ -927,13 +932,10 @@ pub fn diagnose(campaign: &Path, surrogate: &Surrogate, opts: &Options) -> Resul
                 vec![k == f; p.time.len()]
             } else {
                 let mut m = vec![false; p.time.len()];
-                let mut si = segs.iter().enumerate().filter(|(_, s)| s.run == k).map(|(i, _)| i);
-                for &(a, b) in &p.segments {
-                    // Segments skipped in `segments_of` never belong to a fold.
-                    if let Some(i) = si.next() {
-                        if fold[i] == f {
-                            m[a..b].iter_mut().for_each(|v| *v = true);
-                        }
+                let si = segs.iter().enumerate().filter(|(_, s)| s.run == k).map(|(i, _)| i);
+                for (sg, i) in p.segments.iter().zip(si) {
+                    if fold[i] == f {
+                        m[sg.a..sg.b].iter_mut().for_each(|v| *v = true);
                     }
                 }
                 m
@@ -941,22 +943,10 @@ pub fn diagnose(campaign: &Path, surrogate: &Surrogate, opts: &Options) -> Resul
             if !mask.iter().any(|v| *v) {
                 continue;
             }
-            let sub = Prepared {
-                ok: p.ok.iter().zip(&mask).map(|(a, b)| *a && *b).collect(),
-                run_id: p.run_id.clone(),
-                time: Vec::new(),
-                measured: Vec::new(),
-                p0: Vec::new(),
-                z: Default::default(),
-                segments: Vec::new(),
-                rate_hz: p.rate_hz,
-                moisture_dep: Vec::new(),
-                rho0: p.rho0,
-                covariates: Vec::new(),
-            };
-            fold_b.push(errors(&sub, &p.measured, &p.p0));
+            let used: Vec<bool> = p.ok.iter().zip(&mask).map(|(a, b)| *a && *b).collect();
+            fold_b.push(errors(&used, &p.measured, &p.p0));
             let (m, q) = extended(p, chosen.map(|c| c.0), theta, &spec);
-            fold_a.push(errors(&sub, &m, &q));
+            fold_a.push(errors(&used, &m, &q));
         }
         let avg = |v: &[(f64, f64)], k: usize| mean_of(v.iter().map(|x| if k == 0 { x.0 } else { x.1 }));
         before.0.push(avg(&fold_b, 0));
@@ -969,9 +959,9 @@ pub fn diagnose(campaign: &Path, surrogate: &Surrogate, opts: &Options) -> Resul
     for p in &runs {
         let (m, q) = extended(p, chosen.map(|c| c.0), theta_all, &spec);
         let (mut t, mut me, mut b, mut a) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-        for &(s, e) in &p.segments {
-            let idx: Vec<usize> = (s..e).filter(|&i| p.ok[i]).collect();
-            t.push(0.5 * (p.time[s] + p.time[e - 1]));
+        for sg in &p.segments {
+            let idx = &sg.idx;
+            t.push(0.5 * (p.time[sg.a] + p.time[sg.b - 1]));
             me.push(mean_of(idx.iter().map(|&i| p.measured[i])));
             b.push(mean_of(idx.iter().map(|&i| p.p0[i])));
             // For a corrected measurement, show the prediction moved by the correction instead.
@@ -1098,11 +1088,8 @@ fn shortfall(runs: &[Prepared], segs: &[Seg], peak: f64, peak_hz: f64) -> Shortf
     let mut pred = Vec::new();
     let mut cov: Vec<Vec<f64>> = vec![Vec::new(); runs.first().map_or(0, |p| p.covariates.len())];
     for p in runs {
-        for &(a, b) in &p.segments {
-            let idx: Vec<usize> = (a..b).filter(|&i| p.ok[i]).collect();
-            if idx.len() * 2 < b - a {
-                continue;
-            }
+        for sg in &p.segments {
+            let idx = &sg.idx;
             meas.push(mean_of(idx.iter().map(|&i| p.measured[i])));
             pred.push(mean_of(idx.iter().map(|&i| p.p0[i])));
             for (k, c) in p.covariates.iter().enumerate() {

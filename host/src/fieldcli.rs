@@ -57,17 +57,9 @@ pub enum FieldCmd {
     },
     /// Measured against simulated, as the study compared them and beyond; writes report.html.
     Compare {
-        /// Campaign file.
-        campaign: PathBuf,
-        /// Run ids (default: every run).
-        #[arg(long)]
-        run: Vec<String>,
-        /// Surrogate file (default: the bundled one).
-        #[arg(long)]
-        surrogate: Option<PathBuf>,
-        /// Moisture of the simulation's parameter set, % wet basis (default: the surrogate's set).
-        #[arg(long)]
-        sim_moisture: Option<f64>,
+        /// Campaign, runs and simulation.
+        #[command(flatten)]
+        on: Against,
         /// Report directory.
         #[arg(long, short, default_value = "compare-report")]
         out: PathBuf,
@@ -77,17 +69,9 @@ pub enum FieldCmd {
     },
     /// What the simulation gets wrong, the effect that explains it, the extension and its gain.
     Diagnose {
-        /// Campaign file.
-        campaign: PathBuf,
-        /// Run ids (default: every run).
-        #[arg(long)]
-        run: Vec<String>,
-        /// Surrogate file (default: the bundled one).
-        #[arg(long)]
-        surrogate: Option<PathBuf>,
-        /// Moisture of the simulation's parameter set, % wet basis (default: the surrogate's set).
-        #[arg(long)]
-        sim_moisture: Option<f64>,
+        /// Campaign, runs and simulation.
+        #[command(flatten)]
+        on: Against,
         /// Report directory (report.html, diagnosis.json).
         #[arg(long, short, default_value = "diagnosis-report")]
         out: PathBuf,
@@ -101,6 +85,22 @@ pub enum FieldCmd {
         #[command(subcommand)]
         cmd: CampaignCmd,
     },
+}
+
+/// What `compare` and `diagnose` work on: a campaign, some of its runs, and the simulation.
+#[derive(clap::Args)]
+pub struct Against {
+    /// Campaign file.
+    campaign: PathBuf,
+    /// Run ids (default: every run).
+    #[arg(long)]
+    run: Vec<String>,
+    /// Surrogate file (default: the bundled one).
+    #[arg(long)]
+    surrogate: Option<PathBuf>,
+    /// Moisture of the simulation's parameter set, % wet basis (default: the surrogate's set).
+    #[arg(long)]
+    sim_moisture: Option<f64>,
 }
 
 /// `surrogate` subcommands.
@@ -321,14 +321,13 @@ pub async fn run(cmd: FieldCmd) -> Result<()> {
                 }
             }
         }
-        FieldCmd::Compare {
-            campaign,
-            run,
-            surrogate,
-            sim_moisture,
-            out,
-            json,
-        } => {
+        FieldCmd::Compare { on, out, json } => {
+            let Against {
+                campaign,
+                run,
+                surrogate,
+                sim_moisture,
+            } = on;
             let s = surrogate_from(&surrogate)?;
             let m = sim_moisture.unwrap_or(s.calibrated_moisture_pct_wet);
             let runs = load_runs(&campaign, &run)?;
@@ -342,14 +341,13 @@ pub async fn run(cmd: FieldCmd) -> Result<()> {
                 println!("report: {}", r.report.display());
             }
         }
-        FieldCmd::Diagnose {
-            campaign,
-            run,
-            surrogate,
-            sim_moisture,
-            out,
-            json,
-        } => {
+        FieldCmd::Diagnose { on, out, json } => {
+            let Against {
+                campaign,
+                run,
+                surrogate,
+                sim_moisture,
+            } = on;
             let s = surrogate_from(&surrogate)?;
             let opts = crate::diagnose::Options {
                 sim_moisture_pct_wet: sim_moisture,

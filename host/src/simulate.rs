@@ -117,15 +117,7 @@ impl Trace {
     /// Ground speed at `t` (linear interpolation, held at the ends), if the trace has it.
     pub fn speed_at(&self, t: f64) -> Option<f64> {
         let v = self.ground_speed.as_ref()?;
-        let i = self.time.partition_point(|&x| x <= t);
-        if i == 0 {
-            return v.first().copied();
-        }
-        if i >= self.time.len() {
-            return v.last().copied();
-        }
-        let (t0, t1) = (self.time[i - 1], self.time[i]);
-        Some(v[i - 1] + (v[i] - v[i - 1]) * (t - t0) / (t1 - t0))
+        Some(crate::conditions::interp(&self.time, v, t))
     }
 
     /// Duration, s.
