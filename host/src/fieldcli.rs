@@ -322,15 +322,9 @@ pub async fn run(cmd: FieldCmd) -> Result<()> {
             }
         }
         FieldCmd::Compare { on, out, json } => {
-            let Against {
-                campaign,
-                run,
-                surrogate,
-                sim_moisture,
-            } = on;
-            let s = surrogate_from(&surrogate)?;
-            let m = sim_moisture.unwrap_or(s.calibrated_moisture_pct_wet);
-            let runs = load_runs(&campaign, &run)?;
+            let s = surrogate_from(&on.surrogate)?;
+            let m = on.sim_moisture.unwrap_or(s.calibrated_moisture_pct_wet);
+            let runs = load_runs(&on.campaign, &on.run)?;
             let r = crate::diagreport::compare_runs(&runs, &s, m, &out)?;
             if json {
                 println!("{}", serde_json::to_string_pretty(&r.comparisons)?);
@@ -342,19 +336,13 @@ pub async fn run(cmd: FieldCmd) -> Result<()> {
             }
         }
         FieldCmd::Diagnose { on, out, json } => {
-            let Against {
-                campaign,
-                run,
-                surrogate,
-                sim_moisture,
-            } = on;
-            let s = surrogate_from(&surrogate)?;
+            let s = surrogate_from(&on.surrogate)?;
             let opts = crate::diagnose::Options {
-                sim_moisture_pct_wet: sim_moisture,
-                runs: run,
+                sim_moisture_pct_wet: on.sim_moisture,
+                runs: on.run,
                 ..Default::default()
             };
-            let d = crate::diagnose::diagnose(&campaign, &s, &opts)?;
+            let d = crate::diagnose::diagnose(&on.campaign, &s, &opts)?;
             let report = crate::diagreport::write_diagnosis(&d, &out)?;
             if json {
                 println!("{}", serde_json::to_string_pretty(&d)?);
