@@ -6,7 +6,7 @@ mod output_common;
 
 use std::path::{Path, PathBuf};
 
-use output_common::{run_python, temp_dir};
+use output_common::{open_h5, run_python, temp_dir};
 use shovel_sim::output::checkpoint_bytes;
 use shovel_sim::scene::{RunOptions, Scene};
 use shovel_sim::stl::write_binary_stl;
@@ -133,7 +133,7 @@ fn walls_and_mesh_load_the_hdf5_series_and_vtk_is_well_formed() {
 
     // The series read back with the hdf5 crate: both walls carried load, and it is the load the
     // simulation ended with.
-    let f = hdf5::File::open(dir.join("series.h5")).unwrap();
+    let f = open_h5(dir.join("series.h5"));
     let time: Vec<f64> = f.dataset("time").unwrap().read_raw().unwrap();
     assert_eq!(time.len(), 7);
     assert_eq!(time[0], 0.0);
@@ -260,8 +260,8 @@ fn restart_from_a_checkpoint_ends_bit_for_bit_where_the_full_run_ends() {
     assert_eq!(rep_rest.hdf5_rows, 4);
     let series = out_part.join("series-from-step-100.h5");
     assert!(rep_rest.files.contains(&series), "{:?}", rep_rest.files);
-    let rest = hdf5::File::open(&series).unwrap();
-    let whole = hdf5::File::open(out_full.join("series.h5")).unwrap();
+    let rest = open_h5(&series);
+    let whole = open_h5(out_full.join("series.h5"));
     let steps_rest: Vec<u64> = rest.dataset("step").unwrap().read_raw().unwrap();
     let steps_whole: Vec<u64> = whole.dataset("step").unwrap().read_raw().unwrap();
     assert_eq!(steps_rest, [150, 200, 250, 300]);

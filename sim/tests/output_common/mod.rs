@@ -106,6 +106,17 @@ pub fn temp_dir(name: &str) -> PathBuf {
     d
 }
 
+/// Opens an HDF5 file for reading without taking its lock: a Python started by another test
+/// thread may have inherited (HDF5 opens without close-on-exec) the descriptor of this file
+/// while it was being written, and its lock outlives our writer's close.
+pub fn open_h5(path: impl AsRef<std::path::Path>) -> hdf5::File {
+    let path = path.as_ref();
+    hdf5::File::with_options()
+        .with_fapl(|p| p.file_locking(false))
+        .open(path)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
 /// The project's Python (h5py, numpy), or a panic saying how to get it.
 pub fn python() -> PathBuf {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/python");
