@@ -17,6 +17,7 @@ use std::collections::HashMap;
 use crate::error::{check, Result, SimError};
 use crate::material::MaterialId;
 use crate::particles::ParticleSpec;
+use crate::periodic::Periodic;
 use crate::sim::Simulation;
 use crate::vec3::Vec3;
 use core::f64::consts::PI;
@@ -159,12 +160,14 @@ impl Region {
     }
 
     /// A uniformly random centre for a sphere of radius `r` lying wholly inside, or `None` if the
-    /// sphere cannot fit.
-    fn sample(&self, r: f64, rng: &mut Rng) -> Option<Vec3> {
+    /// sphere cannot fit. Along the periodic axes of `per` a box is not shrunk by `r` (the sphere
+    /// continues across the seam).
+    fn sample(&self, r: f64, rng: &mut Rng, per: &Periodic) -> Option<Vec3> {
         match *self {
             Region::Box { min, max } => {
-                let lo = min + Vec3::new(r, r, r);
-                let hi = max - Vec3::new(r, r, r);
+                let m = Vec3::from([0, 1, 2].map(|k| if per.axis(k).is_some() { 0.0 } else { r }));
+                let lo = min + m;
+                let hi = max - m;
                 if hi.x < lo.x || hi.y < lo.y || hi.z < lo.z {
                     return None;
                 }
@@ -476,6 +479,26 @@ impl SphereGrid {
         self.spheres.push((p, r));
     }
 
+    /// True if a sphere (`p`, `r`) or one of its periodic images overlaps a stored one.
+    fn overlaps_periodic(&self, p: Vec3, r: f64, per: &Periodic) -> bool {
+        if !per.any() {
+            return self.overlaps(p, r);
+        }
+        // Every combination of −L, 0, +L along the periodic axes.
+        let mut shifts = vec![Vec3::ZERO];
+        for k in 0..3 {
+            if let Some((lo, hi)) = per.axis(k) {
+                let mut e = Vec3::ZERO;
+                e[k] = hi - lo;
+                shifts = shifts.iter().flat_map(|&s| [s - e, s, s + e]).collect();
+            }
+        }
+        if shifts.iter().any(|&s| self.overlaps(p + s, r)) {
+            return true;
+        }
+        false
+    }
+
     /// True if a sphere (`p`, `r`) overlaps a stored one; requires r and every stored radius ≤ cell/2.
     fn overlaps(&self, p: Vec3, r: f64) -> bool {
         let (x, y, z) = self.key(p);
@@ -505,6 +528,13 @@ pub const MAX_PARTICLES: usize = 20_000_000;
 /// Generates the particles of `fill` without overlapping each other or the spheres `existing`
 /// (centre, radius). Deterministic for a given seed and input. The fill must be valid.
 pub fn generate(fill: &Fill, existing: &[(Vec3, f64)]) -> (Vec<ParticleSpec>, FillReport) {
+    generate_periodic(fill, existing, &Periodic::NONE)
+}
+
+/// [`generate`] in a domain with periodic boundaries: overlaps are checked against the periodic
+/// images too, and along a periodic axis the region (which should span the period) is filled up to
+/// its ends.
+pub fn generate_periodic(fill: &Fill, existing: &[(Vec3, f64)], per: &Periodic) -> (Vec<ParticleSpec>, FillReport) {
     let mut rng = Rng::new(fill.seed);
     let volume = fill.region.volume();
     let target = fill.solid_fraction * volume;
@@ -544,10 +574,11 @@ pub fn generate(fill: &Fill, existing: &[(Vec3, f64)]) -> (Vec<ParticleSpec>, Fi
     for r in radii {
         let mut ok = false;
         for _ in 0..fill.max_attempts {
-            let Some(p) = fill.region.sample(r, &mut rng) else {
+            let Some(p) = fill.region.sample(r, &mut rng, per) else {
                 break;
             };
-            if !grid.overlaps(p, r) {
+            let p = per.wrap(p);
+            if !grid.overlaps_periodic(p, r, per) {
                 grid.insert(p, r);
                 out.push(ParticleSpec::new(p, r, fill.material).with_velocity(fill.velocity));
                 placed += 4.0 / 3.0 * PI * r.powi(3);
@@ -577,7 +608,7 @@ fn spheres_of(sim: &Simulation) -> Vec<(Vec3, f64)> {
 /// Fills `fill.region` into `sim`, avoiding its current particles. Returns the report.
 pub fn fill(sim: &mut Simulation, fill: &Fill) -> Result<FillReport> {
     fill.validate("generate")?;
-    let (specs, report) = generate(fill, &spheres_of(sim));
+    let (specs, report) = generate_periodic(fill, &spheres_of(sim), &sim.options().periodic);
     for s in specs {
         sim.add_particle(s)?;
     }
@@ -604,7 +635,7 @@ pub fn fill_in_layers(sim: &mut Simulation, fill: &Fill, layers: usize, settle_t
         let mut f = fill.clone();
         f.region = fill.region.slab(z0 + k as f64 * h, z0 + (k + 1) as f64 * h);
         f.seed = fill.seed.wrapping_add(k as u64);
-        let (specs, report) = generate(&f, &spheres_of(sim));
+        let (specs, report) = generate_periodic(&f, &spheres_of(sim), &sim.options().periodic);
         for s in specs {
             sim.add_particle(s)?;
         }

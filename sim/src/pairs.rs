@@ -17,6 +17,7 @@ use crate::contact::{epsd_rolling_torque, hertz_mindlin, sjkr_area, ContactHisto
 use crate::material::MaterialTable;
 use crate::neighbour::CellGrid;
 use crate::particles::Particles;
+use crate::periodic::Periodic;
 use crate::vec3::Vec3;
 
 /// A history seen from the other body: the tangential spring and rolling moment change sign.
@@ -110,6 +111,7 @@ impl PairList {
         skin: f64,
         moved: Option<bool>,
         pool: Option<&rayon::ThreadPool>,
+        periodic: &Periodic,
     ) -> bool {
         if !self.valid || pos.len() != self.ref_pos.len() || range > self.built_range || skin != self.built_skin {
             return true;
@@ -120,7 +122,7 @@ impl PairList {
         let lim = 0.25 * skin * skin;
         // A NaN displacement forces a rebuild too.
         let moved = |p: &Vec3, q: &Vec3| {
-            let d2 = (*p - *q).norm2();
+            let d2 = periodic.min_image(*p - *q).norm2();
             d2 > lim || d2.is_nan()
         };
         match pool {
@@ -130,14 +132,22 @@ impl PairList {
     }
 
     /// Rebuilds the list for pairs within `range + skin`, carrying the history over by id pair.
-    pub(crate) fn rebuild(&mut self, grid: &mut CellGrid, pos: &[Vec3], ids: &[u32], range: f64, skin: f64) {
+    pub(crate) fn rebuild(
+        &mut self,
+        grid: &mut CellGrid,
+        pos: &[Vec3],
+        ids: &[u32],
+        range: f64,
+        skin: f64,
+        periodic: &Periodic,
+    ) {
         self.invalidate(ids);
         let reach = range + skin;
         let reach2 = reach * reach;
-        grid.build(pos, reach);
+        grid.build(pos, reach, periodic);
         let pairs = &mut self.pairs;
         grid.for_each_candidate_pair(|a, b| {
-            let d2 = (pos[b] - pos[a]).norm2();
+            let d2 = periodic.min_image(pos[b] - pos[a]).norm2();
             // NaN pairs are kept: the force loop rejects them and the NaN check reports them.
             if d2 < reach2 || d2.is_nan() {
                 pairs.push((a as u32, b as u32));
@@ -321,6 +331,8 @@ pub(crate) struct PairCtx<'a> {
     pub(crate) dt: f64,
     /// Widest JKR cut-off gap of any particle pair in the scene (m, ≥ 0).
     pub(crate) max_gap: f64,
+    /// Periodic boundaries: separations are shortest images.
+    pub(crate) periodic: Periodic,
 }
 
 /// What the contact law reads of one particle, packed together (96 bytes): a pair then touches
@@ -386,6 +398,7 @@ struct Kernel<'a> {
     dt: f64,
     /// Widest JKR cut-off gap of any pair in the scene (m, ≥ 0).
     max_gap: f64,
+    periodic: Periodic,
 }
 
 impl Kernel<'_> {
@@ -415,7 +428,7 @@ impl Kernel<'_> {
     fn contact(&self, a: usize, b: usize, hist: &mut ContactHistory) -> Option<Contribution> {
         let (pi, pj) = (&self.hot[a], &self.hot[b]);
         let pair = self.materials.pair(pi.material, pj.material)?;
-        let d = pj.position - pi.position;
+        let d = self.periodic.min_image(pj.position - pi.position);
         let dist2 = d.norm2();
         let (ri, rj) = (pi.radius, pj.radius);
         let sum = ri + rj;
@@ -680,6 +693,7 @@ impl PairList {
             opts: ctx.opts,
             dt: ctx.dt,
             max_gap: ctx.max_gap,
+            periodic: ctx.periodic,
         };
         let (Some(pool), true) = (pool, threads > 1 && np >= 2 * threads) else {
             let mut acc = Acc {

@@ -20,6 +20,7 @@ use crate::material::{MaterialId, MaterialTable};
 use crate::neighbour::CellGrid;
 use crate::pairs::{PairCtx, PairList, ParticleView};
 use crate::particles::{ParticleSpec, Particles};
+use crate::periodic::Periodic;
 use crate::vec3::Vec3;
 
 /// How the time step is chosen.
@@ -57,6 +58,9 @@ pub struct SimOptions {
     /// a few thousand particles stay on one thread, where threading costs more than it gains).
     /// Results are identical bit for bit for every thread count.
     pub threads: usize,
+    /// Periodic boundaries (none by default): each repeating axis must hold at least three
+    /// neighbour cells (3 × (2 R_max + JKR gap + skin)).
+    pub periodic: Periodic,
 }
 
 impl Default for SimOptions {
@@ -71,6 +75,7 @@ impl Default for SimOptions {
             expected_impact_speed: None,
             neighbour_skin: None,
             threads: 0,
+            periodic: Periodic::NONE,
         }
     }
 }
@@ -469,7 +474,11 @@ impl Simulation {
     /// Reorders the particle arrays cell by cell for memory locality. Ids and contact history are kept.
     pub fn sort_spatially(&mut self) {
         let cell = self.interaction_cell();
-        self.grid.build(&self.particles.position, cell);
+        let per = self.options.periodic;
+        for x in &mut self.particles.position {
+            *x = per.wrap(*x);
+        }
+        self.grid.build(&self.particles.position, cell, &per);
         let order = self.grid.sorted_indices().to_vec();
         self.pp_contacts.invalidate(&self.particles.id);
         self.particles.permute(&order);
@@ -504,6 +513,36 @@ impl Simulation {
             }
         }
         self.max_gap = max_gap;
+
+        // A period must hold three neighbour cells of the pair list and of bond formation, or the
+        // grid could not find every pair across the seam.
+        let per = self.options.periodic;
+        if per.any() {
+            let skin = self.options.neighbour_skin.unwrap_or(0.2 * rmax);
+            let mut reach = 2.0 * rmax + max_gap + skin;
+            for a in 0..self.materials.len() {
+                for b in 0..self.materials.len() {
+                    if let Some(bp) = self.materials.bond(a as MaterialId, b as MaterialId) {
+                        reach = reach.max(bp.contact_radius.reach(rmax));
+                    }
+                }
+            }
+            for k in 0..3 {
+                if let Some((lo, hi)) = per.axis(k) {
+                    let name = ["x", "y", "z"][k];
+                    check(
+                        || format!("periodic.{name} (period, for particles up to {rmax} m)"),
+                        hi - lo,
+                        hi - lo >= 3.0 * reach,
+                        ">= 3 x (2 R_max + JKR gap + skin)",
+                    )?;
+                }
+            }
+            for x in &mut self.particles.position {
+                *x = per.wrap(*x);
+            }
+        }
+        let p = &self.particles;
 
         // Time step.
         let mut rayleigh = f64::INFINITY;
@@ -782,6 +821,7 @@ impl Simulation {
         let chunk = self.chunk();
         let par = active_pool(&self.pool, self.particles.len(), self.par_min);
         let refs = self.pp_contacts.reference();
+        let per = self.options.periodic;
         let p = &mut self.particles;
         #[allow(clippy::too_many_arguments)]
         fn kernel(
@@ -795,14 +835,17 @@ impl Simulation {
             refs: Option<(&[Vec3], f64)>,
             h: f64,
             dt: f64,
+            per: &Periodic,
         ) -> bool {
             let mut moved = false;
             for k in 0..x.len() {
                 v[k] += f[k] * (h * im[k]);
                 w[k] += t[k] * (h * ii[k]);
                 x[k] += v[k] * dt;
+                // Centres stay in the period (at fixed steps, so a restart wraps the same way).
+                x[k] = per.wrap(x[k]);
                 if let Some((r, lim)) = refs {
-                    let d2 = (x[k] - r[k]).norm2();
+                    let d2 = per.min_image(x[k] - r[k]).norm2();
                     // A NaN displacement forces a rebuild too.
                     moved |= d2 > lim || d2.is_nan();
                 }
@@ -823,6 +866,7 @@ impl Simulation {
                 refs,
                 h,
                 dt,
+                &per,
             ),
             Some(pool) => pool.install(|| {
                 p.position
@@ -837,7 +881,7 @@ impl Simulation {
                     .map(|(r, ((((((x, v), w), f), t), im), ii))| {
                         let lo = r * chunk;
                         let refs = refs.map(|(q, lim)| (&q[lo..lo + x.len()], lim));
-                        kernel(x, v, w, f, t, im, ii, refs, h, dt)
+                        kernel(x, v, w, f, t, im, ii, refs, h, dt, &per)
                     })
                     .reduce(|| false, |a, b| a || b)
             }),
@@ -1023,8 +1067,9 @@ impl Simulation {
 
         // Particle–particle, over the Verlet list (rebuilt only when it may miss a pair).
         let skin = options.neighbour_skin.unwrap_or(0.2 * rmax);
-        if pp_contacts.stale(&p.position, cell, skin, moved, par) {
-            pp_contacts.rebuild(grid, &p.position, &p.id, cell, skin);
+        let per = options.periodic;
+        if pp_contacts.stale(&p.position, cell, skin, moved, par, &per) {
+            pp_contacts.rebuild(grid, &p.position, &p.id, cell, skin, &per);
         }
         {
             let (view, force, torque) = ParticleView::split(p);
@@ -1034,6 +1079,7 @@ impl Simulation {
                 opts,
                 dt,
                 max_gap: *max_gap,
+                periodic: per,
             };
             pp_contacts.accumulate(ctx, force, torque, roll, par);
         }
@@ -1041,10 +1087,10 @@ impl Simulation {
         // Bonds: loads of the existing ones first, then formation (a new bond starts stress-free at
         // the current geometry, so it takes no increment in the step it forms).
         if bonds.active {
-            update_bonds(bonds, materials, p, dt, *steps, *time);
+            update_bonds(bonds, materials, p, dt, *steps, *time, &per);
             let n_mat = materials.len();
             bonds.formed.resize(n_mat * n_mat, false);
-            form_bonds(bonds, materials, p, grid, *time, step_dt);
+            form_bonds(bonds, materials, p, grid, *time, step_dt, &per);
         }
 
         // Particle–geometry.
@@ -1074,7 +1120,15 @@ impl Simulation {
 
 /// Advances every bond by `dt`, applies the loads of the intact ones and removes the broken ones
 /// (order kept, for reproducible runs).
-fn update_bonds(b: &mut BondState, materials: &MaterialTable, p: &mut Particles, dt: f64, step: u64, time: f64) {
+fn update_bonds(
+    b: &mut BondState,
+    materials: &MaterialTable,
+    p: &mut Particles,
+    dt: f64,
+    step: u64,
+    time: f64,
+    per: &Periodic,
+) {
     b.slot.clear();
     b.slot
         .resize(p.id.iter().map(|&x| x as usize + 1).max().unwrap_or(0), u32::MAX);
@@ -1089,7 +1143,7 @@ fn update_bonds(b: &mut BondState, materials: &MaterialTable, p: &mut Particles,
         let Some(params) = materials.bond(p.material[i], p.material[j]) else {
             continue;
         };
-        let d = p.position[j] - p.position[i];
+        let d = per.min_image(p.position[j] - p.position[i]);
         let dist = d.norm();
         // Coincident centres (or NaN, reported by the NaN check): keep the previous normal.
         let n = d.normalized().unwrap_or(bond.normal);
@@ -1134,7 +1188,15 @@ fn update_bonds(b: &mut BondState, materials: &MaterialTable, p: &mut Particles,
 }
 
 /// Forms the bonds of every material pair whose formation time has come and that has not formed yet.
-fn form_bonds(b: &mut BondState, materials: &MaterialTable, p: &Particles, grid: &mut CellGrid, time: f64, dt: f64) {
+fn form_bonds(
+    b: &mut BondState,
+    materials: &MaterialTable,
+    p: &Particles,
+    grid: &mut CellGrid,
+    time: f64,
+    dt: f64,
+    per: &Periodic,
+) {
     let n_mat = materials.len();
     // Pending material pairs and the largest formation reach among them.
     let rmax = p.radius.iter().cloned().fold(0.0, f64::max);
@@ -1156,7 +1218,7 @@ fn form_bonds(b: &mut BondState, materials: &MaterialTable, p: &Particles, grid:
     if !any {
         return;
     }
-    grid.build(&p.position, reach.max(1e-12));
+    grid.build(&p.position, reach.max(1e-12), per);
     let start = b.bonds.len();
     grid.for_each_candidate_pair(|x, y| {
         let (i, j) = if p.id[x] < p.id[y] { (x, y) } else { (y, x) };
@@ -1167,7 +1229,7 @@ fn form_bonds(b: &mut BondState, materials: &MaterialTable, p: &Particles, grid:
         let Some(bp) = materials.bond(p.material[i], p.material[j]) else {
             return;
         };
-        let d = p.position[j] - p.position[i];
+        let d = per.min_image(p.position[j] - p.position[i]);
         let dist = d.norm();
         let lim = (bp.contact_radius.resolve(p.radius[i]) + bp.contact_radius.resolve(p.radius[j])) * (1.0 + 1e-9);
         let Some(n) = d.normalized() else {

@@ -1,6 +1,6 @@
 //! A minimal 3-vector of `f64` used throughout the engine (SI units).
 
-use core::ops::{Add, AddAssign, Div, Index, Mul, MulAssign, Neg, Sub, SubAssign};
+use core::ops::{Add, AddAssign, Div, Index, IndexMut, Mul, MulAssign, Neg, Sub, SubAssign};
 
 /// A 3-component vector of `f64` (position in m, velocity in m/s, force in N, ...).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -164,6 +164,18 @@ impl Index<usize> for Vec3 {
             0 => &self.x,
             1 => &self.y,
             _ => &self.z,
+        }
+    }
+}
+
+impl IndexMut<usize> for Vec3 {
+    /// Component by index (0 = x, 1 = y, anything else = z).
+    #[inline]
+    fn index_mut(&mut self, i: usize) -> &mut f64 {
+        match i {
+            0 => &mut self.x,
+            1 => &mut self.y,
+            _ => &mut self.z,
         }
     }
 }
