@@ -73,6 +73,14 @@ impl Plane {
         self.point
     }
 
+    /// Moves the plane to pass through `p` at once (scene set-up: a lid put in place or taken
+    /// away); a non-finite point is ignored.
+    pub fn set_point(&mut self, p: Vec3) {
+        if p.is_finite() {
+            self.point = p;
+        }
+    }
+
     /// Current unit normal.
     pub fn normal(&self) -> Vec3 {
         self.normal

@@ -81,6 +81,7 @@ pub mod particles;
 pub mod periodic;
 pub mod scene;
 pub mod sim;
+pub mod soilbin;
 pub mod stl;
 pub mod vec3;
 

@@ -110,7 +110,7 @@ pub struct UcsMaterial {
 }
 
 impl UcsMaterial {
-    fn to_material(self, name: &str) -> Material {
+    pub(crate) fn to_material(self, name: &str) -> Material {
         Material::new(name, self.shear_modulus, self.poisson_ratio, self.density)
     }
 }
@@ -131,7 +131,7 @@ pub struct UcsInteraction {
 }
 
 impl UcsInteraction {
-    fn to_interaction(self) -> Interaction {
+    pub(crate) fn to_interaction(self) -> Interaction {
         Interaction::new(self.restitution, self.static_friction, self.rolling_friction)
             .with_surface_energy(self.surface_energy)
     }
@@ -155,6 +155,21 @@ pub struct UcsBond {
     /// contact radii bond (default 1.05: touching pairs and those a hair apart after the release).
     #[serde(default = "default_contact_radius_scale")]
     pub contact_radius_scale: f64,
+}
+
+impl UcsBond {
+    /// The engine's bond parameters, forming at `formation` (s).
+    pub(crate) fn params(&self, formation: f64) -> BondParams {
+        BondParams::new(
+            self.normal_stiffness,
+            self.shear_stiffness,
+            self.critical_normal_stress,
+            self.critical_shear_stress,
+        )
+        .with_disk_radius(BondDiskRadius::Absolute(self.disk_radius))
+        .with_contact_radius(BondContactRadius::Scale(self.contact_radius_scale))
+        .with_formation_time(formation)
+    }
 }
 
 fn default_contact_radius_scale() -> f64 {
@@ -501,16 +516,7 @@ impl UcsTest {
         );
         t.set_interaction(soil, mould, m)?;
         if let (Some(b), Some(time)) = (&self.bond, formation) {
-            let p = BondParams::new(
-                b.normal_stiffness,
-                b.shear_stiffness,
-                b.critical_normal_stress,
-                b.critical_shear_stress,
-            )
-            .with_disk_radius(BondDiskRadius::Absolute(b.disk_radius))
-            .with_contact_radius(BondContactRadius::Scale(b.contact_radius_scale))
-            .with_formation_time(time);
-            t.set_bond(soil, soil, p)?;
+            t.set_bond(soil, soil, b.params(time))?;
         }
         Ok((t, [soil, steel, mould]))
     }
@@ -733,7 +739,7 @@ fn total_mass(sim: &Simulation) -> f64 {
         .sum()
 }
 
-fn run_for(sim: &mut Simulation, seconds: f64) -> Result<u64, SimError> {
+pub(crate) fn run_for(sim: &mut Simulation, seconds: f64) -> Result<u64, SimError> {
     let dt = sim.time_step()?;
     let n = (seconds / dt).ceil() as u64;
     sim.run(n)?;
@@ -741,7 +747,7 @@ fn run_for(sim: &mut Simulation, seconds: f64) -> Result<u64, SimError> {
 }
 
 /// Moves plane `k` by `dz` along z at about `speed`, stepping the simulation; the travel is exact.
-fn move_plane(sim: &mut Simulation, k: usize, dz: f64, speed: f64) -> Result<u64, SimError> {
+pub(crate) fn move_plane(sim: &mut Simulation, k: usize, dz: f64, speed: f64) -> Result<u64, SimError> {
     let dt = sim.time_step()?;
     let n = (dz.abs() / (speed * dt)).ceil() as u64;
     if n == 0 {

@@ -1,0 +1,135 @@
+//! The soil bin on a reduced bed (a few hundred 8 mm spheres in a periodic slice, seconds in a
+//! debug build): the layered compaction reaches its target density, bonds form and break, the
+//! tool meets nothing before the bed and a growing resistance in it, the periodic slice has no
+//! net lateral force, the draft rises with depth, and bad input is refused by name.
+
+use shovel_sim::soilbin::{run_soil_bin, ProfilePoint, SoilBin, SoilBinError};
+
+fn tiny() -> SoilBin {
+    let mut b = SoilBin::coarse();
+    b.particle_radius = 0.008;
+    b.length = 0.30;
+    b.width = 0.06;
+    b.depth = 0.12;
+    b.layers = 1;
+    b.layer_settle_time = 0.15;
+    b.bond_time = 0.8;
+    b.bond.as_mut().unwrap().disk_radius = 4e-3;
+    b.tool.length = 0.06;
+    b.working_depth = 0.05;
+    b.travel_time = 0.9;
+    b.threads = 1;
+    b
+}
+
+#[test]
+fn a_reduced_bed_is_compacted_bonded_and_cut() {
+    let mut bin = tiny();
+    // Depth rising from 30 to 60 mm along the cut: the draft must follow it.
+    bin.profile = vec![
+        ProfilePoint {
+            time: 0.0,
+            speed: 0.2,
+            depth: 0.03,
+        },
+        ProfilePoint {
+            time: 0.9,
+            speed: 0.2,
+            depth: 0.06,
+        },
+    ];
+    bin.steady_after = Some(0.03);
+    let r = run_soil_bin(&bin).unwrap();
+    println!(
+        "{} particles (planned {}), surface {:.4} m, density profile {:?}, bonds {} -> {}, dt {:e}, {} steps, {:.1} s wall",
+        r.particles,
+        bin.particle_count(),
+        r.surface_z,
+        r.bulk_density_profile,
+        r.bonds_formed,
+        r.bonds_intact_end,
+        r.time_step,
+        r.steps,
+        r.wall_time_s
+    );
+    println!("warnings: {:?}", r.warnings);
+    // The planned amount of soil went in.
+    let planned = bin.particle_count() as f64;
+    assert!((r.particles as f64 - planned).abs() <= 0.02 * planned + 2.0);
+    // Compacted to the target height: surface near the bed depth, mean density near the target
+    // (the soil springs back a little when the lid lifts; the slab at the floor packs less).
+    assert!((r.surface_z - bin.depth).abs() < 0.1 * bin.depth, "{}", r.surface_z);
+    let below = &r.bulk_density_profile[1..];
+    let mean: f64 = below.iter().sum::<f64>() / below.len() as f64;
+    assert!((mean / bin.bulk_density - 1.0).abs() < 0.1, "mean bulk density {mean}");
+    // Bonds formed, and the cut broke some.
+    assert!(r.bonds_formed > r.particles, "{} bonds", r.bonds_formed);
+    assert!(r.bonds_intact_end < r.bonds_formed);
+    // Nothing touches the tool before its edge reaches the bed (less one radius).
+    let before: Vec<_> = r.samples.iter().filter(|s| s.edge_x < -bin.particle_radius).collect();
+    assert!(!before.is_empty());
+    assert!(before.iter().all(|s| s.draft == 0.0 && s.vertical == 0.0));
+    // In the bed, a resistance: positive mean draft, and the periodic slice pushes no net sideways.
+    assert!(r.steady_samples >= 20, "{}", r.steady_samples);
+    assert!(r.mean_draft > 0.0, "{}", r.mean_draft);
+    let lateral: f64 = r.samples.iter().map(|s| s.lateral).sum::<f64>() / r.samples.len() as f64;
+    println!(
+        "mean draft {:.2} N (sd {:.2}), vertical {:.2} N, lateral {lateral:.3} N",
+        r.mean_draft, r.draft_std, r.mean_vertical
+    );
+    assert!(lateral.abs() < 0.1 * r.mean_draft, "{lateral}");
+    // Per-width scaling.
+    assert!((r.draft_per_width - r.mean_draft / r.tool_width).abs() < 1e-9 * r.draft_per_width.abs());
+    assert!((r.draft_scaled - r.draft_per_width * r.report_width).abs() < 1e-9 * r.draft_scaled.abs());
+    // The draft grows with depth along the run: the deeper half of the steady part pulls harder.
+    let steady: Vec<_> = r.samples.iter().filter(|s| s.edge_x >= 0.03).collect();
+    let half = steady.len() / 2;
+    let m = |s: &[&shovel_sim::soilbin::ToolSample]| s.iter().map(|x| x.draft).sum::<f64>() / s.len() as f64;
+    let (shallow, deep) = (m(&steady[..half]), m(&steady[half..]));
+    println!("shallower half {shallow:.2} N, deeper half {deep:.2} N");
+    assert!(deep > shallow);
+}
+
+#[test]
+fn bad_soil_bins_are_refused_by_name() {
+    let mut b = tiny();
+    b.working_depth = 0.2;
+    let e = run_soil_bin(&b).unwrap_err().to_string();
+    assert!(e.contains("soilbin.working_depth"), "{e}");
+    let mut b = tiny();
+    b.tool.rake_angle_deg = 0.0;
+    assert!(run_soil_bin(&b)
+        .unwrap_err()
+        .to_string()
+        .contains("soilbin.tool.rake_angle_deg"));
+    let mut b = tiny();
+    b.profile = vec![
+        ProfilePoint {
+            time: 0.5,
+            speed: 0.2,
+            depth: 0.03,
+        },
+        ProfilePoint {
+            time: 0.5,
+            speed: 0.2,
+            depth: 0.03,
+        },
+    ];
+    assert!(run_soil_bin(&b)
+        .unwrap_err()
+        .to_string()
+        .contains("soilbin.profile[1].time"));
+    let mut b = tiny();
+    b.tool.stl = Some("/nonexistent/shovel.stl".into());
+    let e = run_soil_bin(&b).unwrap_err();
+    assert!(matches!(e, SoilBinError::Stl(_)), "{e}");
+    assert!(e.to_string().contains("/nonexistent/shovel.stl"), "{e}");
+    // A preparation that cannot end before the bonds form.
+    let mut b = tiny();
+    b.bond_time = 0.05;
+    let e = run_soil_bin(&b).unwrap_err();
+    assert!(matches!(e, SoilBinError::PreparationTooLong { .. }), "{e}");
+    // A TOML with a misspelt field.
+    let e = toml::from_str::<SoilBin>("working_dept = 0.1").unwrap_err().to_string();
+    assert!(e.contains("working_dept"), "{e}");
+}
