@@ -27,6 +27,7 @@ pub mod runsheet;
 pub mod simcli;
 pub mod simulate;
 pub mod soil;
+pub mod soilbincli;
 pub mod stats;
 pub mod store;
 pub mod surrogate;

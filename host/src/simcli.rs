@@ -31,6 +31,37 @@ pub enum SimCmd {
         #[arg(long, value_name = "CHECKPOINT")]
         restart: Option<PathBuf>,
     },
+    /// Runs the soil bin (a preset, or a file that changes one) and writes its draft trace
+    /// (trace.csv) and summary (summary.json) with the analytic cross-check (docs/soilbin.md).
+    Soilbin {
+        /// The soil-bin file (TOML); without it, the preset alone.
+        file: Option<PathBuf>,
+        /// `coarse` (a periodic slice, minutes) or `study` (the study's full bin).
+        #[arg(long)]
+        preset: Option<String>,
+        /// Soil moisture (% wet basis): the soil–soil parameters from the calibration's moisture model.
+        #[arg(long, value_name = "PCT")]
+        moisture: Option<f64>,
+        /// The calibration's parameters.toml (default for --moisture: the bundled
+        /// data/calibration/repose/parameters.toml when run from the repository).
+        #[arg(long, value_name = "PARAMETERS")]
+        calibration: Option<PathBuf>,
+        /// Travel speed (m/s), replacing the file's.
+        #[arg(long, value_name = "M_PER_S")]
+        speed: Option<f64>,
+        /// Working depth (m), replacing the file's.
+        #[arg(long, value_name = "M")]
+        depth: Option<f64>,
+        /// Engine threads (0 = all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Directory for trace.csv and summary.json.
+        #[arg(long, value_name = "DIR")]
+        out: Option<PathBuf>,
+        /// Print the summary as JSON (and no progress bar).
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 /// Summary of a run (SI units).
@@ -140,6 +171,43 @@ pub fn run(cmd: SimCmd) -> Result<()> {
                     eprintln!("warning: {w}");
                 }
                 s.print();
+            }
+            Ok(())
+        }
+        SimCmd::Soilbin {
+            file,
+            preset,
+            moisture,
+            calibration,
+            speed,
+            depth,
+            threads,
+            out,
+            json,
+        } => {
+            let calibration = calibration.or_else(|| {
+                let p = PathBuf::from("data/calibration/repose/parameters.toml");
+                (moisture.is_some() && p.exists()).then_some(p)
+            });
+            let mut res =
+                crate::soilbincli::resolve(file.as_deref(), preset.as_deref(), moisture, calibration.as_deref())?;
+            if let Some(v) = speed {
+                res.bin.speed = v;
+            }
+            if let Some(d) = depth {
+                res.bin.working_depth = d;
+            }
+            if let Some(t) = threads {
+                res.bin.threads = t;
+            }
+            res.bin.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
+            let s = crate::soilbincli::run(&res, out.as_deref(), !json)?;
+            if json {
+                let mut lean = s.clone();
+                lean.result.samples.clear();
+                println!("{}", serde_json::to_string_pretty(&lean)?);
+            } else {
+                crate::soilbincli::print(&s);
             }
             Ok(())
         }

@@ -10,7 +10,7 @@ use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
 use shovel_sim::doe::design::{central_composite, CcdFace, CcdOptions, Factor};
 use shovel_sim::doe::fit::{fit, Model, Term};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// File format name.
 pub const FORMAT: &str = "shovel-surrogate";
@@ -270,6 +270,105 @@ fn one() -> usize {
 pub enum SourcePlan {
     /// The analytic narrow-tine estimate with soil strength tabulated against moisture.
     Analytic(AnalyticSource),
+    /// DEM soil-bin runs (`shovel sim soilbin`), one per design point.
+    Soilbin(SoilbinSource),
+}
+
+/// The soil-bin source: a soil-bin file run at each design point's speed, depth and moisture (the
+/// soil–soil parameters from the calibration's moisture model); the response is the run's mean
+/// draft scaled to its report width.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SoilbinSource {
+    /// The soil-bin file, relative to the plan.
+    pub bin: PathBuf,
+    /// The calibration's parameters.toml, relative to the plan.
+    pub calibration: PathBuf,
+    /// Runs at a time (each on one thread); default 2.
+    #[serde(default = "two")]
+    pub parallel_runs: usize,
+    /// Steady travel each run records (m): its travel time is set so the cutting edge goes this
+    /// far beyond the start of the steady part at the run's speed; default 0.2.
+    #[serde(default = "steady_length")]
+    pub steady_length_m: f64,
+}
+
+fn steady_length() -> f64 {
+    0.2
+}
+
+fn two() -> usize {
+    2
+}
+
+impl SoilbinSource {
+    /// Mean draft (N) at every design point, the runs `parallel_runs` at a time; a progress line
+    /// per finished run on stderr.
+    pub fn drafts(&self, dir: &Path, points: &[[f64; 3]]) -> Result<Vec<f64>> {
+        let bin = dir.join(&self.bin);
+        let cal = dir.join(&self.calibration);
+        let mut bins = Vec::with_capacity(points.len());
+        for p in points {
+            let mut r = crate::soilbincli::resolve(Some(&bin), None, Some(p[2]), Some(&cal))?;
+            r.bin.speed = p[0];
+            r.bin.working_depth = p[1];
+            r.bin.profile.clear();
+            r.bin.threads = 1;
+            r.bin.travel_time = (r.bin.steady_after() + self.steady_length_m - r.bin.start_x()) / p[0];
+            r.bin
+                .validate()
+                .map_err(|e| anyhow::anyhow!("design point v = {} m/s, d = {} m: {e}", p[0], p[1]))?;
+            bins.push(r.bin);
+        }
+        // One bed per moisture: the design's runs at a moisture differ only in the tool's motion.
+        let mut levels: Vec<f64> = points.iter().map(|p| p[2]).collect();
+        levels.sort_by(f64::total_cmp);
+        levels.dedup();
+        let level_of = |m: f64| levels.iter().position(|&l| l == m).unwrap_or(0);
+        let beds = parallel_map(&levels, self.parallel_runs, |_, &m| {
+            let b = &bins[points.iter().position(|p| p[2] == m).unwrap_or(0)];
+            let bed = shovel_sim::soilbin::prepare_bed(b).map_err(|e| anyhow::anyhow!("soil bin at {m} %: {e}"));
+            eprintln!("soil bin bed at {m:.2} % moisture prepared");
+            bed
+        });
+        let beds: Vec<_> = beds.into_iter().collect::<Result<_>>()?;
+        let done = std::sync::atomic::AtomicUsize::new(0);
+        parallel_map(&bins, self.parallel_runs, |k, b| {
+            let r = shovel_sim::soilbin::cut(&beds[level_of(points[k][2])], b)
+                .map(|r| r.draft_scaled)
+                .map_err(|e| anyhow::anyhow!("soil bin at design point {k}: {e}"))?;
+            let n = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
+            eprintln!(
+                "soil bin {n}/{}: v = {:.3} m/s, d = {:.3} m, moisture {:.2} %: {r:.1} N",
+                bins.len(),
+                b.speed,
+                b.working_depth,
+                points[k][2]
+            );
+            Ok(r)
+        })
+        .into_iter()
+        .collect()
+    }
+}
+
+/// `f(index, item)` over `items`, `n` at a time on scoped threads, results in input order.
+fn parallel_map<T: Sync, R: Send>(items: &[T], n: usize, f: impl Fn(usize, &T) -> R + Sync) -> Vec<R> {
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let out: std::sync::Mutex<Vec<(usize, R)>> = std::sync::Mutex::new(Vec::with_capacity(items.len()));
+    std::thread::scope(|sc| {
+        for _ in 0..n.max(1).min(items.len().max(1)) {
+            sc.spawn(|| loop {
+                let k = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+                let Some(x) = items.get(k) else { break };
+                let r = f(k, x);
+                out.lock().unwrap_or_else(|e| e.into_inner()).push((k, r));
+            });
+        }
+    });
+    let mut v = out.into_inner().unwrap_or_else(|e| e.into_inner());
+    v.sort_by_key(|x| x.0);
+    v.into_iter().map(|x| x.1).collect()
 }
 
 /// The analytic source: tool geometry and soil strength against moisture (piecewise linear in
@@ -346,25 +445,41 @@ pub fn run_plan(plan_path: &Path, command: &str) -> Result<Surrogate> {
         bail!("{}: factor: must be {FACTORS:?} in this order", plan_path.display());
     }
     let points = design_points(&plan.factor, plan.centre_points.max(1))?;
-    let SourcePlan::Analytic(src) = &plan.source;
-    let y = points
-        .iter()
-        .map(|p| src.draft(p[0], p[1], p[2]))
-        .collect::<Result<Vec<f64>>>()
-        .with_context(|| format!("{}", plan_path.display()))?;
+    let (y, source, notes) = match &plan.source {
+        SourcePlan::Analytic(src) => (
+            points
+                .iter()
+                .map(|p| src.draft(p[0], p[1], p[2]))
+                .collect::<Result<Vec<f64>>>(),
+            "analytic:godwin-odogherty",
+            src.notes.clone(),
+        ),
+        SourcePlan::Soilbin(src) => {
+            let dir = plan_path.parent().unwrap_or(Path::new(""));
+            let bin_text = std::fs::read(dir.join(&src.bin)).unwrap_or_default();
+            let notes = format!(
+                "DEM soil bin {} sha256:{}, soil from {}",
+                src.bin.display(),
+                hex(&Sha256::digest(&bin_text)),
+                src.calibration.display()
+            );
+            (src.drafts(dir, &points), "dem:soilbin", notes)
+        }
+    };
+    let y = y.with_context(|| format!("{}", plan_path.display()))?;
     let digest = Sha256::digest(text.as_bytes());
     let provenance = Provenance {
-        source: "analytic:godwin-odogherty".into(),
+        source: source.into(),
         command: command.into(),
         version: env!("CARGO_PKG_VERSION").into(),
-        plan: format!(
-            "{} sha256:{}",
-            plan_path.display(),
-            digest.iter().map(|b| format!("{b:02x}")).collect::<String>()
-        ),
-        notes: src.notes.clone(),
+        plan: format!("{} sha256:{}", plan_path.display(), hex(&digest)),
+        notes,
     };
     fit_surrogate(plan.factor, &points, &y, plan.calibrated_moisture_pct_wet, provenance)
+}
+
+fn hex(b: &[u8]) -> String {
+    b.iter().map(|b| format!("{b:02x}")).collect()
 }
 
 #[cfg(test)]

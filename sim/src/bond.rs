@@ -342,8 +342,18 @@ impl Bond {
 pub(crate) fn rotation_between(a: Vec3, b: Vec3) -> Vec3 {
     let axis = a.cross(b);
     let s = axis.norm();
+    let c = a.dot(b);
     if s > 0.0 {
-        axis * (s.atan2(a.dot(b)) / s)
+        // atan2(s, c) / s; for the small turns of one step the series of atan(t)/t, t = s/c, is
+        // exact to rounding (next term t⁶/7 < 1e-20) and avoids atan2.
+        let ratio = if s < 1e-3 && c > 0.0 {
+            let t = s / c;
+            let t2 = t * t;
+            (1.0 - t2 * (1.0 / 3.0 - t2 * (1.0 / 5.0))) / c
+        } else {
+            s.atan2(c) / s
+        };
+        axis * ratio
     } else {
         Vec3::ZERO
     }

@@ -176,6 +176,23 @@ pub fn jkr_cutoff_overlap(r_eff: f64, e_eff: f64, gamma: f64) -> f64 {
     jkr_overlap(ac, r_eff, e_eff, gamma)
 }
 
+/// Cube root of a positive, finite, normal `x` to within 2 ulp, several times faster than the
+/// correctly rounded library cube root that the JKR contact costs two of per contact per step: a
+/// bit-level first guess within 4 % (the exponent divided by three) and three Halley steps (each
+/// cubing the relative error). Anything else goes to `f64::cbrt`.
+#[inline(always)]
+pub fn cbrt(x: f64) -> f64 {
+    if !(x.is_normal() && x > 0.0) {
+        return x.cbrt();
+    }
+    let mut y = f64::from_bits(x.to_bits() / 3 + 0x2a9f_7893_782d_a1ce);
+    for _ in 0..3 {
+        let y3 = y * y * y;
+        y *= (y3 + 2.0 * x) / (2.0 * y3 + x);
+    }
+    y
+}
+
 /// The stable (larger) JKR contact radius `a` (m) for overlap δ, or `None` when δ is below the
 /// smallest overlap the curve reaches (≈ −1.19 δ_u, beyond EDEM's cut-off).
 ///
@@ -193,15 +210,20 @@ pub fn jkr_contact_radius(overlap: f64, r_eff: f64, e_eff: f64, gamma: f64) -> O
     let c = (4.0 * PI * gamma / e_eff).sqrt();
     let g = |x: f64| x * x * x * x / r_eff - c * x - overlap;
     // Minimum of g at x_m = (cR/4)^{1/3}: no root if g(x_m) > 0.
-    let xm = (c * r_eff / 4.0).cbrt();
+    let xm = cbrt(c * r_eff / 4.0);
     if g(xm) > 0.0 {
         return None;
     }
-    // Start where x⁴/R ≥ max(2δ, 2cx) ≥ δ + cx, i.e. g ≥ 0 and x ≥ x_m.
-    let mut x = (2.0 * r_eff * overlap.max(0.0))
-        .sqrt()
-        .sqrt()
-        .max((2.0 * c * r_eff).cbrt());
+    // Start where x⁴/R ≥ max(2δ, 2cx) ≥ δ + cx, i.e. g ≥ 0 and x ≥ x_m ((2cR)^{1/3} = 2 x_m).
+    let mut x = (2.0 * r_eff * overlap.max(0.0)).sqrt().sqrt().max(2.0 * xm);
+    // Two fixed-point steps x ← (R(δ + c x))^{1/4} tighten the start and keep it right of the
+    // root: with g(x) ≥ 0 the new x⁴/R = δ + c x ≥ δ + c x_root, and ≤ x⁴/R of the old.
+    for _ in 0..2 {
+        let y = (r_eff * (overlap + c * x)).max(0.0).sqrt().sqrt();
+        if y >= xm && y <= x {
+            x = y;
+        }
+    }
     for _ in 0..100 {
         let gx = g(x);
         let dg = 4.0 * x * x * x / r_eff - c;
@@ -395,6 +417,24 @@ pub fn epsd_rolling_torque(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_fast_cube_root_is_within_two_ulp() {
+        let mut x = 1e-300;
+        let mut worst: f64 = 0.0;
+        while x < 1e300 {
+            for f in [1.0, 1.37, 2.0, 3.99, 7.5] {
+                let v = x * f;
+                let e = (cbrt(v) - v.cbrt()).abs() / v.cbrt();
+                worst = worst.max(e);
+            }
+            x *= 9.7;
+        }
+        assert!(worst <= 2.0 * f64::EPSILON, "{worst:e}");
+        assert_eq!(cbrt(0.0), 0.0);
+        assert_eq!(cbrt(-8.0), -2.0);
+        assert!(cbrt(f64::NAN).is_nan());
+    }
 
     #[test]
     fn jkr_radius_inverts_overlap_everywhere() {

@@ -181,7 +181,7 @@ impl PairParams {
     #[inline]
     pub fn jkr_cutoff(&self, r_eff: f64) -> f64 {
         if self.gamma > 0.0 {
-            self.jkr_cutoff_unit * r_eff.cbrt()
+            self.jkr_cutoff_unit * crate::contact::cbrt(r_eff)
         } else {
             0.0
         }

@@ -10,7 +10,7 @@ use std::sync::Arc;
 use rayon::prelude::*;
 use std::hash::Hasher;
 
-use crate::bond::{bond_frequencies, Bond, BondCounts, BondKinematics, BrokenBond};
+use crate::bond::{bond_frequencies, Bond, BondCounts, BondKinematics, BreakMode, BrokenBond};
 use crate::boundary::{geometry_forces, GeoCtx, GeoScratch, PlaneContacts};
 use crate::contact::{ContactHistory, ContactOptions, RollingModel};
 use crate::error::{check, Result, SimError};
@@ -1087,7 +1087,7 @@ impl Simulation {
         // Bonds: loads of the existing ones first, then formation (a new bond starts stress-free at
         // the current geometry, so it takes no increment in the step it forms).
         if bonds.active {
-            update_bonds(bonds, materials, p, dt, *steps, *time, &per);
+            update_bonds(bonds, materials, p, dt, *steps, *time, &per, par);
             let n_mat = materials.len();
             bonds.formed.resize(n_mat * n_mat, false);
             form_bonds(bonds, materials, p, grid, *time, step_dt, &per);
@@ -1119,7 +1119,10 @@ impl Simulation {
 }
 
 /// Advances every bond by `dt`, applies the loads of the intact ones and removes the broken ones
-/// (order kept, for reproducible runs).
+/// (order kept, for reproducible runs). The bonds are advanced in parallel (each reads the particle
+/// state and writes only itself), their loads added on one thread in bond order, so the sums are
+/// the same for every thread count.
+#[allow(clippy::too_many_arguments)]
 fn update_bonds(
     b: &mut BondState,
     materials: &MaterialTable,
@@ -1128,6 +1131,7 @@ fn update_bonds(
     step: u64,
     time: f64,
     per: &Periodic,
+    pool: Option<&rayon::ThreadPool>,
 ) {
     b.slot.clear();
     b.slot
@@ -1135,31 +1139,43 @@ fn update_bonds(
     for (k, &id) in p.id.iter().enumerate() {
         b.slot[id as usize] = k as u32;
     }
-    let mut keep = 0;
-    for k in 0..b.bonds.len() {
-        let mut bond = b.bonds[k];
-        let (i, j) = (b.slot[bond.i as usize] as usize, b.slot[bond.j as usize] as usize);
+    /// One bond's step: its storage indices, contact arms, normal and the break mode if it broke.
+    type Outcome = (usize, usize, f64, f64, Vec3, Option<BreakMode>);
+    let (slot, pp) = (&b.slot, &*p);
+    let advance = |bond: &mut Bond| -> Option<Outcome> {
+        let (i, j) = (slot[bond.i as usize] as usize, slot[bond.j as usize] as usize);
         // The table cannot change after construction, so a formed bond always finds its parameters.
-        let Some(params) = materials.bond(p.material[i], p.material[j]) else {
-            continue;
-        };
-        let d = per.min_image(p.position[j] - p.position[i]);
+        let params = materials.bond(pp.material[i], pp.material[j])?;
+        let d = per.min_image(pp.position[j] - pp.position[i]);
         let dist = d.norm();
         // Coincident centres (or NaN, reported by the NaN check): keep the previous normal.
         let n = d.normalized().unwrap_or(bond.normal);
-        let overlap = p.radius[i] + p.radius[j] - dist;
-        let (arm_i, arm_j) = (p.radius[i] - 0.5 * overlap, p.radius[j] - 0.5 * overlap);
+        let overlap = pp.radius[i] + pp.radius[j] - dist;
+        let (arm_i, arm_j) = (pp.radius[i] - 0.5 * overlap, pp.radius[j] - 0.5 * overlap);
         // Velocities are mid-step values: take the contact arms along the mid-step normal.
         let n_mid = (bond.normal + n).normalized().unwrap_or(n);
         let kin = BondKinematics {
             n,
             n_mid,
-            vrel: (p.velocity[i] + p.angular_velocity[i].cross(n_mid * arm_i))
-                - (p.velocity[j] + p.angular_velocity[j].cross(n_mid * (-arm_j))),
-            wrel: p.angular_velocity[i] - p.angular_velocity[j],
-            wmean: (p.angular_velocity[i] + p.angular_velocity[j]) * 0.5,
+            vrel: (pp.velocity[i] + pp.angular_velocity[i].cross(n_mid * arm_i))
+                - (pp.velocity[j] + pp.angular_velocity[j].cross(n_mid * (-arm_j))),
+            wrel: pp.angular_velocity[i] - pp.angular_velocity[j],
+            wmean: (pp.angular_velocity[i] + pp.angular_velocity[j]) * 0.5,
         };
-        match bond.update(params, &kin, dt) {
+        let mode = bond.update(params, &kin, dt);
+        Some((i, j, arm_i, arm_j, n, mode))
+    };
+    let outcomes: Vec<Option<Outcome>> = match pool {
+        Some(pool) if b.bonds.len() >= 1024 => pool.install(|| b.bonds.par_iter_mut().map(advance).collect()),
+        _ => b.bonds.iter_mut().map(advance).collect(),
+    };
+    let mut keep = 0;
+    for (k, o) in outcomes.into_iter().enumerate() {
+        let Some((i, j, arm_i, arm_j, n, mode)) = o else {
+            continue;
+        };
+        let bond = b.bonds[k];
+        match mode {
             None => {
                 let f = bond.force();
                 let m = n * bond.mn + bond.mb;

@@ -285,7 +285,9 @@ impl SoilBin {
             width: 1.0,
             periodic_sides: false,
             depth: 0.4,
-            layers: 4,
+            // Two 0.2 m layers: the preparation must end before the bonds form at 1 s.
+            layers: 2,
+            layer_settle_time: 0.3,
             tool: Tool {
                 width: Some(0.30),
                 length: 0.15,
@@ -302,19 +304,19 @@ impl SoilBin {
     }
 
     /// A slice of the study's bed that runs in minutes on two cores: 5 mm spheres in a periodic
-    /// slice 60 mm wide, 0.6 m long and 0.2 m deep (about 8 000 particles), a blade 0.10 m long at
-    /// 20° spanning the slice, 0.10 m deep at 0.2 m/s for 2.5 s (0.5 m of travel, the last 0.3 m
-    /// steady), the draft scaled to the study-preset's 0.30 m blade. Soil: the placeholders of
+    /// slice 60 mm wide, 0.5 m long and 0.16 m deep (about 5 300 particles), a blade 0.08 m long
+    /// at 20° spanning the slice, 0.08 m deep at 0.2 m/s for 2 s (0.4 m of travel, the last
+    /// 0.16 m steady), the draft scaled to the study preset's 0.30 m blade. Soil: the placeholders of
     /// the calibration's defaults (G = 1e7 Pa as the angle-of-repose calibration, ν = 0.3,
     /// ρ = 2500 kg/m³; e = 0.5, μs = 0.5, μr = 0.1, γ = 0.06 J/m²) until a calibrated set is
     /// applied; bonds Sn = St = 1e9 N/m³, σc = τc = 2e4 Pa, RB = 2.5 mm (representative of the
     /// ranges in the reference §4.2, not calibrated: the study's UCF data are lost).
     pub fn coarse() -> Self {
         SoilBin {
-            length: 0.6,
+            length: 0.5,
             width: 0.06,
             periodic_sides: true,
-            depth: 0.2,
+            depth: 0.16,
             particle_radius: 0.005,
             radius_spread: 0.0,
             soil: UcsMaterial {
@@ -352,14 +354,17 @@ impl SoilBin {
             bulk_density_bottom: None,
             layers: 2,
             fill_solid_fraction: 0.3,
-            layer_settle_time: 0.25,
-            compaction_speed: 0.1,
+            layer_settle_time: 0.2,
+            compaction_speed: 0.2,
             compaction_hold: 0.02,
-            tool: Tool::default(),
+            tool: Tool {
+                length: 0.08,
+                ..Tool::default()
+            },
             speed: 0.2,
-            working_depth: 0.10,
+            working_depth: 0.08,
             profile: Vec::new(),
-            travel_time: 2.5,
+            travel_time: 2.0,
             start_x: None,
             steady_after: None,
             record_interval: 0.01,
@@ -486,9 +491,11 @@ impl SoilBin {
             "static_friction" => s.static_friction = value,
             "rolling_friction" => s.rolling_friction = value,
             "surface_energy" => s.surface_energy = value,
-            other => return Err(format!(
+            other => {
+                return Err(format!(
                 "parameter {other}: the soil bin takes restitution, static_friction, rolling_friction, surface_energy"
-            )),
+            ))
+            }
         }
         Ok(())
     }
@@ -586,6 +593,16 @@ impl SoilBin {
         4.0 / 3.0 * PI * self.particle_radius.powi(3) * (1.0 + s * s)
     }
 
+    /// Where the cutting edge starts (m along x).
+    pub fn start_x(&self) -> f64 {
+        self.start_x.unwrap_or(-(self.blade_run() + 2.0 * self.particle_radius))
+    }
+
+    /// Edge travel into the bed after which the draft counts as steady (m).
+    pub fn steady_after(&self) -> f64 {
+        self.steady_after.unwrap_or(self.blade_run() + self.working_depth)
+    }
+
     /// Particles the bed will hold (about).
     pub fn particle_count(&self) -> usize {
         let m = (0..self.layers)
@@ -600,13 +617,61 @@ impl SoilBin {
     }
 }
 
+/// A bed prepared and bonded, ready for cuts: the procedure's steps 1 and 2, shared by every run
+/// of the same bed (a design's runs at one moisture differ only in the tool's motion).
+#[derive(Debug, Clone)]
+pub struct PreparedBed {
+    /// The bin it was prepared for.
+    bin: SoilBin,
+    sim: Simulation,
+    gate: usize,
+    steel: MaterialId,
+    surface_z: f64,
+    profile: Vec<f64>,
+    bonds_formed: usize,
+    warnings: Vec<String>,
+    wall_time_s: f64,
+}
+
+impl PreparedBed {
+    /// Bed surface height (m).
+    pub fn surface_z(&self) -> f64 {
+        self.surface_z
+    }
+
+    /// Whether `bin` describes this bed (every field but the tool, its motion and the
+    /// recording), so [`cut`] can run it here.
+    pub fn fits(&self, bin: &SoilBin) -> bool {
+        let strip = |b: &SoilBin| SoilBin {
+            tool: Tool::default(),
+            speed: 1.0,
+            working_depth: 0.0,
+            profile: Vec::new(),
+            travel_time: 1.0,
+            start_x: None,
+            steady_after: None,
+            record_interval: 1.0,
+            report_width: None,
+            threads: 0,
+            ..b.clone()
+        };
+        strip(&self.bin) == strip(bin)
+    }
+}
+
 /// Runs the soil bin.
 pub fn run_soil_bin(bin: &SoilBin) -> Result<SoilBinResult, SoilBinError> {
     run_soil_bin_with(bin, |_, _| {})
 }
 
 /// [`run_soil_bin`] calling `progress(simulated time, end time)` every recorded interval.
-pub fn run_soil_bin_with(bin: &SoilBin, mut progress: impl FnMut(f64, f64)) -> Result<SoilBinResult, SoilBinError> {
+pub fn run_soil_bin_with(bin: &SoilBin, progress: impl FnMut(f64, f64)) -> Result<SoilBinResult, SoilBinError> {
+    let bed = prepare_bed(bin)?;
+    cut_with(&bed, bin, progress)
+}
+
+/// Steps 1 and 2 of the procedure: the bed, compacted and bonded.
+pub fn prepare_bed(bin: &SoilBin) -> Result<PreparedBed, SoilBinError> {
     bin.validate()?;
     let started = Instant::now();
     let mut warnings = Vec::new();
@@ -641,7 +706,7 @@ pub fn run_soil_bin_with(bin: &SoilBin, mut progress: impl FnMut(f64, f64)) -> R
     }
     let lid = sim.add_plane(Plane::new(Vec3::new(0.0, 0.0, 10.0), -z_up, steel)?)?;
     // Loaded first so a bad STL fails before the bed is built.
-    let tool_frame = bin.tool_triangles()?;
+    bin.tool_triangles()?;
 
     // 1. The bed, layer by layer.
     let area = bin.length * bin.width;
@@ -709,14 +774,51 @@ pub fn run_soil_bin_with(bin: &SoilBin, mut progress: impl FnMut(f64, f64)) -> R
     let bonds_formed = sim.bonds_intact();
     let surface_z = surface(&sim, bin, top);
     let profile = density_profile(&sim, bin, surface_z);
+    Ok(PreparedBed {
+        bin: bin.clone(),
+        sim,
+        gate,
+        steel,
+        surface_z,
+        profile,
+        bonds_formed,
+        warnings,
+        wall_time_s: started.elapsed().as_secs_f64(),
+    })
+}
+
+/// Step 3 on a copy of `bed`: the cut of `bin` (which must [fit](PreparedBed::fits) the bed).
+pub fn cut(bed: &PreparedBed, bin: &SoilBin) -> Result<SoilBinResult, SoilBinError> {
+    cut_with(bed, bin, |_, _| {})
+}
+
+/// [`cut`] calling `progress(simulated time, end time)` every recorded interval.
+pub fn cut_with(
+    bed: &PreparedBed,
+    bin: &SoilBin,
+    mut progress: impl FnMut(f64, f64),
+) -> Result<SoilBinResult, SoilBinError> {
+    bin.validate()?;
+    if !bed.fits(bin) {
+        return Err(SoilBinError::Sim(SimError::InvalidParameter {
+            field: "soilbin (bed fields differ from the prepared bed's)".into(),
+            value: f64::NAN,
+            expected: "the bed it was prepared for",
+        }));
+    }
+    let started = Instant::now();
+    let mut sim = bed.sim.clone();
+    let mut warnings = bed.warnings.clone();
+    let (surface_z, steel, gate) = (bed.surface_z, bed.steel, bed.gate);
+    let tool_frame = bin.tool_triangles()?;
+    let rmax = bin.particle_radius * (1.0 + bin.radius_spread);
 
     // 3. The cut: the gate goes, the tool comes in at its depth, outside the bed.
     sim.plane_mut(gate)
         .expect("gate")
         .set_point(Vec3::new(-100.0, 0.0, 0.0));
     let (_, d0) = bin.motion_at(0.0);
-    let start_x = bin.start_x.unwrap_or(-(bin.blade_run() + 2.0 * bin.particle_radius));
-    let mut edge = Vec3::new(start_x, 0.5 * bin.width, surface_z - d0);
+    let mut edge = Vec3::new(bin.start_x(), 0.5 * bin.width, surface_z - d0);
     let world: Vec<[Vec3; 3]> = tool_frame.iter().map(|t| t.map(|v| v + edge)).collect();
     let tool = sim.add_wall(Wall::mesh(Mesh::new(&world)?, edge, steel)?)?;
     let dt = sim.time_step()?;
@@ -756,7 +858,7 @@ pub fn run_soil_bin_with(bin: &SoilBin, mut progress: impl FnMut(f64, f64)) -> R
         }
     }
     let cut_steps = sim.step_count() - steps_before;
-    let steady_x = bin.steady_after.unwrap_or(bin.blade_run() + bin.working_depth);
+    let steady_x = bin.steady_after();
     let steady: Vec<&ToolSample> = samples.iter().filter(|s| s.edge_x >= steady_x).collect();
     if steady.len() < 10 {
         warnings.push(format!(
@@ -794,14 +896,14 @@ pub fn run_soil_bin_with(bin: &SoilBin, mut progress: impl FnMut(f64, f64)) -> R
         draft_scaled: draft_per_width * report_width,
         report_width,
         particles: sim.particles().len(),
-        bonds_formed,
+        bonds_formed: bed.bonds_formed,
         bonds_intact_end: sim.bonds_intact(),
         surface_z,
-        bulk_density_profile: profile,
+        bulk_density_profile: bed.profile.clone(),
         time_step: dt,
         steps: sim.step_count(),
         cut_steps,
-        wall_time_s: started.elapsed().as_secs_f64(),
+        wall_time_s: bed.wall_time_s + started.elapsed().as_secs_f64(),
         warnings,
     })
 }

@@ -75,8 +75,19 @@ impl Vec3 {
             return self;
         }
         let k = theta / angle;
-        let (s, c) = angle.sin_cos();
-        self * c + k.cross(self) * s + k * (k.dot(self) * (1.0 - c))
+        // Bond frames turn by ~1e-4 rad a step: there the series are exact to rounding (the
+        // next terms are below 1e-20 relative) and cost a few multiplications instead of sincos.
+        let (s, one_minus_c) = if angle < 1e-3 {
+            let a2 = angle * angle;
+            (
+                angle * (1.0 - a2 / 6.0 * (1.0 - a2 / 20.0)),
+                0.5 * a2 * (1.0 - a2 / 12.0 * (1.0 - a2 / 30.0)),
+            )
+        } else {
+            let (s, c) = angle.sin_cos();
+            (s, 1.0 - c)
+        };
+        self * (1.0 - one_minus_c) + k.cross(self) * s + k * (k.dot(self) * one_minus_c)
     }
 }
 

@@ -1,9 +1,10 @@
 //! The soil bin on a reduced bed (a few hundred 8 mm spheres in a periodic slice, seconds in a
 //! debug build): the layered compaction reaches its target density, bonds form and break, the
-//! tool meets nothing before the bed and a growing resistance in it, the periodic slice has no
-//! net lateral force, the draft rises with depth, and bad input is refused by name.
+//! tool meets nothing before the bed and a resistance in it, the periodic slice has no net
+//! lateral force, the draft rises with depth, a bonded cut is the same on one and two threads, and
+//! bad input is refused by name.
 
-use shovel_sim::soilbin::{run_soil_bin, ProfilePoint, SoilBin, SoilBinError};
+use shovel_sim::soilbin::{cut, prepare_bed, run_soil_bin, ProfilePoint, SoilBin, SoilBinError};
 
 fn tiny() -> SoilBin {
     let mut b = SoilBin::coarse();
@@ -81,13 +82,27 @@ fn a_reduced_bed_is_compacted_bonded_and_cut() {
     // Per-width scaling.
     assert!((r.draft_per_width - r.mean_draft / r.tool_width).abs() < 1e-9 * r.draft_per_width.abs());
     assert!((r.draft_scaled - r.draft_per_width * r.report_width).abs() < 1e-9 * r.draft_scaled.abs());
-    // The draft grows with depth along the run: the deeper half of the steady part pulls harder.
-    let steady: Vec<_> = r.samples.iter().filter(|s| s.edge_x >= 0.03).collect();
-    let half = steady.len() / 2;
-    let m = |s: &[&shovel_sim::soilbin::ToolSample]| s.iter().map(|x| x.draft).sum::<f64>() / s.len() as f64;
-    let (shallow, deep) = (m(&steady[..half]), m(&steady[half..]));
-    println!("shallower half {shallow:.2} N, deeper half {deep:.2} N");
-    assert!(deep > shallow);
+    // Followed the depth profile.
+    assert!(r
+        .samples
+        .iter()
+        .all(|s| s.depth >= 0.03 - 1e-12 && s.depth <= 0.06 + 1e-12));
+    // Two cuts of one prepared bed at 25 and 70 mm: the deeper pulls harder.
+    let mut flat = bin.clone();
+    flat.profile.clear();
+    let bed = prepare_bed(&flat).unwrap();
+    let at = |d: f64| {
+        let mut b = flat.clone();
+        b.working_depth = d;
+        cut(&bed, &b).unwrap().mean_draft
+    };
+    let (shallow, deep) = (at(0.025), at(0.07));
+    println!("draft at 25 mm {shallow:.2} N, at 70 mm {deep:.2} N");
+    assert!(deep > 1.5 * shallow, "{shallow} {deep}");
+    // A cut of another bed is refused.
+    let mut other = flat.clone();
+    other.bulk_density = 1500.0;
+    assert!(cut(&bed, &other).is_err());
 }
 
 #[test]
@@ -129,7 +144,35 @@ fn bad_soil_bins_are_refused_by_name() {
     b.bond_time = 0.05;
     let e = run_soil_bin(&b).unwrap_err();
     assert!(matches!(e, SoilBinError::PreparationTooLong { .. }), "{e}");
+    // The study preset describes the study's bed: 1 m × 1 m × 0.4 m of 5 mm spheres, which the
+    // study reports as 460 000 particles at a solid fraction of about 0.60 (ours: 1450 kg/m³ over
+    // 2500 kg/m³, 0.58).
+    let study = SoilBin::study();
+    study.validate().unwrap();
+    let n = study.particle_count() as f64;
+    assert!((n / 460_000.0 - 1.0).abs() < 0.05, "{n}");
     // A TOML with a misspelt field.
     let e = toml::from_str::<SoilBin>("working_dept = 0.1").unwrap_err().to_string();
     assert!(e.contains("working_dept"), "{e}");
+}
+
+#[test]
+fn a_bonded_cut_is_identical_on_one_and_two_threads() {
+    let run = |threads| {
+        let mut b = tiny();
+        b.travel_time = 0.25;
+        b.start_x = Some(-0.01);
+        b.threads = threads;
+        run_soil_bin(&b).unwrap()
+    };
+    let (a, b) = (run(1), run(2));
+    // Over a thousand bonds, advanced in parallel on two threads, some breaking.
+    assert!(a.bonds_formed > 1024, "{}", a.bonds_formed);
+    assert!(a.bonds_intact_end < a.bonds_formed);
+    assert_eq!(a.samples.len(), b.samples.len());
+    for (x, y) in a.samples.iter().zip(&b.samples) {
+        assert_eq!(x.draft.to_bits(), y.draft.to_bits(), "at {} s", x.time);
+        assert_eq!(x.vertical.to_bits(), y.vertical.to_bits());
+        assert_eq!(x.bonds_intact, y.bonds_intact);
+    }
 }

@@ -1,0 +1,331 @@
+//! `shovel sim soilbin`: the soil-bin simulation from a preset or a file, at any moisture of a
+//! calibration's continuous moisture model, with its trace, summary and the analytic cross-check.
+//!
+//! A soil-bin file names a preset and changes it:
+//!
+//! ```toml
+//! preset = "coarse"                 # or "study" (shovel_sim::soilbin::SoilBin::{coarse, study})
+//! moisture_pct_wet = 9.56           # with `calibration`: the soil–soil parameters at this moisture
+//! calibration = "../data/calibration/repose/parameters.toml"   # relative to this file
+//! [bin]                             # any SoilBin field (docs/soilbin.md)
+//! travel_time = 2.0
+//! ```
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{anyhow, bail, Context, Result};
+use serde::{Deserialize, Serialize};
+use shovel_sim::calibrate::moisture::MoistureModel;
+use shovel_sim::earthmoving::{narrow_tine, wide_blade, Soil, Tool};
+use shovel_sim::soilbin::{run_soil_bin_with, SoilBin, SoilBinResult};
+
+/// The bundled soil-strength assumptions of the analytic estimate (the analytic surrogate's plan).
+const ANALYTIC_PLAN: &str = include_str!("../../examples/surrogate/analytic.toml");
+
+/// Moisture the analytic strengths are read at when the run names none: the study's calibrated
+/// set (% wet basis).
+const UNSTATED_MOISTURE_PCT_WET: f64 = 8.0;
+
+/// A soil-bin file: a preset, the moisture and calibration to take the soil from, and changes.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SoilBinFile {
+    /// `coarse` (default) or `study`.
+    pub preset: Option<String>,
+    /// Moisture of the soil simulated (% wet basis); needs `calibration`.
+    pub moisture_pct_wet: Option<f64>,
+    /// A calibration's parameters.toml (its `[moisture_model]`), relative to this file.
+    pub calibration: Option<PathBuf>,
+    /// Changes to the preset: any field of the soil bin.
+    #[serde(default)]
+    pub bin: Option<toml::Table>,
+}
+
+/// What a run's inputs resolve to: the bin and where its soil came from.
+#[derive(Debug, Clone)]
+pub struct Resolved {
+    /// The soil bin to run.
+    pub bin: SoilBin,
+    /// Moisture of the soil (% wet basis), when taken from a calibration.
+    pub moisture_pct_wet: Option<f64>,
+    /// The calibration used.
+    pub calibration: Option<PathBuf>,
+    /// The soil–soil parameters applied from the moisture model.
+    pub applied: Vec<(String, f64)>,
+}
+
+/// The preset named `name`.
+pub fn preset(name: &str) -> Result<SoilBin> {
+    match name {
+        "coarse" => Ok(SoilBin::coarse()),
+        "study" => Ok(SoilBin::study()),
+        other => bail!("preset {other:?}: expected \"coarse\" or \"study\""),
+    }
+}
+
+/// Overwrites `base`'s keys with `over`'s, recursing into tables.
+fn merge(base: &mut toml::Table, over: &toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            _ => {
+                base.insert(k.clone(), v.clone());
+            }
+        }
+    }
+}
+
+/// The moisture model of a calibration's parameters.toml.
+pub fn load_moisture_model(path: &Path) -> Result<MoistureModel> {
+    #[derive(Deserialize)]
+    struct Params {
+        moisture_model: MoistureModel,
+    }
+    let text = std::fs::read_to_string(path).with_context(|| format!("{}: cannot read", path.display()))?;
+    let p: Params = toml::from_str(&text).map_err(|e| anyhow!("{}: {}", path.display(), e.message().trim()))?;
+    Ok(p.moisture_model)
+}
+
+/// Applies the moisture model of `calibration` at `moisture` to the bin's soil–soil contact.
+pub fn apply_moisture(bin: &mut SoilBin, calibration: &Path, moisture: f64) -> Result<Vec<(String, f64)>> {
+    let model = load_moisture_model(calibration)?;
+    let values = model
+        .at(moisture)
+        .map_err(|e| anyhow!("{}: {e}", calibration.display()))?;
+    for (name, v) in &values {
+        bin.set_soil_parameter(name, *v)
+            .map_err(|e| anyhow!("{}: {e}", calibration.display()))?;
+    }
+    Ok(values)
+}
+
+/// Resolves a soil-bin file (or, with `None`, the preset alone) with the command line's choices.
+pub fn resolve(
+    file: Option<&Path>,
+    preset_name: Option<&str>,
+    moisture: Option<f64>,
+    calibration: Option<&Path>,
+) -> Result<Resolved> {
+    let (f, dir) = match file {
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
+            let f: SoilBinFile = toml::from_str(&text).map_err(|e| {
+                let line = e
+                    .span()
+                    .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1)
+                    .unwrap_or(0);
+                anyhow!("{}:{line}: {}", p.display(), e.message().trim())
+            })?;
+            (f, p.parent().map(Path::to_path_buf).unwrap_or_default())
+        }
+        None => (SoilBinFile::default(), PathBuf::new()),
+    };
+    let name = preset_name.or(f.preset.as_deref()).unwrap_or("coarse");
+    let mut bin = preset(name)?;
+    if let Some(over) = &f.bin {
+        let mut base = toml::Table::try_from(&bin).context("soil bin preset as TOML")?;
+        merge(&mut base, over);
+        let where_ = file.map_or("soil bin".to_string(), |p| p.display().to_string());
+        bin = toml::Value::Table(base)
+            .try_into()
+            .map_err(|e: toml::de::Error| anyhow!("{where_}: [bin]: {}", e.message().trim()))?;
+        // Tool STL paths are relative to the file.
+        if let Some(stl) = &bin.tool.stl {
+            if stl.is_relative() {
+                bin.tool.stl = Some(dir.join(stl));
+            }
+        }
+    }
+    let calibration = calibration
+        .map(Path::to_path_buf)
+        .or_else(|| f.calibration.as_ref().map(|c| dir.join(c)));
+    let moisture = moisture.or(f.moisture_pct_wet);
+    let applied = match (&calibration, moisture) {
+        (Some(c), Some(m)) => apply_moisture(&mut bin, c, m)?,
+        (None, Some(_)) => bail!("a moisture needs a calibration (parameters.toml) to take the soil parameters from"),
+        _ => Vec::new(),
+    };
+    bin.validate().map_err(|e| anyhow!("{e}"))?;
+    Ok(Resolved {
+        bin,
+        moisture_pct_wet: moisture,
+        calibration,
+        applied,
+    })
+}
+
+/// The analytic earthmoving estimate beside the DEM draft.
+#[derive(Debug, Clone, Serialize)]
+pub struct CrossCheck {
+    /// Moisture the soil strengths were read at (% wet basis).
+    pub moisture_pct_wet: f64,
+    /// Where the strengths come from.
+    pub strengths: String,
+    /// McKyes wide blade over the report width (N): what a periodic slice stands for.
+    pub wide_blade_n: f64,
+    /// Godwin–O'Dogherty narrow tine at the report width (N): edges included.
+    pub narrow_tine_n: f64,
+    /// The DEM's scaled mean draft over the estimate that matches its geometry (wide blade for a
+    /// periodic slice, narrow tine for a full-width bin).
+    pub dem_over_analytic: f64,
+}
+
+/// The analytic estimate at the bin's speed, depth and `moisture`, with the bundled strengths.
+pub fn cross_check(bin: &SoilBin, r: &SoilBinResult, moisture: f64) -> Result<CrossCheck> {
+    let plan: crate::surrogate::Plan = toml::from_str(ANALYTIC_PLAN).context("bundled analytic plan")?;
+    let crate::surrogate::SourcePlan::Analytic(s) = plan.source else {
+        bail!("the bundled analytic plan has no analytic source");
+    };
+    let at = |t: &[f64]| crate::conditions::interp(&s.moisture_pct_wet, t, moisture);
+    let soil = Soil {
+        bulk_density_kg_per_m3: bin.bulk_density,
+        internal_friction_rad: at(&s.internal_friction_deg).to_radians(),
+        cohesion_pa: at(&s.cohesion_pa),
+        adhesion_pa: at(&s.adhesion_pa),
+        soil_metal_friction_rad: at(&s.soil_metal_friction_deg).to_radians(),
+        surcharge_pa: 0.0,
+    };
+    let tool = Tool {
+        width_m: r.report_width,
+        rake_angle_rad: bin.tool.rake_angle_deg.to_radians(),
+    };
+    let (v, d) = (bin.speed, bin.working_depth);
+    let wide = wide_blade(&tool, &soil, d, v).map_err(|e| anyhow!("analytic wide blade: {e}"))?;
+    let narrow = narrow_tine(&tool, &soil, d, v).map_err(|e| anyhow!("analytic narrow tine: {e}"))?;
+    let matching = if bin.periodic_sides {
+        wide.horizontal_n
+    } else {
+        narrow.horizontal_n
+    };
+    Ok(CrossCheck {
+        moisture_pct_wet: moisture,
+        strengths: format!(
+            "examples/surrogate/analytic.toml (assumed sandy-loam strengths): {}",
+            s.notes
+        ),
+        wide_blade_n: wide.horizontal_n,
+        narrow_tine_n: narrow.horizontal_n,
+        dem_over_analytic: r.draft_scaled / matching,
+    })
+}
+
+/// The summary written as `summary.json` and printed with `--json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    /// Moisture of the soil (% wet basis), when taken from a calibration.
+    pub moisture_pct_wet: Option<f64>,
+    /// The calibration the soil came from.
+    pub calibration: Option<String>,
+    /// The soil–soil parameters applied from it.
+    pub applied_parameters: Vec<(String, f64)>,
+    /// The result, without its samples (those are trace.csv).
+    pub result: SoilBinResult,
+    /// The analytic estimate.
+    pub cross_check: Option<CrossCheck>,
+    /// The bin that ran.
+    pub bin: SoilBin,
+    /// shovel version.
+    pub version: String,
+}
+
+/// The trace as CSV (SI units, names with units).
+pub fn trace_csv(r: &SoilBinResult) -> String {
+    let mut s = String::from("time_s,edge_x_m,depth_m,speed_m_per_s,draft_n,vertical_n,lateral_n,bonds_intact\n");
+    for x in &r.samples {
+        s.push_str(&format!(
+            "{:.6},{:.6},{:.6},{:.6},{:.4},{:.4},{:.4},{}\n",
+            x.time, x.edge_x, x.depth, x.speed, x.draft, x.vertical, x.lateral, x.bonds_intact
+        ));
+    }
+    s
+}
+
+/// Runs a resolved bin with a progress bar (when `progress`), writes `trace.csv` and
+/// `summary.json` into `out` (when given), and returns the summary.
+pub fn run(res: &Resolved, out: Option<&Path>, progress: bool) -> Result<Summary> {
+    let bar = if progress {
+        indicatif::ProgressBar::with_draw_target(Some(1000), indicatif::ProgressDrawTarget::stderr())
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{bar:40} {msg}  {elapsed_precise}  ETA {eta_precise}")
+            .context("progress bar template")?,
+    );
+    let bar2 = bar.clone();
+    bar.set_message(format!("{} particles: building the bed", res.bin.particle_count()));
+    let r = run_soil_bin_with(&res.bin, move |t, end| {
+        bar2.set_message(format!("cutting, {t:.2} of {end:.2} s"));
+        bar2.set_position((1000.0 * t / end) as u64);
+    })
+    .map_err(|e| anyhow!("soil bin: {e}"))?;
+    bar.finish_and_clear();
+    let moisture = res.moisture_pct_wet.unwrap_or(UNSTATED_MOISTURE_PCT_WET);
+    let check = cross_check(&res.bin, &r, moisture);
+    if let Err(e) = &check {
+        eprintln!("warning: no analytic cross-check: {e:#}");
+    }
+    let summary = Summary {
+        moisture_pct_wet: res.moisture_pct_wet,
+        calibration: res.calibration.as_ref().map(|p| p.display().to_string()),
+        applied_parameters: res.applied.clone(),
+        cross_check: check.ok(),
+        result: r,
+        bin: res.bin.clone(),
+        version: env!("CARGO_PKG_VERSION").into(),
+    };
+    if let Some(dir) = out {
+        std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+        crate::fsutil::write_atomic(&dir.join("trace.csv"), trace_csv(&summary.result).as_bytes())?;
+        let mut lean = summary.clone();
+        lean.result.samples.clear();
+        crate::fsutil::write_atomic(
+            &dir.join("summary.json"),
+            serde_json::to_string_pretty(&lean)?.as_bytes(),
+        )?;
+    }
+    Ok(summary)
+}
+
+/// Prints the human-readable summary.
+pub fn print(s: &Summary) {
+    let r = &s.result;
+    if let Some(m) = s.moisture_pct_wet {
+        println!(
+            "soil                {m} % moisture from {}",
+            s.calibration.as_deref().unwrap_or("?")
+        );
+    }
+    println!(
+        "bed                 {} particles, surface {:.3} m, bulk density {} kg/m^3 (surface → floor)",
+        r.particles,
+        r.surface_z,
+        r.bulk_density_profile
+            .iter()
+            .map(|d| format!("{d:.0}"))
+            .collect::<Vec<_>>()
+            .join(" / ")
+    );
+    println!(
+        "bonds               {} formed, {} intact at the end",
+        r.bonds_formed, r.bonds_intact_end
+    );
+    println!(
+        "draft               {:.2} N mean (sd {:.2}) over {} steady samples, {:.1} N/m of width",
+        r.mean_draft, r.draft_std, r.steady_samples, r.draft_per_width
+    );
+    println!("draft at {:.3} m     {:.1} N", r.report_width, r.draft_scaled);
+    if let Some(c) = &s.cross_check {
+        println!(
+            "analytic            wide blade {:.1} N, narrow tine {:.1} N at {} % (DEM/analytic {:.2})",
+            c.wide_blade_n, c.narrow_tine_n, c.moisture_pct_wet, c.dem_over_analytic
+        );
+    }
+    println!(
+        "time                {} steps of {:.2e} s ({} cutting), {:.1} s wall",
+        r.steps, r.time_step, r.cut_steps, r.wall_time_s
+    );
+    for w in &r.warnings {
+        eprintln!("warning: {w}");
+    }
+}

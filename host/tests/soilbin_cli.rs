@@ -1,0 +1,184 @@
+//! `shovel sim soilbin`: a reduced bed at the field's moisture, its soil from the committed
+//! calibration's moisture model, writes a trace and a summary that agree with each other and with
+//! the model; bad files and moistures fail naming what is wrong.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// A few hundred 8 mm spheres in a periodic slice (the sim crate's reduced test bed).
+const TINY: &str = r#"
+preset = "coarse"
+moisture_pct_wet = 9.56
+calibration = "CAL"
+[bin]
+particle_radius = 0.008
+length = 0.30
+width = 0.06
+depth = 0.12
+layers = 1
+layer_settle_time = 0.15
+bond_time = 0.8
+working_depth = 0.05
+travel_time = 0.7
+steady_after = 0.03
+threads = 1
+[bin.bond]
+normal_stiffness = 1e9
+shear_stiffness = 1e9
+critical_normal_stress = 2e4
+critical_shear_stress = 2e4
+disk_radius = 4e-3
+[bin.tool]
+length = 0.06
+"#;
+
+fn write_tiny(dir: &Path, replace: (&str, &str)) -> PathBuf {
+    let cal = repo().join("data/calibration/repose/parameters.toml");
+    let text = TINY
+        .replace("CAL", &cal.display().to_string())
+        .replace(replace.0, replace.1);
+    let p = dir.join("bin.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+/// The committed moisture model evaluated here, independently of the tool.
+fn model_at(m: f64) -> Vec<(String, f64)> {
+    let text = std::fs::read_to_string(repo().join("data/calibration/repose/parameters.toml")).unwrap();
+    let v: toml::Value = toml::from_str(&text).unwrap();
+    v["moisture_model"]["curves"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| {
+            let coef: Vec<f64> = c["coefficients"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_float().unwrap())
+                .collect();
+            let y = coef.iter().enumerate().map(|(i, a)| a * m.powi(i as i32)).sum();
+            (c["name"].as_str().unwrap().to_string(), y)
+        })
+        .collect()
+}
+
+#[test]
+fn a_reduced_bin_at_the_field_moisture_writes_a_consistent_trace_and_summary() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = write_tiny(dir.path(), ("", ""));
+    let out_dir = dir.path().join("out");
+    let out = Command::new(env!("CARGO_BIN_EXE_shovel"))
+        .args(["sim", "soilbin"])
+        .arg(&file)
+        .arg("--out")
+        .arg(&out_dir)
+        .arg("--json")
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let saved: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out_dir.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(j, saved, "--json prints what summary.json holds");
+    // The soil–soil contact is the moisture model at 9.56 %.
+    assert_eq!(j["moisture_pct_wet"], 9.56);
+    let applied = j["applied_parameters"].as_array().unwrap();
+    for (name, want) in model_at(9.56) {
+        let got = applied
+            .iter()
+            .find(|a| a[0] == name.as_str())
+            .unwrap_or_else(|| panic!("{name} not applied"))[1]
+            .as_f64()
+            .unwrap();
+        assert!(
+            (got - want).abs() <= 1e-12 * want.abs().max(1e-12),
+            "{name}: {got} vs {want}"
+        );
+        let in_bin = j["bin"]["soil_soil"][&name].as_f64().unwrap();
+        assert_eq!(in_bin, got, "{name} in the bin that ran");
+    }
+    // The trace: one row per 10 ms of the cut, and the steady mean recomputed from it.
+    let csv = std::fs::read_to_string(out_dir.join("trace.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "time_s,edge_x_m,depth_m,speed_m_per_s,draft_n,vertical_n,lateral_n,bonds_intact"
+    );
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
+        .collect();
+    assert!((rows.len() as i64 - 70).abs() <= 1, "{} rows", rows.len());
+    let steady: Vec<f64> = rows.iter().filter(|r| r[1] >= 0.03).map(|r| r[4]).collect();
+    let mean = steady.iter().sum::<f64>() / steady.len() as f64;
+    let r = &j["result"];
+    assert_eq!(r["steady_samples"].as_u64().unwrap() as usize, steady.len());
+    let m = r["mean_draft"].as_f64().unwrap();
+    // The CSV rounds each force to 0.1 mN.
+    assert!((mean - m).abs() < 1e-3, "{mean} vs {m}");
+    assert!(m > 0.0);
+    // Speed and depth as set, scaled to the coarse preset's 0.30 m report width.
+    assert!(rows.iter().all(|r| r[3] == 0.2 && r[2] == 0.05));
+    let per_m = r["draft_per_width"].as_f64().unwrap();
+    assert!((per_m * 0.30 - r["draft_scaled"].as_f64().unwrap()).abs() < 1e-9 * per_m.abs());
+    // The analytic cross-check at the same moisture, geometry and width.
+    let c = &j["cross_check"];
+    assert_eq!(c["moisture_pct_wet"], 9.56);
+    let wide = c["wide_blade_n"].as_f64().unwrap();
+    assert!(wide > 0.0);
+    let ratio = c["dem_over_analytic"].as_f64().unwrap();
+    assert!((ratio - r["draft_scaled"].as_f64().unwrap() / wide).abs() < 1e-9 * ratio.abs());
+}
+
+#[test]
+fn bad_soil_bin_files_and_moistures_fail_by_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |file: &Path, extra: &[&str]| {
+        let out = Command::new(env!("CARGO_BIN_EXE_shovel"))
+            .args(["sim", "soilbin"])
+            .arg(file)
+            .args(extra)
+            .current_dir(dir.path())
+            .output()
+            .unwrap();
+        assert!(!out.status.success());
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    let f = write_tiny(dir.path(), ("layers = 1", "layerz = 1"));
+    let e = run(&f, &[]);
+    assert!(e.contains("bin.toml") && e.contains("layerz"), "{e}");
+    let f = write_tiny(dir.path(), ("working_depth = 0.05", "working_depth = 0.5"));
+    assert!(run(&f, &[]).contains("soilbin.working_depth"));
+    let f = write_tiny(dir.path(), ("", ""));
+    let e = run(&f, &["--moisture", "25"]);
+    assert!(e.contains("outside the calibrated range"), "{e}");
+    let f = write_tiny(dir.path(), ("preset = \"coarse\"", "preset = \"fine\""));
+    assert!(run(&f, &[]).contains("preset \"fine\""));
+    // A moisture with no calibration to take the soil from (none in the working directory).
+    let plain = dir.path().join("plain.toml");
+    std::fs::write(&plain, "preset = \"coarse\"\n").unwrap();
+    let e = run(&plain, &["--moisture", "9.56"]);
+    assert!(e.contains("needs a calibration"), "{e}");
+}
+
+#[test]
+fn the_dem_surrogate_source_runs_its_design_points_on_one_bed_per_moisture() {
+    let dir = tempfile::tempdir().unwrap();
+    write_tiny(dir.path(), ("", ""));
+    let src = shovel::surrogate::SoilbinSource {
+        bin: "bin.toml".into(),
+        calibration: repo().join("data/calibration/repose/parameters.toml"),
+        parallel_runs: 2,
+        steady_length_m: 0.05,
+    };
+    let d = src.drafts(dir.path(), &[[0.2, 0.03, 9.56], [0.2, 0.07, 9.56]]).unwrap();
+    println!("drafts at 30 and 70 mm: {d:?} N");
+    assert!(d[0] > 0.0 && d[1] > d[0], "{d:?}");
+    // Outside the calibrated moisture range: refused, naming it.
+    let e = src.drafts(dir.path(), &[[0.2, 0.05, 30.0]]).unwrap_err();
+    assert!(format!("{e:#}").contains("outside the calibrated range"), "{e:#}");
+}
