@@ -191,6 +191,10 @@ pub fn run(cmd: SimCmd) -> Result<()> {
             });
             let mut res =
                 crate::soilbincli::resolve(file.as_deref(), preset.as_deref(), moisture, calibration.as_deref())?;
+            // A speed or depth given here replaces the file's profile as well.
+            if speed.is_some() || depth.is_some() {
+                res.bin.profile.clear();
+            }
             if let Some(v) = speed {
                 res.bin.speed = v;
             }

@@ -143,6 +143,10 @@ pub fn resolve(
     let applied = match (&calibration, moisture) {
         (Some(c), Some(m)) => apply_moisture(&mut bin, c, m)?,
         (None, Some(_)) => bail!("a moisture needs a calibration (parameters.toml) to take the soil parameters from"),
+        (Some(c), None) => bail!(
+            "calibration {}: give the moisture (moisture_pct_wet or --moisture) to take its parameters at",
+            c.display()
+        ),
         _ => Vec::new(),
     };
     bin.validate().map_err(|e| anyhow!("{e}"))?;
@@ -178,7 +182,7 @@ pub fn cross_check(bin: &SoilBin, r: &SoilBinResult, moisture: f64) -> Result<Cr
     };
     let at = |t: &[f64]| crate::conditions::interp(&s.moisture_pct_wet, t, moisture);
     let soil = Soil {
-        bulk_density_kg_per_m3: bin.bulk_density,
+        bulk_density_kg_per_m3: 0.5 * (bin.bulk_density + bin.bulk_density_bottom.unwrap_or(bin.bulk_density)),
         internal_friction_rad: at(&s.internal_friction_deg).to_radians(),
         cohesion_pa: at(&s.cohesion_pa),
         adhesion_pa: at(&s.adhesion_pa),
@@ -189,7 +193,17 @@ pub fn cross_check(bin: &SoilBin, r: &SoilBinResult, moisture: f64) -> Result<Cr
         width_m: r.report_width,
         rake_angle_rad: bin.tool.rake_angle_deg.to_radians(),
     };
-    let (v, d) = (bin.speed, bin.working_depth);
+    // The conditions the steady part actually ran at (a profile replaces speed and depth), and
+    // the bed's mean target density.
+    let steady: Vec<_> = r.samples.iter().filter(|x| x.edge_x >= bin.steady_after()).collect();
+    let mean = |f: &dyn Fn(&shovel_sim::soilbin::ToolSample) -> f64, or: f64| {
+        if steady.is_empty() {
+            or
+        } else {
+            steady.iter().map(|x| f(x)).sum::<f64>() / steady.len() as f64
+        }
+    };
+    let (v, d) = (mean(&|x| x.speed, bin.speed), mean(&|x| x.depth, bin.working_depth));
     let wide = wide_blade(&tool, &soil, d, v).map_err(|e| anyhow!("analytic wide blade: {e}"))?;
     let narrow = narrow_tine(&tool, &soil, d, v).map_err(|e| anyhow!("analytic narrow tine: {e}"))?;
     let matching = if bin.periodic_sides {

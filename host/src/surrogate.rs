@@ -297,6 +297,9 @@ fn steady_length() -> f64 {
     0.2
 }
 
+/// Fewest steady samples a soil-bin run of the surrogate's design must record.
+const MIN_STEADY_SAMPLES: usize = 10;
+
 fn two() -> usize {
     2
 }
@@ -334,9 +337,23 @@ impl SoilbinSource {
         let beds: Vec<_> = beds.into_iter().collect::<Result<_>>()?;
         let done = std::sync::atomic::AtomicUsize::new(0);
         parallel_map(&bins, self.parallel_runs, |k, b| {
-            let r = shovel_sim::soilbin::cut(&beds[level_of(points[k][2])], b)
-                .map(|r| r.draft_scaled)
+            let res = shovel_sim::soilbin::cut(&beds[level_of(points[k][2])], b)
                 .map_err(|e| anyhow::anyhow!("soil bin at design point {k}: {e}"))?;
+            // A run that could not measure a steady draft must not enter the fit.
+            if res.steady_samples < MIN_STEADY_SAMPLES || !res.draft_scaled.is_finite() {
+                bail!(
+                    "soil bin at design point {k} (v = {} m/s, d = {} m): {} steady samples, draft {} N ({})",
+                    b.speed,
+                    b.working_depth,
+                    res.steady_samples,
+                    res.draft_scaled,
+                    res.warnings.join("; ")
+                );
+            }
+            for w in &res.warnings {
+                eprintln!("warning: soil bin at design point {k}: {w}");
+            }
+            let r = res.draft_scaled;
             let n = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
             eprintln!(
                 "soil bin {n}/{}: v = {:.3} m/s, d = {:.3} m, moisture {:.2} %: {r:.1} N",
@@ -455,13 +472,25 @@ pub fn run_plan(plan_path: &Path, command: &str) -> Result<Surrogate> {
             src.notes.clone(),
         ),
         SourcePlan::Soilbin(src) => {
+            if plan.centre_points > 1 {
+                bail!(
+                    "{}: centre_points = {}: the DEM runs are deterministic, replicates would be identical",
+                    plan_path.display(),
+                    plan.centre_points
+                );
+            }
             let dir = plan_path.parent().unwrap_or(Path::new(""));
-            let bin_text = std::fs::read(dir.join(&src.bin)).unwrap_or_default();
+            let digest_of = |p: &Path| -> Result<String> {
+                let b =
+                    std::fs::read(dir.join(p)).with_context(|| format!("{}: cannot read", dir.join(p).display()))?;
+                Ok(hex(&Sha256::digest(&b)))
+            };
             let notes = format!(
-                "DEM soil bin {} sha256:{}, soil from {}",
+                "DEM soil bin {} sha256:{}, soil from {} sha256:{}",
                 src.bin.display(),
-                hex(&Sha256::digest(&bin_text)),
-                src.calibration.display()
+                digest_of(&src.bin)?,
+                src.calibration.display(),
+                digest_of(&src.calibration)?
             );
             (src.drafts(dir, &points), "dem:soilbin", notes)
         }

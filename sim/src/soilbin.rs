@@ -471,6 +471,56 @@ impl SoilBin {
                 });
             }
         }
+        for (name, v, ok, expected) in [
+            (
+                "start_x",
+                self.start_x,
+                self.start_x.is_none_or(|x| x < self.length),
+                "finite and < length",
+            ),
+            (
+                "steady_after",
+                self.steady_after,
+                self.steady_after.is_none_or(|x| x >= 0.0),
+                ">= 0 m",
+            ),
+            (
+                "report_width",
+                self.report_width,
+                self.report_width.is_none_or(|x| x > 0.0),
+                "> 0 m",
+            ),
+        ] {
+            if let Some(v) = v {
+                check(f(name), v, ok, expected)?;
+            }
+        }
+        if self.periodic_sides {
+            // Three neighbour cells of 2 R_max plus skin and the JKR gap (the engine's own check,
+            // with a margin for the gap), named as the user wrote it.
+            check(
+                f("width"),
+                self.width,
+                self.width >= 3.6 * dmax,
+                ">= 3.6 particle diameters with periodic_sides",
+            )?;
+        }
+        if self.tool.stl.is_some() {
+            // The parametric blade's lengths say nothing of a mesh's extent.
+            for (name, given) in [
+                ("start_x", self.start_x.is_some()),
+                ("steady_after", self.steady_after.is_some()),
+                ("tool.width", self.tool.width.is_some()),
+            ] {
+                if !given {
+                    return Err(SimError::InvalidParameter {
+                        field: format!("soilbin.{name}"),
+                        value: f64::NAN,
+                        expected: "given when tool.stl is (the mesh's extent is not the blade's)",
+                    });
+                }
+            }
+        }
         for (name, v) in [("soil_soil", &self.soil_soil), ("soil_steel", &self.soil_steel)] {
             check(
                 || format!("soilbin.{name}.restitution"),

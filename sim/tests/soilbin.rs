@@ -136,9 +136,24 @@ fn bad_soil_bins_are_refused_by_name() {
         .contains("soilbin.profile[1].time"));
     let mut b = tiny();
     b.tool.stl = Some("/nonexistent/shovel.stl".into());
+    let e = run_soil_bin(&b).unwrap_err().to_string();
+    assert!(e.contains("soilbin.start_x") && e.contains("tool.stl"), "{e}");
+    b.start_x = Some(-0.02);
+    b.steady_after = Some(0.05);
+    b.tool.width = Some(0.06);
     let e = run_soil_bin(&b).unwrap_err();
     assert!(matches!(e, SoilBinError::Stl(_)), "{e}");
     assert!(e.to_string().contains("/nonexistent/shovel.stl"), "{e}");
+    // A periodic slice narrower than three neighbour cells, and a NaN option.
+    let mut b = tiny();
+    b.width = 0.04;
+    assert!(run_soil_bin(&b).unwrap_err().to_string().contains("soilbin.width"));
+    let mut b = tiny();
+    b.steady_after = Some(f64::NAN);
+    assert!(run_soil_bin(&b)
+        .unwrap_err()
+        .to_string()
+        .contains("soilbin.steady_after"));
     // A preparation that cannot end before the bonds form.
     let mut b = tiny();
     b.bond_time = 0.05;
