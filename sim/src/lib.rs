@@ -28,6 +28,10 @@
 //! * gravity, velocity-Verlet integration, time step from the Rayleigh time (configurable fraction)
 //!   with a warning above 40 % and an error above the limit (bond period checked too), NaN detection
 //!   naming particle and step;
+//! * periodic boundaries along any axis ([`Periodic`]): centres wrapped every step, pairs, JKR and
+//!   bonds through the shortest image, wrapped neighbour cells, periodic fills;
+//! * the soil bin ([`soilbin`]): a layered, compacted, bonded bed and a shovel on a speed/depth
+//!   profile, with draft, vertical and lateral traces;
 //! * cell-grid neighbour search reaching the JKR cut-off; contact history keyed by particle ids, so it
 //!   survives [`Simulation::sort_spatially`];
 //! * particle generation by random sequential insertion in boxes and vertical cylinders, layered
