@@ -34,7 +34,7 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use crate::calibrate::ucs::{move_plane, run_for, UcsBond, UcsInteraction, UcsMaterial};
+use crate::calibrate::ucs::{column_top, move_plane, run_for, UcsBond, UcsInteraction, UcsMaterial};
 use crate::error::{check, SimError};
 use crate::generate::{self, Fill, RadiusDistribution, Region};
 use crate::geometry::{Plane, Wall};
@@ -956,16 +956,6 @@ pub fn cut_with(
         wall_time_s: bed.wall_time_s + started.elapsed().as_secs_f64(),
         warnings,
     })
-}
-
-/// Highest particle top (m).
-fn column_top(sim: &Simulation) -> f64 {
-    let p = sim.particles();
-    p.positions()
-        .iter()
-        .zip(p.radii())
-        .map(|(x, r)| x.z + r)
-        .fold(0.0, f64::max)
 }
 
 /// Bed surface: the height of a uniform bed with all the particles at the solid fraction of the

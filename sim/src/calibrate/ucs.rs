@@ -721,7 +721,7 @@ fn set_plane_velocity(sim: &mut Simulation, k: usize, v: Vec3) {
 }
 
 /// Highest particle top (m).
-fn column_top(sim: &Simulation) -> f64 {
+pub(crate) fn column_top(sim: &Simulation) -> f64 {
     let p = sim.particles();
     p.positions()
         .iter()
