@@ -1089,8 +1089,11 @@ mod tests {
             let mut x: Vec<f64> = (0..n).map(|_| 500.0 + 20.0 * rng.normal()).collect();
             let rule = HampelRule { half_width: 25, k: 3.0 };
             let clean = hampel(&x, &rule).flags.iter().filter(|f| **f).count();
-            // P(|z| > 3) = 0.27 % for known σ; estimated medians and MADs add a little.
-            prop_assert!(clean <= n / 50, "{clean} of {n} clean samples flagged");
+            // P(|z| > 3) = 0.27 % for known σ; a 51-sample MAD is a noisy scale and neighbouring windows
+            // share it, so flags come in clumps: over 20 000 seeds the count had mean 7 and maximum 23.
+            // 5 % keeps this a check of the rule, not of the seed.
+            let allowed = n / 20;
+            prop_assert!(clean <= allowed, "{clean} of {n} clean samples flagged");
             let at: Vec<usize> = (0..spikes).map(|k| 40 + k * 97 + (rng.next_u64() % 20) as usize).collect();
             for (k, &i) in at.iter().enumerate() {
                 x[i] += if k % 2 == 0 { amp * 20.0 } else { -amp * 20.0 };
@@ -1099,9 +1102,10 @@ mod tests {
             for &i in &at {
                 prop_assert!(flags[i], "spike at {i} missed");
             }
-            prop_assert!(flags.iter().filter(|f| **f).count() <= spikes + n / 50);
+            prop_assert!(flags.iter().filter(|f| **f).count() <= spikes + allowed);
         }
     }
+
 
     #[test]
     fn hampel_on_flat_data_and_gaps() {
