@@ -196,16 +196,25 @@ impl Dem {
         set_path(&mut v, "seed", toml::Value::Integer((seed >> 1) as i64))?;
         Ok(v)
     }
+
+    /// The test for factor values `x` and run seed `seed`: the study's preset with the plan's
+    /// table and the factors written over it.
+    fn test_config<T: Default + Serialize + serde::de::DeserializeOwned>(&self, x: &[f64], seed: u64) -> Result<T> {
+        let v = self.configure(x, seed)?;
+        let table = v
+            .as_table()
+            .ok_or_else(|| anyhow!("experiment: the test's table is not a table"))?;
+        crate::overlay::apply(&T::default(), table, "experiment", None)
+    }
 }
 
 impl Experiment for Dem {
     fn run(&self, x: &[f64], seed: u64) -> Result<f64, String> {
         use shovel_sim::calibrate::repose::{run_repose, ReposeTest, ReposeWarning};
         use shovel_sim::calibrate::ucs::{run_ucs, UcsTest};
-        let v = self.configure(x, seed).map_err(|e| e.to_string())?;
         match self.test {
             Test::Repose => {
-                let t: ReposeTest = v.try_into().map_err(|e: toml::de::Error| e.to_string())?;
+                let t: ReposeTest = self.test_config(x, seed).map_err(|e| e.to_string())?;
                 let r = run_repose(&t).map_err(|e| e.to_string())?;
                 // A heap that did not form has no angle to fit a surface to: the run fails, naming why.
                 if let Some(w) = r.warnings.iter().find(|w| {
@@ -221,7 +230,7 @@ impl Experiment for Dem {
                 Ok(r.angle_deg)
             }
             Test::Ucs => {
-                let t: UcsTest = v.try_into().map_err(|e: toml::de::Error| e.to_string())?;
+                let t: UcsTest = self.test_config(x, seed).map_err(|e| e.to_string())?;
                 run_ucs(&t).map(|r| r.ucf).map_err(|e| e.to_string())
             }
         }
@@ -402,6 +411,9 @@ fn parameters_toml(cal: &Calibration, plan: &Plan) -> Result<String> {
         moisture_pct_wet: f64,
         target: f64,
         verified: f64,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        verified_ci95: Option<f64>,
+        verification_runs: usize,
         relative_error_pct: f64,
         parameters: BTreeMap<String, f64>,
     }
@@ -426,6 +438,8 @@ fn parameters_toml(cal: &Calibration, plan: &Plan) -> Result<String> {
                 moisture_pct_wet: t.target.moisture_pct_wet,
                 target: t.target.value,
                 verified: t.verified,
+                verified_ci95: t.verified_ci95,
+                verification_runs: t.rounds.iter().map(|r| r.responses.len()).sum(),
                 relative_error_pct: t.relative_error_pct,
                 parameters: t.parameters.iter().cloned().collect(),
             })
@@ -460,14 +474,14 @@ mod tests {
 
     #[test]
     fn example_plans_load_and_write_their_factors_into_the_tests() {
-        for name in ["analytic.toml", "repose.toml", "ucs.toml"] {
+        for name in ["analytic.toml", "repose.toml", "ucs.toml", "ucs-demo.toml"] {
             let plan = example(name);
             assert!(experiment(&plan).is_ok(), "{name}");
             assert_eq!(plan.target.len(), 6, "{name}");
         }
         let plan = example("repose.toml");
         let d = dem(&plan, Test::Repose, plan.experiment.repose.clone());
-        let t: ReposeTest = d.configure(&[0.31, 0.52, 0.13, 0.07], 99).unwrap().try_into().unwrap();
+        let t: ReposeTest = d.test_config(&[0.31, 0.52, 0.13, 0.07], 99).unwrap();
         assert_eq!(
             (
                 t.soil_soil.restitution,
@@ -481,11 +495,7 @@ mod tests {
         assert_eq!(t.threads, 1);
         let plan = example("ucs.toml");
         let d = dem(&plan, Test::Ucs, plan.experiment.ucs.clone());
-        let t: UcsTest = d
-            .configure(&[2e10, 3e10, 1e6, 2e6, 8e-4], 7)
-            .unwrap()
-            .try_into()
-            .unwrap();
+        let t: UcsTest = d.test_config(&[2e10, 3e10, 1e6, 2e6, 8e-4], 7).unwrap();
         let b = t.bond.unwrap();
         assert_eq!(
             (
@@ -497,6 +507,27 @@ mod tests {
             ),
             (2e10, 3e10, 1e6, 2e6, 8e-4)
         );
+    }
+
+    #[test]
+    fn a_factor_inside_a_nested_table_keeps_the_preset_siblings() {
+        let d = Dem {
+            test: Test::Repose,
+            base: toml::from_str("threads = 1\n[particle]\nshear_modulus = 2e6\n").unwrap(),
+            paths: vec!["soil_soil.static_friction".into()],
+        };
+        let t: ReposeTest = d.test_config(&[0.45], 3).unwrap();
+        let s = ReposeTest::study();
+        assert_eq!(t.soil_soil.static_friction, 0.45);
+        assert_eq!(t.soil_soil.rolling_friction, s.soil_soil.rolling_friction);
+        assert_eq!(t.particle.shear_modulus, 2e6);
+        assert_eq!(t.particle.density, s.particle.density);
+        let d = Dem {
+            paths: vec!["soil_soil.static_fiction".into()],
+            ..d
+        };
+        let e = d.test_config::<ReposeTest>(&[0.45], 3).unwrap_err().to_string();
+        assert!(e.contains("static_fiction"), "{e}");
     }
 
     #[test]

@@ -110,7 +110,7 @@ pub fn html(cal: &Calibration) -> String {
     );
 
     // Calibrated sets.
-    s.push_str("<h2>Calibrated parameter sets</h2><table><tr><th>set</th><th>moisture (% w.b.)</th><th>target</th><th>predicted</th><th>verified</th><th>error %</th>");
+    s.push_str("<h2>Calibrated parameter sets</h2><table><tr><th>set</th><th>moisture (% w.b.)</th><th>target</th><th>predicted</th><th>verified (mean ± 95 % CI)</th><th>error %</th><th>rounds</th>");
     if let Some(t) = c.targets.first() {
         for (n, _) in &t.parameters {
             let _ = write!(s, "<th>{}</th>", esc(n));
@@ -120,13 +120,15 @@ pub fn html(cal: &Calibration) -> String {
     for t in &c.targets {
         let _ = write!(
             s,
-            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{:.2}</td>",
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}{}</td><td>{:.2}</td><td>{}</td>",
             esc(&t.target.name),
             num(t.target.moisture_pct_wet),
             num(t.target.value),
             num(t.predicted),
             num(t.verified),
-            t.relative_error_pct
+            t.verified_ci95.map(|h| format!(" ± {}", num(h))).unwrap_or_default(),
+            t.relative_error_pct,
+            t.rounds.len()
         );
         for (_, v) in &t.parameters {
             let _ = write!(s, "<td>{}</td>", num(*v));
@@ -134,6 +136,7 @@ pub fn html(cal: &Calibration) -> String {
         s.push_str("</tr>");
     }
     s.push_str("</table>");
+    verification_rounds(&mut s, c);
 
     stage(
         &mut s,
@@ -246,4 +249,33 @@ pub fn html(cal: &Calibration) -> String {
     }
     s.push_str("</div></body></html>\n");
     s
+}
+
+/// Every verification round of every target: the aim the surface was solved for, its
+/// prediction, the replicates and their mean, so a refinement can be followed.
+fn verification_rounds(s: &mut String, c: &shovel_sim::calibrate::workflow::ChainResult) {
+    s.push_str(
+        "<h3>Verification rounds</h3><table><tr><th>set</th><th>round</th><th>aim</th><th>predicted</th>\
+         <th>replicates</th><th>mean</th><th>SD</th><th>error %</th></tr>",
+    );
+    for t in &c.targets {
+        for (k, r) in t.rounds.iter().enumerate() {
+            let reps: Vec<String> = r.responses.iter().map(|v| num(*v)).collect();
+            let _ = write!(
+                s,
+                "<tr><td>{}</td><td>{k}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{:.2}</td></tr>",
+                esc(&t.target.name),
+                num(r.aim),
+                num(r.predicted),
+                reps.join(", "),
+                num(r.mean),
+                r.sd.map(num).unwrap_or_else(|| "—".into()),
+                r.relative_error_pct
+            );
+        }
+        if let Some(n) = &t.note {
+            let _ = write!(s, "<tr><td colspan=\"8\">{}: {}</td></tr>", esc(&t.target.name), esc(n));
+        }
+    }
+    s.push_str("</table>");
 }

@@ -62,6 +62,36 @@ pub enum SimCmd {
         #[arg(long)]
         json: bool,
     },
+    /// One angle-of-repose run by cylinder lift (the study's geometry, or a file of ReposeTest
+    /// fields that changes it, as a plan's [experiment.repose]; docs/calibration.md).
+    Repose {
+        /// TOML file of ReposeTest fields; without it, the study's test.
+        file: Option<PathBuf>,
+        /// Engine threads (0 = all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Directory for result.json and profile.csv.
+        #[arg(long, value_name = "DIR")]
+        out: Option<PathBuf>,
+        /// Print the result as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// One unconfined compression of a bonded column (the study's geometry, or a file of UcsTest
+    /// fields, as a plan's [experiment.ucs]).
+    Ucs {
+        /// TOML file of UcsTest fields; without it, the study's test.
+        file: Option<PathBuf>,
+        /// Engine threads (0 = all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Directory for result.json and curve.csv (force against displacement).
+        #[arg(long, value_name = "DIR")]
+        out: Option<PathBuf>,
+        /// Print the result as JSON (without the curve).
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 /// Summary of a run (SI units).
@@ -212,6 +242,35 @@ pub fn run(cmd: SimCmd) -> Result<()> {
                 println!("{}", serde_json::to_string_pretty(&lean)?);
             } else {
                 crate::soilbincli::print(&s);
+            }
+            Ok(())
+        }
+        SimCmd::Repose {
+            file,
+            threads,
+            out,
+            json,
+        } => {
+            let r = crate::vtestcli::repose(file.as_deref(), threads, out.as_deref())?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                crate::vtestcli::print_repose(&r);
+            }
+            Ok(())
+        }
+        SimCmd::Ucs {
+            file,
+            threads,
+            out,
+            json,
+        } => {
+            let mut r = crate::vtestcli::ucs(file.as_deref(), threads, out.as_deref())?;
+            if json {
+                r.curve.clear();
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                crate::vtestcli::print_ucs(&r);
             }
             Ok(())
         }

@@ -63,18 +63,6 @@ pub fn preset(name: &str) -> Result<SoilBin> {
     }
 }
 
-/// Overwrites `base`'s keys with `over`'s, recursing into tables.
-fn merge(base: &mut toml::Table, over: &toml::Table) {
-    for (k, v) in over {
-        match (base.get_mut(k), v) {
-            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
-            _ => {
-                base.insert(k.clone(), v.clone());
-            }
-        }
-    }
-}
-
 /// The moisture model of a calibration's parameters.toml.
 pub fn load_moisture_model(path: &Path) -> Result<MoistureModel> {
     #[derive(Deserialize)]
@@ -106,7 +94,7 @@ pub fn resolve(
     moisture: Option<f64>,
     calibration: Option<&Path>,
 ) -> Result<Resolved> {
-    let (f, dir) = match file {
+    let (f, dir, text) = match file {
         Some(p) => {
             let text = std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
             let f: SoilBinFile = toml::from_str(&text).map_err(|e| {
@@ -116,19 +104,15 @@ pub fn resolve(
                     .unwrap_or(0);
                 anyhow!("{}:{line}: {}", p.display(), e.message().trim())
             })?;
-            (f, p.parent().map(Path::to_path_buf).unwrap_or_default())
+            (f, p.parent().map(Path::to_path_buf).unwrap_or_default(), text)
         }
-        None => (SoilBinFile::default(), PathBuf::new()),
+        None => (SoilBinFile::default(), PathBuf::new(), String::new()),
     };
     let name = preset_name.or(f.preset.as_deref()).unwrap_or("coarse");
     let mut bin = preset(name)?;
     if let Some(over) = &f.bin {
-        let mut base = toml::Table::try_from(&bin).context("soil bin preset as TOML")?;
-        merge(&mut base, over);
         let where_ = file.map_or("soil bin".to_string(), |p| p.display().to_string());
-        bin = toml::Value::Table(base)
-            .try_into()
-            .map_err(|e: toml::de::Error| anyhow!("{where_}: [bin]: {}", e.message().trim()))?;
+        bin = crate::overlay::apply(&bin, over, &where_, Some(&text)).map_err(|e| anyhow!("{e} (in [bin])"))?;
         // Tool STL paths are relative to the file.
         if let Some(stl) = &bin.tool.stl {
             if stl.is_relative() {

@@ -1106,7 +1106,6 @@ mod tests {
         }
     }
 
-
     #[test]
     fn hampel_on_flat_data_and_gaps() {
         let mut x = vec![100.0; 300];

@@ -1,7 +1,9 @@
 //! The calibration chain on an experiment with a known answer: a closed-form "angle of repose" in
 //! which restitution has no effect. The chain must screen restitution out, carry the three real
 //! factors to the Box–Behnken stage, hit every target within 0.5 % on verification, and resume
-//! an interrupted calibration from its HDF5 store without repeating a run.
+//! an interrupted calibration from its HDF5 store without repeating a run. A second experiment
+//! has curvature no quadratic surface fits plus packing noise: the replicated verification must
+//! see the miss and the bias-corrected rounds must bring every target within the tolerance.
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -71,7 +73,7 @@ fn chain_screens_hits_targets_and_resumes() {
     let n = calls.load(Ordering::Relaxed);
     assert_eq!(
         n,
-        r.ccd.response.len() + r.screening.response.len() + r.bbd.response.len() + 6
+        r.ccd.response.len() + r.screening.response.len() + r.bbd.response.len() + 6 * opts.verify_replicates
     );
 
     // Resume from the file: nothing is run again, the answer is the same.
@@ -105,4 +107,113 @@ fn a_failed_run_names_stage_run_and_inputs() {
     .unwrap_err()
     .to_string();
     assert!(e.starts_with("ccd run ") && e.contains("heap did not form"), "{e}");
+}
+
+/// A standard normal deviate from a seed (Box–Muller on two splitmix64 draws).
+fn normal(seed: u64) -> f64 {
+    let mix = |mut z: u64| {
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let (u, v) = (mix(seed).max(1e-300), mix(seed ^ 0x9e37_79b9_7f4a_7c15));
+    (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+}
+
+#[test]
+fn replicated_verification_sees_a_surface_bias_and_re_aims_until_within_tolerance() {
+    // A ripple in the frictions that no quadratic follows over the narrowed ranges: the
+    // Box–Behnken surface misses it by a few per cent. Noise SD 0.3° per run, from the run's seed.
+    let curved = |x: &[f64], seed: u64| -> Result<f64, String> {
+        let (mu, mur, g) = (x[1], x[2], x[3]);
+        let ripple = 1.5 * (25.0 * mu + 12.0 * mur).sin();
+        Ok(12.0 + 30.0 * mu + 30.0 * mur + 0.8 * g + ripple + 0.3 * normal(seed))
+    };
+    let opts = ChainOptions::default();
+    let mut store = RunStore::in_memory();
+    let r = run_chain(&factors(), &targets(), &curved, &mut store, &opts, &|_, _, _| {}).unwrap();
+    let mut refined = 0;
+    for t in &r.targets {
+        let first = &t.rounds[0];
+        assert_eq!(first.aim, t.target.value, "round 0 aims at the target");
+        assert_eq!(first.responses.len(), opts.verify_replicates);
+        // Fresh packings: the replicates differ.
+        assert!(
+            first.responses.windows(2).all(|w| w[0] != w[1]),
+            "{:?}",
+            first.responses
+        );
+        let sd = first.sd.unwrap();
+        assert!(sd > 0.05 && sd < 1.0, "replicate SD {sd}");
+        if let [r0, r1, ..] = &t.rounds[..] {
+            // The first re-aim moves the aim by the first round's miss.
+            let want = r0.aim + (t.target.value - r0.mean);
+            assert!((r1.aim - want).abs() < 1e-9, "aim {} want {want}", r1.aim);
+        }
+        for w in t.rounds.windows(2) {
+            assert!(
+                w[0].relative_error_pct > opts.tolerance_pct,
+                "refined a target already within tolerance"
+            );
+        }
+        if t.rounds.len() > 1 {
+            refined += 1;
+        }
+        assert_eq!(t.verified, t.rounds.last().unwrap().mean);
+        assert!(
+            t.relative_error_pct <= opts.tolerance_pct,
+            "{}: {:?}",
+            t.target.name,
+            t.rounds
+        );
+    }
+    assert!(
+        refined >= 1,
+        "no target needed a second round: the test does not test refinement"
+    );
+
+    // One replicate and no refinement: the same chain verifies once, as runs 0..6 of `verify`,
+    // which a replicated verification then recalls as its first replicates.
+    let single = ChainOptions {
+        verify_replicates: 1,
+        refine_rounds: 0,
+        ..ChainOptions::default()
+    };
+    let mut store = RunStore::in_memory();
+    let one = run_chain(&factors(), &targets(), &curved, &mut store, &single, &|_, _, _| {}).unwrap();
+    assert!(one
+        .targets
+        .iter()
+        .all(|t| t.rounds.len() == 1 && t.verified_ci95.is_none()));
+    let again = run_chain(&factors(), &targets(), &curved, &mut store, &opts, &|_, _, _| {}).unwrap();
+    for (a, b) in one.targets.iter().zip(&again.targets) {
+        assert_eq!(a.rounds[0].responses[0], b.rounds[0].responses[0]);
+    }
+}
+
+#[test]
+fn verification_settings_are_checked() {
+    let exp = |x: &[f64], _seed: u64| -> Result<f64, String> { Ok(angle(x)) };
+    for (opts, field) in [
+        (
+            ChainOptions {
+                verify_replicates: 0,
+                ..ChainOptions::default()
+            },
+            "chain.verify_replicates",
+        ),
+        (
+            ChainOptions {
+                tolerance_pct: f64::NAN,
+                ..ChainOptions::default()
+            },
+            "chain.tolerance_pct",
+        ),
+    ] {
+        let mut store = RunStore::in_memory();
+        let e = run_chain(&factors(), &targets(), &exp, &mut store, &opts, &|_, _, _| {})
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with(field), "{e}");
+    }
 }

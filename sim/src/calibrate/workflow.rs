@@ -15,7 +15,16 @@
 //! - factors not carried to the Box–Behnken stay at their narrowed centre;
 //! - optimum: the targets are taken in order of moisture; of each target's hitting solutions the
 //!   one nearest the previous target's (the first: nearest the design centre), so the parameter
-//!   sets move continuously with moisture instead of jumping along the target contour.
+//!   sets move continuously with moisture instead of jumping along the target contour;
+//! - verification: `verify_replicates` independent runs (fresh packings) at each optimum, their
+//!   mean against the target. A virtual test scatters from packing to packing (the Box–Behnken
+//!   pure error), so one run cannot tell a 2 % miss from noise. When the mean misses by more than
+//!   `tolerance_pct`, the surface is biased there: the next round solves it for a corrected aim,
+//!   nearest the current point, and verifies afresh, up to `refine_rounds` times. The first
+//!   correction shifts the aim by the miss (`aim + target − mean`, a constant bias); later ones
+//!   take the secant of the measured means against the aims (the surface's slope can be wrong
+//!   too), the slope kept within [1/4, 4] of the surface's so noise cannot send it off. The last
+//!   round is the result, whether or not it met the tolerance; every round is reported.
 
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -79,6 +88,13 @@ pub struct ChainOptions {
     pub bbd_centre: usize,
     /// Experiments run at once.
     pub parallel_runs: usize,
+    /// Independent verification runs per target (≥ 1); their mean is the verified response.
+    pub verify_replicates: usize,
+    /// Bias-corrected re-aims after the first verification for targets still missing the
+    /// tolerance (0: verify once).
+    pub refine_rounds: usize,
+    /// Relative error (%) below which a target's verification stops, > 0.
+    pub tolerance_pct: f64,
 }
 
 impl Default for ChainOptions {
@@ -91,6 +107,9 @@ impl Default for ChainOptions {
             max_bbd_factors: 4,
             bbd_centre: 3,
             parallel_runs: 2,
+            verify_replicates: 3,
+            refine_rounds: 3,
+            tolerance_pct: 2.0,
         }
     }
 }
@@ -145,19 +164,47 @@ pub struct Stage {
     pub fit: Fit,
 }
 
+/// One verification round of one target.
+#[derive(Debug, Clone, Serialize)]
+pub struct VerifyRound {
+    /// The response the Box–Behnken surface was solved for (the target in round 0, then
+    /// bias-corrected).
+    pub aim: f64,
+    /// Every chain factor's value (actual units).
+    pub parameters: Vec<(String, f64)>,
+    /// The surface's prediction there.
+    pub predicted: f64,
+    /// The replicates' responses.
+    pub responses: Vec<f64>,
+    /// Their mean.
+    pub mean: f64,
+    /// Their sample standard deviation (`None` for one replicate).
+    pub sd: Option<f64>,
+    /// Half-width of the mean's 95 % confidence interval, Student t (`None` for one replicate).
+    pub ci95: Option<f64>,
+    /// |mean − target| / |target| (%).
+    pub relative_error_pct: f64,
+}
+
 /// The calibration of one target.
 #[derive(Debug, Clone, Serialize)]
 pub struct TargetResult {
     /// The target.
     pub target: Target,
-    /// The calibrated value of every chain factor (actual units).
+    /// The calibrated value of every chain factor (actual units): the last round's.
     pub parameters: Vec<(String, f64)>,
     /// The Box–Behnken surface's prediction there.
     pub predicted: f64,
-    /// The verification run's response.
+    /// The last round's mean verified response.
     pub verified: f64,
+    /// Half-width of its 95 % confidence interval (`None` for one replicate).
+    pub verified_ci95: Option<f64>,
     /// |verified − target| / |target| (%).
     pub relative_error_pct: f64,
+    /// Every verification round, first to last.
+    pub rounds: Vec<VerifyRound>,
+    /// Why refinement stopped before meeting the tolerance, if it did.
+    pub note: Option<String>,
 }
 
 /// Everything the chain found.
@@ -192,17 +239,28 @@ struct Ctx<'a> {
 }
 
 impl Ctx<'_> {
-    /// Runs (or recalls) every row of `actual`; returns the responses and how many were recalled.
+    /// Runs (or recalls) every row of `actual` as runs 0, 1, …; returns the responses and how many
+    /// were recalled.
     fn run_all(&self, stage: &str, actual: &[Vec<f64>]) -> Result<(Vec<f64>, usize), ChainError> {
-        let n = actual.len();
+        let runs: Vec<(usize, Vec<f64>)> = actual.iter().cloned().enumerate().collect();
+        self.run_numbered(stage, &runs)
+    }
+
+    /// Responses of [`Ctx::run_numbered`] alone.
+    fn run_indexed(&self, stage: &str, runs: &[(usize, Vec<f64>)]) -> Result<Vec<f64>, ChainError> {
+        Ok(self.run_numbered(stage, runs)?.0)
+    }
+
+    /// Runs (or recalls) `(run number, inputs)` pairs; the run number keys the store and the seed.
+    fn run_numbered(&self, stage: &str, runs: &[(usize, Vec<f64>)]) -> Result<(Vec<f64>, usize), ChainError> {
+        let n = runs.len();
         let done = std::sync::atomic::AtomicUsize::new(0);
         let resumed = std::sync::atomic::AtomicUsize::new(0);
         (self.progress)(stage, 0, n);
         let out: Vec<Result<f64, ChainError>> = self.pool.install(|| {
-            actual
-                .par_iter()
-                .enumerate()
+            runs.par_iter()
                 .map(|(run, x)| {
+                    let run = *run;
                     let stored = self.store.lock().map_err(|_| poisoned())?.get(stage, run as u64, x);
                     let y = match stored {
                         Some(y) => {
@@ -321,6 +379,143 @@ fn solve_path(fit: &Fit, targets: &[Target]) -> Result<Vec<Vec<f64>>, ChainError
         out[i] = c;
     }
     Ok(out)
+}
+
+/// The actual values of every chain factor at coded point `c` of the significant factors.
+fn to_actual(c: &[f64], chosen: &[usize], narrowed: &[Factor], centre: &[f64]) -> Vec<f64> {
+    let mut x = centre.to_vec();
+    for (ci, &j) in chosen.iter().enumerate() {
+        x[j] = narrowed[j].to_actual(c[ci]);
+    }
+    x
+}
+
+/// Mean, sample SD and 95 % CI half-width of replicates.
+fn replicate_stats(y: &[f64]) -> (f64, Option<f64>, Option<f64>) {
+    let n = y.len() as f64;
+    let mean = y.iter().sum::<f64>() / n;
+    if y.len() < 2 {
+        return (mean, None, None);
+    }
+    let sd = (y.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+    let t = crate::doe::dist::t_quantile(0.975, n - 1.0);
+    (mean, Some(sd), Some(t * sd / n.sqrt()))
+}
+
+/// Step 5: each target's optimum verified by `verify_replicates` runs; targets missing the
+/// tolerance re-aimed and verified afresh, up to `refine_rounds` times. Round `r`'s runs are stage
+/// `verify` (r = 0) or `verify-r`, run `rep × targets + target`, so one replicate per target keeps
+/// the run numbers of a single verification.
+#[allow(clippy::too_many_arguments)]
+fn verify_and_refine(
+    ctx: &Ctx<'_>,
+    surface: &Fit,
+    targets: &[Target],
+    chosen: &[usize],
+    narrowed: &[Factor],
+    centre: &[f64],
+    options: &ChainOptions,
+) -> Result<Vec<TargetResult>, ChainError> {
+    let reps = options.verify_replicates;
+    if reps == 0 {
+        return Err(ChainError::Invalid {
+            field: "chain.verify_replicates".into(),
+            message: "must be at least 1".into(),
+        });
+    }
+    if !(options.tolerance_pct > 0.0) {
+        return Err(ChainError::Invalid {
+            field: "chain.tolerance_pct".into(),
+            message: format!("{} must be > 0", options.tolerance_pct),
+        });
+    }
+    let n = targets.len();
+    // (coded point, aim) per target for the next round; `None` once a target is done.
+    let mut next: Vec<Option<(Vec<f64>, f64)>> = solve_path(surface, targets)?
+        .into_iter()
+        .zip(targets)
+        .map(|(c, t)| Some((c, t.value)))
+        .collect();
+    let mut rounds: Vec<Vec<VerifyRound>> = vec![Vec::new(); n];
+    let mut notes: Vec<Option<String>> = vec![None; n];
+    for round in 0..=options.refine_rounds {
+        let stage = if round == 0 {
+            "verify".to_string()
+        } else {
+            format!("verify-{round}")
+        };
+        let points: Vec<(usize, Vec<f64>, f64)> = (0..n)
+            .filter_map(|i| next[i].take().map(|(c, aim)| (i, c, aim)))
+            .collect();
+        if points.is_empty() {
+            break;
+        }
+        let xs: Vec<Vec<f64>> = points
+            .iter()
+            .map(|(_, c, _)| to_actual(c, chosen, narrowed, centre))
+            .collect();
+        let m = xs.len();
+        let runs: Vec<(usize, Vec<f64>)> = (0..reps)
+            .flat_map(|r| points.iter().zip(&xs).map(move |((i, _, _), x)| (r * n + i, x.clone())))
+            .collect();
+        let y = ctx.run_indexed(&stage, &runs)?;
+        for (p, ((i, c, aim), x)) in points.into_iter().zip(xs).enumerate() {
+            let responses: Vec<f64> = (0..reps).map(|r| y[r * m + p]).collect();
+            let (mean, sd, ci95) = replicate_stats(&responses);
+            let t = targets[i].value;
+            let err = 100.0 * (mean - t).abs() / t.abs();
+            rounds[i].push(VerifyRound {
+                aim,
+                parameters: ctx.names.iter().cloned().zip(x).collect(),
+                predicted: surface.predict(&c)?.value,
+                responses,
+                mean,
+                sd,
+                ci95,
+                relative_error_pct: err,
+            });
+            if err <= options.tolerance_pct || round == options.refine_rounds {
+                continue;
+            }
+            let slope = match rounds[i].as_slice() {
+                [.., a, b] => (b.mean - a.mean) / (b.aim - a.aim),
+                _ => 1.0,
+            };
+            let slope = if slope.is_finite() { slope.clamp(0.25, 4.0) } else { 1.0 };
+            let aim = aim + (t - mean) / slope;
+            match solve(surface, aim, &c) {
+                Ok(c2) => next[i] = Some((c2, aim)),
+                Err(_) => {
+                    notes[i] = Some(format!(
+                        "round {round} missed by {err:.2} %; the surface does not reach the corrected aim {aim:.4} \
+                         inside the design region"
+                    ))
+                }
+            }
+        }
+    }
+    targets
+        .iter()
+        .zip(rounds)
+        .zip(notes)
+        .map(|((t, rounds), note)| {
+            // Round 0 verifies every target, so `last` exists.
+            let last = rounds.last().cloned().ok_or_else(|| ChainError::Invalid {
+                field: "targets".into(),
+                message: format!("{} was never verified", t.name),
+            })?;
+            Ok(TargetResult {
+                target: t.clone(),
+                parameters: last.parameters,
+                predicted: last.predicted,
+                verified: last.mean,
+                verified_ci95: last.ci95,
+                relative_error_pct: last.relative_error_pct,
+                rounds,
+                note,
+            })
+        })
+        .collect()
 }
 
 /// Runs the chain for `factors` (wide ranges) and `targets`.
@@ -442,29 +637,8 @@ pub fn run_chain(
         Model::quadratic(chosen.len()),
     )?;
 
-    // 5. Optimise to each target, verify by an independent run.
-    let mut plan = Vec::new();
-    for (t, c) in targets.iter().zip(solve_path(&bbd.fit, targets)?) {
-        let mut x = narrowed_centre.clone();
-        for (ci, &j) in chosen.iter().enumerate() {
-            x[j] = narrowed[j].to_actual(c[ci]);
-        }
-        let predicted = bbd.fit.predict(&c)?.value;
-        plan.push((t.clone(), x, predicted));
-    }
-    let actual: Vec<Vec<f64>> = plan.iter().map(|p| p.1.clone()).collect();
-    let (verified, _) = ctx.run_all("verify", &actual)?;
-    let targets = plan
-        .into_iter()
-        .zip(verified)
-        .map(|((t, x, predicted), v)| TargetResult {
-            relative_error_pct: 100.0 * (v - t.value).abs() / t.value.abs(),
-            parameters: ctx.names.iter().cloned().zip(x).collect(),
-            target: t,
-            predicted,
-            verified: v,
-        })
-        .collect();
+    // 5. Optimise to each target, verify by independent runs, re-aim where the mean misses.
+    let targets = verify_and_refine(&ctx, &bbd.fit, targets, &chosen, &narrowed, &narrowed_centre, options)?;
     Ok(ChainResult {
         significant: chosen.iter().map(|&j| factors[j].name.clone()).collect(),
         ccd,
