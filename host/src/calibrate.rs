@@ -299,6 +299,16 @@ fn experiment(plan: &Plan) -> Result<Box<dyn Experiment>> {
     }
 }
 
+/// What the runs of a plan depend on besides their factor values: the experiment table and where
+/// each factor goes. A store made under another description is not resumed.
+fn experiment_description(plan: &Plan) -> Result<String> {
+    let mut d = toml::to_string(&plan.experiment).context("the plan's [experiment] as TOML")?;
+    for f in &plan.factor {
+        d.push_str(&format!("factor {} -> {}\n", f.name, f.path.as_deref().unwrap_or("-")));
+    }
+    Ok(d)
+}
+
 /// What `shovel calibrate` produced.
 #[derive(Debug, Clone, Serialize)]
 pub struct Calibration {
@@ -339,6 +349,7 @@ pub fn calibrate(plan_path: &Path, out: Option<PathBuf>, progress: bool) -> Resu
         .map(|(k, f)| Factor::new(f.name.clone(), f.low, f.high).map_err(|e| anyhow!("factor[{k}]: {e}")))
         .collect::<Result<Vec<_>>>()?;
     let mut store = RunStore::open(&out.join("runs.h5"))?;
+    store.bind_experiment(&experiment_description(&plan)?)?;
     let bar = Mutex::new(ProgressBar::with_draw_target(
         None,
         if progress {
@@ -377,7 +388,7 @@ pub fn calibrate(plan_path: &Path, out: Option<PathBuf>, progress: bool) -> Resu
         .collect();
     let mono: Vec<Monotone> = plan.factor.iter().map(|f| f.monotone).collect();
     let moisture_model = fit_moisture_model(&moisture, &names, &values, &mono).map_err(|e| anyhow!(e))?;
-    let resumed_runs = chain.ccd.resumed + chain.screening.resumed + chain.bbd.resumed;
+    let resumed_runs = chain.ccd.resumed + chain.screening.resumed + chain.bbd.resumed + chain.verify_resumed;
     let mut cal = Calibration {
         plan: plan_path.display().to_string(),
         version: env!("CARGO_PKG_VERSION").to_string(),

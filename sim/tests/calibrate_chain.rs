@@ -217,3 +217,67 @@ fn verification_settings_are_checked() {
         assert!(e.starts_with(field), "{e}");
     }
 }
+
+#[test]
+fn a_miss_inside_the_replicates_scatter_is_not_chased() {
+    // The closed-form angle with 4° of packing noise per run: three replicates cannot resolve 2 %.
+    let noisy = |x: &[f64], seed: u64| -> Result<f64, String> { Ok(angle(x) + 4.0 * normal(seed)) };
+    let opts = ChainOptions::default();
+    let mut store = RunStore::in_memory();
+    let r = run_chain(&factors(), &targets(), &noisy, &mut store, &opts, &|_, _, _| {}).unwrap();
+    let mut unresolved = 0;
+    for t in &r.targets {
+        let last = t.rounds.last().unwrap();
+        let (h, sd) = (last.ci95.unwrap(), last.sd.unwrap());
+        let miss = (last.mean - t.target.value).abs();
+        if last.relative_error_pct > opts.tolerance_pct && miss <= h {
+            unresolved += 1;
+            let note = t.note.as_deref().unwrap_or_default();
+            assert!(
+                note.contains("confidence interval") && note.contains("replicates"),
+                "{note}"
+            );
+            // The replicates needed for 2 % at this SD: (1.96 SD / (0.02 target))².
+            let need = (1.96 * sd / (0.02 * t.target.value)).powi(2).ceil();
+            assert!(note.contains(&format!("about {need} replicates")), "{note}");
+        }
+        for w in t.rounds.windows(2) {
+            // Only a miss outside the interval is re-aimed.
+            assert!((w[0].mean - t.target.value).abs() > w[0].ci95.unwrap());
+        }
+    }
+    assert!(
+        unresolved >= 1,
+        "no target was left unresolved: the noise does not test the rule"
+    );
+}
+
+#[test]
+fn a_fractional_ccd_core_halves_the_first_stage_and_still_hits_the_targets() {
+    // A fifth factor without effect; a resolution-V half fraction (E = ABCD) keeps the quadratic
+    // model estimable.
+    let mut five = factors();
+    five.push(Factor::new("moisture_film", 0.0, 1.0).unwrap());
+    let exp = |x: &[f64], _seed: u64| -> Result<f64, String> { Ok(angle(x)) };
+    let opts = ChainOptions {
+        ccd_generators: vec!["E = ABCD".into()],
+        ..ChainOptions::default()
+    };
+    let mut store = RunStore::in_memory();
+    let r = run_chain(&five, &targets(), &exp, &mut store, &opts, &|_, _, _| {}).unwrap();
+    // 2^(5-1) factorial + 2·5 axial + 1 + 1 centre points.
+    assert_eq!(r.ccd.response.len(), 16 + 10 + 2);
+    assert!(r.targets.iter().all(|t| t.relative_error_pct < 0.5));
+    assert!(!r.significant.contains(&"moisture_film".to_string()));
+    // Resolution IV (four factors, D = ABC) aliases two-factor interactions: the quadratic CCD
+    // model cannot be fitted, and the chain says which terms.
+    let res4 = ChainOptions {
+        ccd_generators: vec!["D = ABC".into()],
+        ..ChainOptions::default()
+    };
+    let mut store = RunStore::in_memory();
+    let e = run_chain(&factors(), &targets(), &exp, &mut store, &res4, &|_, _, _| {})
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("alias"), "{e}");
+}

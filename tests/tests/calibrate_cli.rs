@@ -46,11 +46,13 @@ for stage in ("ccd", "screening", "bbd", "verify"):
     assert g["inputs"].shape == (len(g["response"]), 4), (stage, g["inputs"].shape)
     assert len(g["run"]) == len(g["response"])
     n += len(g["response"])
+assert 'kind = "analytic"' in f.attrs["experiment"], f.attrs["experiment"]
 print(n)
 "#;
     let o = ok(python().arg("-c").arg(check).arg(out.join("runs.h5")));
     let stored: usize = String::from_utf8_lossy(&o.stdout).trim().parse().unwrap();
-    assert_eq!(stored, n_runs + 6);
+    // Three verification replicates per target (the chain's default).
+    assert_eq!(stored, n_runs + 6 * 3);
 
     // The report and the parameter sets.
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();
@@ -66,8 +68,25 @@ print(n)
         .arg("--out")
         .arg(&out)
         .arg("--json")));
-    assert_eq!(again["resumed_runs"].as_u64(), Some(n_runs as u64));
+    assert_eq!(again["resumed_runs"].as_u64(), Some(n_runs as u64 + 6 * 3));
     assert_eq!(again["chain"]["targets"], first["chain"]["targets"]);
+
+    // A changed experiment does not resume from runs made under the old one.
+    let changed = dir.path().join("changed.toml");
+    let text = std::fs::read_to_string(&plan).unwrap();
+    assert!(text.contains("intercept = 20.0"));
+    std::fs::write(&changed, text.replace("intercept = 20.0", "intercept = 21.0")).unwrap();
+    let before = std::fs::read(out.join("runs.h5")).unwrap();
+    let e = fails(shovel().arg("calibrate").arg(&changed).arg("--out").arg(&out));
+    assert!(
+        e.contains("runs.h5") && e.contains("another experiment") && e.contains("intercept = 21.0"),
+        "{e}"
+    );
+    assert_eq!(
+        std::fs::read(out.join("runs.h5")).unwrap(),
+        before,
+        "the store was touched"
+    );
 }
 
 #[test]

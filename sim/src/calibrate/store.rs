@@ -4,7 +4,8 @@
 //! Layout (`runs.h5`): one group per stage (`ccd`, `screening`, `bbd`, `verify`), each with
 //! `run` (the run's index in its design), `inputs` (runs × factors, actual units), `response` (runs)
 //! and the attribute `factors`
-//! (comma-separated names). The file is rewritten whole after every run, to a temporary file then
+//! (comma-separated names); the root attribute `experiment` describes the configuration the runs
+//! were made with, so a resume under a changed configuration is refused instead of mixing runs. The file is rewritten whole after every run, to a temporary file then
 //! renamed over the old one: a crash leaves the previous complete file, never a torn one.
 
 use std::path::{Path, PathBuf};
@@ -31,6 +32,7 @@ pub struct RunStore {
     path: Option<PathBuf>,
     factors: Vec<(String, Vec<String>)>,
     runs: Vec<StoredRun>,
+    experiment: Option<String>,
 }
 
 /// A store error, naming the file.
@@ -57,6 +59,7 @@ impl RunStore {
             path: None,
             factors: Vec::new(),
             runs: Vec::new(),
+            experiment: None,
         }
     }
 
@@ -66,11 +69,23 @@ impl RunStore {
             path: Some(path.to_path_buf()),
             factors: Vec::new(),
             runs: Vec::new(),
+            experiment: None,
         };
         if !path.exists() {
             return Ok(s);
         }
         let f = File::open(path).map_err(|e| err(path, e))?;
+        if f.attr_names()
+            .map_err(|e| err(path, e))?
+            .iter()
+            .any(|a| a == "experiment")
+        {
+            let v: VarLenUnicode = f
+                .attr("experiment")
+                .and_then(|a| a.read_scalar())
+                .map_err(|e| err(path, format!("/@experiment: {e}")))?;
+            s.experiment = Some(v.as_str().to_string());
+        }
         for name in f.member_names().map_err(|e| err(path, e))? {
             let g = f.group(&name).map_err(|e| err(path, format!("/{name}: {e}")))?;
             let names: VarLenUnicode = g
@@ -134,6 +149,45 @@ impl RunStore {
             .map(|r| r.response)
     }
 
+    /// Binds the store to the configuration `description` its runs are made with: refused when
+    /// the store holds runs of another description (the first differing line is named). A store
+    /// without one (new, or written before descriptions were kept) takes this one.
+    pub fn bind_experiment(&mut self, description: &str) -> Result<(), StoreError> {
+        match &self.experiment {
+            Some(d) if d != description => {
+                let p = self.path.clone().unwrap_or_default();
+                let (old, new) = d
+                    .lines()
+                    .chain(std::iter::repeat(""))
+                    .zip(description.lines().chain(std::iter::repeat("")))
+                    .take(d.lines().count().max(description.lines().count()))
+                    .find(|(a, b)| a != b)
+                    .unwrap_or_default();
+                Err(err(
+                    &p,
+                    format!(
+                        "holds runs of another experiment configuration (stored `{old}`, now `{new}`): \
+                         use a fresh output directory, or restore the plan's [experiment]"
+                    ),
+                ))
+            }
+            Some(_) => Ok(()),
+            None => {
+                self.experiment = Some(description.to_string());
+                if self.runs.is_empty() {
+                    Ok(())
+                } else {
+                    self.save()
+                }
+            }
+        }
+    }
+
+    /// The configuration the runs were made with, if bound.
+    pub fn experiment(&self) -> Option<&str> {
+        self.experiment.as_deref()
+    }
+
     /// Every stored run.
     pub fn runs(&self) -> &[StoredRun] {
         &self.runs
@@ -175,6 +229,10 @@ impl RunStore {
         let tmp = path.with_extension("h5.tmp");
         let write = || -> hdf5::Result<()> {
             let f = File::create(&tmp)?;
+            if let Some(d) = &self.experiment {
+                let v: VarLenUnicode = d.parse().map_err(|e| hdf5::Error::from(format!("{e:?}")))?;
+                f.new_attr::<VarLenUnicode>().create("experiment")?.write_scalar(&v)?;
+            }
             for (stage, names) in &self.factors {
                 let g = f.create_group(stage)?;
                 let runs: Vec<&StoredRun> = self.runs.iter().filter(|r| &r.stage == stage).collect();

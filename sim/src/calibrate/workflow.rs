@@ -23,8 +23,10 @@
 //!   nearest the current point, and verifies afresh, up to `refine_rounds` times. The first
 //!   correction shifts the aim by the miss (`aim + target − mean`, a constant bias); later ones
 //!   take the secant of the measured means against the aims (the surface's slope can be wrong
-//!   too), the slope kept within [1/4, 4] of the surface's so noise cannot send it off. The last
-//!   round is the result, whether or not it met the tolerance; every round is reported.
+//!   too), the slope kept within [1/4, 4] of the surface's so noise cannot send it off. A miss
+//!   inside the replicates' 95 % confidence interval is not re-aimed (it is scatter, not bias);
+//!   the note says how many replicates would resolve the tolerance. The last round is the result,
+//!   whether or not it met the tolerance; every round is reported.
 
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -76,6 +78,10 @@ pub struct Target {
 pub struct ChainOptions {
     /// CCD centre points (factorial block, axial block).
     pub ccd_centre: (usize, usize),
+    /// Generators of a fractional factorial core for the CCD, e.g. `["E = ABCD"]` (empty: full
+    /// factorial). With many factors the full core is unaffordable (2⁹ = 512 runs for the study's
+    /// nine); a resolution-V fraction keeps every quadratic-model term estimable.
+    pub ccd_generators: Vec<String>,
     /// Coded margin added around the targets' CCD solutions when narrowing.
     pub narrow_margin: f64,
     /// Smallest narrowed width (coded, of the wide range).
@@ -101,6 +107,7 @@ impl Default for ChainOptions {
     fn default() -> Self {
         ChainOptions {
             ccd_centre: (1, 1),
+            ccd_generators: Vec::new(),
             narrow_margin: 0.25,
             narrow_min_width: 0.5,
             screening_alpha: 0.05,
@@ -224,6 +231,8 @@ pub struct ChainResult {
     pub bbd: Stage,
     /// Per target.
     pub targets: Vec<TargetResult>,
+    /// Verification runs taken from the store instead of executed.
+    pub verify_resumed: usize,
 }
 
 /// Progress reports: (stage, finished runs, runs in the stage).
@@ -244,11 +253,6 @@ impl Ctx<'_> {
     fn run_all(&self, stage: &str, actual: &[Vec<f64>]) -> Result<(Vec<f64>, usize), ChainError> {
         let runs: Vec<(usize, Vec<f64>)> = actual.iter().cloned().enumerate().collect();
         self.run_numbered(stage, &runs)
-    }
-
-    /// Responses of [`Ctx::run_numbered`] alone.
-    fn run_indexed(&self, stage: &str, runs: &[(usize, Vec<f64>)]) -> Result<Vec<f64>, ChainError> {
-        Ok(self.run_numbered(stage, runs)?.0)
     }
 
     /// Runs (or recalls) `(run number, inputs)` pairs; the run number keys the store and the seed.
@@ -415,15 +419,16 @@ fn verify_and_refine(
     narrowed: &[Factor],
     centre: &[f64],
     options: &ChainOptions,
-) -> Result<Vec<TargetResult>, ChainError> {
+) -> Result<(Vec<TargetResult>, usize), ChainError> {
     let reps = options.verify_replicates;
+    let mut resumed = 0;
     if reps == 0 {
         return Err(ChainError::Invalid {
             field: "chain.verify_replicates".into(),
             message: "must be at least 1".into(),
         });
     }
-    if !(options.tolerance_pct > 0.0) {
+    if options.tolerance_pct.is_nan() || options.tolerance_pct <= 0.0 {
         return Err(ChainError::Invalid {
             field: "chain.tolerance_pct".into(),
             message: format!("{} must be > 0", options.tolerance_pct),
@@ -458,7 +463,8 @@ fn verify_and_refine(
         let runs: Vec<(usize, Vec<f64>)> = (0..reps)
             .flat_map(|r| points.iter().zip(&xs).map(move |((i, _, _), x)| (r * n + i, x.clone())))
             .collect();
-        let y = ctx.run_indexed(&stage, &runs)?;
+        let (y, recalled) = ctx.run_numbered(&stage, &runs)?;
+        resumed += recalled;
         for (p, ((i, c, aim), x)) in points.into_iter().zip(xs).enumerate() {
             let responses: Vec<f64> = (0..reps).map(|r| y[r * m + p]).collect();
             let (mean, sd, ci95) = replicate_stats(&responses);
@@ -477,6 +483,20 @@ fn verify_and_refine(
             if err <= options.tolerance_pct || round == options.refine_rounds {
                 continue;
             }
+            // A miss inside the replicates' confidence interval is not evidence of a biased
+            // surface: re-aiming would chase the packing scatter. Say how many runs would resolve it.
+            if let (Some(h), Some(sd)) = (ci95, sd) {
+                if (mean - t).abs() <= h {
+                    let need = (1.96 * sd / (0.01 * options.tolerance_pct * t.abs())).powi(2).ceil();
+                    notes[i] = Some(format!(
+                        "round {round} missed by {err:.2} %, inside the 95 % confidence interval (±{h:.3}) of its \
+                         {reps} replicates (SD {sd:.3}): not distinguishable from the test's scatter; resolving \
+                         {tol} % needs about {need} replicates",
+                        tol = options.tolerance_pct
+                    ));
+                    continue;
+                }
+            }
             let slope = match rounds[i].as_slice() {
                 [.., a, b] => (b.mean - a.mean) / (b.aim - a.aim),
                 _ => 1.0,
@@ -494,7 +514,7 @@ fn verify_and_refine(
             }
         }
     }
-    targets
+    let results = targets
         .iter()
         .zip(rounds)
         .zip(notes)
@@ -515,7 +535,8 @@ fn verify_and_refine(
                 note,
             })
         })
-        .collect()
+        .collect::<Result<Vec<_>, ChainError>>()?;
+    Ok((results, resumed))
 }
 
 /// Runs the chain for `factors` (wide ranges) and `targets`.
@@ -565,7 +586,7 @@ pub fn run_chain(
             face: CcdFace::Inscribed,
             alpha: Alpha::Rotatable,
             centre: options.ccd_centre,
-            generators: Vec::new(),
+            generators: options.ccd_generators.clone(),
         },
     )?;
     let ccd = ctx.stage("ccd", ccd_design.runs, &all, ctx.factors, &centre, Model::quadratic(k))?;
@@ -638,7 +659,8 @@ pub fn run_chain(
     )?;
 
     // 5. Optimise to each target, verify by independent runs, re-aim where the mean misses.
-    let targets = verify_and_refine(&ctx, &bbd.fit, targets, &chosen, &narrowed, &narrowed_centre, options)?;
+    let (targets, verify_resumed) =
+        verify_and_refine(&ctx, &bbd.fit, targets, &chosen, &narrowed, &narrowed_centre, options)?;
     Ok(ChainResult {
         significant: chosen.iter().map(|&j| factors[j].name.clone()).collect(),
         ccd,
@@ -647,5 +669,6 @@ pub fn run_chain(
         pareto,
         bbd,
         targets,
+        verify_resumed,
     })
 }
