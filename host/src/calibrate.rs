@@ -289,11 +289,23 @@ fn experiment(plan: &Plan) -> Result<Box<dyn Experiment>> {
                         .ok_or_else(|| anyhow!("factor {}: a {kind} factor needs a path", f.name))
                 })
                 .collect::<Result<_>>()?;
-            Ok(Box::new(Dem {
+            let dem = Dem {
                 test,
                 base: base.unwrap_or_else(|| toml::Value::Table(Default::default())),
                 paths,
-            }))
+            };
+            // A typo in the test's table shows now, not at the first run hours into a design.
+            let centre: Vec<f64> = plan.factor.iter().map(|f| 0.5 * (f.low + f.high)).collect();
+            let checked = match test {
+                Test::Repose => dem
+                    .test_config::<shovel_sim::calibrate::repose::ReposeTest>(&centre, 0)
+                    .map(drop),
+                Test::Ucs => dem
+                    .test_config::<shovel_sim::calibrate::ucs::UcsTest>(&centre, 0)
+                    .map(drop),
+            };
+            checked.map_err(|e| anyhow!("[experiment.{kind}]: {e}"))?;
+            Ok(Box::new(dem))
         }
         k => bail!("experiment.kind: unknown {k:?} (analytic, repose or ucs)"),
     }

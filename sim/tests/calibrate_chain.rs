@@ -194,6 +194,20 @@ fn replicated_verification_sees_a_surface_bias_and_re_aims_until_within_toleranc
 #[test]
 fn verification_settings_are_checked() {
     let exp = |x: &[f64], _seed: u64| -> Result<f64, String> { Ok(angle(x)) };
+    let mut zero = targets();
+    zero[2].value = 0.0;
+    let mut store = RunStore::in_memory();
+    let e = run_chain(
+        &factors(),
+        &zero,
+        &exp,
+        &mut store,
+        &ChainOptions::default(),
+        &|_, _, _| {},
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.starts_with("target 8 %"), "{e}");
     for (opts, field) in [
         (
             ChainOptions {
@@ -205,6 +219,13 @@ fn verification_settings_are_checked() {
         (
             ChainOptions {
                 tolerance_pct: f64::NAN,
+                ..ChainOptions::default()
+            },
+            "chain.tolerance_pct",
+        ),
+        (
+            ChainOptions {
+                tolerance_pct: f64::INFINITY,
                 ..ChainOptions::default()
             },
             "chain.tolerance_pct",
@@ -237,9 +258,26 @@ fn a_miss_inside_the_replicates_scatter_is_not_chased() {
                 note.contains("confidence interval") && note.contains("replicates"),
                 "{note}"
             );
-            // The replicates needed for 2 % at this SD: (1.96 SD / (0.02 target))².
-            let need = (1.96 * sd / (0.02 * t.target.value)).powi(2).ceil();
-            assert!(note.contains(&format!("about {need} replicates")), "{note}");
+            // The replicates named give a 95 % half-width within 2 % of the target, one fewer do not
+            // (Student t at 0.975 from its large-df expansion, independent of the crate's quantile).
+            let need: f64 = note
+                .split("needs ")
+                .nth(1)
+                .and_then(|r| r.split(' ').next())
+                .and_then(|n| n.parse().ok())
+                .unwrap_or_else(|| panic!("no count in {note}"));
+            let t975 = |df: f64| {
+                let z = 1.959_963_984_540_054_f64;
+                z + (z.powi(3) + z) / (4.0 * df)
+                    + (5.0 * z.powi(5) + 16.0 * z.powi(3) + 3.0 * z) / (96.0 * df * df)
+                    + (3.0 * z.powi(7) + 19.0 * z.powi(5) + 17.0 * z.powi(3) - 15.0 * z) / (384.0 * df.powi(3))
+            };
+            let half = |n: f64| t975(n - 1.0) * sd / n.sqrt();
+            let tol = 0.02 * t.target.value;
+            assert!(
+                half(need) <= tol * 1.001 && half(need - 1.0) > tol * 0.999,
+                "{note}: n = {need}"
+            );
         }
         for w in t.rounds.windows(2) {
             // Only a miss outside the interval is re-aimed.

@@ -162,12 +162,12 @@ impl RunStore {
                     .zip(description.lines().chain(std::iter::repeat("")))
                     .take(d.lines().count().max(description.lines().count()))
                     .find(|(a, b)| a != b)
-                    .unwrap_or_default();
+                    .unwrap_or(("(blank lines differ)", ""));
                 Err(err(
                     &p,
                     format!(
                         "holds runs of another experiment configuration (stored `{old}`, now `{new}`): \
-                         use a fresh output directory, or restore the plan's [experiment]"
+                         use a fresh output directory, or restore the plan's [experiment] and factor paths"
                     ),
                 ))
             }

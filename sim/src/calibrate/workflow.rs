@@ -25,7 +25,8 @@
 //!   take the secant of the measured means against the aims (the surface's slope can be wrong
 //!   too), the slope kept within [1/4, 4] of the surface's so noise cannot send it off. A miss
 //!   inside the replicates' 95 % confidence interval is not re-aimed (it is scatter, not bias);
-//!   the note says how many replicates would resolve the tolerance. The last round is the result,
+//!   the note says how many replicates would bring the interval's half-width within the
+//!   tolerance (Student t; that is a 50 % chance of detecting a miss of exactly the tolerance). The last round is the result,
 //!   whether or not it met the tolerance; every round is reported.
 
 use rayon::prelude::*;
@@ -394,6 +395,15 @@ fn to_actual(c: &[f64], chosen: &[usize], narrowed: &[Factor], centre: &[f64]) -
     x
 }
 
+/// The fewest replicates whose 95 % confidence interval (Student t) has a half-width of at most
+/// `half_width` when their SD is `sd`; `None` beyond 10 000.
+fn replicates_for_half_width(sd: f64, half_width: f64) -> Option<usize> {
+    (2..=10_000).find(|&n| {
+        let n = n as f64;
+        crate::doe::dist::t_quantile(0.975, n - 1.0) * sd / n.sqrt() <= half_width
+    })
+}
+
 /// Mean, sample SD and 95 % CI half-width of replicates.
 fn replicate_stats(y: &[f64]) -> (f64, Option<f64>, Option<f64>) {
     let n = y.len() as f64;
@@ -420,20 +430,8 @@ fn verify_and_refine(
     centre: &[f64],
     options: &ChainOptions,
 ) -> Result<(Vec<TargetResult>, usize), ChainError> {
-    let reps = options.verify_replicates;
+    let reps = options.verify_replicates.max(1);
     let mut resumed = 0;
-    if reps == 0 {
-        return Err(ChainError::Invalid {
-            field: "chain.verify_replicates".into(),
-            message: "must be at least 1".into(),
-        });
-    }
-    if options.tolerance_pct.is_nan() || options.tolerance_pct <= 0.0 {
-        return Err(ChainError::Invalid {
-            field: "chain.tolerance_pct".into(),
-            message: format!("{} must be > 0", options.tolerance_pct),
-        });
-    }
     let n = targets.len();
     // (coded point, aim) per target for the next round; `None` once a target is done.
     let mut next: Vec<Option<(Vec<f64>, f64)>> = solve_path(surface, targets)?
@@ -480,35 +478,49 @@ fn verify_and_refine(
                 ci95,
                 relative_error_pct: err,
             });
-            if err <= options.tolerance_pct || round == options.refine_rounds {
+            if err <= options.tolerance_pct {
                 continue;
             }
             // A miss inside the replicates' confidence interval is not evidence of a biased
             // surface: re-aiming would chase the packing scatter. Say how many runs would resolve it.
             if let (Some(h), Some(sd)) = (ci95, sd) {
                 if (mean - t).abs() <= h {
-                    let need = (1.96 * sd / (0.01 * options.tolerance_pct * t.abs())).powi(2).ceil();
+                    let tol = options.tolerance_pct;
+                    let need = replicates_for_half_width(sd, 0.01 * tol * t.abs())
+                        .map_or_else(|| "more than 10 000".to_string(), |n| n.to_string());
                     notes[i] = Some(format!(
                         "round {round} missed by {err:.2} %, inside the 95 % confidence interval (±{h:.3}) of its \
-                         {reps} replicates (SD {sd:.3}): not distinguishable from the test's scatter; resolving \
-                         {tol} % needs about {need} replicates",
-                        tol = options.tolerance_pct
+                         {reps} replicates (SD {sd:.3}): not distinguishable from the test's scatter; a 95 % \
+                         interval within {tol} % of the target needs {need} replicates"
                     ));
                     continue;
                 }
             }
+            if round == options.refine_rounds {
+                notes[i] = Some(format!(
+                    "{} refinement rounds used; the last still missed by {err:.2} %",
+                    options.refine_rounds
+                ));
+                continue;
+            }
+            // The secant of measured against aimed; a slope that is not positive (noise between two
+            // close rounds) says nothing about the surface's, so the step falls back to the bias shift.
             let slope = match rounds[i].as_slice() {
                 [.., a, b] => (b.mean - a.mean) / (b.aim - a.aim),
                 _ => 1.0,
             };
-            let slope = if slope.is_finite() { slope.clamp(0.25, 4.0) } else { 1.0 };
+            let slope = if slope.is_finite() && slope > 0.0 {
+                slope.clamp(0.25, 4.0)
+            } else {
+                1.0
+            };
             let aim = aim + (t - mean) / slope;
             match solve(surface, aim, &c) {
                 Ok(c2) => next[i] = Some((c2, aim)),
-                Err(_) => {
+                Err(e) => {
                     notes[i] = Some(format!(
-                        "round {round} missed by {err:.2} %; the surface does not reach the corrected aim {aim:.4} \
-                         inside the design region"
+                        "round {round} missed by {err:.2} %; no point of the surface reaches the corrected aim \
+                         {aim:.4} inside the design region ({e})"
                     ))
                 }
             }
@@ -559,6 +571,27 @@ pub fn run_chain(
         return Err(ChainError::Invalid {
             field: "target".into(),
             message: "no targets".into(),
+        });
+    }
+    if let Some(t) = targets.iter().find(|t| !t.value.is_finite() || t.value == 0.0) {
+        return Err(ChainError::Invalid {
+            field: format!("target {}", t.name),
+            message: format!(
+                "value {} must be finite and non-zero (errors are relative to it)",
+                t.value
+            ),
+        });
+    }
+    if options.verify_replicates == 0 {
+        return Err(ChainError::Invalid {
+            field: "chain.verify_replicates".into(),
+            message: "must be at least 1".into(),
+        });
+    }
+    if !options.tolerance_pct.is_finite() || options.tolerance_pct <= 0.0 {
+        return Err(ChainError::Invalid {
+            field: "chain.tolerance_pct".into(),
+            message: format!("{} must be finite and > 0", options.tolerance_pct),
         });
     }
     let pool = rayon::ThreadPoolBuilder::new()
