@@ -118,14 +118,7 @@ pub struct Plan {
 impl Plan {
     /// Reads a plan; errors name the file and line.
     pub fn load(path: &Path) -> Result<Plan> {
-        let text = std::fs::read_to_string(path).with_context(|| format!("{}: cannot read", path.display()))?;
-        toml::from_str(&text).map_err(|e| {
-            let line = e
-                .span()
-                .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1)
-                .unwrap_or(0);
-            anyhow!("{}:{line}: {}", path.display(), e.message().trim())
-        })
+        Ok(crate::overlay::read_toml(path)?.0)
     }
 }
 

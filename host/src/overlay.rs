@@ -51,17 +51,17 @@ pub fn apply<T: Serialize + DeserializeOwned>(
     })
 }
 
-/// Reads `path` as a TOML table; a syntax error names the file and line. Returns the table and the text.
-pub fn read_table(path: &Path) -> Result<(toml::Table, String)> {
+/// Reads `path` as TOML into `T`; an error names the file and line. Returns the value and the text.
+pub fn read_toml<T: DeserializeOwned>(path: &Path) -> Result<(T, String)> {
     let text = std::fs::read_to_string(path).with_context(|| format!("{}: cannot read", path.display()))?;
-    let table = text.parse::<toml::Table>().map_err(|e| {
+    let value = toml::from_str(&text).map_err(|e| {
         let line = e
             .span()
             .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1)
             .unwrap_or(0);
         anyhow!("{}:{line}: {}", path.display(), e.message().trim())
     })?;
-    Ok((table, text))
+    Ok((value, text))
 }
 
 #[cfg(test)]

@@ -96,14 +96,7 @@ pub fn resolve(
 ) -> Result<Resolved> {
     let (f, dir, text) = match file {
         Some(p) => {
-            let text = std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
-            let f: SoilBinFile = toml::from_str(&text).map_err(|e| {
-                let line = e
-                    .span()
-                    .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1)
-                    .unwrap_or(0);
-                anyhow!("{}:{line}: {}", p.display(), e.message().trim())
-            })?;
+            let (f, text): (SoilBinFile, String) = crate::overlay::read_toml(p)?;
             (f, p.parent().map(Path::to_path_buf).unwrap_or_default(), text)
         }
         None => (SoilBinFile::default(), PathBuf::new(), String::new()),

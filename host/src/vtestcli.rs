@@ -20,7 +20,7 @@ use crate::fsutil::write_atomic;
 fn load<T: Default + serde::Serialize + DeserializeOwned>(file: Option<&Path>) -> Result<T> {
     match file {
         Some(p) => {
-            let (over, text) = crate::overlay::read_table(p)?;
+            let (over, text) = crate::overlay::read_toml::<toml::Table>(p)?;
             crate::overlay::apply(&T::default(), &over, &p.display().to_string(), Some(&text))
         }
         None => Ok(T::default()),
