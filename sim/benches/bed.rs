@@ -6,7 +6,8 @@
 //!     [--cohesion sjkr|jkr|none] [--warm 500] [--steps 5000] [--threads 1,2] [--label A]
 //! ```
 //! One line per thread count: `ours label=… cohesion=… threads=… particles=… steps=… wall_s=…
-//! particle_steps_per_s=… contacts_per_particle=… bytes_per_particle=…`.
+//! particle_steps_per_s=… contacts_per_particle=… list_per_particle=…
+//! bytes_per_particle=…`.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -127,12 +128,13 @@ fn run() -> Result<(), String> {
         let n = sim.particles().len();
         println!(
             "ours label={} cohesion={} threads={threads} particles={n} steps={} wall_s={wall:.3} \
-             particle_steps_per_s={:.4e} contacts_per_particle={:.3} bytes_per_particle={:.0}",
+             particle_steps_per_s={:.4e} contacts_per_particle={:.3} list_per_particle={:.3} bytes_per_particle={:.0}",
             a.label,
             a.cohesion,
             a.steps,
             n as f64 * a.steps as f64 / wall,
             2.0 * sim.particle_contact_count() as f64 / n as f64,
+            sim.neighbour_list_len() as f64 / n as f64,
             sim.memory_bytes() as f64 / n as f64,
         );
     }

@@ -123,8 +123,15 @@ fn particle_side(
 /// behind the surface are ignored; JKR reaches across its cut-off gap).
 #[inline]
 fn interacts(pair: &PairParams, ri: f64, dist: f64) -> bool {
+    if dist.is_nan() || dist <= 0.0 {
+        return false;
+    }
     let overlap = ri - dist;
-    !(dist.is_nan() || dist <= 0.0 || overlap < pair.jkr_cutoff(ri) || (pair.gamma == 0.0 && overlap <= 0.0))
+    if pair.gamma == 0.0 {
+        overlap > 0.0
+    } else {
+        overlap >= pair.jkr_cutoff(ri)
+    }
 }
 
 /// The contacts of particles `lo..lo + force.len()` with every plane and wall.

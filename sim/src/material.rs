@@ -181,11 +181,19 @@ impl PairParams {
     #[inline]
     pub fn jkr_cutoff(&self, r_eff: f64) -> f64 {
         if self.gamma > 0.0 {
-            self.jkr_cutoff_unit * crate::contact::cbrt(r_eff)
+            self.jkr_cutoff_unit * cutoff_cbrt(r_eff)
         } else {
             0.0
         }
     }
+}
+
+/// The cube root of the cut-off, out of line: inlined, LLVM hoists it (pure arithmetic) out of
+/// loops where it is loop-invariant but conditional, and then pays it for every particle of a
+/// plane loop even when no pair has cohesion (measured: 5 % of a bed's step).
+#[inline(never)]
+fn cutoff_cbrt(r_eff: f64) -> f64 {
+    crate::contact::cbrt(r_eff)
 }
 
 /// β = ln e / √(ln²e + π²) (≤ 0), the damping ratio of the restitution-based dashpot.

@@ -453,6 +453,12 @@ impl Simulation {
         particles + self.pp_contacts.memory_bytes() + self.grid.memory_bytes() + walls
     }
 
+    /// Entries of the particle–particle neighbour (Verlet) list: pairs within the interaction
+    /// range plus the skin, in contact or not.
+    pub fn neighbour_list_len(&self) -> usize {
+        self.pp_contacts.pairs.len()
+    }
+
     /// Number of particle–plane contacts at the last evaluation.
     pub fn plane_contact_count(&self) -> usize {
         self.pw_contacts.len()
