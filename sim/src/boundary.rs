@@ -86,6 +86,11 @@ fn particle_side(
         n,
         overlap,
         r_eff: ri,
+        r_eff_cbrt: if pair.gamma > 0.0 {
+            crate::material::cutoff_cbrt(ri)
+        } else {
+            0.0
+        },
         m_eff,
         vrel,
         cohesion_area: if pair.cohesion_k > 0.0 {

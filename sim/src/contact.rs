@@ -102,6 +102,9 @@ pub struct ContactInput {
     pub overlap: f64,
     /// Effective radius R* (m).
     pub r_eff: f64,
+    /// ∛R* (m^⅓), read only when the pair has JKR cohesion (its cut-off and contact-radius solve
+    /// scale with it; the caller has usually computed it for its reach test already).
+    pub r_eff_cbrt: f64,
     /// Effective mass m* (kg); `f64::INFINITY` when both bodies are kinematic (no damping then).
     pub m_eff: f64,
     /// Velocity of *i*'s contact point minus that of *j* (m/s).
@@ -163,7 +166,25 @@ pub fn jkr_overlap(a: f64, r_eff: f64, e_eff: f64, gamma: f64) -> f64 {
 /// JKR normal force F(a) = −4√(πγE*) a^{3/2} + 4E*a³/(3R*) (N, positive repulsive).
 #[inline]
 pub fn jkr_force_from_radius(a: f64, r_eff: f64, e_eff: f64, gamma: f64) -> f64 {
-    -4.0 * (PI * gamma * e_eff).sqrt() * a * a.sqrt() + 4.0 * e_eff * a * a * a / (3.0 * r_eff)
+    jkr_force(a, r_eff, e_eff, jkr_f_unit(e_eff, gamma))
+}
+
+/// −4√(πγE*), the adhesive coefficient of the JKR force (a per-pair constant).
+#[inline]
+pub fn jkr_f_unit(e_eff: f64, gamma: f64) -> f64 {
+    -4.0 * (PI * gamma * e_eff).sqrt()
+}
+
+/// c = √(4πγ/E*) of the contact-radius equation (a per-pair constant).
+#[inline]
+pub fn jkr_c(e_eff: f64, gamma: f64) -> f64 {
+    (4.0 * PI * gamma / e_eff).sqrt()
+}
+
+/// The JKR force with its adhesive coefficient `f_unit` = [`jkr_f_unit`] given.
+#[inline]
+fn jkr_force(a: f64, r_eff: f64, e_eff: f64, f_unit: f64) -> f64 {
+    f_unit * a * a.sqrt() + 4.0 * e_eff * a * a * a / (3.0 * r_eff)
 }
 
 /// EDEM's JKR cut-off: the overlap δc (m, < 0) at a_c = [(9πγR*²/(2E*))(3/4 − 1/√2)]^{1/3}; no force
@@ -207,10 +228,16 @@ pub fn jkr_contact_radius(overlap: f64, r_eff: f64, e_eff: f64, gamma: f64) -> O
             None
         };
     }
-    let c = (4.0 * PI * gamma / e_eff).sqrt();
+    let c = jkr_c(e_eff, gamma);
+    jkr_radius_solve(overlap, r_eff, c, cbrt(c * r_eff / 4.0))
+}
+
+/// The root of [`jkr_contact_radius`] with its constants at hand: c = √(4πγ/E*) and the turning
+/// point x_m = (cR*/4)^(1/3) (γ > 0).
+#[inline]
+fn jkr_radius_solve(overlap: f64, r_eff: f64, c: f64, xm: f64) -> Option<f64> {
     let g = |x: f64| x * x * x * x / r_eff - c * x - overlap;
-    // Minimum of g at x_m = (cR/4)^{1/3}: no root if g(x_m) > 0.
-    let xm = cbrt(c * r_eff / 4.0);
+    // Minimum of g at x_m: no root if g(x_m) > 0.
     if g(xm) > 0.0 {
         return None;
     }
@@ -269,11 +296,13 @@ pub fn hertz_mindlin(
 ) -> Option<ContactOutput> {
     let delta = c.overlap;
     let (f_el, sn, st, repulsive_offset) = if p.gamma > 0.0 {
-        if delta < p.jkr_cutoff(c.r_eff) {
+        // One cube root per contact: the cut-off and the curve's turning point both scale as ∛R*.
+        let r3 = c.r_eff_cbrt;
+        if delta < p.jkr_cutoff_from_cbrt(r3) {
             return None;
         }
-        let a = jkr_contact_radius(delta, c.r_eff, p.e_eff, p.gamma)?;
-        let f = jkr_force_from_radius(a, c.r_eff, p.e_eff, p.gamma);
+        let a = jkr_radius_solve(delta, c.r_eff, p.jkr_c, p.jkr_xm_unit * r3)?;
+        let f = jkr_force(a, c.r_eff, p.e_eff, p.jkr_f_unit);
         (f, 2.0 * p.e_eff * a, 8.0 * p.g_eff * a, 3.0 * PI * p.gamma * c.r_eff)
     } else {
         if delta <= 0.0 {

@@ -6,10 +6,12 @@
 //! Differences from LIGGGHTS that the comparison keeps: rolling friction is EDEM's type A
 //! (per-body ω̂, contact arm, friction-limit normal force) where LIGGGHTS `cdt` uses the relative ω,
 //! R* and the elastic normal force — the same cost per contact; integration is velocity Verlet in
-//! both (`fix nve/sphere`).
+//! both (`fix nve/sphere`). The tangential spring is projected into the new tangent plane as
+//! LIGGGHTS does ([`HistoryUpdate::Project`]), not rotated (our default).
 
 use std::path::Path;
 
+use crate::contact::{ContactOptions, HistoryUpdate};
 use crate::error::Result;
 use crate::generate::Rng;
 use crate::geometry::Plane;
@@ -113,6 +115,12 @@ impl LatticeBed {
         }
         t.set_interaction(m, m, it)?;
         let opts = SimOptions {
+            // LIGGGHTS' tangential history: the spring is projected into the new tangent plane,
+            // not also rescaled to its old length (our default), so the models are the same.
+            contact: ContactOptions {
+                history: HistoryUpdate::Project,
+                ..ContactOptions::default()
+            },
             time_step: TimeStep::Fixed(self.dt),
             neighbour_skin: Some(self.skin),
             threads: self.threads,

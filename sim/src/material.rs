@@ -170,6 +170,12 @@ pub struct PairParams {
     pub gamma: f64,
     /// JKR cut-off overlap for R* = 1 m (m, ≤ 0); scales as R*^(1/3). 0 without cohesion.
     pub jkr_cutoff_unit: f64,
+    /// JKR c = √(4πγ/E*) of the contact-radius equation x⁴/R* − c·x = δ, x = √a (0 without cohesion).
+    pub jkr_c: f64,
+    /// (c/4)^(1/3): the curve's turning point x_m = (cR*/4)^(1/3) is this times R*^(1/3).
+    pub jkr_xm_unit: f64,
+    /// −4√(πγE*), the adhesive coefficient of the JKR force F = −4√(πγE*) a^{3/2} + 4E*a³/(3R*).
+    pub jkr_f_unit: f64,
     /// `sjkr` cohesion energy density k (J/m³); 0 = none.
     pub cohesion_k: f64,
     /// √(St/Sn) = √(4G*/E*): the tangential dashpot is this times the normal one.
@@ -186,13 +192,19 @@ impl PairParams {
             0.0
         }
     }
+
+    /// [`PairParams::jkr_cutoff`] from R*^(1/3) already at hand.
+    #[inline]
+    pub fn jkr_cutoff_from_cbrt(&self, r_eff_cbrt: f64) -> f64 {
+        self.jkr_cutoff_unit * r_eff_cbrt
+    }
 }
 
 /// The cube root of the cut-off, out of line: inlined, LLVM hoists it (pure arithmetic) out of
 /// loops where it is loop-invariant but conditional, and then pays it for every particle of a
 /// plane loop even when no pair has cohesion (measured: 5 % of a bed's step).
 #[inline(never)]
-fn cutoff_cbrt(r_eff: f64) -> f64 {
+pub(crate) fn cutoff_cbrt(r_eff: f64) -> f64 {
     crate::contact::cbrt(r_eff)
 }
 
@@ -357,6 +369,7 @@ fn pair_params(a: &Material, b: &Material, it: &Interaction) -> PairParams {
     } else {
         0.0
     };
+    let jkr_c = crate::contact::jkr_c(e_eff, gamma);
     PairParams {
         e_eff,
         g_eff,
@@ -365,6 +378,9 @@ fn pair_params(a: &Material, b: &Material, it: &Interaction) -> PairParams {
         mu_r: it.rolling_friction,
         gamma,
         jkr_cutoff_unit,
+        jkr_c,
+        jkr_xm_unit: (jkr_c / 4.0).cbrt(),
+        jkr_f_unit: crate::contact::jkr_f_unit(e_eff, gamma),
         cohesion_k: it.cohesion_energy_density,
         damping_t_ratio: (4.0 * g_eff / e_eff).sqrt(),
     }

@@ -14,7 +14,7 @@ use rayon::prelude::*;
 
 use crate::contact::RollingModel;
 use crate::contact::{epsd_rolling_torque, hertz_mindlin, sjkr_area, ContactHistory, ContactInput, ContactOptions};
-use crate::material::MaterialTable;
+use crate::material::{cutoff_cbrt, MaterialTable};
 use crate::neighbour::CellGrid;
 use crate::particles::Particles;
 use crate::periodic::Periodic;
@@ -434,11 +434,11 @@ impl Kernel<'_> {
         let sum = ri + rj;
         // Most list entries are apart: reject them before any division (without JKR the reach is
         // the radii sum). Written so a NaN distance is rejected too (the NaN check names it).
-        let jkr_r_eff = if pair.gamma == 0.0 {
+        let (jkr_r_eff, r_eff_cbrt) = if pair.gamma == 0.0 {
             if dist2.is_nan() || dist2 >= sum * sum {
                 return None;
             }
-            None
+            (None, 0.0)
         } else {
             // The widest JKR gap of the scene first: most entries fail it without a cube root.
             let outer = sum + self.max_gap;
@@ -446,11 +446,12 @@ impl Kernel<'_> {
                 return None;
             }
             let r_eff = ri * rj / sum;
-            let reach = sum - pair.jkr_cutoff(r_eff);
+            let r3 = cutoff_cbrt(r_eff);
+            let reach = sum - pair.jkr_cutoff_from_cbrt(r3);
             if dist2.is_nan() || dist2 >= reach * reach {
                 return None;
             }
-            Some(r_eff)
+            (Some(r_eff), r3)
         };
         if dist2 == 0.0 {
             return None;
@@ -475,6 +476,7 @@ impl Kernel<'_> {
             n,
             overlap,
             r_eff,
+            r_eff_cbrt,
             m_eff,
             vrel,
             cohesion_area: if pair.cohesion_k > 0.0 {

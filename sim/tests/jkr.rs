@@ -197,6 +197,7 @@ fn friction_limit_on_repulsive_part() {
         n: Vec3::new(1.0, 0.0, 0.0),
         overlap: 1.442 * du,
         r_eff: r,
+        r_eff_cbrt: r.cbrt(),
         m_eff: 1e-5,
         vrel: Vec3::ZERO,
         cohesion_area: 0.0,
