@@ -236,7 +236,9 @@ pub fn jkr_contact_radius(overlap: f64, r_eff: f64, e_eff: f64, gamma: f64) -> O
 /// point x_m = (cR*/4)^(1/3) (γ > 0).
 #[inline]
 fn jkr_radius_solve(overlap: f64, r_eff: f64, c: f64, xm: f64) -> Option<f64> {
-    let g = |x: f64| x * x * x * x / r_eff - c * x - overlap;
+    // One division for the solve: every iteration's x⁴/R* and 4x³/R* multiply by 1/R*.
+    let inv_r = 1.0 / r_eff;
+    let g = |x: f64| x * x * x * x * inv_r - c * x - overlap;
     // Minimum of g at x_m: no root if g(x_m) > 0.
     if g(xm) > 0.0 {
         return None;
@@ -253,7 +255,7 @@ fn jkr_radius_solve(overlap: f64, r_eff: f64, c: f64, xm: f64) -> Option<f64> {
     }
     for _ in 0..100 {
         let gx = g(x);
-        let dg = 4.0 * x * x * x / r_eff - c;
+        let dg = 4.0 * x * x * x * inv_r - c;
         if dg <= 0.0 {
             break;
         }
