@@ -319,3 +319,54 @@ fn a_fractional_ccd_core_halves_the_first_stage_and_still_hits_the_targets() {
         .to_string();
     assert!(e.contains("alias"), "{e}");
 }
+
+#[test]
+fn the_result_is_the_closest_round_not_the_last() {
+    // One noisy run per round and a tolerance no round meets: every round re-aims (one run has no
+    // confidence interval to hold it back), chasing noise, so a later round can be further off
+    // than an earlier one. The result must be the closest round, whichever it was.
+    let curved = |x: &[f64], seed: u64| -> Result<f64, String> {
+        let (mu, mur, g) = (x[1], x[2], x[3]);
+        let ripple = 1.5 * (25.0 * mu + 12.0 * mur).sin();
+        Ok(12.0 + 30.0 * mu + 30.0 * mur + 0.8 * g + ripple + 0.3 * normal(seed))
+    };
+    let opts = ChainOptions {
+        verify_replicates: 1,
+        tolerance_pct: 1e-6,
+        refine_rounds: 3,
+        ..ChainOptions::default()
+    };
+    let mut store = RunStore::in_memory();
+    let r = run_chain(&factors(), &targets(), &curved, &mut store, &opts, &|_, _, _| {}).unwrap();
+    let mut earlier = 0;
+    for t in &r.targets {
+        assert!(
+            t.rounds.len() > 1,
+            "{}: a miss of {} % was not re-aimed",
+            t.target.name,
+            t.relative_error_pct
+        );
+        let (k, best) = t
+            .rounds
+            .iter()
+            .enumerate()
+            .min_by(|a, b| a.1.relative_error_pct.total_cmp(&b.1.relative_error_pct))
+            .unwrap();
+        assert_eq!(t.relative_error_pct, best.relative_error_pct);
+        assert_eq!(t.verified, best.mean);
+        assert_eq!(t.parameters, best.parameters);
+        if k + 1 < t.rounds.len() {
+            earlier += 1;
+            let note = t.note.as_deref().unwrap_or("");
+            assert!(note.contains(&format!("round {k} was the closest")), "{note}");
+        }
+    }
+    println!(
+        "targets whose closest round came before the last: {earlier} of {}",
+        r.targets.len()
+    );
+    assert!(
+        earlier >= 1,
+        "every last round was the closest: the test does not test the choice"
+    );
+}

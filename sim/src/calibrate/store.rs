@@ -151,8 +151,9 @@ impl RunStore {
 
     /// Binds the store to the configuration `description` its runs are made with: refused when
     /// the store holds runs of another description (the first differing line is named). A store
-    /// without one (new, or written before descriptions were kept) takes this one.
-    pub fn bind_experiment(&mut self, description: &str) -> Result<(), StoreError> {
+    /// without one (new, or written before descriptions were kept) takes this one; `Some(n)` says
+    /// it already held `n` runs, whose configuration nothing records (the caller should say so).
+    pub fn bind_experiment(&mut self, description: &str) -> Result<Option<usize>, StoreError> {
         match &self.experiment {
             Some(d) if d != description => {
                 let p = self.path.clone().unwrap_or_default();
@@ -171,13 +172,13 @@ impl RunStore {
                     ),
                 ))
             }
-            Some(_) => Ok(()),
+            Some(_) => Ok(None),
             None => {
                 self.experiment = Some(description.to_string());
                 if self.runs.is_empty() {
-                    Ok(())
+                    Ok(None)
                 } else {
-                    self.save()
+                    self.save().map(|()| Some(self.runs.len()))
                 }
             }
         }
@@ -261,5 +262,29 @@ impl RunStore {
         };
         write().map_err(|e| err(&tmp, e))?;
         std::fs::rename(&tmp, path).map_err(|e| err(path, e))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn binding_takes_a_new_description_says_when_it_adopts_old_runs_and_refuses_another() {
+        let names = vec!["mu".to_string()];
+        // A store written before descriptions were kept: runs, no description.
+        let mut s = RunStore::in_memory();
+        s.put("ccd", 0, &names, &[0.5], 30.0).unwrap();
+        s.put("ccd", 1, &names, &[0.6], 31.0).unwrap();
+        assert_eq!(s.bind_experiment("kind = \"repose\"\n").unwrap(), Some(2));
+        assert_eq!(s.experiment(), Some("kind = \"repose\"\n"));
+        // Bound: the same description again is silent, another one is refused naming the line.
+        assert_eq!(s.bind_experiment("kind = \"repose\"\n").unwrap(), None);
+        let e = s.bind_experiment("kind = \"ucs\"\n").unwrap_err().to_string();
+        assert!(e.contains("kind = \"ucs\""), "{e}");
+        assert_eq!(s.runs().len(), 2);
+        // A new store takes its description without a word.
+        let mut fresh = RunStore::in_memory();
+        assert_eq!(fresh.bind_experiment("kind = \"ucs\"\n").unwrap(), None);
     }
 }

@@ -26,8 +26,10 @@
 //!   too), the slope kept within [1/4, 4] of the surface's so noise cannot send it off. A miss
 //!   inside the replicates' 95 % confidence interval is not re-aimed (it is scatter, not bias);
 //!   the note says how many replicates would bring the interval's half-width within the
-//!   tolerance (Student t; that is a 50 % chance of detecting a miss of exactly the tolerance). The last round is the result,
-//!   whether or not it met the tolerance; every round is reported.
+//!   tolerance (Student t; that is a 50 % chance of detecting a miss of exactly the tolerance). The
+//!   closest round (smallest relative error; the later on a tie) is the result — the last one
+//!   when it met the tolerance, an earlier one when a re-aim went further off; every round is
+//!   reported.
 
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -199,11 +201,11 @@ pub struct VerifyRound {
 pub struct TargetResult {
     /// The target.
     pub target: Target,
-    /// The calibrated value of every chain factor (actual units): the last round's.
+    /// The calibrated value of every chain factor (actual units): the closest round's.
     pub parameters: Vec<(String, f64)>,
     /// The Box–Behnken surface's prediction there.
     pub predicted: f64,
-    /// The last round's mean verified response.
+    /// The closest round's mean verified response.
     pub verified: f64,
     /// Half-width of its 95 % confidence interval (`None` for one replicate).
     pub verified_ci95: Option<f64>,
@@ -531,18 +533,36 @@ fn verify_and_refine(
         .zip(rounds)
         .zip(notes)
         .map(|((t, rounds), note)| {
-            // Round 0 verifies every target, so `last` exists.
-            let last = rounds.last().cloned().ok_or_else(|| ChainError::Invalid {
-                field: "targets".into(),
-                message: format!("{} was never verified", t.name),
-            })?;
+            // Round 0 verifies every target, so a closest round exists; `min_by` keeps the first
+            // of equals, so the rounds are searched from the last.
+            let best = rounds
+                .iter()
+                .rev()
+                .min_by(|a, b| a.relative_error_pct.total_cmp(&b.relative_error_pct))
+                .cloned()
+                .ok_or_else(|| ChainError::Invalid {
+                    field: "targets".into(),
+                    message: format!("{} was never verified", t.name),
+                })?;
+            let last = rounds.len() - 1;
+            let note = match rounds
+                .iter()
+                .rposition(|r| r.relative_error_pct == best.relative_error_pct)
+            {
+                Some(k) if k != last => Some(format!(
+                    "{}; round {k} was the closest ({:.2} %) and is the result",
+                    note.unwrap_or_else(|| format!("round {last} missed by {:.2} %", rounds[last].relative_error_pct)),
+                    best.relative_error_pct
+                )),
+                _ => note,
+            };
             Ok(TargetResult {
                 target: t.clone(),
-                parameters: last.parameters,
-                predicted: last.predicted,
-                verified: last.mean,
-                verified_ci95: last.ci95,
-                relative_error_pct: last.relative_error_pct,
+                parameters: best.parameters,
+                predicted: best.predicted,
+                verified: best.mean,
+                verified_ci95: best.ci95,
+                relative_error_pct: best.relative_error_pct,
                 rounds,
                 note,
             })
