@@ -120,15 +120,16 @@ fn normal(seed: u64) -> f64 {
     (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
 }
 
+/// A ripple in the frictions that no quadratic follows over the narrowed ranges: the Box–Behnken
+/// surface misses it by a few per cent. Noise SD 0.3° per run, from the run's seed.
+fn curved(x: &[f64], seed: u64) -> Result<f64, String> {
+    let (mu, mur, g) = (x[1], x[2], x[3]);
+    let ripple = 1.5 * (25.0 * mu + 12.0 * mur).sin();
+    Ok(12.0 + 30.0 * mu + 30.0 * mur + 0.8 * g + ripple + 0.3 * normal(seed))
+}
+
 #[test]
 fn replicated_verification_sees_a_surface_bias_and_re_aims_until_within_tolerance() {
-    // A ripple in the frictions that no quadratic follows over the narrowed ranges: the
-    // Box–Behnken surface misses it by a few per cent. Noise SD 0.3° per run, from the run's seed.
-    let curved = |x: &[f64], seed: u64| -> Result<f64, String> {
-        let (mu, mur, g) = (x[1], x[2], x[3]);
-        let ripple = 1.5 * (25.0 * mu + 12.0 * mur).sin();
-        Ok(12.0 + 30.0 * mu + 30.0 * mur + 0.8 * g + ripple + 0.3 * normal(seed))
-    };
     let opts = ChainOptions::default();
     let mut store = RunStore::in_memory();
     let r = run_chain(&factors(), &targets(), &curved, &mut store, &opts, &|_, _, _| {}).unwrap();
@@ -325,11 +326,6 @@ fn the_result_is_the_closest_round_not_the_last() {
     // One noisy run per round and a tolerance no round meets: every round re-aims (one run has no
     // confidence interval to hold it back), chasing noise, so a later round can be further off
     // than an earlier one. The result must be the closest round, whichever it was.
-    let curved = |x: &[f64], seed: u64| -> Result<f64, String> {
-        let (mu, mur, g) = (x[1], x[2], x[3]);
-        let ripple = 1.5 * (25.0 * mu + 12.0 * mur).sin();
-        Ok(12.0 + 30.0 * mu + 30.0 * mur + 0.8 * g + ripple + 0.3 * normal(seed))
-    };
     let opts = ChainOptions {
         verify_replicates: 1,
         tolerance_pct: 1e-6,
