@@ -14,7 +14,7 @@ use rayon::prelude::*;
 use crate::contact::{epsd_rolling_torque, hertz_mindlin, sjkr_wall_area, ContactHistory, ContactInput};
 use crate::contact::{ContactOptions, RollingModel};
 use crate::geometry::{inherit, Plane, Wall, WallContacts, WallScratch};
-use crate::material::{MaterialId, MaterialTable, PairParams};
+use crate::material::{cutoff_cbrt, MaterialId, MaterialTable, PairParams};
 use crate::pairs::ParticleView;
 use crate::vec3::Vec3;
 
@@ -68,6 +68,7 @@ fn particle_side(
     pair: &PairParams,
     n: Vec3,
     dist: f64,
+    r_eff_cbrt: f64,
     surface_velocity: impl Fn(Vec3) -> Vec3,
     wall_omega: Vec3,
     hist: &mut ContactHistory,
@@ -86,11 +87,7 @@ fn particle_side(
         n,
         overlap,
         r_eff: ri,
-        r_eff_cbrt: if pair.gamma > 0.0 {
-            crate::material::cutoff_cbrt(ri)
-        } else {
-            0.0
-        },
+        r_eff_cbrt,
         m_eff,
         vrel,
         cohesion_area: if pair.cohesion_k > 0.0 {
@@ -127,7 +124,7 @@ fn particle_side(
 /// Whether a sphere at centre distance `dist` from a surface interacts with it (one-sided: centres
 /// behind the surface are ignored; JKR reaches across its cut-off gap).
 #[inline]
-fn interacts(pair: &PairParams, ri: f64, dist: f64) -> bool {
+fn interacts(pair: &PairParams, ri: f64, dist: f64, r3: &mut RadiusCbrt) -> bool {
     if dist.is_nan() || dist <= 0.0 {
         return false;
     }
@@ -135,7 +132,36 @@ fn interacts(pair: &PairParams, ri: f64, dist: f64) -> bool {
     if pair.gamma == 0.0 {
         overlap > 0.0
     } else {
-        overlap >= pair.jkr_cutoff(ri)
+        overlap >= r3.cutoff(pair)
+    }
+}
+
+/// A particle's ∛R (R* = R against a wall), computed at most once per evaluation and only when a
+/// JKR pair asks for it (the cut-off reach, the interaction test and the contact law all need it).
+struct RadiusCbrt {
+    radius: f64,
+    value: Option<f64>,
+}
+
+impl RadiusCbrt {
+    fn new(radius: f64) -> Self {
+        RadiusCbrt { radius, value: None }
+    }
+
+    /// ∛R for a JKR pair, 0 otherwise (not read then).
+    #[inline]
+    fn of(&mut self, pair: &PairParams) -> f64 {
+        if pair.gamma > 0.0 {
+            *self.value.get_or_insert_with(|| cutoff_cbrt(self.radius))
+        } else {
+            0.0
+        }
+    }
+
+    /// The JKR cut-off overlap against a wall (m, ≤ 0; 0 without JKR).
+    #[inline]
+    fn cutoff(&mut self, pair: &PairParams) -> f64 {
+        pair.jkr_cutoff_from_cbrt(self.of(pair))
     }
 }
 
@@ -164,6 +190,7 @@ fn range_contacts(
             roll: &mut roll[k],
         };
         let ri = p.radius[i];
+        let mut r3 = RadiusCbrt::new(ri);
         for (w_idx, w) in planes.iter().enumerate() {
             let dist = w.distance(p.position[i]);
             // Most particles are far from every plane: reject them before the pair lookup.
@@ -173,7 +200,7 @@ fn range_contacts(
             let Some(pair) = c.materials.pair(p.material[i], w.material) else {
                 continue;
             };
-            if !interacts(pair, ri, dist) {
+            if !interacts(pair, ri, dist, &mut r3) {
                 continue;
             }
             let key = ((p.id[i] as u64) << 32) | w_idx as u64;
@@ -186,6 +213,7 @@ fn range_contacts(
                 pair,
                 -w.normal(),
                 dist,
+                r3.of(pair),
                 sv,
                 w.angular_velocity,
                 &mut hist,
@@ -206,7 +234,7 @@ fn range_contacts(
             let Some(pair) = c.materials.pair(p.material[i], w.material) else {
                 continue;
             };
-            let reach = ri - pair.jkr_cutoff(ri);
+            let reach = ri - r3.cutoff(pair);
             let xl = w.to_body(p.position[i]);
             scratch.hits.clear();
             scratch.claimed.clear();
@@ -215,7 +243,7 @@ fn range_contacts(
                 let hit = scratch.hits[h];
                 let d = hit.point - xl;
                 let dist = d.norm();
-                if !interacts(pair, ri, dist) {
+                if !interacts(pair, ri, dist, &mut r3) {
                     continue;
                 }
                 // Unit normal from the particle towards the wall, in world coordinates.
@@ -226,8 +254,18 @@ fn range_contacts(
                     None => inherit(&wall_hist.map, &scratch.hits, &mut scratch.claimed, key),
                 };
                 let sv = |x| w.surface_velocity(x);
-                if let Some((f, xc)) = particle_side(c, i, &mut sink, pair, n, dist, sv, w.angular_velocity, &mut hist)
-                {
+                if let Some((f, xc)) = particle_side(
+                    c,
+                    i,
+                    &mut sink,
+                    pair,
+                    n,
+                    dist,
+                    r3.of(pair),
+                    sv,
+                    w.angular_velocity,
+                    &mut hist,
+                ) {
                     out.push(Touch {
                         id: p.id[i],
                         target: Target::Wall {

@@ -8,7 +8,7 @@
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use shovel_sim::calibrate::store::RunStore;
-use shovel_sim::calibrate::workflow::{run_chain, ChainOptions, Target};
+use shovel_sim::calibrate::workflow::{run_chain, ChainOptions, Experiment, Target};
 use shovel_sim::doe::design::Factor;
 
 /// Quadratic in (μs, μr, γ) with an interaction, plus ±0.05° of deterministic "noise".
@@ -86,6 +86,14 @@ fn chain_screens_hits_targets_and_resumes() {
     let _ = std::fs::remove_dir_all(dir);
 }
 
+/// The error of a chain that must fail, as text.
+fn chain_error(targets: &[Target], exp: &dyn Experiment, opts: &ChainOptions) -> String {
+    let mut store = RunStore::in_memory();
+    run_chain(&factors(), targets, exp, &mut store, opts, &|_, _, _| {})
+        .unwrap_err()
+        .to_string()
+}
+
 #[test]
 fn a_failed_run_names_stage_run_and_inputs() {
     let exp = |x: &[f64], _seed: u64| -> Result<f64, String> {
@@ -95,17 +103,7 @@ fn a_failed_run_names_stage_run_and_inputs() {
             Ok(angle(x))
         }
     };
-    let mut store = RunStore::in_memory();
-    let e = run_chain(
-        &factors(),
-        &targets(),
-        &exp,
-        &mut store,
-        &ChainOptions::default(),
-        &|_, _, _| {},
-    )
-    .unwrap_err()
-    .to_string();
+    let e = chain_error(&targets(), &exp, &ChainOptions::default());
     assert!(e.starts_with("ccd run ") && e.contains("heap did not form"), "{e}");
 }
 
@@ -197,17 +195,7 @@ fn verification_settings_are_checked() {
     let exp = |x: &[f64], _seed: u64| -> Result<f64, String> { Ok(angle(x)) };
     let mut zero = targets();
     zero[2].value = 0.0;
-    let mut store = RunStore::in_memory();
-    let e = run_chain(
-        &factors(),
-        &zero,
-        &exp,
-        &mut store,
-        &ChainOptions::default(),
-        &|_, _, _| {},
-    )
-    .unwrap_err()
-    .to_string();
+    let e = chain_error(&zero, &exp, &ChainOptions::default());
     assert!(e.starts_with("target 8 %"), "{e}");
     for (opts, field) in [
         (
@@ -232,10 +220,7 @@ fn verification_settings_are_checked() {
             "chain.tolerance_pct",
         ),
     ] {
-        let mut store = RunStore::in_memory();
-        let e = run_chain(&factors(), &targets(), &exp, &mut store, &opts, &|_, _, _| {})
-            .unwrap_err()
-            .to_string();
+        let e = chain_error(&targets(), &exp, &opts);
         assert!(e.starts_with(field), "{e}");
     }
 }
