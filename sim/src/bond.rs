@@ -42,7 +42,7 @@
 //! Units (§3.4): stiffness per unit area N/m³, critical stresses Pa, radii m, time s.
 
 use crate::error::{check, Result};
-use crate::vec3::Vec3;
+use crate::vec3::{Rotation, Vec3};
 use core::f64::consts::PI;
 
 /// Radius RB of the bond's cross-section (the "bonded disk").
@@ -302,20 +302,21 @@ impl Bond {
         let n = k.n;
         // Carry the stored tangential vectors with the frame: n_old → n, then spin about n.
         let rot = rotation_between(self.normal, n);
-        let spin = n * (k.wmean.dot(n) * dt);
-        let carry = |v: Vec3, rot: Vec3| {
-            let v = v.rotated(rot).rotated(spin);
+        let spin = Rotation::new(n * (k.wmean.dot(n) * dt));
+        let carry = |v: Vec3, rot: &Rotation| {
+            let v = spin.apply(rot.apply(v));
             // Remove the rounding drift out of the tangent plane.
             v - n * v.dot(n)
         };
-        self.ft = carry(self.ft, rot);
-        self.mb = carry(self.mb, rot);
+        let full = Rotation::new(rot);
+        self.ft = carry(self.ft, &full);
+        self.mb = carry(self.mb, &full);
         self.normal = n;
 
         // Increments split along the mid-step normal (the step's velocities are chord velocities:
         // a rigid rotation then has exactly no normal rate), then brought into the current plane.
         let h = k.n_mid;
-        let half = rot * 0.5;
+        let half = Rotation::new(rot * 0.5);
         let a = self.area();
         let j = self.polar_moment();
         let i = 0.5 * j;
@@ -324,9 +325,9 @@ impl Bond {
         let wn = k.wrel.dot(h);
         let wt = k.wrel - h * wn;
         self.fn_ += p.normal_stiffness * a * un * dt;
-        self.ft += carry(vt * (-p.shear_stiffness * a * dt), half);
+        self.ft += carry(vt * (-p.shear_stiffness * a * dt), &half);
         self.mn += -p.shear_stiffness * j * wn * dt;
-        self.mb += carry(wt * (-p.normal_stiffness * i * dt), half);
+        self.mb += carry(wt * (-p.normal_stiffness * i * dt), &half);
 
         if self.normal_stress() > p.critical_normal_stress {
             Some(BreakMode::Normal)

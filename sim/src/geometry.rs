@@ -14,7 +14,7 @@ use crate::contact::ContactHistory;
 use crate::error::{check, Result};
 use crate::material::MaterialId;
 use crate::mesh::{Mesh, MeshHit, MeshScratch};
-use crate::vec3::Vec3;
+use crate::vec3::{Rotation, Vec3};
 
 /// An infinite one-sided plane. Particles interact with it from the side its normal points to.
 ///
@@ -429,8 +429,9 @@ impl Wall {
             let th = self.angular_velocity * dt;
             let [a, b, _] = self.axes;
             // Gram–Schmidt after rotating, so round-off cannot skew the frame over long runs.
-            let a = a.rotated(th).normalized().unwrap_or(a);
-            let b = b.rotated(th);
+            let turn = Rotation::new(th);
+            let a = turn.apply(a).normalized().unwrap_or(a);
+            let b = turn.apply(b);
             let b = (b - a * b.dot(a)).normalized().unwrap_or(b);
             self.axes = [a, b, a.cross(b)];
         }

@@ -99,4 +99,4 @@ pub use particles::{ParticleSpec, Particles};
 pub use periodic::Periodic;
 pub use sim::{hertz_contact_time, rayleigh_time, SimOptions, Simulation, TimeStep, TimeStepReport};
 pub use stl::StlError;
-pub use vec3::Vec3;
+pub use vec3::{Rotation, Vec3};

@@ -58,6 +58,9 @@ pub(crate) struct PairList {
     pub(crate) rolling: Vec<Vec3>,
     /// Entry in contact at the last evaluation.
     pub(crate) active: Vec<bool>,
+    /// ∛R* per entry when the scene has JKR pairs (empty otherwise): the cut-off reach and the
+    /// contact law need it at every step, the radii change only with a rebuild.
+    cbrt: Vec<f64>,
     pub(crate) n_active: usize,
     /// Positions at the last build.
     ref_pos: Vec<Vec3>,
@@ -91,6 +94,7 @@ impl PairList {
         self.shear.clear();
         self.rolling.clear();
         self.active.clear();
+        self.cbrt.clear();
         self.n_active = 0;
         self.valid = false;
     }
@@ -131,12 +135,15 @@ impl PairList {
         }
     }
 
-    /// Rebuilds the list for pairs within `range + skin`, carrying the history over by id pair.
+    /// Rebuilds the list for pairs within `range + skin`, carrying the history over by id pair;
+    /// `jkr_radius` (the radii, when the scene has JKR pairs) also caches each entry's ∛R*.
+    #[allow(clippy::too_many_arguments)]
     pub(crate) fn rebuild(
         &mut self,
         grid: &mut CellGrid,
         pos: &[Vec3],
         ids: &[u32],
+        jkr_radius: Option<&[f64]>,
         range: f64,
         skin: f64,
         periodic: &Periodic,
@@ -157,6 +164,13 @@ impl PairList {
         self.shear.resize(pairs.len(), Vec3::ZERO);
         self.rolling.resize(pairs.len(), Vec3::ZERO);
         self.active.resize(pairs.len(), false);
+        if let Some(r) = jkr_radius {
+            // The same expression as the contact law's, so the cached root is the same bits.
+            self.cbrt.extend(pairs.iter().map(|&(a, b)| {
+                let (ri, rj) = (r[a as usize], r[b as usize]);
+                cutoff_cbrt(ri * rj / (ri + rj))
+            }));
+        }
         if !self.carry.is_empty() {
             for (k, &(a, b)) in pairs.iter().enumerate() {
                 let (ia, ib) = (ids[a as usize], ids[b as usize]);
@@ -200,6 +214,7 @@ impl PairList {
         self.pairs.capacity() * size_of::<(u32, u32)>()
             + (self.shear.capacity() + self.rolling.capacity()) * size_of::<Vec3>()
             + self.active.capacity()
+            + self.cbrt.capacity() * size_of::<f64>()
             + self.ref_pos.capacity() * size_of::<Vec3>()
             + self.hot.capacity() * size_of::<Hot>()
             + self.carry.capacity() * size_of::<(u64, ContactHistory)>()
@@ -369,6 +384,8 @@ struct Slot<'a> {
     shear: &'a mut Vec3,
     rolling: &'a mut Vec3,
     active: &'a mut bool,
+    /// The entry's cached ∛R* (JKR scenes).
+    cbrt: Option<&'a f64>,
 }
 
 /// A block of list entries' histories and flags.
@@ -376,6 +393,7 @@ struct Hist<'a> {
     shear: &'a mut [Vec3],
     rolling: &'a mut [Vec3],
     active: &'a mut [bool],
+    cbrt: &'a [f64],
 }
 
 impl Hist<'_> {
@@ -385,6 +403,7 @@ impl Hist<'_> {
             shear: &mut self.shear[k],
             rolling: &mut self.rolling[k],
             active: &mut self.active[k],
+            cbrt: self.cbrt.get(k),
         }
     }
 }
@@ -410,7 +429,7 @@ impl Kernel<'_> {
             shear: *h.shear,
             rolling: if epsd { *h.rolling } else { Vec3::ZERO },
         };
-        let c = self.contact(a, b, &mut hist);
+        let c = self.contact(a, b, &mut hist, h.cbrt);
         if c.is_some() {
             *h.shear = hist.shear;
             if epsd {
@@ -425,7 +444,7 @@ impl Kernel<'_> {
     }
 
     #[inline(always)]
-    fn contact(&self, a: usize, b: usize, hist: &mut ContactHistory) -> Option<Contribution> {
+    fn contact(&self, a: usize, b: usize, hist: &mut ContactHistory, cbrt: Option<&f64>) -> Option<Contribution> {
         let (pi, pj) = (&self.hot[a], &self.hot[b]);
         let pair = self.materials.pair(pi.material, pj.material)?;
         let d = self.periodic.min_image(pj.position - pi.position);
@@ -446,7 +465,7 @@ impl Kernel<'_> {
                 return None;
             }
             let r_eff = ri * rj / sum;
-            let r3 = cutoff_cbrt(r_eff);
+            let r3 = cbrt.map_or_else(|| cutoff_cbrt(r_eff), |&c| c);
             let reach = sum - pair.jkr_cutoff_from_cbrt(r3);
             if dist2.is_nan() || dist2 >= reach * reach {
                 return None;
@@ -522,18 +541,26 @@ impl Kernel<'_> {
     }
 }
 
-/// The histories and flags cut into pair blocks at `bounds`.
+/// The histories and flags (and cached roots, when there are any) cut into pair blocks at
+/// `bounds`.
 fn blocks<'a>(
     shear: &'a mut [Vec3],
     rolling: &'a mut [Vec3],
     active: &'a mut [bool],
+    cbrt: &'a [f64],
     bounds: &[usize],
 ) -> Vec<Hist<'a>> {
     split_at_bounds(shear, bounds)
         .into_iter()
         .zip(split_at_bounds(rolling, bounds))
         .zip(split_at_bounds(active, bounds))
-        .map(|((shear, rolling), active)| Hist { shear, rolling, active })
+        .zip(bounds.windows(2))
+        .map(|(((shear, rolling), active), w)| Hist {
+            shear,
+            rolling,
+            active,
+            cbrt: cbrt.get(w[0]..w[1]).unwrap_or(&[]),
+        })
         .collect()
 }
 
@@ -709,6 +736,7 @@ impl PairList {
                 shear: &mut self.shear,
                 rolling: &mut self.rolling,
                 active: &mut self.active,
+                cbrt: &self.cbrt,
             };
             self.n_active = inner_pairs(&ctx, &self.pairs, &mut hist, usize::MAX, &mut acc);
             return;
@@ -731,7 +759,7 @@ impl PairList {
         let ctx = &ctx;
         pool.install(|| {
             // Phase 1: the pairs that reach into a higher range, into per-block buffers.
-            blocks(&mut self.shear, &mut self.rolling, &mut self.active, &kb)
+            blocks(&mut self.shear, &mut self.rolling, &mut self.active, &self.cbrt, &kb)
                 .into_par_iter()
                 .zip(cross.par_iter_mut())
                 .zip(counts.par_iter_mut())
@@ -744,7 +772,7 @@ impl PairList {
             let f_blocks = split_at_bounds(force, &pb);
             let t_blocks = split_at_bounds(torque, &pb);
             let r_blocks = split_at_bounds(roll, &pb);
-            blocks(&mut self.shear, &mut self.rolling, &mut self.active, &kb)
+            blocks(&mut self.shear, &mut self.rolling, &mut self.active, &self.cbrt, &kb)
                 .into_par_iter()
                 .zip(f_blocks)
                 .zip(t_blocks)

@@ -1075,7 +1075,8 @@ impl Simulation {
         let skin = options.neighbour_skin.unwrap_or(0.2 * rmax);
         let per = options.periodic;
         if pp_contacts.stale(&p.position, cell, skin, moved, par, &per) {
-            pp_contacts.rebuild(grid, &p.position, &p.id, cell, skin, &per);
+            let jkr_radius = (*max_gap > 0.0).then_some(&p.radius[..]);
+            pp_contacts.rebuild(grid, &p.position, &p.id, jkr_radius, cell, skin, &per);
         }
         {
             let (view, force, torque) = ParticleView::split(p);

@@ -70,14 +70,34 @@ impl Vec3 {
 
     /// Rotates `self` by the rotation vector `theta` (axis × angle, rad), Rodrigues' formula.
     pub fn rotated(self, theta: Vec3) -> Vec3 {
+        Rotation::new(theta).apply(self)
+    }
+}
+
+/// A rotation by a rotation vector (axis × angle, rad), prepared once to turn several vectors:
+/// the square root, division and sine of the angle are paid once, not per vector.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Rotation {
+    /// Unit axis (zero for the identity).
+    axis: Vec3,
+    sin: f64,
+    one_minus_cos: f64,
+}
+
+impl Rotation {
+    /// The rotation by `theta` (axis × angle, rad).
+    pub fn new(theta: Vec3) -> Rotation {
         let angle = theta.norm();
         if angle == 0.0 {
-            return self;
+            return Rotation {
+                axis: Vec3::ZERO,
+                sin: 0.0,
+                one_minus_cos: 0.0,
+            };
         }
-        let k = theta / angle;
         // Bond frames turn by ~1e-4 rad a step: there the series are exact to rounding (the
         // next terms are below 1e-20 relative) and cost a few multiplications instead of sincos.
-        let (s, one_minus_c) = if angle < 1e-3 {
+        let (sin, one_minus_cos) = if angle < 1e-3 {
             let a2 = angle * angle;
             (
                 angle * (1.0 - a2 / 6.0 * (1.0 - a2 / 20.0)),
@@ -87,7 +107,21 @@ impl Vec3 {
             let (s, c) = angle.sin_cos();
             (s, 1.0 - c)
         };
-        self * (1.0 - one_minus_c) + k.cross(self) * s + k * (k.dot(self) * one_minus_c)
+        Rotation {
+            axis: theta / angle,
+            sin,
+            one_minus_cos,
+        }
+    }
+
+    /// `v` rotated (Rodrigues' formula).
+    #[inline]
+    pub fn apply(&self, v: Vec3) -> Vec3 {
+        if self.axis == Vec3::ZERO {
+            return v;
+        }
+        let k = self.axis;
+        v * (1.0 - self.one_minus_cos) + k.cross(v) * self.sin + k * (k.dot(v) * self.one_minus_cos)
     }
 }
 
@@ -208,5 +242,23 @@ mod tests {
         assert_eq!(x.cross(y), Vec3::new(0.0, 0.0, 1.0));
         let r = x.rotated(Vec3::new(0.0, 0.0, core::f64::consts::FRAC_PI_2));
         assert!((r - y).norm() < 1e-15);
+    }
+
+    #[test]
+    fn a_prepared_rotation_keeps_lengths_and_its_axis_and_undoes_itself() {
+        let v = Vec3::new(0.3, -1.2, 0.7);
+        // Below and above the series' threshold, and the identity.
+        for angle in [0.0, 2e-4, 0.9, 2.5] {
+            let theta = Vec3::new(1.0, 2.0, -2.0) * (angle / 3.0);
+            let turn = Rotation::new(theta);
+            let w = turn.apply(v);
+            assert!((w.norm() - v.norm()).abs() < 1e-14, "angle {angle}");
+            if angle > 0.0 {
+                assert!((w.dot(theta) - v.dot(theta)).abs() < 1e-14, "angle {angle}");
+            }
+            let back = Rotation::new(-theta).apply(w);
+            assert!((back - v).norm() < 1e-14, "angle {angle}");
+        }
+        assert_eq!(Rotation::new(Vec3::ZERO).apply(v), v);
     }
 }
