@@ -176,6 +176,11 @@ pub struct Comparison {
     pub relative_error_pct: f64,
     /// Whether the two means' confidence intervals overlap (`None` when either is undefined).
     pub ci_overlap: Option<bool>,
+    /// The simulation's own 95 % prediction interval of its mean over the window, N: where a
+    /// fresh run of the surrogate's source (the DEM soil bin, say) along the window's conditions
+    /// would fall. The predicted trace's CI holds only the conditions' variation, not this
+    /// model uncertainty. `None` when the surrogate stores no runs (format 1).
+    pub simulation_interval_n: Option<(f64, f64)>,
     /// Residual statistics.
     pub residual: ResidualStats,
     /// Residual regressed on each covariate.
@@ -390,6 +395,7 @@ pub fn compare(input: &CompareInput) -> Comparison {
         outlier_rule: hampel_rule.describe(),
         level: LEVEL,
         ci_overlap: measured.mean.overlaps(&predicted.mean),
+        simulation_interval_n: None,
         measured,
         predicted,
         relative_error_pct,
@@ -767,14 +773,15 @@ th{background:#eee}td:first-child,th:first-child{text-align:left}svg{margin:0.5e
 fn summary_table(s: &mut String, comparisons: &[Comparison]) {
     s.push_str(
         "<table><tr><th>run</th><th>steady window (s)</th><th>samples</th><th>outliers meas./pred.</th>\
-         <th>measured mean [95 % CI] (N)</th><th>predicted mean [95 % CI] (N)</th><th>relative error (%)</th>\
+         <th>measured mean [95 % CI] (N)</th><th>predicted mean [95 % CI] (N)</th>\
+         <th>simulation's 95 % prediction interval (N)</th><th>relative error (%)</th>\
          <th>CIs overlap</th><th>mean residual [95 % CI] (N)</th><th>RMSE (N)</th><th>MAE (N)</th></tr>",
     );
     for c in comparisons {
         let _ = write!(
             s,
             "<tr><td>{}</td><td>{} – {}</td><td>{}</td><td>{} / {}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td>\
-             <td>{}</td><td>{}</td><td>{}</td></tr>",
+             <td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
             esc(&c.run_id),
             fmt(c.window.start_s, 2),
             fmt(c.window.end_s, 2),
@@ -783,6 +790,9 @@ fn summary_table(s: &mut String, comparisons: &[Comparison]) {
             c.predicted.outliers,
             fmt_ci(&c.measured.mean),
             fmt_ci(&c.predicted.mean),
+            c.simulation_interval_n
+                .map(|(lo, hi)| format!("{} – {}", fmt(lo, 1), fmt(hi, 1)))
+                .unwrap_or_else(|| "—".into()),
             fmt(c.relative_error_pct, 2),
             yes_no(c.ci_overlap),
             fmt_ci(&c.residual.mean),

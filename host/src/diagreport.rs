@@ -20,7 +20,7 @@ pub struct CompareOutput {
 /// One line per run for the terminal.
 pub fn headline(c: &Comparison) -> String {
     format!(
-        "{}: measured {:.1} N [{:.1}, {:.1}], simulated {:.1} N [{:.1}, {:.1}], error {:+.2} %, CIs {}",
+        "{}: measured {:.1} N [{:.1}, {:.1}], simulated {:.1} N [{:.1}, {:.1}]{}, error {:+.2} %, CIs {}",
         c.run_id,
         c.measured.mean.mean,
         c.measured.mean.lo,
@@ -28,6 +28,9 @@ pub fn headline(c: &Comparison) -> String {
         c.predicted.mean.mean,
         c.predicted.mean.lo,
         c.predicted.mean.hi,
+        c.simulation_interval_n
+            .map(|(lo, hi)| format!(" (its 95 % prediction interval {lo:.1} … {hi:.1})"))
+            .unwrap_or_default(),
         c.relative_error_pct,
         match c.ci_overlap {
             Some(true) => "overlap",
@@ -80,7 +83,12 @@ pub fn compare_runs(runs: &[RunConditions], s: &Surrogate, m_set: f64, out: &Pat
                 },
             ],
         };
-        comparisons.push(compare::compare(&input));
+        let mut cmp = compare::compare(&input);
+        let window: Vec<[f64; 3]> = (cmp.window.start..cmp.window.end.min(c.time.len()))
+            .map(|i| [c.speed[i], c.depth[i], m_set])
+            .collect();
+        cmp.simulation_interval_n = s.interval(&window);
+        comparisons.push(cmp);
     }
     let title = format!(
         "Measured against simulated draft ({}; simulation at the {m_set} % set)",

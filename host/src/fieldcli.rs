@@ -169,20 +169,29 @@ pub fn effect_choice(s: &str, seed: u64) -> Result<Option<Effect>> {
     }
 }
 
+/// Per-sample conditions (speed, depth, moisture) of a run; `moisture`: `None` logged,
+/// `Some(m)` fixed.
+pub fn run_points(c: &RunConditions, moisture: Option<f64>) -> Result<Vec<[f64; 3]>> {
+    (0..c.time.len())
+        .map(|i| {
+            let m = moisture.unwrap_or(c.moisture_pct_wet[i]);
+            if !m.is_finite() {
+                bail!(
+                    "run `{}` has no moisture readings; give --moisture (a value or `set`)",
+                    c.run_id
+                );
+            }
+            Ok([c.speed[i], c.depth[i], m])
+        })
+        .collect()
+}
+
 /// Per-sample prediction of a run; `moisture`: `None` logged, `Some(m)` fixed.
 pub fn predict_run(c: &RunConditions, s: &Surrogate, moisture: Option<f64>) -> Result<Vec<f64>> {
-    let mut out = Vec::with_capacity(c.time.len());
-    for i in 0..c.time.len() {
-        let m = moisture.unwrap_or(c.moisture_pct_wet[i]);
-        if !m.is_finite() {
-            bail!(
-                "run `{}` has no moisture readings; give --moisture (a value or `set`)",
-                c.run_id
-            );
-        }
-        out.push(s.predict(c.speed[i], c.depth[i], m));
-    }
-    Ok(out)
+    Ok(run_points(c, moisture)?
+        .iter()
+        .map(|p| s.predict(p[0], p[1], p[2]))
+        .collect())
 }
 
 #[derive(Serialize)]
@@ -191,27 +200,36 @@ struct PredictSummary {
     file: String,
     samples: usize,
     mean_predicted_n: f64,
+    /// 95 % prediction interval of the source's mean draft over the run (surrogates with runs).
+    mean_predicted_interval_n: Option<(f64, f64)>,
     mean_measured_n: Option<f64>,
     outside_ranges: Vec<String>,
 }
 
-fn write_prediction(c: &RunConditions, pred: &[f64], path: &Path) -> Result<()> {
-    let mut text = String::from("time,speed_m_per_s,depth_m,moisture_pct_wet,predicted_draft_n,measured_draft_n\n");
+/// Writes the per-sample prediction CSV; the interval columns are empty for a surrogate without
+/// stored runs.
+fn write_prediction(c: &RunConditions, s: &Surrogate, points: &[[f64; 3]], pred: &[f64], path: &Path) -> Result<()> {
+    let mut text = String::from(
+        "time,speed_m_per_s,depth_m,moisture_pct_wet,predicted_draft_n,predicted_low_n,predicted_high_n,measured_draft_n\n",
+    );
+    let opt = |v: Option<f64>| {
+        v.filter(|v| v.is_finite())
+            .map(|v| format!("{v:.2}"))
+            .unwrap_or_default()
+    };
     for (i, p) in pred.iter().enumerate() {
-        let meas = c.draft.get(i).copied().unwrap_or(f64::NAN);
+        let band = s.interval(&points[i..=i]);
         let _ = writeln!(
             text,
-            "{:.4},{:.4},{:.4},{:.3},{:.2},{}",
+            "{:.4},{:.4},{:.4},{:.3},{:.2},{},{},{}",
             c.time[i],
             c.speed[i],
             c.depth[i],
             c.moisture_pct_wet[i],
             p,
-            if meas.is_finite() {
-                format!("{meas:.2}")
-            } else {
-                String::new()
-            }
+            opt(band.map(|b| b.0)),
+            opt(band.map(|b| b.1)),
+            opt(c.draft.get(i).copied())
         );
     }
     crate::fsutil::write_atomic(path, text.as_bytes())
@@ -274,7 +292,8 @@ pub async fn run(cmd: FieldCmd) -> Result<()> {
             };
             let mut summary = Vec::new();
             for c in &runs {
-                let pred = predict_run(c, &s, fixed)?;
+                let points = run_points(c, fixed)?;
+                let pred: Vec<f64> = points.iter().map(|p| s.predict(p[0], p[1], p[2])).collect();
                 let path = if runs.len() == 1 {
                     out.clone()
                 } else {
@@ -283,7 +302,7 @@ pub async fn run(cmd: FieldCmd) -> Result<()> {
                 if runs.len() > 1 {
                     std::fs::create_dir_all(&out)?;
                 }
-                write_prediction(c, &pred, &path)?;
+                write_prediction(c, &s, &points, &pred, &path)?;
                 let mut outside: Vec<String> = Vec::new();
                 for i in (0..c.time.len()).step_by(50) {
                     for f in s.outside([c.speed[i], c.depth[i], fixed.unwrap_or(c.moisture_pct_wet[i])]) {
@@ -298,6 +317,7 @@ pub async fn run(cmd: FieldCmd) -> Result<()> {
                     file: path.display().to_string(),
                     samples: pred.len(),
                     mean_predicted_n: pred.iter().sum::<f64>() / pred.len().max(1) as f64,
+                    mean_predicted_interval_n: s.interval(&points),
                     mean_measured_n: (!finite.is_empty()).then(|| finite.iter().sum::<f64>() / finite.len() as f64),
                     outside_ranges: outside,
                 });
@@ -307,10 +327,13 @@ pub async fn run(cmd: FieldCmd) -> Result<()> {
             } else {
                 for p in &summary {
                     println!(
-                        "predict: run {}: {} samples, mean predicted {:.1} N → {}{}",
+                        "predict: run {}: {} samples, mean predicted {:.1} N{} → {}{}",
                         p.run,
                         p.samples,
                         p.mean_predicted_n,
+                        p.mean_predicted_interval_n
+                            .map(|(lo, hi)| format!(" (95 % prediction interval {lo:.1} … {hi:.1} N)"))
+                            .unwrap_or_default(),
                         p.file,
                         if p.outside_ranges.is_empty() {
                             String::new()

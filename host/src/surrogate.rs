@@ -9,7 +9,7 @@
 use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
 use shovel_sim::doe::design::{central_composite, CcdFace, CcdOptions, Factor};
-use shovel_sim::doe::fit::{fit, Model, Term};
+use shovel_sim::doe::fit::{fit, Fit, Model, Term};
 use std::path::{Path, PathBuf};
 
 /// File format name.
@@ -59,12 +59,28 @@ pub struct FitSummary {
     pub max_abs_residual_n: f64,
 }
 
+/// One run of the source the surrogate was fitted to.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SourceRun {
+    /// Speed, m/s.
+    pub speed_m_per_s: f64,
+    /// Working depth, m.
+    pub depth_m: f64,
+    /// Moisture, % wet basis.
+    pub moisture_pct_wet: f64,
+    /// The source's mean draft there, N.
+    pub draft_n: f64,
+}
+
+/// Confidence level of the surrogate's prediction intervals.
+pub const INTERVAL_LEVEL: f64 = 0.95;
+
 /// A fitted surrogate (a `surrogate.toml` file).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Surrogate {
     /// Always [`FORMAT`].
     pub format: String,
-    /// Format version (1).
+    /// Format version: 2 stores the source's runs (1, without them, still loads: no intervals).
     pub format_version: u32,
     /// Response, `draft_force`, N (mean steady-state horizontal force).
     pub response: String,
@@ -81,9 +97,20 @@ pub struct Surrogate {
     pub fit: FitSummary,
     /// Provenance.
     pub provenance: Provenance,
+    /// The source's runs the coefficients were fitted to (format 2): what lets a reader check
+    /// the fit and the surrogate give prediction intervals.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub runs: Vec<SourceRun>,
     #[serde(skip)]
     parsed: Vec<Term>,
+    /// The fit refitted from `runs` at load (none without runs).
+    #[serde(skip)]
+    refit: Option<Fit>,
 }
+
+/// Largest relative difference allowed between stored coefficients and those refitted from
+/// the stored runs (the file's decimal text round-trips exactly; this only absorbs the solver).
+const REFIT_TOL: f64 = 1e-6;
 
 impl Surrogate {
     fn parse_terms(&mut self) -> Result<()> {
@@ -116,7 +143,43 @@ impl Surrogate {
                 }
             })
             .collect::<Result<_>>()?;
+        self.refit = None;
+        if !self.runs.is_empty() {
+            let (coded, y) = self.coded_runs();
+            let f = fit(&coded, &y, &Model::quadratic(3)).context("runs: cannot be fitted")?;
+            let scale = self.coefficients.iter().fold(1.0, |m: f64, c| m.max(c.abs()));
+            for (c, (name, stored)) in f.coefficients.iter().zip(self.terms.iter().zip(&self.coefficients)) {
+                if c.term != *name || (c.estimate - stored).abs() > REFIT_TOL * scale {
+                    bail!(
+                        "coefficient of `{name}` is {stored}, but the runs give {} for `{}`: the file's runs and coefficients disagree",
+                        c.estimate,
+                        c.term
+                    );
+                }
+            }
+            if f.coefficients.len() != self.terms.len() {
+                bail!(
+                    "{} terms, but the runs fit a {}-term quadratic",
+                    self.terms.len(),
+                    f.coefficients.len()
+                );
+            }
+            self.refit = Some(f);
+        }
         Ok(())
+    }
+
+    /// The runs in coded units and their drafts.
+    fn coded_runs(&self) -> (Vec<Vec<f64>>, Vec<f64>) {
+        self.runs
+            .iter()
+            .map(|r| {
+                (
+                    self.coded([r.speed_m_per_s, r.depth_m, r.moisture_pct_wet]).to_vec(),
+                    r.draft_n,
+                )
+            })
+            .unzip()
     }
 
     /// Loads a surrogate file. Errors name the file and the field.
@@ -155,6 +218,22 @@ impl Surrogate {
             .zip(&self.coefficients)
             .map(|(t, b)| b * t.eval(&c))
             .sum()
+    }
+
+    /// The 95 % prediction interval (N) of the source's mean draft averaged over `points` (speed,
+    /// depth, moisture): where a fresh source run along those conditions is expected to fall,
+    /// from the scatter of the fit's residuals and the coefficients' uncertainty. Points with a
+    /// non-finite condition are left out. `None` for a surrogate without stored runs or residual
+    /// degrees of freedom, or without a finite point.
+    pub fn interval(&self, points: &[[f64; 3]]) -> Option<(f64, f64)> {
+        let f = self.refit.as_ref()?;
+        // Samples with a missing condition (no speed reading, say) have no prediction either.
+        let coded: Vec<Vec<f64>> = points
+            .iter()
+            .filter(|x| x.iter().all(|v| v.is_finite()))
+            .map(|&x| self.coded(x).to_vec())
+            .collect();
+        f.predict_mean_of(&coded).ok()?.prediction_interval(INTERVAL_LEVEL)
     }
 
     /// Partial derivative of the prediction by depth, N/m (central difference).
@@ -225,7 +304,7 @@ pub fn fit_surrogate(
     let f = fit(&coded, y, &model)?;
     let mut s = Surrogate {
         format: FORMAT.into(),
-        format_version: 1,
+        format_version: 2,
         response: "draft_force".into(),
         calibrated_moisture_pct_wet,
         factors: ranges,
@@ -239,7 +318,18 @@ pub fn fit_surrogate(
             max_abs_residual_n: f.residuals.iter().fold(0.0, |m: f64, r| m.max(r.abs())),
         },
         provenance,
+        runs: points
+            .iter()
+            .zip(y)
+            .map(|(p, &draft_n)| SourceRun {
+                speed_m_per_s: p[0],
+                depth_m: p[1],
+                moisture_pct_wet: p[2],
+                draft_n,
+            })
+            .collect(),
         parsed: Vec::new(),
+        refit: None,
     };
     s.parse_terms()?;
     Ok(s)
@@ -535,6 +625,80 @@ mod tests {
             plan: String::new(),
             notes: String::new(),
         }
+    }
+
+    /// A quadratic truth in actual units.
+    fn truth(v: f64, d: f64, m: f64) -> f64 {
+        300.0 + 900.0 * v * v + 4.0e4 * d * d + 25.0 * m * d * 100.0 - 2.0 * m * m
+    }
+
+    #[test]
+    fn prediction_intervals_cover_fresh_noisy_runs_as_often_as_they_say() {
+        // A noisy source: the 95 % interval at a point (and averaged along a path) must hold a
+        // fresh source run there in 95 % of the fits — checked over 2 000 independent data sets.
+        let pts = design_points(&ranges(), 1).unwrap();
+        let path: Vec<[f64; 3]> = (0..20)
+            .map(|i| [0.2 + 0.01 * i as f64, 0.17, 9.0 + 0.1 * i as f64])
+            .collect();
+        let path_truth = path.iter().map(|p| truth(p[0], p[1], p[2])).sum::<f64>() / path.len() as f64;
+        let sd = 15.0;
+        let mut rng = shovel_sim::generate::Rng::new(11);
+        let (mut hit_point, mut hit_path, trials) = (0, 0, 2000);
+        for _ in 0..trials {
+            let y: Vec<f64> = pts
+                .iter()
+                .map(|p| truth(p[0], p[1], p[2]) + sd * rng.normal())
+                .collect();
+            let s = fit_surrogate(ranges(), &pts, &y, 8.0, prov()).unwrap();
+            let (lo, hi) = s.interval(&[[0.33, 0.17, 9.56]]).unwrap();
+            let fresh = truth(0.33, 0.17, 9.56) + sd * rng.normal();
+            hit_point += usize::from((lo..=hi).contains(&fresh));
+            // A fresh run along the path: its mean carries one run's scatter.
+            let (lo, hi) = s.interval(&path).unwrap();
+            let fresh = path_truth + sd * rng.normal();
+            hit_path += usize::from((lo..=hi).contains(&fresh));
+        }
+        for (what, hits) in [("point", hit_point), ("path", hit_path)] {
+            let rate = hits as f64 / trials as f64;
+            // Binomial sd at 0.95 over 2 000 trials is 0.005: ±4 sd.
+            assert!((rate - 0.95).abs() < 0.02, "{what}: coverage {rate}");
+        }
+    }
+
+    #[test]
+    fn runs_are_stored_and_checked_and_old_files_load_without_intervals() {
+        let pts = design_points(&ranges(), 1).unwrap();
+        let mut rng = shovel_sim::generate::Rng::new(3);
+        let y: Vec<f64> = pts
+            .iter()
+            .map(|p| truth(p[0], p[1], p[2]) + 10.0 * rng.normal())
+            .collect();
+        let s = fit_surrogate(ranges(), &pts, &y, 8.0, prov()).unwrap();
+        assert_eq!(s.format_version, 2);
+        let text = toml::to_string(&s).unwrap();
+        let back = Surrogate::parse(&text, "s.toml").unwrap();
+        assert_eq!(back.runs, s.runs);
+        assert_eq!(back.interval(&[[0.3, 0.1, 5.0]]), s.interval(&[[0.3, 0.1, 5.0]]));
+        // A coefficient edited by hand no longer follows from the runs: refused, naming the term.
+        let mut edited = s.clone();
+        edited.coefficients[2] += 1.0;
+        let err = format!(
+            "{:#}",
+            Surrogate::parse(&toml::to_string(&edited).unwrap(), "s.toml").unwrap_err()
+        );
+        assert!(
+            err.contains("s.toml") && err.contains(&format!("`{}`", s.terms[2])),
+            "{err}"
+        );
+        // Format 1 (no runs): predictions as before, no interval.
+        let mut old = s.clone();
+        old.runs.clear();
+        old.format_version = 1;
+        let old = Surrogate::parse(&toml::to_string(&old).unwrap(), "old.toml").unwrap();
+        assert_eq!(old.predict(0.3, 0.1, 5.0), s.predict(0.3, 0.1, 5.0));
+        assert_eq!(old.interval(&[[0.3, 0.1, 5.0]]), None);
+        let (lo, hi) = s.interval(&[[0.3, 0.1, 5.0]]).unwrap();
+        assert!(lo < s.predict(0.3, 0.1, 5.0) && s.predict(0.3, 0.1, 5.0) < hi);
     }
 
     #[test]

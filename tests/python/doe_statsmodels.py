@@ -152,6 +152,14 @@ def check_case(case):
     c.close("prediction", ours["predict"]["mean"], pred.predicted_mean)
     c.close("prediction se (mean)", ours["predict"]["se_mean"], pred.se_mean)
     c.close("prediction se (observation)", ours["predict"]["se_obs"], pred.se_obs)
+    # The response averaged over the points: the prediction at the mean model row.
+    # (The model rows built as above, which statsmodels' own matrix was just checked against.)
+    rows = np.column_stack([np.ones(len(pts))] + [np.prod(pts ** np.asarray(t), axis=1) for t in terms])
+    avg = model.get_prediction(exog=rows.mean(axis=0, keepdims=True), transform=False)
+    mean_of = ours["predict"]["mean_of"]
+    c.close("mean prediction", mean_of["mean"], avg.predicted_mean)
+    c.close("mean prediction se (mean)", mean_of["se_mean"], avg.se_mean)
+    c.close("mean prediction se (observation)", mean_of["se_obs"], avg.se_obs)
     return c
 
 

@@ -34,6 +34,7 @@ fn case(name: &str, runs: &[Vec<f64>], y: &[f64], model: &Model) -> Value {
         .map(|i| (0..k).map(|j| 0.37 * (i as f64 - 2.0) + 0.21 * j as f64).collect())
         .collect();
     let preds: Vec<Prediction> = pts.iter().map(|p| f.predict(p).unwrap()).collect();
+    let mean_of = f.predict_mean_of(&pts).unwrap();
     json!({
         "name": name,
         "x": runs,
@@ -73,6 +74,7 @@ fn case(name: &str, runs: &[Vec<f64>], y: &[f64], model: &Model) -> Value {
                 "mean": preds.iter().map(|p| p.value).collect::<Vec<_>>(),
                 "se_mean": preds.iter().map(|p| p.se_mean).collect::<Vec<_>>(),
                 "se_obs": preds.iter().map(|p| p.se_prediction).collect::<Vec<_>>(),
+                "mean_of": {"mean": mean_of.value, "se_mean": mean_of.se_mean, "se_obs": mean_of.se_prediction},
             },
         },
         // The whole result as the calibration report will write it (exercises Serialize).

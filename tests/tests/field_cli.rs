@@ -40,7 +40,22 @@ fn a_generated_campaign_is_predicted_compared_and_diagnosed() {
     let p = json(&out);
     assert_eq!(p.as_array().unwrap().len(), 4);
     let csv = std::fs::read_to_string(pred.join("run-01.csv")).unwrap();
-    assert!(csv.starts_with("time,speed_m_per_s,depth_m,moisture_pct_wet,predicted_draft_n"));
+    assert!(csv.starts_with(
+        "time,speed_m_per_s,depth_m,moisture_pct_wet,predicted_draft_n,predicted_low_n,predicted_high_n,measured_draft_n\n"
+    ));
+    // The bundled surrogate stores its source's runs: every sample has its prediction interval.
+    for line in csv.lines().skip(1).step_by(97) {
+        let v: Vec<f64> = line.split(',').map(|x| x.parse().unwrap()).collect();
+        assert!(v[5] < v[4] && v[4] < v[6], "{line}");
+    }
+    for r in p.as_array().unwrap() {
+        let band = &r["mean_predicted_interval_n"];
+        let mean = r["mean_predicted_n"].as_f64().unwrap();
+        assert!(
+            band[0].as_f64().unwrap() < mean && mean < band[1].as_f64().unwrap(),
+            "{r}"
+        );
+    }
     // 20 s at 200 Hz, one line per sample plus the header.
     assert!(
         (csv.lines().count() as i64 - 4001).abs() <= 5,
@@ -54,6 +69,14 @@ fn a_generated_campaign_is_predicted_compared_and_diagnosed() {
     // The hidden v² term the simulation lacks makes every run's simulated mean low.
     for r in cmp.as_array().unwrap() {
         assert!(r["relative_error_pct"].as_f64().unwrap() < -3.0, "{r}");
+        // The simulation's own interval is centred on its mean over the window.
+        let band = &r["simulation_interval_n"];
+        let (lo, hi) = (band[0].as_f64().unwrap(), band[1].as_f64().unwrap());
+        let sim = r["predicted"]["mean"]["mean"].as_f64().unwrap();
+        assert!(
+            lo < sim && sim < hi && (0.5 * (lo + hi) - sim).abs() < 0.02 * (hi - lo),
+            "{r}"
+        );
     }
     let html = std::fs::read_to_string(rep.join("report.html")).unwrap();
     assert!(html.starts_with("<!DOCTYPE html>") && html.matches("<svg").count() >= 8);

@@ -799,15 +799,32 @@ impl Fit {
 
     /// The prediction at a coded point with its standard errors.
     pub fn predict(&self, coded: &[f64]) -> Result<Prediction> {
-        check_runs(std::slice::from_ref(&coded.to_vec()), self.model.factors, "point")?;
-        let xrow = DVector::from_iterator(
-            self.coefficients.len(),
-            std::iter::once(1.0).chain(self.model.terms.iter().map(|t| t.eval(coded))),
-        );
+        self.predict_mean_of(std::slice::from_ref(&coded.to_vec()))
+    }
+
+    /// The prediction of the response averaged over the coded `points` (e.g. the samples of a
+    /// run) with its standard errors: the model row is the points' mean row x̄, so the standard
+    /// error of the mean is sqrt(σ̂² x̄ᵀ(XᵀX)⁻¹x̄) — not that of one point divided by √n, as the
+    /// points share the coefficients' errors. A "new observation" is one more run averaged over
+    /// the same points.
+    pub fn predict_mean_of(&self, points: &[Vec<f64>]) -> Result<Prediction> {
+        if points.is_empty() {
+            return Err(invalid("points", "no points to average over"));
+        }
+        check_runs(points, self.model.factors, "point")?;
+        let mut xrow = DVector::zeros(self.coefficients.len());
+        for x in points {
+            xrow[0] += 1.0;
+            for (k, t) in self.model.terms.iter().enumerate() {
+                xrow[k + 1] += t.eval(x);
+            }
+        }
+        xrow /= points.len() as f64;
         let quad = (xrow.transpose() * &self.xtx_inv * &xrow)[(0, 0)];
         let ms = self.anova.residual.mean_sq;
+        let value = xrow.iter().zip(&self.coefficients).map(|(x, c)| x * c.estimate).sum();
         Ok(Prediction {
-            value: self.value_at(coded),
+            value,
             se_mean: ms.map(|m| (m * quad).sqrt()),
             se_prediction: ms.map(|m| (m * (1.0 + quad)).sqrt()),
             df: self.stats.df_residual,
