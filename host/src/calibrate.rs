@@ -197,7 +197,7 @@ impl Dem {
         let table = v
             .as_table()
             .ok_or_else(|| anyhow!("experiment: the test's table is not a table"))?;
-        crate::overlay::apply(&T::default(), table, "experiment", None)
+        crate::overlay::apply(&T::default(), table, "experiment", "", None)
     }
 }
 

@@ -20,33 +20,96 @@ pub fn merge(base: &mut toml::Table, over: &toml::Table) {
     }
 }
 
-/// The 1-based line of `text` where the TOML key `key` is assigned, if it is.
-fn key_line(text: &str, key: &str) -> Option<usize> {
-    text.lines()
-        .position(|l| {
-            let l = l.trim_start();
-            let rest = l.strip_prefix(key).or_else(|| l.strip_prefix(&format!("\"{key}\"")));
-            rest.is_some_and(|r| r.trim_start().starts_with('='))
-        })
-        .map(|i| i + 1)
+/// One step of a path into a TOML document: a key or an array index.
+#[derive(Debug, Clone, PartialEq)]
+enum Step {
+    Key(String),
+    Index(usize),
 }
 
-/// `preset` with `over` written over it, read back as `T`. Errors name `source` and, when `text`
-/// (the file `over` came from) assigns the offending key, its line.
+/// The path serde reported, as steps and as text (`soil_soil.static_friction`, `factor[2].low`).
+fn steps(path: &serde_path_to_error::Path) -> (Vec<Step>, String) {
+    use serde_path_to_error::Segment;
+    let mut out = Vec::new();
+    for seg in path.iter() {
+        match seg {
+            Segment::Map { key } | Segment::Enum { variant: key } => out.push(Step::Key(key.clone())),
+            Segment::Seq { index } => out.push(Step::Index(*index)),
+            Segment::Unknown => {}
+        }
+    }
+    (out, path.to_string())
+}
+
+/// The 1-based line of `text` where the value at `path` is written: the deepest step of the
+/// path that the text itself assigns (a key coming from the preset has no line of its own).
+fn path_line(text: &str, path: &[Step]) -> Option<usize> {
+    let doc = toml_edit::ImDocument::parse(text).ok()?;
+    let mut item: &toml_edit::Item = doc.as_item();
+    let mut span = None;
+    for step in path {
+        let (next, here) = match step {
+            Step::Key(k) => {
+                let (key, next) = item.as_table_like()?.get_key_value(k)?;
+                (next, key.span().or_else(|| next.span()))
+            }
+            Step::Index(i) => match item {
+                toml_edit::Item::ArrayOfTables(a) => {
+                    let t = a.get(*i)?;
+                    // An array of tables' entries are items only by value: stop at its header.
+                    return t.span().or(span).map(|r| line_of(text, r.start));
+                }
+                _ => {
+                    let v = item.as_array()?.get(*i)?;
+                    return v.span().or(span).map(|r| line_of(text, r.start));
+                }
+            },
+        };
+        span = here.or(span);
+        item = next;
+    }
+    span.map(|r| line_of(text, r.start))
+}
+
+/// The 1-based line of byte offset `at`.
+fn line_of(text: &str, at: usize) -> usize {
+    text[..at.min(text.len())].matches('\n').count() + 1
+}
+
+/// `preset` with `over` written over it, read back as `T`. `over` is the table at dotted path
+/// `table` ("" for the root) of the file `source`. Errors name `source`, the path of the
+/// offending field and, when `text` (the file's text) writes it, its line.
 pub fn apply<T: Serialize + DeserializeOwned>(
     preset: &T,
     over: &toml::Table,
     source: &str,
+    table: &str,
     text: Option<&str>,
 ) -> Result<T> {
     let mut base = toml::Table::try_from(preset).context("the preset as TOML")?;
     merge(&mut base, over);
-    toml::Value::Table(base).try_into().map_err(|e: toml::de::Error| {
-        let msg = e.message().trim().to_string();
-        let key = msg.split('`').nth(1);
-        match key.zip(text).and_then(|(k, t)| key_line(t, k)) {
-            Some(line) => anyhow!("{source}:{line}: {msg}"),
-            None => anyhow!("{source}: {msg}"),
+    serde_path_to_error::deserialize(toml::Value::Table(base)).map_err(|e| {
+        let (inner, shown) = steps(e.path());
+        let mut path: Vec<Step> = table
+            .split('.')
+            .filter(|k| !k.is_empty())
+            .map(|k| Step::Key(k.to_string()))
+            .collect();
+        path.extend(inner);
+        let shown = match (table.is_empty(), shown.as_str()) {
+            (true, _) => shown,
+            (false, ".") => table.to_string(),
+            (false, _) => format!("{table}.{shown}"),
+        };
+        let msg = e.inner().message().trim().to_string();
+        let at = if path.is_empty() {
+            String::new()
+        } else {
+            format!(" {shown}:")
+        };
+        match text.and_then(|t| path_line(t, &path)) {
+            Some(line) => anyhow!("{source}:{line}:{at} {msg}"),
+            None => anyhow!("{source}:{at} {msg}"),
         }
     })
 }
@@ -91,7 +154,7 @@ mod tests {
     fn a_nested_field_keeps_its_siblings() {
         let text = "n = 4\n[inner]\nb = 5.0\n";
         let over: toml::Table = text.parse().unwrap();
-        let o: Outer = apply(&PRESET, &over, "f.toml", Some(text)).unwrap();
+        let o: Outer = apply(&PRESET, &over, "f.toml", "", Some(text)).unwrap();
         assert_eq!(
             o,
             Outer {
@@ -99,23 +162,72 @@ mod tests {
                 inner: Inner { a: 1.0, b: 5.0 }
             }
         );
-        let empty: Outer = apply(&PRESET, &toml::Table::new(), "f.toml", None).unwrap();
+        let empty: Outer = apply(&PRESET, &toml::Table::new(), "f.toml", "", None).unwrap();
         assert_eq!(empty, PRESET);
     }
 
     #[test]
     fn unknown_and_mistyped_keys_name_the_line() {
         let text = "n = 4\n[inner]\n  c = 1.0\n";
-        let e = apply(&PRESET, &text.parse().unwrap(), "f.toml", Some(text))
+        let e = apply(&PRESET, &text.parse().unwrap(), "f.toml", "", Some(text))
             .unwrap_err()
             .to_string();
         assert!(e.starts_with("f.toml:3:") && e.contains("`c`"), "{e}");
         let text = "n = \"four\"\n";
-        let e = apply(&PRESET, &text.parse().unwrap(), "f.toml", Some(text))
+        let e = apply(&PRESET, &text.parse().unwrap(), "f.toml", "", Some(text))
             .unwrap_err()
             .to_string();
-        assert!(e.starts_with("f.toml"), "{e}");
-        assert_eq!(key_line("x = 1\n \"y\" = 2\n", "y"), Some(2));
-        assert_eq!(key_line("xy = 1\n", "x"), None);
+        assert!(e.starts_with("f.toml:1: n:"), "{e}");
+        // A key name that also exists in another table: the line of the one at fault.
+        let text = "n = 4\n\n[inner]\na = 2.0\nn = 5\n";
+        let e = apply(&PRESET, &text.parse().unwrap(), "f.toml", "", Some(text))
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("f.toml:5: inner.n:"), "{e}");
+        let text = "n = 4\n\n[inner]\na = 2.0\nb = \"five\"\n";
+        let e = apply(&PRESET, &text.parse().unwrap(), "f.toml", "", Some(text))
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("f.toml:5: inner.b:"), "{e}");
+        // Inline tables and quoted keys.
+        let text = "\"inner\" = { a = 1.0, zz = 3 }\n";
+        let e = apply(&PRESET, &text.parse().unwrap(), "f.toml", "", Some(text))
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("f.toml:1: inner.zz:") && e.contains("`zz`"), "{e}");
+        // The overlay is a table inside the file: its path leads the way to the line.
+        let text = "preset = \"x\"\n[bin]\nn = 4\n[bin.inner]\nzz = 1\n";
+        let file: toml::Table = text.parse().unwrap();
+        let over = file["bin"].as_table().unwrap();
+        let e = apply(&PRESET, over, "f.toml", "bin", Some(text))
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("f.toml:5: bin.inner.zz:"), "{e}");
+    }
+
+    proptest::proptest! {
+        /// Any text that parses as TOML gets a result or an error naming the file, never a panic.
+        #[test]
+        fn any_overlay_text_is_answered_without_panic(
+            lines in proptest::collection::vec(
+                proptest::sample::select(vec![
+                    "n = 4", "n = \"x\"", "[inner]", "[bin]", "[bin.inner]", "a = 1.5", "b = [1, 2]",
+                    "zz = {a = 1}", "\"inner\" = { a = 1.0 }", "[[inner]]", "c = 1", "# é ✓", "",
+                ]),
+                0..8,
+            )
+        ) {
+            let text = lines.join("\n");
+            if let Ok(over) = text.parse::<toml::Table>() {
+                for table in ["", "bin"] {
+                    let sub = if table.is_empty() { Some(&over) } else { over.get(table).and_then(|v| v.as_table()) };
+                    if let Some(sub) = sub {
+                        if let Err(e) = apply(&PRESET, sub, "f.toml", table, Some(&text)) {
+                            proptest::prop_assert!(e.to_string().starts_with("f.toml"));
+                        }
+                    }
+                }
+            }
+        }
     }
 }

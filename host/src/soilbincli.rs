@@ -105,7 +105,7 @@ pub fn resolve(
     let mut bin = preset(name)?;
     if let Some(over) = &f.bin {
         let where_ = file.map_or("soil bin".to_string(), |p| p.display().to_string());
-        bin = crate::overlay::apply(&bin, over, &where_, Some(&text)).map_err(|e| anyhow!("{e} (in [bin])"))?;
+        bin = crate::overlay::apply(&bin, over, &where_, "bin", Some(&text))?;
         // Tool STL paths are relative to the file.
         if let Some(stl) = &bin.tool.stl {
             if stl.is_relative() {

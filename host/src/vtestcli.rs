@@ -21,7 +21,7 @@ fn load<T: Default + serde::Serialize + DeserializeOwned>(file: Option<&Path>) -
     match file {
         Some(p) => {
             let (over, text) = crate::overlay::read_toml::<toml::Table>(p)?;
-            crate::overlay::apply(&T::default(), &over, &p.display().to_string(), Some(&text))
+            crate::overlay::apply(&T::default(), &over, &p.display().to_string(), "", Some(&text))
         }
         None => Ok(T::default()),
     }
