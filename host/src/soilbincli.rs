@@ -301,11 +301,16 @@ pub fn print(s: &Summary) {
         "bonds               {} formed, {} intact at the end",
         r.bonds_formed, r.bonds_intact_end
     );
-    println!(
-        "draft               {:.2} N mean (sd {:.2}) over {} steady samples, {:.1} N/m of width",
-        r.mean_draft, r.draft_std, r.steady_samples, r.draft_per_width
-    );
-    println!("draft at {:.3} m     {:.1} N", r.report_width, r.draft_scaled);
+    if r.steady_samples == 0 {
+        // No mean to print: the warnings below say how to get a steady window.
+        println!("draft               none: no steady samples");
+    } else {
+        println!(
+            "draft               {:.2} N mean (sd {:.2}) over {} steady samples, {:.1} N/m of width",
+            r.mean_draft, r.draft_std, r.steady_samples, r.draft_per_width
+        );
+        println!("draft at {:.3} m     {:.1} N", r.report_width, r.draft_scaled);
+    }
     if let Some(c) = &s.cross_check {
         println!(
             "analytic            wide blade {:.1} N, narrow tine {:.1} N at {} % (DEM/analytic {:.2})",

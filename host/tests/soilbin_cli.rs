@@ -135,6 +135,27 @@ fn a_reduced_bin_at_the_field_moisture_writes_a_consistent_trace_and_summary() {
 }
 
 #[test]
+fn a_cut_too_short_for_a_steady_window_says_so_instead_of_printing_nan() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = write_tiny(dir.path(), ("travel_time = 0.7", "travel_time = 0.1"));
+    let out = Command::new(env!("CARGO_BIN_EXE_shovel"))
+        .args(["sim", "soilbin"])
+        .arg(&file)
+        .output()
+        .unwrap();
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr),
+    );
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stdout.contains("no steady samples") && !stdout.contains("NaN N mean"),
+        "{stdout}"
+    );
+    assert!(stderr.contains("lengthen travel_time"), "{stderr}");
+}
+
+#[test]
 fn bad_soil_bin_files_and_moistures_fail_by_name() {
     let dir = tempfile::tempdir().unwrap();
     let run = |file: &Path, extra: &[&str]| {
@@ -150,7 +171,7 @@ fn bad_soil_bin_files_and_moistures_fail_by_name() {
     };
     let f = write_tiny(dir.path(), ("layers = 1", "layerz = 1"));
     let e = run(&f, &[]);
-    assert!(e.contains("bin.toml") && e.contains("layerz"), "{e}");
+    assert!(e.contains("bin.toml:10: bin.layerz"), "{e}");
     let f = write_tiny(dir.path(), ("working_depth = 0.05", "working_depth = 0.5"));
     assert!(run(&f, &[]).contains("soilbin.working_depth"));
     let f = write_tiny(dir.path(), ("", ""));
