@@ -186,14 +186,6 @@ pub fn run_points(c: &RunConditions, moisture: Option<f64>) -> Result<Vec<[f64; 
         .collect()
 }
 
-/// Per-sample prediction of a run; `moisture`: `None` logged, `Some(m)` fixed.
-pub fn predict_run(c: &RunConditions, s: &Surrogate, moisture: Option<f64>) -> Result<Vec<f64>> {
-    Ok(run_points(c, moisture)?
-        .iter()
-        .map(|p| s.predict(p[0], p[1], p[2]))
-        .collect())
-}
-
 #[derive(Serialize)]
 struct PredictSummary {
     run: String,
@@ -304,8 +296,8 @@ pub async fn run(cmd: FieldCmd) -> Result<()> {
                 }
                 write_prediction(c, &s, &points, &pred, &path)?;
                 let mut outside: Vec<String> = Vec::new();
-                for i in (0..c.time.len()).step_by(50) {
-                    for f in s.outside([c.speed[i], c.depth[i], fixed.unwrap_or(c.moisture_pct_wet[i])]) {
+                for p in points.iter().step_by(50) {
+                    for f in s.outside(*p) {
                         if !outside.iter().any(|o| o == f) {
                             outside.push(f.to_string());
                         }

@@ -53,17 +53,14 @@ fn path_line(text: &str, path: &[Step]) -> Option<usize> {
                 let (key, next) = item.as_table_like()?.get_key_value(k)?;
                 (next, key.span().or_else(|| next.span()))
             }
-            Step::Index(i) => match item {
-                toml_edit::Item::ArrayOfTables(a) => {
-                    let t = a.get(*i)?;
-                    // An array of tables' entries are items only by value: stop at its header.
-                    return t.span().or(span).map(|r| line_of(text, r.start));
-                }
-                _ => {
-                    let v = item.as_array()?.get(*i)?;
-                    return v.span().or(span).map(|r| line_of(text, r.start));
-                }
-            },
+            Step::Index(i) => {
+                // Array entries are not items: the walk ends at the entry (or its table's header).
+                let entry = match item {
+                    toml_edit::Item::ArrayOfTables(a) => a.get(*i)?.span(),
+                    _ => item.as_array()?.get(*i)?.span(),
+                };
+                return entry.or(span).map(|r| line_of(text, r.start));
+            }
         };
         span = here.or(span);
         item = next;
@@ -166,34 +163,31 @@ mod tests {
         assert_eq!(empty, PRESET);
     }
 
+    /// The error of overlaying the whole of `text` on the preset.
+    fn error_of(text: &str) -> String {
+        apply(&PRESET, &text.parse().unwrap(), "f.toml", "", Some(text))
+            .unwrap_err()
+            .to_string()
+    }
+
     #[test]
     fn unknown_and_mistyped_keys_name_the_line() {
         let text = "n = 4\n[inner]\n  c = 1.0\n";
-        let e = apply(&PRESET, &text.parse().unwrap(), "f.toml", "", Some(text))
-            .unwrap_err()
-            .to_string();
+        let e = error_of(text);
         assert!(e.starts_with("f.toml:3:") && e.contains("`c`"), "{e}");
         let text = "n = \"four\"\n";
-        let e = apply(&PRESET, &text.parse().unwrap(), "f.toml", "", Some(text))
-            .unwrap_err()
-            .to_string();
+        let e = error_of(text);
         assert!(e.starts_with("f.toml:1: n:"), "{e}");
         // A key name that also exists in another table: the line of the one at fault.
         let text = "n = 4\n\n[inner]\na = 2.0\nn = 5\n";
-        let e = apply(&PRESET, &text.parse().unwrap(), "f.toml", "", Some(text))
-            .unwrap_err()
-            .to_string();
+        let e = error_of(text);
         assert!(e.starts_with("f.toml:5: inner.n:"), "{e}");
         let text = "n = 4\n\n[inner]\na = 2.0\nb = \"five\"\n";
-        let e = apply(&PRESET, &text.parse().unwrap(), "f.toml", "", Some(text))
-            .unwrap_err()
-            .to_string();
+        let e = error_of(text);
         assert!(e.starts_with("f.toml:5: inner.b:"), "{e}");
         // Inline tables and quoted keys.
         let text = "\"inner\" = { a = 1.0, zz = 3 }\n";
-        let e = apply(&PRESET, &text.parse().unwrap(), "f.toml", "", Some(text))
-            .unwrap_err()
-            .to_string();
+        let e = error_of(text);
         assert!(e.starts_with("f.toml:1: inner.zz:") && e.contains("`zz`"), "{e}");
         // The overlay is a table inside the file: its path leads the way to the line.
         let text = "preset = \"x\"\n[bin]\nn = 4\n[bin.inner]\nzz = 1\n";

@@ -147,6 +147,13 @@ impl Surrogate {
         if !self.runs.is_empty() {
             let (coded, y) = self.coded_runs();
             let f = fit(&coded, &y, &Model::quadratic(3)).context("runs: cannot be fitted")?;
+            if f.coefficients.len() != self.terms.len() {
+                bail!(
+                    "{} terms, but the runs fit a {}-term quadratic",
+                    self.terms.len(),
+                    f.coefficients.len()
+                );
+            }
             let scale = self.coefficients.iter().fold(1.0, |m: f64, c| m.max(c.abs()));
             for (c, (name, stored)) in f.coefficients.iter().zip(self.terms.iter().zip(&self.coefficients)) {
                 if c.term != *name || (c.estimate - stored).abs() > REFIT_TOL * scale {
@@ -156,13 +163,6 @@ impl Surrogate {
                         c.term
                     );
                 }
-            }
-            if f.coefficients.len() != self.terms.len() {
-                bail!(
-                    "{} terms, but the runs fit a {}-term quadratic",
-                    self.terms.len(),
-                    f.coefficients.len()
-                );
             }
             self.refit = Some(f);
         }
