@@ -9,7 +9,7 @@
 use std::collections::HashMap;
 use std::hash::BuildHasherDefault;
 
-use rayon::prelude::*;
+use crate::team::Team;
 
 use crate::contact::{epsd_rolling_torque, hertz_mindlin, sjkr_wall_area, ContactHistory, ContactInput};
 use crate::contact::{ContactOptions, RollingModel};
@@ -315,10 +315,10 @@ pub(crate) fn geometry_forces(
     plane_hist: &mut PlaneContacts,
     wall_hist: &mut WallContacts,
     scratch: &mut GeoScratch,
-    pool: Option<&rayon::ThreadPool>,
+    pool: Option<&Team>,
 ) {
     let n = force.len();
-    let ranges = pool.map_or(1, |p| p.current_num_threads()).max(1);
+    let ranges = pool.map_or(1, |p| p.threads()).max(1);
     let chunk = n.div_ceil(ranges).max(1);
     scratch.per_range.resize_with(ranges, Default::default);
     let rmax = c.p.radius.iter().cloned().fold(0.0, f64::max);
@@ -339,15 +339,15 @@ pub(crate) fn geometry_forces(
             range_contacts(&c, r * chunk, f, t, ro, planes, gap, walls, ph, wh, ws, out);
         };
         match pool {
-            Some(pool) if ranges > 1 => pool.install(|| {
-                force
-                    .par_chunks_mut(chunk)
-                    .zip(torque.par_chunks_mut(chunk))
-                    .zip(roll.par_chunks_mut(chunk))
-                    .zip(scratch.per_range.par_iter_mut())
-                    .enumerate()
-                    .for_each(work)
-            }),
+            Some(team) if ranges > 1 => {
+                let items = force
+                    .chunks_mut(chunk)
+                    .zip(torque.chunks_mut(chunk))
+                    .zip(roll.chunks_mut(chunk))
+                    .zip(scratch.per_range.iter_mut())
+                    .collect();
+                team.map(items, |r, item| work((r, item)));
+            }
             _ => work((0, (((force, torque), roll), &mut scratch.per_range[0]))),
         }
     }

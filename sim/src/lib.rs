@@ -61,9 +61,7 @@
 //! ```
 //!
 //! Not yet implemented: EDEM Bonding V2's dynamic ("current time") formation and stiffness range,
-//! bond damping,
-//! skin (Verlet) lists, rayon
-//! parallelism, the LIGGGHTS benchmark.
+//! bond damping.
 #![deny(missing_docs)]
 
 pub mod bond;
@@ -87,6 +85,7 @@ pub mod scene;
 pub mod sim;
 pub mod soilbin;
 pub mod stl;
+pub mod team;
 pub mod vec3;
 
 pub use bond::{Bond, BondContactRadius, BondCounts, BondDiskRadius, BondParams, BreakMode, BrokenBond};

@@ -140,9 +140,17 @@ impl CellGrid {
     }
 
     /// Calls `f(i, j)` once for every unordered pair (i < j by index) in the same or adjacent cells.
-    pub fn for_each_candidate_pair(&self, mut f: impl FnMut(usize, usize)) {
+    pub fn for_each_candidate_pair(&self, f: impl FnMut(usize, usize)) {
+        self.for_each_candidate_pair_from(0..self.cell_of.len(), f)
+    }
+
+    /// [`CellGrid::for_each_candidate_pair`] for the pairs whose lower index is in `first`, in
+    /// increasing order of it (so ranges can be searched on different threads).
+    pub fn for_each_candidate_pair_from(&self, first: std::ops::Range<usize>, mut f: impl FnMut(usize, usize)) {
         let [nx, ny, _] = self.dims;
-        for (i, &ci) in self.cell_of.iter().enumerate() {
+        let first = first.start.min(self.cell_of.len())..first.end.min(self.cell_of.len());
+        for (i, &ci) in self.cell_of[first.clone()].iter().enumerate() {
+            let i = i + first.start;
             let ci = ci as usize;
             let xs = self.neighbours(0, ci % nx);
             let ys = self.neighbours(1, (ci / nx) % ny);

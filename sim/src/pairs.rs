@@ -10,7 +10,7 @@
 //! only, the lower-range crossings, its inner pairs (evaluated and added directly, the plain loop)
 //! and its upper-range crossings — the same additions in the same order as one thread makes.
 
-use rayon::prelude::*;
+use crate::team::Team;
 
 use crate::contact::RollingModel;
 use crate::contact::{epsd_rolling_torque, hertz_mindlin, sjkr_area, ContactHistory, ContactInput, ContactOptions};
@@ -114,7 +114,7 @@ impl PairList {
         range: f64,
         skin: f64,
         moved: Option<bool>,
-        pool: Option<&rayon::ThreadPool>,
+        pool: Option<&Team>,
         periodic: &Periodic,
     ) -> bool {
         if !self.valid || pos.len() != self.ref_pos.len() || range > self.built_range || skin != self.built_skin {
@@ -131,7 +131,14 @@ impl PairList {
         };
         match pool {
             None => pos.iter().zip(&self.ref_pos).any(|(p, q)| moved(p, q)),
-            Some(pool) => pool.install(|| pos.par_iter().zip(&self.ref_pos).any(|(p, q)| moved(p, q))),
+            Some(team) => {
+                let chunk = pos.len().div_ceil(team.threads()).max(1);
+                let ranges = pos.chunks(chunk).zip(self.ref_pos.chunks(chunk)).collect();
+                team.map(ranges, |_, (p, q): (&[Vec3], &[Vec3])| {
+                    p.iter().zip(q).any(|(p, q)| moved(p, q))
+                })
+                .contains(&true)
+            }
         }
     }
 
@@ -147,20 +154,39 @@ impl PairList {
         range: f64,
         skin: f64,
         periodic: &Periodic,
+        pool: Option<&Team>,
     ) {
         self.invalidate(ids);
         let reach = range + skin;
         let reach2 = reach * reach;
         grid.build(pos, reach, periodic);
-        let pairs = &mut self.pairs;
-        grid.for_each_candidate_pair(|a, b| {
-            let d2 = periodic.min_image(pos[b] - pos[a]).norm2();
-            // NaN pairs are kept: the force loop rejects them and the NaN check reports them.
-            if d2 < reach2 || d2.is_nan() {
-                pairs.push((a as u32, b as u32));
+        let grid = &*grid;
+        // The pairs whose first particle is in `first`, sorted: ranges searched apart and
+        // concatenated in order give the one sorted list.
+        let search = |first: std::ops::Range<usize>, pairs: &mut Vec<(u32, u32)>| {
+            grid.for_each_candidate_pair_from(first, |a, b| {
+                let d2 = periodic.min_image(pos[b] - pos[a]).norm2();
+                // NaN pairs are kept: the force loop rejects them and the NaN check reports them.
+                if d2 < reach2 || d2.is_nan() {
+                    pairs.push((a as u32, b as u32));
+                }
+            });
+            pairs.sort_unstable();
+        };
+        match pool {
+            Some(team) if team.threads() > 1 => {
+                let chunk = pos.len().div_ceil(team.threads()).max(1);
+                let ranges = (0..team.threads()).map(|r| r * chunk..(r + 1) * chunk).collect();
+                let found = team.map(ranges, |_, first| {
+                    let mut v = Vec::new();
+                    search(first, &mut v);
+                    v
+                });
+                self.pairs.extend(found.into_iter().flatten());
             }
-        });
-        pairs.sort_unstable();
+            _ => search(0..pos.len(), &mut self.pairs),
+        }
+        let pairs = &self.pairs;
         self.shear.resize(pairs.len(), Vec3::ZERO);
         self.rolling.resize(pairs.len(), Vec3::ZERO);
         self.active.resize(pairs.len(), false);
@@ -697,22 +723,18 @@ impl PairList {
         force: &mut [Vec3],
         torque: &mut [Vec3],
         roll: &mut [f64],
-        pool: Option<&rayon::ThreadPool>,
+        pool: Option<&Team>,
     ) {
         let epsd = matches!(ctx.opts.rolling, RollingModel::Epsd { .. });
-        let threads = pool.map_or(1, |p| p.current_num_threads()).max(1);
+        let threads = pool.map_or(1, |p| p.threads()).max(1);
         let n = force.len();
         let np = self.pairs.len();
         self.hot.resize(n, Hot::default());
         match pool {
-            Some(pool) if threads > 1 => {
+            Some(team) if threads > 1 => {
                 let chunk = n.div_ceil(threads).max(1);
-                pool.install(|| {
-                    self.hot
-                        .par_chunks_mut(chunk)
-                        .enumerate()
-                        .for_each(|(r, out)| Hot::pack(&ctx.p, r * chunk, out))
-                })
+                let ranges = self.hot.chunks_mut(chunk).collect();
+                team.map(ranges, |r, out| Hot::pack(&ctx.p, r * chunk, out));
             }
             _ => Hot::pack(&ctx.p, 0, &mut self.hot),
         }
@@ -757,51 +779,51 @@ impl PairList {
         let cross = &mut self.cross;
         let mut counts = vec![0usize; threads];
         let ctx = &ctx;
-        pool.install(|| {
+        {
             // Phase 1: the pairs that reach into a higher range, into per-block buffers.
-            blocks(&mut self.shear, &mut self.rolling, &mut self.active, &self.cbrt, &kb)
-                .into_par_iter()
-                .zip(cross.par_iter_mut())
-                .zip(counts.par_iter_mut())
-                .enumerate()
-                .for_each(|(r, ((mut hist, buf), count))| {
-                    *count += crossing_pairs(ctx, &pairs[kb[r]..kb[r + 1]], &mut hist, pb[r + 1], buf);
-                });
+            let ranges = blocks(&mut self.shear, &mut self.rolling, &mut self.active, &self.cbrt, &kb)
+                .into_iter()
+                .zip(cross.iter_mut())
+                .zip(counts.iter_mut())
+                .collect();
+            pool.map(ranges, |r, ((mut hist, buf), count)| {
+                *count += crossing_pairs(ctx, &pairs[kb[r]..kb[r + 1]], &mut hist, pb[r + 1], buf);
+            });
             // Phase 2: each range adds its lower crossings, its inner pairs, its upper crossings.
             let cross = &*cross;
             let f_blocks = split_at_bounds(force, &pb);
             let t_blocks = split_at_bounds(torque, &pb);
             let r_blocks = split_at_bounds(roll, &pb);
-            blocks(&mut self.shear, &mut self.rolling, &mut self.active, &self.cbrt, &kb)
-                .into_par_iter()
+            let ranges = blocks(&mut self.shear, &mut self.rolling, &mut self.active, &self.cbrt, &kb)
+                .into_iter()
                 .zip(f_blocks)
                 .zip(t_blocks)
                 .zip(r_blocks)
-                .zip(counts.par_iter_mut())
-                .enumerate()
-                .for_each(|(r, ((((mut hist, force), torque), roll), count))| {
-                    let (lo, hi) = (pb[r], pb[r + 1]);
-                    let mut acc = Acc {
-                        lo,
-                        force,
-                        torque,
-                        roll,
-                        epsd,
-                    };
-                    for buf in &cross[..r] {
-                        for (_, b, c) in buf {
-                            let b = *b as usize;
-                            if (lo..hi).contains(&b) {
-                                acc.add_b(b, c);
-                            }
+                .zip(counts.iter_mut())
+                .collect();
+            pool.map(ranges, |r, ((((mut hist, force), torque), roll), count)| {
+                let (lo, hi) = (pb[r], pb[r + 1]);
+                let mut acc = Acc {
+                    lo,
+                    force,
+                    torque,
+                    roll,
+                    epsd,
+                };
+                for buf in &cross[..r] {
+                    for (_, b, c) in buf {
+                        let b = *b as usize;
+                        if (lo..hi).contains(&b) {
+                            acc.add_b(b, c);
                         }
                     }
-                    *count += inner_pairs(ctx, &pairs[kb[r]..kb[r + 1]], &mut hist, hi, &mut acc);
-                    for (a, _, c) in &cross[r] {
-                        acc.add_a(*a as usize, c);
-                    }
-                });
-        });
+                }
+                *count += inner_pairs(ctx, &pairs[kb[r]..kb[r + 1]], &mut hist, hi, &mut acc);
+                for (a, _, c) in &cross[r] {
+                    acc.add_a(*a as usize, c);
+                }
+            });
+        }
         self.n_active = counts.iter().sum();
     }
 }

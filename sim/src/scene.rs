@@ -73,6 +73,7 @@
 //! [numerics]                             # optional
 //! neighbour_skin = 1e-4                  # m; default 0.1 x the largest diameter
 //! threads = 0                            # 0 = all cores
+//! sort_every = 0                         # steps between spatial re-sorts; 0 = never
 //!
 //! [output]                               # optional; relative paths: scene file's directory
 //! vtk = "vtk"                            # directory of .vtp files and a .pvd series
@@ -337,6 +338,7 @@ struct ContactDef {
 struct NumericsDef {
     neighbour_skin: Option<f64>,
     threads: Option<usize>,
+    sort_every: Option<u64>,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -575,6 +577,9 @@ impl Scene {
             opts.neighbour_skin = n.neighbour_skin;
             if let Some(th) = n.threads {
                 opts.threads = th;
+            }
+            if let Some(k) = n.sort_every {
+                opts.sort_every = k;
             }
         }
         Ok(opts)

@@ -7,7 +7,6 @@
 
 use std::sync::Arc;
 
-use rayon::prelude::*;
 use std::hash::Hasher;
 
 use crate::bond::{bond_frequencies, Bond, BondCounts, BondKinematics, BreakMode, BrokenBond};
@@ -21,6 +20,7 @@ use crate::neighbour::CellGrid;
 use crate::pairs::{PairCtx, PairList, ParticleView};
 use crate::particles::{ParticleSpec, Particles};
 use crate::periodic::Periodic;
+use crate::team::Team;
 use crate::vec3::Vec3;
 
 /// How the time step is chosen.
@@ -61,6 +61,12 @@ pub struct SimOptions {
     /// Periodic boundaries (none by default): each repeating axis must hold at least three
     /// neighbour cells (3 × (2 R_max + JKR gap + skin)).
     pub periodic: Periodic,
+    /// Re-sort the particles cell by cell every this many steps (0 = never, the default), as
+    /// LIGGGHTS' `atom_modify sort`: particles that are near in space stay near in memory, and
+    /// the threads' index ranges stay compact regions, so few pairs cross between them. At fixed
+    /// steps, so a restart sorts where the first run did. A sort changes the order of the force
+    /// sums, so a run differs from an unsorted one by round-off (then chaotically).
+    pub sort_every: u64,
 }
 
 impl Default for SimOptions {
@@ -75,6 +81,7 @@ impl Default for SimOptions {
             expected_impact_speed: None,
             neighbour_skin: None,
             threads: 0,
+            sort_every: 0,
             periodic: Periodic::NONE,
         }
     }
@@ -151,16 +158,16 @@ pub struct Simulation {
     max_gap: f64,
     report: Option<TimeStepReport>,
     bonds: BondState,
-    /// Worker pool when more than one thread is configured.
-    pool: Option<Arc<rayon::ThreadPool>>,
-    /// Fewest particles for which the pool is used.
+    /// Worker team when more than one thread is configured.
+    pool: Option<Arc<Team>>,
+    /// Fewest particles for which the team is used.
     par_min: usize,
     /// Whether any particle has an external force or torque (set by `prepare`).
     external: bool,
 }
 
-/// The pool when a scene of `n` particles is large enough to use it.
-fn active_pool(pool: &Option<Arc<rayon::ThreadPool>>, n: usize, par_min: usize) -> Option<&rayon::ThreadPool> {
+/// The team when a scene of `n` particles is large enough to use it.
+fn active_pool(pool: &Option<Arc<Team>>, n: usize, par_min: usize) -> Option<&Team> {
     pool.as_deref().filter(|_| n >= par_min)
 }
 
@@ -178,6 +185,8 @@ struct BondState {
     active: bool,
     /// id → storage index, rebuilt per evaluation.
     slot: Vec<u32>,
+    /// Per bond, the last evaluation's loads (scratch).
+    loads: Vec<BondLoad>,
     broken_total: u64,
     /// Counters and events of the current step.
     formed_step: usize,
@@ -215,11 +224,8 @@ impl Simulation {
             0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
             t => t,
         };
-        // A pool that cannot be built (no threads left) only costs speed: results do not depend on it.
-        let pool = (threads > 1)
-            .then(|| rayon::ThreadPoolBuilder::new().num_threads(threads).build().ok())
-            .flatten()
-            .map(Arc::new);
+        // Threads the system refuses only cost speed: the ranges follow the team's actual size.
+        let pool = (threads > 1).then(|| Arc::new(Team::new(threads)));
         let par_min = if options.threads == 0 { AUTO_PARALLEL_MIN } else { 0 };
         Ok(Simulation {
             pool,
@@ -715,6 +721,9 @@ impl Simulation {
     /// particle and step if any state became NaN or infinite.
     pub fn step(&mut self) -> Result<()> {
         self.prepare()?;
+        if self.options.sort_every > 0 && self.steps > 0 && self.steps.is_multiple_of(self.options.sort_every) {
+            self.sort_spatially();
+        }
         self.bonds.formed_step = 0;
         self.bonds.events.clear();
         let dt = self.dt;
@@ -816,7 +825,7 @@ impl Simulation {
 
     /// Chunk length of the per-particle loops: one chunk per thread.
     fn chunk(&self) -> usize {
-        let t = self.pool.as_ref().map_or(1, |p| p.current_num_threads());
+        let t = self.pool.as_ref().map_or(1, |p| p.threads());
         self.particles.len().div_ceil(t).max(1)
     }
 
@@ -874,23 +883,24 @@ impl Simulation {
                 dt,
                 &per,
             ),
-            Some(pool) => pool.install(|| {
-                p.position
-                    .par_chunks_mut(chunk)
-                    .zip(p.velocity.par_chunks_mut(chunk))
-                    .zip(p.angular_velocity.par_chunks_mut(chunk))
-                    .zip(p.force.par_chunks(chunk))
-                    .zip(p.torque.par_chunks(chunk))
-                    .zip(p.inv_mass.par_chunks(chunk))
-                    .zip(p.inv_inertia.par_chunks(chunk))
-                    .enumerate()
-                    .map(|(r, ((((((x, v), w), f), t), im), ii))| {
-                        let lo = r * chunk;
-                        let refs = refs.map(|(q, lim)| (&q[lo..lo + x.len()], lim));
-                        kernel(x, v, w, f, t, im, ii, refs, h, dt, &per)
-                    })
-                    .reduce(|| false, |a, b| a || b)
-            }),
+            Some(team) => {
+                let ranges = p
+                    .position
+                    .chunks_mut(chunk)
+                    .zip(p.velocity.chunks_mut(chunk))
+                    .zip(p.angular_velocity.chunks_mut(chunk))
+                    .zip(p.force.chunks(chunk))
+                    .zip(p.torque.chunks(chunk))
+                    .zip(p.inv_mass.chunks(chunk))
+                    .zip(p.inv_inertia.chunks(chunk))
+                    .collect();
+                team.map(ranges, |r, ((((((x, v), w), f), t), im), ii)| {
+                    let lo = r * chunk;
+                    let refs = refs.map(|(q, lim)| (&q[lo..lo + x.len()], lim));
+                    kernel(x, v, w, f, t, im, ii, refs, h, dt, &per)
+                })
+                .contains(&true)
+            }
         };
         refs.map(|_| moved)
     }
@@ -956,19 +966,24 @@ impl Simulation {
                 step_dt,
                 kick,
             ),
-            Some(pool) => pool.install(|| {
-                p.torque
-                    .par_chunks_mut(chunk)
-                    .zip(p.velocity.par_chunks_mut(chunk))
-                    .zip(p.angular_velocity.par_chunks_mut(chunk))
-                    .zip(p.position.par_chunks(chunk))
-                    .zip(p.force.par_chunks(chunk))
-                    .zip(p.inv_mass.par_chunks(chunk))
-                    .zip(p.inv_inertia.par_chunks(chunk))
-                    .zip(roll.par_chunks(chunk))
-                    .map(|(((((((t, v), w), x), f), im), ii), r)| kernel(t, v, w, x, f, im, ii, r, step_dt, kick))
-                    .reduce(|| true, |a, b| a && b)
-            }),
+            Some(team) => {
+                let ranges = p
+                    .torque
+                    .chunks_mut(chunk)
+                    .zip(p.velocity.chunks_mut(chunk))
+                    .zip(p.angular_velocity.chunks_mut(chunk))
+                    .zip(p.position.chunks(chunk))
+                    .zip(p.force.chunks(chunk))
+                    .zip(p.inv_mass.chunks(chunk))
+                    .zip(p.inv_inertia.chunks(chunk))
+                    .zip(roll.chunks(chunk))
+                    .collect();
+                !team
+                    .map(ranges, |_, (((((((t, v), w), x), f), im), ii), r)| {
+                        kernel(t, v, w, x, f, im, ii, r, step_dt, kick)
+                    })
+                    .contains(&false)
+            }
         };
         if finite {
             Ok(())
@@ -1059,16 +1074,18 @@ impl Simulation {
                 &p.ext_force,
                 &p.ext_torque,
             ),
-            Some(pool) => pool.install(|| {
-                p.force
-                    .par_chunks_mut(chunk)
-                    .zip(p.torque.par_chunks_mut(chunk))
-                    .zip(roll.par_chunks_mut(chunk))
-                    .zip(p.inv_mass.par_chunks(chunk))
-                    .zip(p.ext_force.par_chunks(chunk))
-                    .zip(p.ext_torque.par_chunks(chunk))
-                    .for_each(|(((((f, t), r), im), ef), et)| init(f, t, r, im, ef, et))
-            }),
+            Some(team) => {
+                let ranges = p
+                    .force
+                    .chunks_mut(chunk)
+                    .zip(p.torque.chunks_mut(chunk))
+                    .zip(roll.chunks_mut(chunk))
+                    .zip(p.inv_mass.chunks(chunk))
+                    .zip(p.ext_force.chunks(chunk))
+                    .zip(p.ext_torque.chunks(chunk))
+                    .collect();
+                team.map(ranges, |_, (((((f, t), r), im), ef), et)| init(f, t, r, im, ef, et));
+            }
         }
 
         // Particle–particle, over the Verlet list (rebuilt only when it may miss a pair).
@@ -1076,7 +1093,7 @@ impl Simulation {
         let per = options.periodic;
         if pp_contacts.stale(&p.position, cell, skin, moved, par, &per) {
             let jkr_radius = (*max_gap > 0.0).then_some(&p.radius[..]);
-            pp_contacts.rebuild(grid, &p.position, &p.id, jkr_radius, cell, skin, &per);
+            pp_contacts.rebuild(grid, &p.position, &p.id, jkr_radius, cell, skin, &per, par);
         }
         {
             let (view, force, torque) = ParticleView::split(p);
@@ -1125,10 +1142,26 @@ impl Simulation {
     }
 }
 
+/// One bond's step: its particles (storage indices), its loads on them, and whether it broke.
+#[derive(Debug, Clone, Copy, Default)]
+struct BondLoad {
+    i: u32,
+    j: u32,
+    /// Force on i (−force on j), N.
+    force: Vec3,
+    /// Torques on i and j, N·m.
+    torque_i: Vec3,
+    torque_j: Vec3,
+    /// Whether the bond holds (its loads apply); false for a broken one.
+    intact: bool,
+    broke: Option<BreakMode>,
+}
+
 /// Advances every bond by `dt`, applies the loads of the intact ones and removes the broken ones
 /// (order kept, for reproducible runs). The bonds are advanced in parallel (each reads the particle
-/// state and writes only itself), their loads added on one thread in bond order, so the sums are
-/// the same for every thread count.
+/// state and writes only itself); then each thread adds to its own particles the loads of every
+/// bond that reaches them, in bond order, so each particle's sum is the same for every thread
+/// count.
 #[allow(clippy::too_many_arguments)]
 fn update_bonds(
     b: &mut BondState,
@@ -1138,7 +1171,7 @@ fn update_bonds(
     step: u64,
     time: f64,
     per: &Periodic,
-    pool: Option<&rayon::ThreadPool>,
+    pool: Option<&Team>,
 ) {
     b.slot.clear();
     b.slot
@@ -1146,13 +1179,14 @@ fn update_bonds(
     for (k, &id) in p.id.iter().enumerate() {
         b.slot[id as usize] = k as u32;
     }
-    /// One bond's step: its storage indices, contact arms, normal and the break mode if it broke.
-    type Outcome = (usize, usize, f64, f64, Vec3, Option<BreakMode>);
     let (slot, pp) = (&b.slot, &*p);
-    let advance = |bond: &mut Bond| -> Option<Outcome> {
+    let advance = |bond: &mut Bond, out: &mut BondLoad| {
         let (i, j) = (slot[bond.i as usize] as usize, slot[bond.j as usize] as usize);
         // The table cannot change after construction, so a formed bond always finds its parameters.
-        let params = materials.bond(pp.material[i], pp.material[j])?;
+        let Some(params) = materials.bond(pp.material[i], pp.material[j]) else {
+            *out = BondLoad::default();
+            return;
+        };
         let d = per.min_image(pp.position[j] - pp.position[i]);
         let dist = d.norm();
         // Coincident centres (or NaN, reported by the NaN check): keep the previous normal.
@@ -1169,45 +1203,77 @@ fn update_bonds(
             wrel: pp.angular_velocity[i] - pp.angular_velocity[j],
             wmean: (pp.angular_velocity[i] + pp.angular_velocity[j]) * 0.5,
         };
-        let mode = bond.update(params, &kin, dt);
-        Some((i, j, arm_i, arm_j, n, mode))
-    };
-    let outcomes: Vec<Option<Outcome>> = match pool {
-        Some(pool) if b.bonds.len() >= 1024 => pool.install(|| b.bonds.par_iter_mut().map(advance).collect()),
-        _ => b.bonds.iter_mut().map(advance).collect(),
-    };
-    let mut keep = 0;
-    for (k, o) in outcomes.into_iter().enumerate() {
-        let Some((i, j, arm_i, arm_j, n, mode)) = o else {
-            continue;
+        let broke = bond.update(params, &kin, dt);
+        let m = n * bond.mn + bond.mb;
+        let tf = n.cross(bond.ft);
+        *out = BondLoad {
+            i: i as u32,
+            j: j as u32,
+            force: bond.force(),
+            torque_i: tf * arm_i + m,
+            torque_j: tf * arm_j - m,
+            intact: broke.is_none(),
+            broke,
         };
-        let bond = b.bonds[k];
-        match mode {
-            None => {
-                let f = bond.force();
-                let m = n * bond.mn + bond.mb;
-                p.force[i] += f;
-                p.force[j] -= f;
-                let tf = n.cross(bond.ft);
-                p.torque[i] += tf * arm_i + m;
-                p.torque[j] += tf * arm_j - m;
-                b.bonds[keep] = bond;
-                keep += 1;
-            }
-            Some(mode) => {
-                b.broken_total += 1;
-                b.events.push(BrokenBond {
-                    ids: (bond.i, bond.j),
-                    step,
-                    time,
-                    mode,
-                    normal_stress: bond.normal_stress(),
-                    shear_stress: bond.shear_stress(),
-                });
-            }
+    };
+    let nb = b.bonds.len();
+    b.loads.resize(nb, BondLoad::default());
+    let n = p.len();
+    match pool {
+        Some(team) if nb >= 1024 => {
+            let chunk = nb.div_ceil(team.threads());
+            let ranges = b.bonds.chunks_mut(chunk).zip(b.loads.chunks_mut(chunk)).collect();
+            team.map(ranges, |_, (bonds, loads): (&mut [Bond], &mut [BondLoad])| {
+                bonds.iter_mut().zip(loads).for_each(|(x, o)| advance(x, o))
+            });
+            let chunk = n.div_ceil(team.threads()).max(1);
+            let ranges = p.force.chunks_mut(chunk).zip(p.torque.chunks_mut(chunk)).collect();
+            let loads = &b.loads;
+            team.map(ranges, |r, (f, t)| apply_bond_loads(loads, r * chunk, f, t));
+        }
+        _ => {
+            b.bonds.iter_mut().zip(&mut b.loads).for_each(|(x, o)| advance(x, o));
+            apply_bond_loads(&b.loads, 0, &mut p.force, &mut p.torque);
+        }
+    }
+    if b.loads.iter().all(|l| l.intact) {
+        return;
+    }
+    let mut keep = 0;
+    for k in 0..nb {
+        let (bond, load) = (b.bonds[k], b.loads[k]);
+        if load.intact {
+            b.bonds[keep] = bond;
+            keep += 1;
+        } else if let Some(mode) = load.broke {
+            b.broken_total += 1;
+            b.events.push(BrokenBond {
+                ids: (bond.i, bond.j),
+                step,
+                time,
+                mode,
+                normal_stress: bond.normal_stress(),
+                shear_stress: bond.shear_stress(),
+            });
         }
     }
     b.bonds.truncate(keep);
+}
+
+/// Adds the intact bonds' loads to the particles `lo..lo + force.len()`, in bond order.
+fn apply_bond_loads(loads: &[BondLoad], lo: usize, force: &mut [Vec3], torque: &mut [Vec3]) {
+    let hi = lo + force.len();
+    for l in loads.iter().filter(|l| l.intact) {
+        let (i, j) = (l.i as usize, l.j as usize);
+        if (lo..hi).contains(&i) {
+            force[i - lo] += l.force;
+            torque[i - lo] += l.torque_i;
+        }
+        if (lo..hi).contains(&j) {
+            force[j - lo] -= l.force;
+            torque[j - lo] += l.torque_j;
+        }
+    }
 }
 
 /// Forms the bonds of every material pair whose formation time has come and that has not formed yet.
@@ -1336,6 +1402,7 @@ impl Simulation {
             formed: s.bonds_formed,
             active: s.bonds_active,
             slot: Vec::new(),
+            loads: Vec::new(),
             broken_total: s.broken_total,
             formed_step: s.formed_step,
             events: s.events,

@@ -720,6 +720,9 @@ pub fn run_soil_bin_with(bin: &SoilBin, progress: impl FnMut(f64, f64)) -> Resul
     cut_with(&bed, bin, progress)
 }
 
+/// Steps between the soil bin's spatial re-sorts (see `SimOptions::sort_every`).
+const SORT_EVERY: u64 = 1000;
+
 /// Steps 1 and 2 of the procedure: the bed, compacted and bonded.
 pub fn prepare_bed(bin: &SoilBin) -> Result<PreparedBed, SoilBinError> {
     bin.validate()?;
@@ -735,6 +738,9 @@ pub fn prepare_bed(bin: &SoilBin) -> Result<PreparedBed, SoilBinError> {
         time_step: TimeStep::RayleighFraction(bin.rayleigh_fraction),
         threads: bin.threads,
         periodic,
+        // Insertion leaves the particles in random order and the cut stirs them: without
+        // re-sorting, half the pairs cross between two threads' ranges.
+        sort_every: SORT_EVERY,
         ..SimOptions::default()
     };
     let mut sim = Simulation::new(table, options)?;

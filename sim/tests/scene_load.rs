@@ -90,6 +90,7 @@ clip_attractive_normal = true
 [numerics]
 neighbour_skin = 2e-4
 threads = 1
+sort_every = 500
 
 [output]
 vtk = "vtk"
@@ -173,7 +174,7 @@ fn scene_builds_the_described_simulation() {
             rolling: RollingModel::Epsd { viscous_damping: 0.3 },
         }
     );
-    assert_eq!((o.neighbour_skin, o.threads), (Some(2e-4), 1));
+    assert_eq!((o.neighbour_skin, o.threads, o.sort_every), (Some(2e-4), 1, 500));
     // The first two clay particles touch: bonded at formation, disk radius 0.8 × 1 mm.
     sim.step().unwrap();
     let b = sim.bonds().iter().find(|b| b.ids() == (0, 1)).expect("bond 0-1");

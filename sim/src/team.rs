@@ -1,0 +1,282 @@
+//! A fixed team of worker threads for the step's parallel loops: one range per thread, the
+//! caller working range 0, the others spinning between loops instead of sleeping.
+//!
+//! Why not rayon here: a step runs eight short parallel loops (a few hundred µs each on a soil
+//! bin). rayon's idle workers sleep after a few µs, and waking a sleeping vCPU costs 100 µs or
+//! more on a virtual machine, so the soil bin gained only 5 % from a second core. The team's
+//! workers spin for [`SPIN`] after each loop (long enough to span the step's serial parts), then
+//! park, so a team that is not used costs nothing. Work is cut into the same contiguous ranges
+//! for a given thread count, so results do not depend on timing.
+
+use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
+use std::sync::atomic::{AtomicBool, AtomicPtr, AtomicU64, AtomicUsize, Ordering};
+use std::sync::{Arc, Condvar, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+/// How long an idle worker spins for the next loop before it parks.
+const SPIN: Duration = Duration::from_millis(2);
+
+/// The job of one loop: called with each range index.
+type Job<'a> = &'a (dyn Fn(usize) + Sync);
+
+/// A panic payload carried from a worker to the caller.
+type Payload = Box<dyn std::any::Any + Send>;
+
+/// State shared between the caller and the workers.
+struct Shared {
+    /// Bumped once per loop; a worker runs the job when it sees a new value.
+    epoch: AtomicU64,
+    /// Workers finished with the current loop.
+    done: AtomicUsize,
+    /// The current job, as a pointer to a [`Job`] on the caller's stack.
+    job: AtomicPtr<()>,
+    /// Workers parked on `wake`.
+    sleepers: AtomicUsize,
+    quit: AtomicBool,
+    lock: Mutex<()>,
+    wake: Condvar,
+    /// The first panic of a worker in the current loop.
+    panic: Mutex<Option<Payload>>,
+}
+
+/// A team of `threads` threads (the caller and `threads − 1` workers).
+pub struct Team {
+    threads: usize,
+    shared: Arc<Shared>,
+    /// Set while a loop runs: a second caller at the same time runs its loop alone.
+    busy: AtomicBool,
+    handles: Vec<JoinHandle<()>>,
+}
+
+impl std::fmt::Debug for Team {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Team").field("threads", &self.threads).finish()
+    }
+}
+
+impl Team {
+    /// A team of `threads` (at least 1); fewer when the system refuses more threads (only speed
+    /// depends on it: a loop's ranges follow [`Team::threads`]).
+    pub fn new(threads: usize) -> Team {
+        let shared = Arc::new(Shared {
+            epoch: AtomicU64::new(0),
+            done: AtomicUsize::new(0),
+            job: AtomicPtr::new(std::ptr::null_mut()),
+            sleepers: AtomicUsize::new(0),
+            quit: AtomicBool::new(false),
+            lock: Mutex::new(()),
+            wake: Condvar::new(),
+            panic: Mutex::new(None),
+        });
+        let mut handles = Vec::new();
+        for r in 1..threads.max(1) {
+            let s = shared.clone();
+            match std::thread::Builder::new()
+                .name(format!("shovel-sim-{r}"))
+                .spawn(move || worker(&s, r))
+            {
+                Ok(h) => handles.push(h),
+                Err(_) => break,
+            }
+        }
+        Team {
+            threads: handles.len() + 1,
+            shared,
+            busy: AtomicBool::new(false),
+            handles,
+        }
+    }
+
+    /// Number of threads, the caller included.
+    pub fn threads(&self) -> usize {
+        self.threads
+    }
+
+    /// Calls `f(r)` for every range `r` in `0..threads()`, range 0 on this thread, and returns
+    /// when all are done; a panic in any range is raised here.
+    pub fn run(&self, f: &(dyn Fn(usize) + Sync)) {
+        if self.threads == 1 || self.busy.swap(true, Ordering::Acquire) {
+            (0..self.threads).for_each(f);
+            return;
+        }
+        let s = &*self.shared;
+        let job: Job<'_> = f;
+        s.done.store(0, Ordering::Relaxed);
+        s.job.store(&job as *const Job<'_> as *mut (), Ordering::Relaxed);
+        // SeqCst pairs with the parking worker's: it sees the new epoch or we see it asleep.
+        s.epoch.fetch_add(1, Ordering::SeqCst);
+        if s.sleepers.load(Ordering::SeqCst) > 0 {
+            let _g = s.lock.lock().unwrap_or_else(|e| e.into_inner());
+            s.wake.notify_all();
+        }
+        let mine = catch_unwind(AssertUnwindSafe(|| f(0)));
+        let start = Instant::now();
+        let mut spins = 0u32;
+        while s.done.load(Ordering::Acquire) < self.threads - 1 {
+            spins = spins.wrapping_add(1);
+            // A worker that lost its core gets it back sooner if we yield ours.
+            if spins.is_multiple_of(256) && start.elapsed() > SPIN {
+                std::thread::yield_now();
+            } else {
+                std::hint::spin_loop();
+            }
+        }
+        self.busy.store(false, Ordering::Release);
+        let theirs = s.panic.lock().unwrap_or_else(|e| e.into_inner()).take();
+        if let Err(p) = mine {
+            resume_unwind(p);
+        }
+        if let Some(p) = theirs {
+            resume_unwind(p);
+        }
+    }
+
+    /// Applies `f(k, item)` to every item, the items cut into `threads()` contiguous runs (one
+    /// per thread), and returns the results in item order.
+    pub fn map<T: Send, R: Send>(&self, items: Vec<T>, f: impl Fn(usize, T) -> R + Sync) -> Vec<R> {
+        let n = items.len();
+        let per = n.div_ceil(self.threads).max(1);
+        let mut input: Vec<Option<T>> = items.into_iter().map(Some).collect();
+        let mut output: Vec<Option<R>> = (0..n).map(|_| None).collect();
+        let (inp, out) = (Slots(input.as_mut_ptr()), Slots(output.as_mut_ptr()));
+        self.run(&|r| {
+            for k in (r * per).min(n)..((r + 1) * per).min(n) {
+                // SAFETY: each index k belongs to exactly one range r, so no two threads touch the
+                // same slot, and both vectors outlive `run`, which waits for every range.
+                unsafe {
+                    if let Some(t) = (*inp.at(k)).take() {
+                        *out.at(k) = Some(f(k, t));
+                    }
+                }
+            }
+        });
+        output.into_iter().flatten().collect()
+    }
+}
+
+/// A raw pointer to slots that the ranges of one loop share out.
+struct Slots<T>(*mut T);
+
+impl<T> Slots<T> {
+    /// Pointer to slot `k` (a method, so closures capture the whole wrapper).
+    fn at(&self, k: usize) -> *mut T {
+        // SAFETY (of the callers): k is within the vector the pointer came from.
+        unsafe { self.0.add(k) }
+    }
+}
+
+// SAFETY: the slots are only reached through disjoint indices while their vector is alive.
+unsafe impl<T: Send> Sync for Slots<T> {}
+
+impl Drop for Team {
+    fn drop(&mut self) {
+        let s = &*self.shared;
+        s.quit.store(true, Ordering::SeqCst);
+        {
+            let _g = s.lock.lock().unwrap_or_else(|e| e.into_inner());
+            s.wake.notify_all();
+        }
+        for h in self.handles.drain(..) {
+            let _ = h.join();
+        }
+    }
+}
+
+/// A worker's life: wait for a new epoch (spinning, then parked), run its range, report done.
+fn worker(s: &Shared, r: usize) {
+    let mut seen = 0;
+    loop {
+        let start = Instant::now();
+        let mut spins = 0u32;
+        loop {
+            let e = s.epoch.load(Ordering::Acquire);
+            if e != seen {
+                seen = e;
+                break;
+            }
+            if s.quit.load(Ordering::Relaxed) {
+                return;
+            }
+            spins = spins.wrapping_add(1);
+            if !spins.is_multiple_of(256) || start.elapsed() < SPIN {
+                std::hint::spin_loop();
+                continue;
+            }
+            let g = s.lock.lock().unwrap_or_else(|e| e.into_inner());
+            s.sleepers.fetch_add(1, Ordering::SeqCst);
+            let g = s
+                .wake
+                .wait_while(g, |_| {
+                    s.epoch.load(Ordering::SeqCst) == seen && !s.quit.load(Ordering::SeqCst)
+                })
+                .unwrap_or_else(|e| e.into_inner());
+            s.sleepers.fetch_sub(1, Ordering::SeqCst);
+            drop(g);
+        }
+        // SAFETY: the caller stored a pointer to its job before bumping the epoch, and waits in
+        // `run` until this worker reports done, so the job outlives this call.
+        let job: Job<'_> = unsafe { *(s.job.load(Ordering::Acquire) as *const Job<'_>) };
+        if let Err(p) = catch_unwind(AssertUnwindSafe(|| job(r))) {
+            s.panic.lock().unwrap_or_else(|e| e.into_inner()).get_or_insert(p);
+        }
+        s.done.fetch_add(1, Ordering::Release);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_range_runs_once_per_loop() {
+        for threads in 1..=3 {
+            let team = Team::new(threads);
+            let hits: Vec<AtomicUsize> = (0..team.threads()).map(|_| AtomicUsize::new(0)).collect();
+            for _ in 0..1000 {
+                team.run(&|r| {
+                    hits[r].fetch_add(1, Ordering::Relaxed);
+                });
+            }
+            assert!(
+                hits.iter().all(|h| h.load(Ordering::Relaxed) == 1000),
+                "{threads} threads"
+            );
+        }
+    }
+
+    #[test]
+    fn map_keeps_item_order_and_moves_items() {
+        let team = Team::new(2);
+        for n in [0, 1, 2, 5, 100] {
+            let items: Vec<Vec<u32>> = (0..n).map(|k| vec![k; 3]).collect();
+            let out = team.map(items, |k, v| (k as u32, v.iter().sum::<u32>()));
+            assert_eq!(out, (0..n).map(|k| (k, 3 * k)).collect::<Vec<_>>());
+        }
+    }
+
+    #[test]
+    fn a_parked_team_wakes_for_the_next_loop() {
+        let team = Team::new(2);
+        let hits = AtomicUsize::new(0);
+        for _ in 0..3 {
+            std::thread::sleep(SPIN * 3);
+            team.run(&|_| {
+                hits.fetch_add(1, Ordering::Relaxed);
+            });
+        }
+        assert_eq!(hits.load(Ordering::Relaxed), 6);
+    }
+
+    #[test]
+    fn a_worker_panic_reaches_the_caller_and_the_team_goes_on() {
+        let team = Team::new(2);
+        let caught = catch_unwind(AssertUnwindSafe(|| team.run(&|r| assert!(r != 1, "range one fails"))));
+        assert!(caught.is_err());
+        let hits = AtomicUsize::new(0);
+        team.run(&|_| {
+            hits.fetch_add(1, Ordering::Relaxed);
+        });
+        assert_eq!(hits.load(Ordering::Relaxed), 2);
+    }
+}
