@@ -122,8 +122,10 @@ impl Team {
                 std::hint::spin_loop();
             }
         }
-        self.busy.store(false, Ordering::Release);
+        // The workers' panic is taken before the team is released: a loop started by another
+        // caller right after must not see (or lose) this one's.
         let theirs = s.panic.lock().unwrap_or_else(|e| e.into_inner()).take();
+        self.busy.store(false, Ordering::Release);
         if let Err(p) = mine {
             resume_unwind(p);
         }
@@ -151,7 +153,11 @@ impl Team {
                 }
             }
         });
-        output.into_iter().flatten().collect()
+        // Every slot is filled once `run` returns (a range that panicked re-raised it above).
+        output
+            .into_iter()
+            .map(|o| o.expect("a range left its slot empty"))
+            .collect()
     }
 }
 
