@@ -303,7 +303,7 @@ pub(crate) struct GeoScratch {
 
 /// Adds every particle–plane and particle–wall contact force to the particles, records the
 /// reactions (force, torque about the plane point or wall origin, per facet when asked) on the
-/// geometry and replaces the contact histories. `pool` = `None` runs on this thread.
+/// geometry and replaces the contact histories. `team` = `None` runs on this thread.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn geometry_forces(
     c: GeoCtx<'_>,
@@ -315,10 +315,10 @@ pub(crate) fn geometry_forces(
     plane_hist: &mut PlaneContacts,
     wall_hist: &mut WallContacts,
     scratch: &mut GeoScratch,
-    pool: Option<&Team>,
+    team: Option<&Team>,
 ) {
     let n = force.len();
-    let ranges = pool.map_or(1, |p| p.threads()).max(1);
+    let ranges = team.map_or(1, |p| p.threads()).max(1);
     let chunk = n.div_ceil(ranges).max(1);
     scratch.per_range.resize_with(ranges, Default::default);
     let rmax = c.p.radius.iter().cloned().fold(0.0, f64::max);
@@ -338,7 +338,7 @@ pub(crate) fn geometry_forces(
             out.clear();
             range_contacts(&c, r * chunk, f, t, ro, planes, gap, walls, ph, wh, ws, out);
         };
-        match pool {
+        match team {
             Some(team) if ranges > 1 => {
                 let items = force
                     .chunks_mut(chunk)

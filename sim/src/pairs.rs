@@ -114,7 +114,7 @@ impl PairList {
         range: f64,
         skin: f64,
         moved: Option<bool>,
-        pool: Option<&Team>,
+        team: Option<&Team>,
         periodic: &Periodic,
     ) -> bool {
         if !self.valid || pos.len() != self.ref_pos.len() || range > self.built_range || skin != self.built_skin {
@@ -129,7 +129,7 @@ impl PairList {
             let d2 = periodic.min_image(*p - *q).norm2();
             d2 > lim || d2.is_nan()
         };
-        match pool {
+        match team {
             None => pos.iter().zip(&self.ref_pos).any(|(p, q)| moved(p, q)),
             Some(team) => {
                 let chunk = pos.len().div_ceil(team.threads()).max(1);
@@ -154,7 +154,7 @@ impl PairList {
         range: f64,
         skin: f64,
         periodic: &Periodic,
-        pool: Option<&Team>,
+        team: Option<&Team>,
     ) {
         self.invalidate(ids);
         let reach = range + skin;
@@ -173,7 +173,7 @@ impl PairList {
             });
             pairs.sort_unstable();
         };
-        match pool {
+        match team {
             Some(team) if team.threads() > 1 => {
                 let chunk = pos.len().div_ceil(team.threads()).max(1);
                 let ranges = (0..team.threads()).map(|r| r * chunk..(r + 1) * chunk).collect();
@@ -716,21 +716,21 @@ fn crossing_pairs(
 
 impl PairList {
     /// Adds every pair's force and torque to `force`, `torque` (and the type A rolling magnitudes
-    /// to `roll`), updating the contact history; `pool` = `None` runs the plain loop on this thread.
+    /// to `roll`), updating the contact history; `team` = `None` runs the plain loop on this thread.
     pub(crate) fn accumulate(
         &mut self,
         ctx: PairCtx<'_>,
         force: &mut [Vec3],
         torque: &mut [Vec3],
         roll: &mut [f64],
-        pool: Option<&Team>,
+        team: Option<&Team>,
     ) {
         let epsd = matches!(ctx.opts.rolling, RollingModel::Epsd { .. });
-        let threads = pool.map_or(1, |p| p.threads()).max(1);
+        let threads = team.map_or(1, |p| p.threads()).max(1);
         let n = force.len();
         let np = self.pairs.len();
         self.hot.resize(n, Hot::default());
-        match pool {
+        match team {
             Some(team) if threads > 1 => {
                 let chunk = n.div_ceil(threads).max(1);
                 let ranges = self.hot.chunks_mut(chunk).collect();
@@ -746,7 +746,7 @@ impl PairList {
             max_gap: ctx.max_gap,
             periodic: ctx.periodic,
         };
-        let (Some(pool), true) = (pool, threads > 1 && np >= 2 * threads) else {
+        let (Some(team), true) = (team, threads > 1 && np >= 2 * threads) else {
             let mut acc = Acc {
                 lo: 0,
                 force,
@@ -786,7 +786,7 @@ impl PairList {
                 .zip(cross.iter_mut())
                 .zip(counts.iter_mut())
                 .collect();
-            pool.map(ranges, |r, ((mut hist, buf), count)| {
+            team.map(ranges, |r, ((mut hist, buf), count)| {
                 *count += crossing_pairs(ctx, &pairs[kb[r]..kb[r + 1]], &mut hist, pb[r + 1], buf);
             });
             // Phase 2: each range adds its lower crossings, its inner pairs, its upper crossings.
@@ -801,7 +801,7 @@ impl PairList {
                 .zip(r_blocks)
                 .zip(counts.iter_mut())
                 .collect();
-            pool.map(ranges, |r, ((((mut hist, force), torque), roll), count)| {
+            team.map(ranges, |r, ((((mut hist, force), torque), roll), count)| {
                 let (lo, hi) = (pb[r], pb[r + 1]);
                 let mut acc = Acc {
                     lo,

@@ -159,7 +159,7 @@ pub struct Simulation {
     report: Option<TimeStepReport>,
     bonds: BondState,
     /// Worker team when more than one thread is configured.
-    pool: Option<Arc<Team>>,
+    team: Option<Arc<Team>>,
     /// Fewest particles for which the team is used.
     par_min: usize,
     /// Whether any particle has an external force or torque (set by `prepare`).
@@ -167,8 +167,8 @@ pub struct Simulation {
 }
 
 /// The team when a scene of `n` particles is large enough to use it.
-fn active_pool(pool: &Option<Arc<Team>>, n: usize, par_min: usize) -> Option<&Team> {
-    pool.as_deref().filter(|_| n >= par_min)
+fn active_team(team: &Option<Arc<Team>>, n: usize, par_min: usize) -> Option<&Team> {
+    team.as_deref().filter(|_| n >= par_min)
 }
 
 /// With `threads = 0`, scenes smaller than this stay on one thread (a parallel region costs a few
@@ -225,10 +225,10 @@ impl Simulation {
             t => t,
         };
         // Threads the system refuses only cost speed: the ranges follow the team's actual size.
-        let pool = (threads > 1).then(|| Arc::new(Team::new(threads)));
+        let team = (threads > 1).then(|| Arc::new(Team::new(threads)));
         let par_min = if options.threads == 0 { AUTO_PARALLEL_MIN } else { 0 };
         Ok(Simulation {
-            pool,
+            team,
             par_min,
             external: false,
             materials,
@@ -825,7 +825,7 @@ impl Simulation {
 
     /// Chunk length of the per-particle loops: one chunk per thread.
     fn chunk(&self) -> usize {
-        let t = self.pool.as_ref().map_or(1, |p| p.threads());
+        let t = self.team.as_ref().map_or(1, |p| p.threads());
         self.particles.len().div_ceil(t).max(1)
     }
 
@@ -834,7 +834,7 @@ impl Simulation {
     /// when the list has none to compare with).
     fn kick_drift(&mut self, h: f64, dt: f64) -> Option<bool> {
         let chunk = self.chunk();
-        let par = active_pool(&self.pool, self.particles.len(), self.par_min);
+        let par = active_team(&self.team, self.particles.len(), self.par_min);
         let refs = self.pp_contacts.reference();
         let per = self.options.periodic;
         let p = &mut self.particles;
@@ -914,7 +914,7 @@ impl Simulation {
     /// driving torque is below μr Fn R stays at rest instead of creeping.
     fn finish_step(&mut self, kick: Option<f64>) -> Result<()> {
         let chunk = self.chunk();
-        let par = active_pool(&self.pool, self.particles.len(), self.par_min);
+        let par = active_team(&self.team, self.particles.len(), self.par_min);
         let step_dt = self.dt;
         let p = &mut self.particles;
         let roll = &self.roll;
@@ -1028,8 +1028,8 @@ impl Simulation {
         // The rolling guard always uses the integration step (also when `dt` = 0 on re-preparation).
         let step_dt = self.dt;
         let chunk = self.chunk();
-        let pool = self.pool.clone();
-        let par = active_pool(&pool, self.particles.len(), self.par_min);
+        let team = self.team.clone();
+        let par = active_team(&team, self.particles.len(), self.par_min);
         let Simulation {
             materials,
             options,
@@ -1171,7 +1171,7 @@ fn update_bonds(
     step: u64,
     time: f64,
     per: &Periodic,
-    pool: Option<&Team>,
+    team: Option<&Team>,
 ) {
     b.slot.clear();
     b.slot
@@ -1219,7 +1219,7 @@ fn update_bonds(
     let nb = b.bonds.len();
     b.loads.resize(nb, BondLoad::default());
     let n = p.len();
-    match pool {
+    match team {
         Some(team) if nb >= 1024 => {
             let chunk = nb.div_ceil(team.threads());
             let ranges = b.bonds.chunks_mut(chunk).zip(b.loads.chunks_mut(chunk)).collect();
