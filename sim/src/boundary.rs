@@ -319,7 +319,7 @@ pub(crate) fn geometry_forces(
 ) {
     let n = force.len();
     let ranges = team.map_or(1, |p| p.threads()).max(1);
-    let chunk = n.div_ceil(ranges).max(1);
+    let chunk = team.map_or(n.max(1), |t| t.chunk(n));
     scratch.per_range.resize_with(ranges, Default::default);
     let rmax = c.p.radius.iter().cloned().fold(0.0, f64::max);
     scratch.plane_gap.clear();

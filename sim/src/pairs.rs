@@ -132,7 +132,7 @@ impl PairList {
         match team {
             None => pos.iter().zip(&self.ref_pos).any(|(p, q)| moved(p, q)),
             Some(team) => {
-                let chunk = pos.len().div_ceil(team.threads()).max(1);
+                let chunk = team.chunk(pos.len());
                 let ranges = pos.chunks(chunk).zip(self.ref_pos.chunks(chunk)).collect();
                 team.map(ranges, |_, (p, q): (&[Vec3], &[Vec3])| {
                     p.iter().zip(q).any(|(p, q)| moved(p, q))
@@ -175,7 +175,7 @@ impl PairList {
         };
         match team {
             Some(team) if team.threads() > 1 => {
-                let chunk = pos.len().div_ceil(team.threads()).max(1);
+                let chunk = team.chunk(pos.len());
                 let ranges = (0..team.threads()).map(|r| r * chunk..(r + 1) * chunk).collect();
                 let found = team.map(ranges, |_, first| {
                     let mut v = Vec::new();
@@ -732,7 +732,7 @@ impl PairList {
         self.hot.resize(n, Hot::default());
         match team {
             Some(team) if threads > 1 => {
-                let chunk = n.div_ceil(threads).max(1);
+                let chunk = team.chunk(n);
                 let ranges = self.hot.chunks_mut(chunk).collect();
                 team.map(ranges, |r, out| Hot::pack(&ctx.p, r * chunk, out));
             }

@@ -825,8 +825,8 @@ impl Simulation {
 
     /// Chunk length of the per-particle loops: one chunk per thread.
     fn chunk(&self) -> usize {
-        let t = self.team.as_ref().map_or(1, |p| p.threads());
-        self.particles.len().div_ceil(t).max(1)
+        let n = self.particles.len();
+        self.team.as_ref().map_or(n.max(1), |t| t.chunk(n))
     }
 
     /// First half kick and drift, fused: v += F·h/m, ω += T·h/I, x += v·dt. Returns whether any
@@ -1221,12 +1221,12 @@ fn update_bonds(
     let n = p.len();
     match team {
         Some(team) if nb >= 1024 => {
-            let chunk = nb.div_ceil(team.threads());
+            let chunk = team.chunk(nb);
             let ranges = b.bonds.chunks_mut(chunk).zip(b.loads.chunks_mut(chunk)).collect();
             team.map(ranges, |_, (bonds, loads): (&mut [Bond], &mut [BondLoad])| {
                 bonds.iter_mut().zip(loads).for_each(|(x, o)| advance(x, o))
             });
-            let chunk = n.div_ceil(team.threads()).max(1);
+            let chunk = team.chunk(n);
             let ranges = p.force.chunks_mut(chunk).zip(p.torque.chunks_mut(chunk)).collect();
             let loads = &b.loads;
             team.map(ranges, |r, (f, t)| apply_bond_loads(loads, r * chunk, f, t));

@@ -93,6 +93,11 @@ impl Team {
         self.threads
     }
 
+    /// Length of each of the `threads()` contiguous ranges `n` items are cut into (≥ 1).
+    pub fn chunk(&self, n: usize) -> usize {
+        n.div_ceil(self.threads).max(1)
+    }
+
     /// Calls `f(r)` for every range `r` in `0..threads()`, range 0 on this thread, and returns
     /// when all are done; a panic in any range is raised here.
     pub fn run(&self, f: &(dyn Fn(usize) + Sync)) {
@@ -138,7 +143,7 @@ impl Team {
     /// per thread), and returns the results in item order.
     pub fn map<T: Send, R: Send>(&self, items: Vec<T>, f: impl Fn(usize, T) -> R + Sync) -> Vec<R> {
         let n = items.len();
-        let per = n.div_ceil(self.threads).max(1);
+        let per = self.chunk(n);
         let mut input: Vec<Option<T>> = items.into_iter().map(Some).collect();
         let mut output: Vec<Option<R>> = (0..n).map(|_| None).collect();
         let (inp, out) = (Slots(input.as_mut_ptr()), Slots(output.as_mut_ptr()));
