@@ -425,6 +425,27 @@ pub fn calibrate(plan_path: &Path, out: Option<PathBuf>, progress: bool) -> Resu
     Ok(cal)
 }
 
+/// The mean particle radius of a DEM plan's virtual test (m); `None` for the analytic experiment.
+fn particle_radius(plan: &Plan) -> Result<Option<f64>> {
+    use shovel_sim::calibrate::{repose::ReposeTest, ucs::UcsTest};
+    fn radius_of<T: Default + Serialize + serde::de::DeserializeOwned>(
+        table: &Option<toml::Value>,
+        radius: impl Fn(&T) -> f64,
+    ) -> Result<f64> {
+        let t: T = match table.as_ref().and_then(toml::Value::as_table) {
+            Some(t) => crate::overlay::apply(&T::default(), t, "experiment", "", None)?,
+            None => T::default(),
+        };
+        Ok(radius(&t))
+    }
+    let e = &plan.experiment;
+    Ok(match e.kind.as_str() {
+        "repose" => Some(radius_of(&e.repose, |t: &ReposeTest| t.particle_radius)?),
+        "ucs" => Some(radius_of(&e.ucs, |t: &UcsTest| t.particle_radius)?),
+        _ => None,
+    })
+}
+
 /// The calibrated sets and the moisture model with their provenance, as the soil bin loads them.
 fn parameters_toml(cal: &Calibration, plan: &Plan) -> Result<String> {
     #[derive(Serialize)]
@@ -442,6 +463,9 @@ fn parameters_toml(cal: &Calibration, plan: &Plan) -> Result<String> {
     #[derive(Serialize)]
     struct File<'a> {
         provenance: BTreeMap<&'a str, String>,
+        /// The virtual test's mean particle radius (m): a soil bin of other particles scales by it.
+        #[serde(skip_serializing_if = "Option::is_none")]
+        particle_radius: Option<f64>,
         set: Vec<Set>,
         moisture_model: &'a MoistureModel,
     }
@@ -451,6 +475,7 @@ fn parameters_toml(cal: &Calibration, plan: &Plan) -> Result<String> {
     provenance.insert("experiment", plan.experiment.kind.clone());
     let f = File {
         provenance,
+        particle_radius: particle_radius(plan)?,
         set: cal
             .chain
             .targets

@@ -46,6 +46,11 @@ pub enum SimCmd {
         /// data/calibration/repose/parameters.toml when run from the repository).
         #[arg(long, value_name = "PARAMETERS")]
         calibration: Option<PathBuf>,
+        /// A bond (UCF) calibration's parameters.toml: the bonds at --moisture, scaled to the bin's
+        /// particles (default for --moisture: the bundled data/calibration/ucs-demo/parameters.toml
+        /// when run from the repository).
+        #[arg(long, value_name = "PARAMETERS")]
+        bond_calibration: Option<PathBuf>,
         /// Travel speed (m/s), replacing the file's.
         #[arg(long, value_name = "M_PER_S")]
         speed: Option<f64>,
@@ -209,18 +214,29 @@ pub fn run(cmd: SimCmd) -> Result<()> {
             preset,
             moisture,
             calibration,
+            bond_calibration,
             speed,
             depth,
             threads,
             out,
             json,
         } => {
-            let calibration = calibration.or_else(|| {
-                let p = PathBuf::from("data/calibration/repose/parameters.toml");
-                (moisture.is_some() && p.exists()).then_some(p)
-            });
-            let mut res =
-                crate::soilbincli::resolve(file.as_deref(), preset.as_deref(), moisture, calibration.as_deref())?;
+            // Without a file, --moisture takes the repository's calibrations when they are here.
+            let bundled = |given: Option<PathBuf>, path: &str| {
+                given.or_else(|| {
+                    let p = PathBuf::from(path);
+                    (file.is_none() && moisture.is_some() && p.exists()).then_some(p)
+                })
+            };
+            let calibration = bundled(calibration, "data/calibration/repose/parameters.toml");
+            let bond_calibration = bundled(bond_calibration, "data/calibration/ucs-demo/parameters.toml");
+            let mut res = crate::soilbincli::resolve(
+                file.as_deref(),
+                preset.as_deref(),
+                moisture,
+                calibration.as_deref(),
+                bond_calibration.as_deref(),
+            )?;
             // A speed or depth given here replaces the file's profile as well.
             if speed.is_some() || depth.is_some() {
                 res.bin.profile.clear();

@@ -7,6 +7,7 @@
 //! preset = "coarse"                 # or "study" (shovel_sim::soilbin::SoilBin::{coarse, study})
 //! moisture_pct_wet = 9.56           # with `calibration`: the soil–soil parameters at this moisture
 //! calibration = "../data/calibration/repose/parameters.toml"   # relative to this file
+//! bond_calibration = "../data/calibration/ucs-demo/parameters.toml"   # the bonds, likewise
 //! [bin]                             # any SoilBin field (docs/soilbin.md)
 //! travel_time = 2.0
 //! ```
@@ -36,6 +37,9 @@ pub struct SoilBinFile {
     pub moisture_pct_wet: Option<f64>,
     /// A calibration's parameters.toml (its `[moisture_model]`), relative to this file.
     pub calibration: Option<PathBuf>,
+    /// A bond (UCF) calibration's parameters.toml: the bonds at the moisture, scaled from its
+    /// particles to the bin's ([`shovel_sim::calibrate::ucs::UcsBond::scaled`]); relative to this file. Needs the moisture.
+    pub bond_calibration: Option<PathBuf>,
     /// Changes to the preset: any field of the soil bin.
     #[serde(default)]
     pub bin: Option<toml::Table>,
@@ -52,6 +56,10 @@ pub struct Resolved {
     pub calibration: Option<PathBuf>,
     /// The soil–soil parameters applied from the moisture model.
     pub applied: Vec<(String, f64)>,
+    /// The bond calibration used.
+    pub bond_calibration: Option<PathBuf>,
+    /// The bond parameters applied from it, after scaling to the bin's particles.
+    pub applied_bond: Vec<(String, f64)>,
 }
 
 /// The preset named `name`.
@@ -63,28 +71,65 @@ pub fn preset(name: &str) -> Result<SoilBin> {
     }
 }
 
-/// The moisture model of a calibration's parameters.toml.
-pub fn load_moisture_model(path: &Path) -> Result<MoistureModel> {
-    #[derive(Deserialize)]
-    struct Params {
-        moisture_model: MoistureModel,
-    }
+/// What the soil bin reads of a calibration's parameters.toml.
+#[derive(Debug, Clone, Deserialize)]
+pub struct CalibrationFile {
+    /// The continuous moisture model.
+    pub moisture_model: MoistureModel,
+    /// Mean particle radius of the calibration's virtual test (m); absent in files written before
+    /// it was recorded.
+    pub particle_radius: Option<f64>,
+}
+
+/// The moisture model (and particle radius) of a calibration's parameters.toml.
+pub fn load_calibration(path: &Path) -> Result<CalibrationFile> {
     let text = std::fs::read_to_string(path).with_context(|| format!("{}: cannot read", path.display()))?;
-    let p: Params = toml::from_str(&text).map_err(|e| anyhow!("{}: {}", path.display(), e.message().trim()))?;
-    Ok(p.moisture_model)
+    toml::from_str(&text).map_err(|e| anyhow!("{}: {}", path.display(), e.message().trim()))
+}
+
+/// The moisture model of `calibration` at `moisture`, its errors naming the file.
+fn model_at(calibration: &Path, moisture: f64) -> Result<(CalibrationFile, Vec<(String, f64)>)> {
+    let c = load_calibration(calibration)?;
+    let values = c
+        .moisture_model
+        .at(moisture)
+        .map_err(|e| anyhow!("{}: {e}", calibration.display()))?;
+    Ok((c, values))
 }
 
 /// Applies the moisture model of `calibration` at `moisture` to the bin's soil–soil contact.
 pub fn apply_moisture(bin: &mut SoilBin, calibration: &Path, moisture: f64) -> Result<Vec<(String, f64)>> {
-    let model = load_moisture_model(calibration)?;
-    let values = model
-        .at(moisture)
-        .map_err(|e| anyhow!("{}: {e}", calibration.display()))?;
+    let (_, values) = model_at(calibration, moisture)?;
     for (name, v) in &values {
         bin.set_soil_parameter(name, *v)
             .map_err(|e| anyhow!("{}: {e}", calibration.display()))?;
     }
     Ok(values)
+}
+
+/// Applies the moisture model of a bond calibration at `moisture` to the bin's bonds, scaled from
+/// the calibration's particle radius to the bin's; returns the bond's fields as applied.
+pub fn apply_bond_calibration(bin: &mut SoilBin, calibration: &Path, moisture: f64) -> Result<Vec<(String, f64)>> {
+    let (c, values) = model_at(calibration, moisture)?;
+    let at = calibration.display();
+    let Some(radius) = c.particle_radius else {
+        bail!("{at}: no particle_radius: the bonds cannot be scaled to the bin's particles (rerun `shovel calibrate` on the plan, which resumes from its runs.h5, to record it)");
+    };
+    let Some(mut bond) = bin.bond else {
+        bail!("{at}: the bin has no bonds to calibrate (soilbin.bond)");
+    };
+    for (name, v) in &values {
+        bond.set(name, *v).map_err(|e| anyhow!("{at}: {e}"))?;
+    }
+    let bond = bond.scaled(bin.particle_radius / radius);
+    bin.bond = Some(bond);
+    Ok(vec![
+        ("normal_stiffness".into(), bond.normal_stiffness),
+        ("shear_stiffness".into(), bond.shear_stiffness),
+        ("critical_normal_stress".into(), bond.critical_normal_stress),
+        ("critical_shear_stress".into(), bond.critical_shear_stress),
+        ("disk_radius".into(), bond.disk_radius),
+    ])
 }
 
 /// Resolves a soil-bin file (or, with `None`, the preset alone) with the command line's choices.
@@ -93,6 +138,7 @@ pub fn resolve(
     preset_name: Option<&str>,
     moisture: Option<f64>,
     calibration: Option<&Path>,
+    bond_calibration: Option<&Path>,
 ) -> Result<Resolved> {
     let (f, dir, text) = match file {
         Some(p) => {
@@ -126,12 +172,25 @@ pub fn resolve(
         ),
         _ => Vec::new(),
     };
+    let bond_calibration = bond_calibration
+        .map(Path::to_path_buf)
+        .or_else(|| f.bond_calibration.as_ref().map(|c| dir.join(c)));
+    let applied_bond = match (&bond_calibration, moisture) {
+        (Some(c), Some(m)) => apply_bond_calibration(&mut bin, c, m)?,
+        (Some(c), None) => bail!(
+            "bond calibration {}: give the moisture (moisture_pct_wet or --moisture) to take its bonds at",
+            c.display()
+        ),
+        (None, _) => Vec::new(),
+    };
     bin.validate().map_err(|e| anyhow!("{e}"))?;
     Ok(Resolved {
         bin,
         moisture_pct_wet: moisture,
         calibration,
         applied,
+        bond_calibration,
+        applied_bond,
     })
 }
 
@@ -209,6 +268,10 @@ pub struct Summary {
     pub calibration: Option<String>,
     /// The soil–soil parameters applied from it.
     pub applied_parameters: Vec<(String, f64)>,
+    /// The bond calibration the bonds came from.
+    pub bond_calibration: Option<String>,
+    /// The bond parameters applied from it, scaled to the bin's particles.
+    pub applied_bond_parameters: Vec<(String, f64)>,
     /// The result, without its samples (those are trace.csv).
     pub result: SoilBinResult,
     /// The analytic estimate.
@@ -260,6 +323,8 @@ pub fn run(res: &Resolved, out: Option<&Path>, progress: bool) -> Result<Summary
         moisture_pct_wet: res.moisture_pct_wet,
         calibration: res.calibration.as_ref().map(|p| p.display().to_string()),
         applied_parameters: res.applied.clone(),
+        bond_calibration: res.bond_calibration.as_ref().map(|p| p.display().to_string()),
+        applied_bond_parameters: res.applied_bond.clone(),
         cross_check: check.ok(),
         result: r,
         bin: res.bin.clone(),
@@ -286,6 +351,14 @@ pub fn print(s: &Summary) {
             "soil                {m} % moisture from {}",
             s.calibration.as_deref().unwrap_or("?")
         );
+    }
+    if let Some(b) = &s.bond_calibration {
+        let v: Vec<String> = s
+            .applied_bond_parameters
+            .iter()
+            .map(|(n, x)| format!("{n} {x:.3e}"))
+            .collect();
+        println!("bonds from          {b}: {}", v.join(", "));
     }
     println!(
         "bed                 {} particles, surface {:.3} m, bulk density {} kg/m^3 (surface → floor)",

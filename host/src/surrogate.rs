@@ -402,7 +402,7 @@ impl SoilbinSource {
         let cal = dir.join(&self.calibration);
         let mut bins = Vec::with_capacity(points.len());
         for p in points {
-            let mut r = crate::soilbincli::resolve(Some(&bin), None, Some(p[2]), Some(&cal))?;
+            let mut r = crate::soilbincli::resolve(Some(&bin), None, Some(p[2]), Some(&cal), None)?;
             r.bin.speed = p[0];
             r.bin.working_depth = p[1];
             r.bin.profile.clear();

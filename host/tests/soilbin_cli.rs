@@ -186,6 +186,83 @@ fn bad_soil_bin_files_and_moistures_fail_by_name() {
     assert!(e.contains("needs a calibration"), "{e}");
 }
 
+/// The committed bond calibration's moisture model at `m`, read here independently of the tool.
+fn bond_model_at(m: f64) -> (f64, Vec<(String, f64)>) {
+    let text = std::fs::read_to_string(repo().join("data/calibration/ucs-demo/parameters.toml")).unwrap();
+    let v: toml::Value = toml::from_str(&text).unwrap();
+    let radius = v["particle_radius"].as_float().unwrap();
+    let curves = v["moisture_model"]["curves"].as_array().unwrap();
+    let at = curves
+        .iter()
+        .map(|c| {
+            let coef = c["coefficients"].as_array().unwrap();
+            let y = coef
+                .iter()
+                .enumerate()
+                .map(|(i, a)| a.as_float().unwrap() * m.powi(i as i32))
+                .sum();
+            (c["name"].as_str().unwrap().to_string(), y)
+        })
+        .collect();
+    (radius, at)
+}
+
+#[test]
+fn bonds_from_a_ucf_calibration_are_its_model_at_the_moisture_scaled_to_the_bins_particles() {
+    let dir = tempfile::tempdir().unwrap();
+    let bonds = repo().join("data/calibration/ucs-demo/parameters.toml");
+    let line = format!(
+        "moisture_pct_wet = 9.56\nbond_calibration = {:?}",
+        bonds.display().to_string()
+    );
+    let file = write_tiny(dir.path(), ("moisture_pct_wet = 9.56", &line));
+    let r = shovel::soilbincli::resolve(Some(&file), None, None, None, None).unwrap();
+    let bond = r.bin.bond.unwrap();
+    let (radius, model) = bond_model_at(9.56);
+    // TINY's spheres are 8 mm, the calibration's 2 mm: disks 4× wider, stiffness per area ¼,
+    // critical stresses as calibrated.
+    let ratio = 0.008 / radius;
+    assert_eq!(ratio, 4.0);
+    for (name, v) in model {
+        let (got, want) = match name.as_str() {
+            "normal_stiffness" => (bond.normal_stiffness, v / ratio),
+            "shear_stiffness" => (bond.shear_stiffness, v / ratio),
+            "critical_normal_stress" => (bond.critical_normal_stress, v),
+            "critical_shear_stress" => (bond.critical_shear_stress, v),
+            "disk_radius" => (bond.disk_radius, v * ratio),
+            other => panic!("unexpected bond curve {other}"),
+        };
+        assert!((got - want).abs() <= 1e-12 * want.abs(), "{name}: {got} vs {want}");
+        let reported = r.applied_bond.iter().find(|(n, _)| *n == name).unwrap().1;
+        assert_eq!(reported, got, "{name} as reported");
+    }
+    // Not TINY's own [bin.bond] block: the calibration replaced it.
+    assert_ne!(bond.critical_normal_stress, 2e4);
+    assert_eq!(
+        bond.contact_radius_scale, 1.05,
+        "the reach is the bin's, not a calibrated factor"
+    );
+
+    // A calibration that did not record its particles cannot be scaled: refused, naming the file.
+    let old = dir.path().join("old.toml");
+    let text = std::fs::read_to_string(&bonds)
+        .unwrap()
+        .replacen("particle_radius = 0.002\n", "", 1);
+    std::fs::write(&old, text).unwrap();
+    let line = format!(
+        "moisture_pct_wet = 9.56\nbond_calibration = {:?}",
+        old.display().to_string()
+    );
+    let file = write_tiny(dir.path(), ("moisture_pct_wet = 9.56", &line));
+    let e = shovel::soilbincli::resolve(Some(&file), None, None, None, None).unwrap_err();
+    let e = format!("{e:#}");
+    assert!(e.contains("old.toml") && e.contains("no particle_radius"), "{e}");
+    // And a bond calibration without a moisture to read it at.
+    let file = write_tiny(dir.path(), ("moisture_pct_wet = 9.56", ""));
+    let e = shovel::soilbincli::resolve(Some(&file), None, None, None, Some(&bonds)).unwrap_err();
+    assert!(format!("{e:#}").contains("give the moisture"), "{e:#}");
+}
+
 #[test]
 fn the_dem_surrogate_source_runs_its_design_points_on_one_bed_per_moisture() {
     let dir = tempfile::tempdir().unwrap();

@@ -34,7 +34,7 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use crate::calibrate::ucs::{column_top, move_plane, run_for, UcsBond, UcsInteraction, UcsMaterial};
+use crate::calibrate::ucs::{bonded_time_step, column_top, move_plane, run_for, UcsBond, UcsInteraction, UcsMaterial};
 use crate::error::{check, SimError};
 use crate::generate::{self, Fill, RadiusDistribution, Region};
 use crate::geometry::{Plane, Wall};
@@ -109,7 +109,8 @@ pub struct SoilBin {
     pub record_interval: f64,
     /// Width the draft is scaled to in [`SoilBinResult::draft_scaled`] (m); `None` = the tool's.
     pub report_width: Option<f64>,
-    /// Time step as a fraction of the Rayleigh time, in (0, 1].
+    /// Time step as a fraction of the Rayleigh time, in (0, 1]; at most the bond period / 20
+    /// (reference §3.5), which stiff bonds make the shorter.
     pub rayleigh_fraction: f64,
     /// Engine threads (0 = all cores).
     pub threads: usize,
@@ -734,7 +735,7 @@ pub fn prepare_bed(bin: &SoilBin) -> Result<PreparedBed, SoilBinError> {
     } else {
         Periodic::NONE
     };
-    let options = SimOptions {
+    let mut options = SimOptions {
         time_step: TimeStep::RayleighFraction(bin.rayleigh_fraction),
         threads: bin.threads,
         periodic,
@@ -743,6 +744,8 @@ pub fn prepare_bed(bin: &SoilBin) -> Result<PreparedBed, SoilBinError> {
         sort_every: SORT_EVERY,
         ..SimOptions::default()
     };
+    let r_min = bin.particle_radius * (1.0 - bin.radius_spread);
+    options.time_step = TimeStep::Fixed(bonded_time_step(&table, options, soil, r_min)?);
     let mut sim = Simulation::new(table, options)?;
     let z_up = Vec3::new(0.0, 0.0, 1.0);
     sim.add_plane(Plane::new(Vec3::ZERO, z_up, steel)?)?;

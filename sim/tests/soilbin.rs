@@ -172,6 +172,48 @@ fn bad_soil_bins_are_refused_by_name() {
 }
 
 #[test]
+fn stiff_bonds_get_a_step_within_their_period_and_survive_forming() {
+    // Inside the pair's stability limit at 0.2 of the Rayleigh time (86 µs), but a particle held by
+    // several such bonds is not: at that step 13 of the bed's ~1 600 bonds survived forming.
+    let mut bin = tiny();
+    let bond = bin.bond.as_mut().unwrap();
+    bond.normal_stiffness = 6.4e9;
+    bond.shear_stiffness = 6.4e9;
+    bond.critical_normal_stress = 1e6;
+    bond.critical_shear_stress = 1e6;
+    bin.travel_time = 0.1;
+    let r = run_soil_bin(&bin).unwrap();
+    let pi = std::f64::consts::PI;
+    let (radius, rho, g, nu) = (
+        bin.particle_radius,
+        bin.soil.density,
+        bin.soil.shear_modulus,
+        bin.soil.poisson_ratio,
+    );
+    let rayleigh = pi * radius * (rho / g).sqrt() / (0.1631 * nu + 0.8766);
+    // The axial bond period of two equal spheres: k = Sn·π·RB², reduced mass m/2 (reference §3.5).
+    let k = 6.4e9 * pi * 4e-3_f64.powi(2);
+    let m = rho * 4.0 / 3.0 * pi * radius.powi(3);
+    let period = 2.0 * pi / (2.0 * k / m).sqrt();
+    println!(
+        "dt {:e} s, Rayleigh/5 {:e} s, period/20 {:e} s; {} particles, {} bonds",
+        r.time_step,
+        0.2 * rayleigh,
+        period / 20.0,
+        r.particles,
+        r.bonds_formed
+    );
+    assert!(period / 20.0 < 0.2 * rayleigh, "the case must need the cap");
+    assert!((r.time_step / (period / 20.0) - 1.0).abs() < 1e-9, "{}", r.time_step);
+    assert!(
+        r.bonds_formed > 2 * r.particles,
+        "{} bonds for {} particles",
+        r.bonds_formed,
+        r.particles
+    );
+}
+
+#[test]
 fn a_bonded_cut_is_identical_on_one_and_two_threads() {
     let run = |threads| {
         let mut b = tiny();

@@ -158,6 +158,40 @@ pub struct UcsBond {
 }
 
 impl UcsBond {
+    /// Sets the field `name` — as a bond calibration's factors and moisture model name them — to
+    /// `value`.
+    pub fn set(&mut self, name: &str, value: f64) -> Result<(), String> {
+        let field = match name {
+            "normal_stiffness" => &mut self.normal_stiffness,
+            "shear_stiffness" => &mut self.shear_stiffness,
+            "critical_normal_stress" => &mut self.critical_normal_stress,
+            "critical_shear_stress" => &mut self.critical_shear_stress,
+            "disk_radius" => &mut self.disk_radius,
+            "contact_radius_scale" => &mut self.contact_radius_scale,
+            other => {
+                return Err(format!(
+                    "bond parameter {other}: expected normal_stiffness, shear_stiffness, critical_normal_stress, \
+                     critical_shear_stress, disk_radius or contact_radius_scale"
+                ))
+            }
+        };
+        *field = value;
+        Ok(())
+    }
+
+    /// The same bonded material made of particles `ratio` times larger: the disk radius grows with
+    /// the particles and the stiffness per area shrinks by the same factor, so the assembly keeps
+    /// its modulus (a parallel bond's k̄ = Ē / (R_A + R_B), Potyondy & Cundall 2004); the critical
+    /// stresses, which set its strength, are kept.
+    pub fn scaled(&self, ratio: f64) -> UcsBond {
+        UcsBond {
+            normal_stiffness: self.normal_stiffness / ratio,
+            shear_stiffness: self.shear_stiffness / ratio,
+            disk_radius: self.disk_radius * ratio,
+            ..*self
+        }
+    }
+
     /// The engine's bond parameters, forming at `formation` (s).
     pub(crate) fn params(&self, formation: f64) -> BondParams {
         BondParams::new(
@@ -777,12 +811,19 @@ fn withdraw(sim: &mut Simulation, k: usize, speed: f64, clearance: f64) -> Resul
     Ok(())
 }
 
-/// The time step: the Rayleigh fraction of the smallest particle, at most the bond period / 20
-/// (reference §3.5), both taken from the engine's own check on a one-particle probe.
-fn time_step(t: &UcsTest, table: &MaterialTable, soil: MaterialId) -> Result<f64, SimError> {
-    let mut probe = Simulation::new(table.clone(), t.options())?;
-    let r_min = t.particle_radius * (1.0 - t.radius_spread);
-    probe.add_particle(ParticleSpec::new(Vec3::ZERO, r_min, soil))?;
+/// The time step of a bonded bed: the options' step for particles of `radius` (the smallest) of
+/// `material`, at most the bond period / 20 (reference §3.5), both taken from the engine's own
+/// check on a one-particle probe. The pair check alone is not enough: a particle held by six or
+/// more bonds vibrates faster than one pair, and a step near the pair's limit breaks the bonds of
+/// a bed as they form.
+pub(crate) fn bonded_time_step(
+    table: &MaterialTable,
+    options: SimOptions,
+    material: MaterialId,
+    radius: f64,
+) -> Result<f64, SimError> {
+    let mut probe = Simulation::new(table.clone(), options)?;
+    probe.add_particle(ParticleSpec::new(Vec3::ZERO, radius, material))?;
     let report = probe.time_step_report()?;
     Ok(report.bond_period.map_or(report.dt, |p| report.dt.min(p / 20.0)))
 }
@@ -818,7 +859,7 @@ fn make_specimen(t: &UcsTest) -> Result<Specimen, UcsError> {
     };
     let formation = settled_at + compaction_budget + release_budget + t.bond_formation_delay;
     let (table, [soil, steel, mould]) = t.materials(Some(formation))?;
-    let dt = time_step(t, &table, soil)?;
+    let dt = bonded_time_step(&table, t.options(), soil, t.particle_radius * (1.0 - t.radius_spread))?;
     let mut sim = Simulation::new(
         table,
         SimOptions {
@@ -1206,6 +1247,26 @@ pub fn quasi_static_check(t: &UcsTest, speeds: [f64; 2]) -> Result<QuasiStaticCh
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_bond_scaled_to_larger_particles_keeps_its_strength_and_the_assemblys_modulus() {
+        let mut b = UcsTest::study().bond.unwrap();
+        b.set("critical_normal_stress", 3e5).unwrap();
+        b.set("disk_radius", 1e-3).unwrap();
+        assert!(b.set("stiffness", 1.0).unwrap_err().contains("stiffness"));
+        let s = b.scaled(2.5);
+        assert_eq!(s.critical_normal_stress, 3e5);
+        assert_eq!(s.critical_shear_stress, b.critical_shear_stress);
+        assert_eq!(s.disk_radius, 2.5e-3);
+        // A chain of bonded spheres of radius r, one bond per (2r)² of cross-section: its modulus
+        // Sn·πRB²/(2r) and its strength σc·πRB²/(2r)² are the same at both sizes.
+        let pi = core::f64::consts::PI;
+        let modulus = |b: &UcsBond, r: f64| b.normal_stiffness * pi * b.disk_radius.powi(2) / (2.0 * r);
+        let strength = |b: &UcsBond, r: f64| b.critical_normal_stress * pi * b.disk_radius.powi(2) / (2.0 * r).powi(2);
+        let r = 2e-3;
+        assert!((modulus(&s, 2.5 * r) / modulus(&b, r) - 1.0).abs() < 1e-12);
+        assert!((strength(&s, 2.5 * r) / strength(&b, r) - 1.0).abs() < 1e-12);
+    }
 
     #[test]
     fn presets_validate_and_round_trip_toml() {
