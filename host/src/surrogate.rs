@@ -575,13 +575,19 @@ pub fn run_plan(plan_path: &Path, command: &str) -> Result<Surrogate> {
                     std::fs::read(dir.join(p)).with_context(|| format!("{}: cannot read", dir.join(p).display()))?;
                 Ok(hex(&Sha256::digest(&b)))
             };
-            let notes = format!(
+            let mut notes = format!(
                 "DEM soil bin {} sha256:{}, soil from {} sha256:{}",
                 src.bin.display(),
                 digest_of(&src.bin)?,
                 src.calibration.display(),
                 digest_of(&src.calibration)?
             );
+            // The bin file's own bond calibration, relative to the bin file.
+            let bin_file: crate::soilbincli::SoilBinFile = crate::overlay::read_toml(&dir.join(&src.bin))?.0;
+            if let Some(b) = bin_file.bond_calibration {
+                let b = src.bin.parent().unwrap_or(Path::new("")).join(b);
+                notes.push_str(&format!(", bonds from {} sha256:{}", b.display(), digest_of(&b)?));
+            }
             (src.drafts(dir, &points), "dem:soilbin", notes)
         }
     };

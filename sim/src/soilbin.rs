@@ -831,6 +831,8 @@ pub fn prepare_bed(bin: &SoilBin) -> Result<PreparedBed, SoilBinError> {
     // 2. Bonds form at bond_time; a short rest after them.
     run_for(&mut sim, bin.bond_time - prepared + 0.02)?;
     let bonds_formed = sim.bonds_intact();
+    // The engine's time-step warnings (none with the bond-period cap) belong in the result.
+    warnings.extend(sim.time_step_report()?.warnings.iter().cloned());
     let surface_z = surface(&sim, bin, top);
     let profile = density_profile(&sim, bin, surface_z);
     Ok(PreparedBed {

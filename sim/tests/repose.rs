@@ -239,23 +239,29 @@ fn rises_over_three(lo: &ReposeResult, mid: &ReposeResult, hi: &ReposeResult) {
     );
 }
 
+// The small heap's angle scatters by about 2° from seed to seed and saturates with static
+// friction: over seeds 1–4, μs = 0.05 gave 3.6–6.6°, 0.15 10.3–13.0°, 0.3 11.4–17.2° and 0.9
+// 17.4–19.2° (seed 4: 17.2° at 0.3, 17.4° at 0.9). The comparisons below are between values that
+// those seeds separate by 4° or more, so they test the trend, not one packing.
 #[test]
 fn the_angle_rises_with_static_friction() {
-    let hi = quick(0.9, 0.1, 0.0);
+    let lo = quick(0.05, 0.1, 0.0);
     assert!(
-        hi.angle_deg > base().angle_deg,
+        lo.angle_deg < base().angle_deg,
         "{} vs {}",
-        hi.angle_deg,
+        lo.angle_deg,
         base().angle_deg
     );
 }
 
 #[test]
-#[ignore = "a third quick run (~10 s in a debug build); cargo test -- --ignored"]
+#[ignore = "two more quick runs (~20 s in a debug build); cargo test -- --ignored"]
 fn the_angle_rises_with_static_friction_over_three_values() {
-    rises_over_three(&quick(0.1, 0.1, 0.0), base(), &quick(0.9, 0.1, 0.0));
+    rises_over_three(&quick(0.05, 0.1, 0.0), &quick(0.15, 0.1, 0.0), &quick(0.9, 0.1, 0.0));
 }
 
+// Rolling friction separates more: over seeds 1–4, μr = 0 gave 2.6–9.1°, 0.1 11.4–17.2° and 0.3
+// 25.6–30.8°.
 #[test]
 fn the_angle_rises_with_rolling_friction() {
     let hi = quick(0.3, 0.3, 0.0);
@@ -276,6 +282,7 @@ fn the_angle_rises_with_rolling_friction_over_three_values() {
 #[test]
 fn jkr_surface_energy_raises_the_angle() {
     // Pull-off force 1.5πγR* = 7e-5 N against a particle weight of 1.0e-4 N: moderately cohesive.
+    // Over seeds 1–4: 27.0–28.9° against 11.4–17.2° without cohesion.
     let wet = quick(0.3, 0.1, 0.03);
     assert!(
         wet.angle_deg > base().angle_deg,

@@ -1,8 +1,8 @@
 //! The unconfined-compression virtual test (issue 4) against physics on the small column
 //! ([`UcsTest::quick`]): an unbonded, cohesionless column has no unconfined strength; the elastic
-//! branch of a bonded column scales with the bond stiffness (bond springs in parallel with the
-//! Hertz contacts); the UCF rises with the bond strengths and bonds break at the collapse; the two
-//! platens carry the same force when the test is quasi-static; bad input names its field.
+//! branch of a bonded column stiffens with the bond stiffness (bond springs in parallel with the
+//! Hertz contacts: the force at a given platen travel); the UCF rises with the bond strengths and
+//! bonds break at the collapse; the two platens carry the same force when the test is quasi-static; bad input names its field.
 //!
 //! Every run uses the same seed and time step, so the columns are identical up to the bond
 //! formation and the runs differ only in the quantity varied.
@@ -18,14 +18,6 @@ fn quick() -> UcsTest {
         rayleigh_fraction: 0.18,
         ..UcsTest::quick()
     }
-}
-
-/// Least-squares slope of y on x (independent of the library's own fit).
-fn least_squares_slope(pts: &[(f64, f64)]) -> f64 {
-    let n = pts.len() as f64;
-    let (sx, sy) = pts.iter().fold((0.0, 0.0), |a, p| (a.0 + p.0, a.1 + p.1));
-    let (sxx, sxy) = pts.iter().fold((0.0, 0.0), |a, p| (a.0 + p.0 * p.0, a.1 + p.0 * p.1));
-    (n * sxy - sx * sy) / (n * sxx - sx * sx)
 }
 
 fn bond(t: &UcsTest) -> UcsBond {
@@ -74,48 +66,56 @@ fn unbonded_cohesionless_column_has_almost_no_strength() {
 }
 
 #[test]
-fn elastic_slope_scales_with_bond_normal_stiffness() {
+fn the_elastic_branch_stiffens_with_bond_normal_stiffness() {
     let t = quick();
     let b = bond(&t);
-    let stiff = UcsTest {
+    let soft = UcsTest {
         bond: Some(UcsBond {
-            normal_stiffness: 2.0 * b.normal_stiffness,
+            normal_stiffness: 0.25 * b.normal_stiffness,
             ..b
         }),
         ..t.clone()
     };
-    let r2 = run_ucs(&stiff).unwrap();
+    let r2 = run_ucs(&soft).unwrap();
     let r1 = base();
     assert_eq!(r1.time_step, r2.time_step, "the variants must share the time step");
     assert_eq!(
         r1.bonds_formed, r2.bonds_formed,
         "the same column must form the same bonds"
     );
-    // The elastic branch: samples before the first bond breaks, in a force window common to both
-    // runs (above the seating of the rough top, below the smaller peak).
-    let f_max = 0.6 * r1.ucf.min(r2.ucf);
-    let slope_of = |r: &UcsResult| {
-        let pts: Vec<(f64, f64)> = r
+    // The loading branch is convex (the platen seats on the rough top grain by grain, Hertz-like),
+    // so a slope fitted in a force window depends on where the window falls: over seeds it moved
+    // the ratio for doubled Sn anywhere in 0.78–1.16. The force at the same platen travel does not:
+    // compare the mean force over 0.1–0.3 mm of travel, before any bond of either run breaks.
+    let first_break = |r: &UcsResult| {
+        r.curve
+            .iter()
+            .find(|s| s.bonds_broken > 0)
+            .map_or(f64::INFINITY, |s| s.displacement)
+    };
+    let until = first_break(r1).min(first_break(&r2)).min(3e-4);
+    let mean_force = |r: &UcsResult| {
+        let f: Vec<f64> = r
             .curve
             .iter()
-            .take_while(|s| s.bonds_broken == 0)
-            .filter(|s| s.force_top >= 0.15 * f_max && s.force_top <= f_max)
-            .map(|s| (s.displacement, s.force_top))
+            .filter(|s| s.displacement >= 1e-4 && s.displacement <= until)
+            .map(|s| s.force_top)
             .collect();
-        assert!(pts.len() >= 10, "{} samples on the elastic branch", pts.len());
-        least_squares_slope(&pts)
+        assert!(f.len() >= 20, "{} samples before the first break", f.len());
+        f.iter().sum::<f64>() / f.len() as f64
     };
-    let (k1, k2) = (slope_of(r1), slope_of(&r2));
-    let ratio = k2 / k1;
-    println!("elastic slope Sn: {k1:.4e} N/m, 2 Sn: {k2:.4e} N/m, ratio {ratio:.3}");
-    // Bond springs (∝ Sn) act in parallel with the Hertz contacts between bonded grains and in series
-    // with the unbonded Hertz contacts under the platens, neither of which depends on Sn: doubling Sn
-    // raises the slope by less than 2×. With the bonds carrying most of the column's compliance
-    // (Sn·A = 1.8e4 N/m per bond against a few 1e3 N/m for a Hertz contact at the self-weight) the
-    // ratio would be close to 2; in this small column the platen contacts of its rough top (soil–
-    // steel Hertz, in series) take a large share of the compliance, so only a clear rise is
-    // required: ratio in [1.1, 2.1] (the upper 5 % for sampling noise).
-    assert!((1.1..=2.1).contains(&ratio), "ratio {ratio}");
+    let (f1, f2) = (mean_force(r1), mean_force(&r2));
+    let ratio = f1 / f2;
+    println!(
+        "force over 0.1–{:.2} mm: Sn {f1:.3} N, Sn/4 {f2:.3} N, ratio {ratio:.3}",
+        until * 1e3
+    );
+    // Bond springs (∝ Sn) act in parallel with the Hertz contacts between bonded grains and in
+    // series with the unbonded Hertz contacts under the platens, neither of which depends on Sn: so
+    // quartering Sn lowers the force at a given travel by a factor between 1 (no bond compliance)
+    // and 4 (all of it in the bonds). Measured 1.40–1.50 over seeds 1–5 (and 2.0–2.3 with the
+    // shear stiffness quartered too); required: a clear part of the compliance in the bonds.
+    assert!(ratio > 1.2 && ratio < 4.0, "ratio {ratio}");
 }
 
 #[test]
@@ -128,6 +128,12 @@ fn ucf_rises_with_bond_strength_and_bonds_break() {
             critical_shear_stress: 2.0 * b.critical_shear_stress,
             ..b
         }),
+        // The stronger column peaks at 7–11 % strain over seeds 1–5, about the default end of
+        // the test (10 %): room to see its collapse.
+        stop: StopCriterion {
+            max_strain: 0.2,
+            ..t.stop
+        },
         ..t.clone()
     };
     let r2 = run_ucs(&strong).unwrap();
