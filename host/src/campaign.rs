@@ -319,7 +319,13 @@ fn shank_for(effect: Option<Effect>, mag: f64) -> Option<ShankModel> {
     Some(s)
 }
 
-/// Generates a campaign in `dir` (created; an existing campaign there is replaced).
+/// The runs' speed set-points: the first and the span to the last (m/s).
+const SPEED_SET_POINTS: (f64, f64) = (0.2, 0.4);
+/// The runs' depth set-points: the first and the span to the last (m).
+const DEPTH_SET_POINTS: (f64, f64) = (0.11, 0.10);
+
+/// Generates a campaign in `dir` (created; an existing campaign there is replaced); refused when
+/// its set-points lie outside the surrogate's ranges.
 pub async fn generate(s: &Surrogate, opts: &Options, dir: &Path) -> Result<Generated> {
     if opts.runs == 0 || opts.duration_s.is_nan() || opts.duration_s < 8.0 {
         bail!("a campaign needs at least one run of at least 8 s");
@@ -342,6 +348,26 @@ pub async fn generate(s: &Surrogate, opts: &Options, dir: &Path) -> Result<Gener
         }
     };
     let m_field = opts.field_moisture_pct_wet.unwrap_or(s.calibrated_moisture_pct_wet);
+    // The set-points below are fixed (sized for a surrogate over about 0.1–0.7 m/s and
+    // 0.08–0.25 m); one outside the surrogate's ranges would be a polynomial extrapolated.
+    let (v0, v1) = (SPEED_SET_POINTS.0, SPEED_SET_POINTS.0 + SPEED_SET_POINTS.1);
+    let (d0, d1) = (DEPTH_SET_POINTS.0, DEPTH_SET_POINTS.0 + DEPTH_SET_POINTS.1);
+    for (speed, depth) in [(v0, d0), (v1, d1)] {
+        let out = s.outside([speed, depth, m_field]);
+        if !out.is_empty() {
+            let ranges: Vec<String> = s
+                .factors
+                .iter()
+                .map(|f| format!("{} {}–{}", f.name, f.low, f.high))
+                .collect();
+            bail!(
+                "the campaign's set-points (speed {v0}–{v1} m/s, depth {d0}–{d1} m, moisture {m_field} %) lie \
+                 outside the surrogate's ranges ({}) in {}: its prediction would be extrapolated",
+                ranges.join(", "),
+                out.join(", ")
+            );
+        }
+    }
     let campaign = dir.join("campaign.h5");
     let _ = std::fs::remove_file(&campaign);
     // Set-points spread over the surrogate's ranges, in shuffled pairings so speed and depth are
@@ -362,8 +388,8 @@ pub async fn generate(s: &Surrogate, opts: &Options, dir: &Path) -> Result<Gener
     let mut dep_sum = 0.0;
     for (k, &slot) in order.iter().enumerate() {
         let run_id = format!("run-{:02}", k + 1);
-        let speed_sp = 0.2 + 0.4 * frac(k);
-        let depth_sp = 0.11 + 0.10 * frac(slot);
+        let speed_sp = SPEED_SET_POINTS.0 + SPEED_SET_POINTS.1 * frac(k);
+        let depth_sp = DEPTH_SET_POINTS.0 + DEPTH_SET_POINTS.1 * frac(slot);
         // Moisture offset of this run about the campaign's hidden departure (±0.5 %).
         let m_off = if opts.effect == Some(Effect::Moisture) {
             mag + 0.5 * (2.0 * rng.uniform() - 1.0)

@@ -168,4 +168,18 @@ fn bad_input_is_named_and_fails() {
         .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("thermal-drift"));
+
+    // The DEM surrogate covers 0.04–0.10 m of depth: the generator's set-points would extrapolate it.
+    let dem = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/surrogate/soilbin.toml");
+    let out = shovel()
+        .args(["campaign", "generate", "--surrogate"])
+        .arg(&dem)
+        .arg("--out")
+        .arg(dir.path().join("dem"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(e.contains("depth_m 0.04–0.1") && e.contains("extrapolated"), "{e}");
+    assert!(!dir.path().join("dem/campaign.h5").exists());
 }
