@@ -102,6 +102,64 @@ fn magnitude_range(e: Effect) -> (f64, f64, bool) {
     }
 }
 
+/// How a campaign is sized to its surrogate. The set-points, variations and magnitudes above are
+/// those of the bundled analytic surrogate (0.1–0.7 m/s, 0.08–0.25 m, about 1 kN at the middle);
+/// for another surrogate they follow its ranges, and whatever is in newtons follows its draft at
+/// the middle of the set-points — so the bundled surrogate gets exactly the factors 1.
+#[derive(Clone, Copy, Debug)]
+struct Scale {
+    /// First speed set-point and the span to the last (m/s).
+    speed: (f64, f64),
+    /// First depth set-point and the span to the last (m).
+    depth: (f64, f64),
+    /// Speed span over the bundled surrogate's.
+    k_speed: f64,
+    /// Depth span over the bundled surrogate's (depth undulations, depth offsets).
+    k_depth: f64,
+    /// Draft at the middle of the set-points over the bundled surrogate's (forces in N).
+    k_force: f64,
+}
+
+impl Scale {
+    fn of(s: &Surrogate, reference: &Surrogate) -> Scale {
+        let span = |s: &Surrogate, k: usize| s.factors[k].high - s.factors[k].low;
+        // Speed set-points over the middle two thirds of the range, depth over 3/17–13/17 of it
+        // (0.2–0.6 m/s and 0.11–0.21 m on the bundled surrogate).
+        let set_points = |s: &Surrogate| {
+            let (v, d) = (span(s, 0), span(s, 1));
+            (
+                (s.factors[0].low + v / 6.0, v * (2.0 / 3.0)),
+                (s.factors[1].low + d * (3.0 / 17.0), d * (10.0 / 17.0)),
+            )
+        };
+        let middle = |s: &Surrogate| {
+            let (v, d) = set_points(s);
+            s.predict(v.0 + 0.5 * v.1, d.0 + 0.5 * d.1, s.calibrated_moisture_pct_wet)
+        };
+        let (speed, depth) = set_points(s);
+        Scale {
+            speed,
+            depth,
+            k_speed: span(s, 0) / span(reference, 0),
+            k_depth: span(s, 1) / span(reference, 1),
+            k_force: middle(s) / middle(reference),
+        }
+    }
+
+    /// The factor on an effect's magnitude range, in its unit.
+    fn magnitude(&self, e: Effect) -> f64 {
+        match e {
+            // c·v² in N at speeds k_speed times the reference's.
+            Effect::Speed => self.k_force / (self.k_speed * self.k_speed),
+            Effect::Depth => self.k_depth,
+            // The same relative density change over depths k_depth times the reference's.
+            Effect::DensityGradient => 1.0 / self.k_depth,
+            Effect::ThermalDrift | Effect::Vibration => self.k_force,
+            Effect::Moisture | Effect::GainError | Effect::TimeOffset => 1.0,
+        }
+    }
+}
+
 /// An Ornstein–Uhlenbeck path with unit variance and correlation time `tau`, at step `dt`.
 fn ou(rng: &mut Rng, n: usize, dt: f64, tau: f64) -> Vec<f64> {
     let a = (-dt / tau).exp();
@@ -132,6 +190,7 @@ struct RunText {
 fn make_run(
     rng: &mut Rng,
     s: &Surrogate,
+    scale: &Scale,
     run_id: &str,
     speed_sp: f64,
     depth_sp: f64,
@@ -158,7 +217,7 @@ fn make_run(
     let waves: Vec<(f64, f64, f64)> = (0..2)
         .map(|_| {
             (
-                0.006 + 0.006 * rng.uniform(),
+                scale.k_depth * (0.006 + 0.006 * rng.uniform()),
                 2.5 + 3.5 * rng.uniform(),
                 std::f64::consts::TAU * rng.uniform(),
             )
@@ -244,13 +303,14 @@ fn make_run(
     let mut csv = String::with_capacity(n * 48);
     csv.push_str("time,draft_force,vertical_force,lateral_force,bridge_temp,ground_speed\n");
     for i in 0..n {
-        let mut f = draft[i] + clod[i] + ring[i] + 20.0 * rng.normal();
+        let kf = scale.k_force;
+        let mut f = draft[i] + clod[i] + ring[i] + kf * 20.0 * rng.normal();
         // Impact spikes: isolated 2 ms pulses, 0.3 per second.
         if rng.uniform() < 0.3 * dt {
-            f += (if rng.uniform() < 0.5 { -1.0 } else { 1.0 }) * (600.0 + 600.0 * rng.uniform());
+            f += (if rng.uniform() < 0.5 { -1.0 } else { 1.0 }) * kf * (600.0 + 600.0 * rng.uniform());
         }
-        let vert = -0.35 * (draft[i] + clod[i]) + 15.0 * rng.normal();
-        let lat = 0.05 * draft[i] * (0.7 * t[i]).sin() + 10.0 * rng.normal();
+        let vert = -0.35 * (draft[i] + clod[i]) + kf * 15.0 * rng.normal();
+        let lat = 0.05 * draft[i] * (0.7 * t[i]).sin() + kf * 10.0 * rng.normal();
         let _ = writeln!(
             csv,
             "{:.4},{:.2},{:.2},{:.2},{:.3},{:.4}",
@@ -319,23 +379,20 @@ fn shank_for(effect: Option<Effect>, mag: f64) -> Option<ShankModel> {
     Some(s)
 }
 
-/// The runs' speed set-points: the first and the span to the last (m/s).
-const SPEED_SET_POINTS: (f64, f64) = (0.2, 0.4);
-/// The runs' depth set-points: the first and the span to the last (m).
-const DEPTH_SET_POINTS: (f64, f64) = (0.11, 0.10);
-
-/// Generates a campaign in `dir` (created; an existing campaign there is replaced); refused when
-/// its set-points lie outside the surrogate's ranges.
+/// Generates a campaign in `dir` (created; an existing campaign there is replaced), sized to the
+/// surrogate's ranges and draft ([`Scale`]).
 pub async fn generate(s: &Surrogate, opts: &Options, dir: &Path) -> Result<Generated> {
     if opts.runs == 0 || opts.duration_s.is_nan() || opts.duration_s < 8.0 {
         bail!("a campaign needs at least one run of at least 8 s");
     }
     std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
     let mut rng = Rng::new(opts.seed ^ 0x5348_4f56_454c);
+    let scale = Scale::of(s, &crate::fieldcli::bundled_surrogate()?);
     let (mag, freq) = match opts.effect {
         None => (0.0, 0.0),
         Some(e) => {
             let (lo, hi, signed) = magnitude_range(e);
+            let (lo, hi) = (lo * scale.magnitude(e), hi * scale.magnitude(e));
             let m = opts.magnitude.unwrap_or_else(|| {
                 let m = lo + (hi - lo) * rng.uniform();
                 if signed && rng.uniform() < 0.5 {
@@ -348,26 +405,6 @@ pub async fn generate(s: &Surrogate, opts: &Options, dir: &Path) -> Result<Gener
         }
     };
     let m_field = opts.field_moisture_pct_wet.unwrap_or(s.calibrated_moisture_pct_wet);
-    // The set-points below are fixed (sized for a surrogate over about 0.1–0.7 m/s and
-    // 0.08–0.25 m); one outside the surrogate's ranges would be a polynomial extrapolated.
-    let (v0, v1) = (SPEED_SET_POINTS.0, SPEED_SET_POINTS.0 + SPEED_SET_POINTS.1);
-    let (d0, d1) = (DEPTH_SET_POINTS.0, DEPTH_SET_POINTS.0 + DEPTH_SET_POINTS.1);
-    for (speed, depth) in [(v0, d0), (v1, d1)] {
-        let out = s.outside([speed, depth, m_field]);
-        if !out.is_empty() {
-            let ranges: Vec<String> = s
-                .factors
-                .iter()
-                .map(|f| format!("{} {}–{}", f.name, f.low, f.high))
-                .collect();
-            bail!(
-                "the campaign's set-points (speed {v0}–{v1} m/s, depth {d0}–{d1} m, moisture {m_field} %) lie \
-                 outside the surrogate's ranges ({}) in {}: its prediction would be extrapolated",
-                ranges.join(", "),
-                out.join(", ")
-            );
-        }
-    }
     let campaign = dir.join("campaign.h5");
     let _ = std::fs::remove_file(&campaign);
     // Set-points spread over the surrogate's ranges, in shuffled pairings so speed and depth are
@@ -388,8 +425,8 @@ pub async fn generate(s: &Surrogate, opts: &Options, dir: &Path) -> Result<Gener
     let mut dep_sum = 0.0;
     for (k, &slot) in order.iter().enumerate() {
         let run_id = format!("run-{:02}", k + 1);
-        let speed_sp = SPEED_SET_POINTS.0 + SPEED_SET_POINTS.1 * frac(k);
-        let depth_sp = DEPTH_SET_POINTS.0 + DEPTH_SET_POINTS.1 * frac(slot);
+        let speed_sp = scale.speed.0 + scale.speed.1 * frac(k);
+        let depth_sp = scale.depth.0 + scale.depth.1 * frac(slot);
         // Moisture offset of this run about the campaign's hidden departure (±0.5 %).
         let m_off = if opts.effect == Some(Effect::Moisture) {
             mag + 0.5 * (2.0 * rng.uniform() - 1.0)
@@ -399,6 +436,7 @@ pub async fn generate(s: &Surrogate, opts: &Options, dir: &Path) -> Result<Gener
         let text = make_run(
             &mut rng,
             s,
+            &scale,
             &run_id,
             speed_sp,
             depth_sp,

@@ -106,6 +106,53 @@ fn a_residual_outside_the_library_is_called_unexplained() {
 }
 
 #[test]
+fn a_campaign_on_the_dem_surrogate_is_sized_to_its_ranges_and_diagnosed() {
+    // The DEM surrogate spans 0.15–0.4 m/s and 0.04–0.10 m (the analytic one 0.1–0.7 and
+    // 0.08–0.25): the set-points and the hidden depth offset follow its ranges.
+    let dir = tempfile::tempdir().unwrap();
+    let dem = Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/surrogate/soilbin.toml");
+    let text = std::fs::read_to_string(&dem).unwrap();
+    let sur: toml::Value = toml::from_str(&text).unwrap();
+    let range = |k: usize| {
+        let f = &sur["factors"][k];
+        (f["low"].as_float().unwrap(), f["high"].as_float().unwrap())
+    };
+    let (v, d) = (range(0), range(1));
+    let c = generate(dir.path(), "depth", &["--surrogate", dem.to_str().unwrap()]);
+    for k in 1..=4 {
+        let sheet: toml::Value =
+            toml::from_str(&std::fs::read_to_string(dir.path().join(format!("run-0{k}-sheet.toml"))).unwrap()).unwrap();
+        let (speed, depth) = (
+            sheet["speed_m_per_s"].as_float().unwrap(),
+            sheet["depth_setpoint_m"].as_float().unwrap(),
+        );
+        assert!(speed > v.0 && speed < v.1, "run {k}: {speed} m/s outside {v:?}");
+        assert!(depth > d.0 && depth < d.1, "run {k}: {depth} m outside {d:?}");
+    }
+    let hidden: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("hidden.json")).unwrap()).unwrap();
+    let m = hidden["magnitude"].as_f64().unwrap().abs();
+    // 12–30 mm on the analytic surrogate's 0.17 m of depth range, scaled to this one's.
+    let k = (d.1 - d.0) / (0.25 - 0.08);
+    assert!(m >= 0.012 * k * 0.999 && m <= 0.030 * k * 1.001, "{m} m");
+    let out = ok(shovel()
+        .arg("diagnose")
+        .arg(&c)
+        .arg("--surrogate")
+        .arg(&dem)
+        .arg("--json"));
+    let j = json(&out);
+    let got = j["verdict"]["magnitude"].as_f64().unwrap().abs();
+    println!(
+        "hidden depth offset {m} m, diagnosed {} {got} m",
+        j["verdict"]["effect"]
+    );
+    assert_eq!(j["verdict"]["effect"], "depth");
+    assert!((got / m - 1.0).abs() < 0.25, "{got} vs {m}");
+    assert!(j["gain"]["rmse_after_n"].as_f64().unwrap() < j["gain"]["rmse_before_n"].as_f64().unwrap());
+}
+
+#[test]
 fn the_demo_tells_the_studys_case() {
     let dir = tempfile::tempdir().unwrap();
     let out = ok(shovel()
@@ -168,18 +215,4 @@ fn bad_input_is_named_and_fails() {
         .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("thermal-drift"));
-
-    // The DEM surrogate covers 0.04–0.10 m of depth: the generator's set-points would extrapolate it.
-    let dem = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/surrogate/soilbin.toml");
-    let out = shovel()
-        .args(["campaign", "generate", "--surrogate"])
-        .arg(&dem)
-        .arg("--out")
-        .arg(dir.path().join("dem"))
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    let e = String::from_utf8_lossy(&out.stderr);
-    assert!(e.contains("depth_m 0.04–0.1") && e.contains("extrapolated"), "{e}");
-    assert!(!dir.path().join("dem/campaign.h5").exists());
 }
