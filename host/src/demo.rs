@@ -47,6 +47,8 @@ pub struct DemoSummary {
 /// The study's case as the demo ran it.
 #[derive(Clone, Debug, Serialize)]
 pub struct StudyCase {
+    /// The simulation it compares with: the surrogate's source and fit.
+    pub simulation: String,
     /// Its campaign file.
     pub campaign: String,
     /// The moisture the field really had, mean over the runs, % wet basis.
@@ -98,6 +100,7 @@ impl DemoSummary {
             "\nthe study's case: field at {:.2} % moisture, simulation with the {} % set",
             st.field_moisture_pct_wet, st.sim_moisture_pct_wet
         );
+        println!("  simulation    {}", st.simulation);
         println!("  campaign      {}", st.campaign);
         for c in &st.comparison {
             println!("  compare       {c}");
@@ -224,10 +227,10 @@ pub async fn run(out: &Path, speed: f64, progress: bool) -> Result<DemoSummary> 
 /// The field's moisture in the study, % wet basis (paper-facts.md).
 const FIELD_MOISTURE: f64 = 9.56;
 
-/// The study's case on the bundled surrogate: four runs at the field's moisture, compared with the
+/// The study's case on the DEM surrogate: four runs at the field's moisture, compared with the
 /// plain simulation at the surrogate's calibrated set, then diagnosed.
 async fn study_case(dir: &Path, progress: bool) -> Result<StudyCase> {
-    let s = crate::fieldcli::bundled_surrogate()?;
+    let s = crate::fieldcli::dem_surrogate()?;
     let m_set = s.calibrated_moisture_pct_wet;
     if progress {
         eprintln!("the study's case: four field runs at {FIELD_MOISTURE} % moisture through unit → vbus → log → HDF5");
@@ -250,6 +253,10 @@ async fn study_case(dir: &Path, progress: bool) -> Result<StudyCase> {
     let d = crate::diagnose::diagnose(campaign, &s, &crate::diagnose::Options::default())?;
     let report = crate::diagreport::write_diagnosis(&d, &dir.join("diagnosis"))?;
     Ok(StudyCase {
+        simulation: format!(
+            "{} ({} runs, R² {:.3}; `--surrogate data/surrogate/soilbin.toml` gives it to the commands)",
+            s.provenance.source, s.fit.runs, s.fit.r2
+        ),
         campaign: g.campaign.clone(),
         field_moisture_pct_wet: m_set + g.hidden.magnitude,
         sim_moisture_pct_wet: m_set,

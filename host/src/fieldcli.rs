@@ -18,6 +18,16 @@ pub fn bundled_surrogate() -> Result<Surrogate> {
     Surrogate::parse(BUNDLED_SURROGATE, "bundled data/surrogate/analytic.toml")
 }
 
+/// The DEM surrogate (fitted from `examples/surrogate/soilbin.toml`: 15 coarse soil-bin runs),
+/// which the demo's study case simulates with. Its depth range (0.04–0.10 m) does not reach a
+/// field run's 0.175 m, so the commands keep the analytic one by default.
+pub const DEM_SURROGATE: &str = include_str!("../../data/surrogate/soilbin.toml");
+
+/// The DEM surrogate, parsed.
+pub fn dem_surrogate() -> Result<Surrogate> {
+    Surrogate::parse(DEM_SURROGATE, "bundled data/surrogate/soilbin.toml")
+}
+
 fn surrogate_from(path: &Option<PathBuf>) -> Result<Surrogate> {
     match path {
         Some(p) => Surrogate::load(p),

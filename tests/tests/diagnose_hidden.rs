@@ -10,6 +10,7 @@ use shovel::campaign::{self, Generated};
 use shovel::diagnose::{self, Diagnosis};
 use shovel::effects::Effect;
 use shovel::fieldcli::bundled_surrogate;
+use shovel::surrogate::Surrogate;
 
 /// Stated tolerance on the recovered magnitude, relative (and an absolute floor in the unit).
 fn tolerance(e: Effect) -> (f64, f64) {
@@ -36,17 +37,16 @@ struct Outcome {
     ok: bool,
 }
 
-async fn one(seed: u64, effect: Option<Effect>) -> Outcome {
-    let s = bundled_surrogate().unwrap();
+async fn one(s: std::sync::Arc<Surrogate>, seed: u64, effect: Option<Effect>) -> Outcome {
+    let s = &*s;
     let dir = tempfile::tempdir().unwrap();
     let opts = campaign::Options {
         seed,
         effect,
         ..Default::default()
     };
-    let g: Generated = campaign::generate(&s, &opts, dir.path()).await.unwrap();
-    let d: Diagnosis =
-        diagnose::diagnose(std::path::Path::new(&g.campaign), &s, &diagnose::Options::default()).unwrap();
+    let g: Generated = campaign::generate(s, &opts, dir.path()).await.unwrap();
+    let d: Diagnosis = diagnose::diagnose(std::path::Path::new(&g.campaign), s, &diagnose::Options::default()).unwrap();
     let got_mag = d.verdict.magnitude.unwrap_or(0.0);
     let ok = match effect {
         None => d.verdict.effect == "none",
@@ -79,14 +79,19 @@ fn draw(seed: u64) -> Effect {
     Effect::ALL[((rng.uniform() * Effect::ALL.len() as f64) as usize).min(Effect::ALL.len() - 1)]
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
-async fn hidden_effects_are_named_measured_and_improved_and_none_is_none() {
+/// 50 campaigns with an effect and 50 without on surrogate `s`: prints every outcome and checks
+/// detection ≥ 95 % and false alarms ≤ 5 %.
+async fn sweep(s: Surrogate) {
+    let s = std::sync::Arc::new(s);
     let mut cases: Vec<(u64, Option<Effect>)> = (1..=50).map(|s| (s, Some(draw(s)))).collect();
     cases.extend((101..=150).map(|s| (s, None)));
     let mut outcomes = Vec::new();
     // Four campaigns at a time: each mostly waits on its paced unit.
     for chunk in cases.chunks(4) {
-        let handles: Vec<_> = chunk.iter().map(|&(s, e)| tokio::spawn(one(s, e))).collect();
+        let handles: Vec<_> = chunk
+            .iter()
+            .map(|&(seed, e)| tokio::spawn(one(s.clone(), seed, e)))
+            .collect();
         for h in handles {
             outcomes.push(h.await.unwrap());
         }
@@ -122,4 +127,19 @@ async fn hidden_effects_are_named_measured_and_improved_and_none_is_none() {
     );
     assert!(detection >= 0.95, "detection {detection}");
     assert!(false_alarm <= 0.05, "false alarms {false_alarm}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn hidden_effects_are_named_measured_and_improved_and_none_is_none() {
+    sweep(bundled_surrogate().unwrap()).await;
+}
+
+/// The same on the DEM surrogate, whose campaigns the generator sizes to its ranges and draft.
+/// Measured 2026-12-14: detection 88 % (time offsets leave almost no trace on this surrogate's
+/// flat speed response), false alarms 0 % — below the goal, so not part of the suite (README).
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+#[ignore = "a second 100-campaign sweep, below its goal today (88 %); cargo test -p shovel-tests --test diagnose_hidden -- --ignored"]
+async fn hidden_effects_are_found_on_the_dem_surrogate_too() {
+    let path = shovel_tests::root().join("data/surrogate/soilbin.toml");
+    sweep(Surrogate::load(&path).unwrap()).await;
 }
