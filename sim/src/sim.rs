@@ -1047,6 +1047,7 @@ impl Simulation {
             time,
             external,
             max_gap,
+            report,
             ..
         } = self;
         let opts = options.contact;
@@ -1114,7 +1115,12 @@ impl Simulation {
             update_bonds(bonds, materials, p, dt, *steps, *time, &per, par);
             let n_mat = materials.len();
             bonds.formed.resize(n_mat * n_mat, false);
-            form_bonds(bonds, materials, p, grid, *time, step_dt, &per);
+            if let (Some(w), Some(r)) = (
+                form_bonds(bonds, materials, p, grid, *time, step_dt, &per),
+                report.as_mut(),
+            ) {
+                r.warnings.push(w);
+            }
         }
 
         // Particle–geometry.
@@ -1277,6 +1283,10 @@ fn apply_bond_loads(loads: &[BondLoad], lo: usize, force: &mut [Vec3], torque: &
 }
 
 /// Forms the bonds of every material pair whose formation time has come and that has not formed yet.
+/// Returns a warning when the step `dt` is above the new bond network's stability bound: a particle
+/// held by several bonds vibrates faster than one bonded pair (whose limit the time-step check
+/// takes), and the Gershgorin bound on the network's highest frequency is √(Σ ω²) over each
+/// particle's bonds.
 fn form_bonds(
     b: &mut BondState,
     materials: &MaterialTable,
@@ -1285,7 +1295,7 @@ fn form_bonds(
     time: f64,
     dt: f64,
     per: &Periodic,
-) {
+) -> Option<String> {
     let n_mat = materials.len();
     // Pending material pairs and the largest formation reach among them.
     let rmax = p.radius.iter().cloned().fold(0.0, f64::max);
@@ -1305,10 +1315,13 @@ fn form_bonds(
         }
     }
     if !any {
-        return;
+        return None;
     }
     grid.build(&p.position, reach.max(1e-12), per);
     let start = b.bonds.len();
+    // Per particle: the sum of its new bonds' squared frequencies, and their number.
+    let mut w2 = vec![0.0; p.len()];
+    let mut held = vec![0u32; p.len()];
     grid.for_each_candidate_pair(|x, y| {
         let (i, j) = if p.id[x] < p.id[y] { (x, y) } else { (y, x) };
         let (mi, mj) = (p.material[i] as usize, p.material[j] as usize);
@@ -1327,6 +1340,16 @@ fn form_bonds(
         if dist <= lim {
             let rb = bp.disk_radius.resolve(p.radius[i], p.radius[j]);
             b.bonds.push(Bond::new(p.id[i], p.id[j], n, rb));
+            let (_, w) = bond_frequencies(
+                bp,
+                (p.inv_mass[x], p.inv_mass[y]),
+                (p.inv_inertia[x], p.inv_inertia[y]),
+                (p.radius[x], p.radius[y]),
+            );
+            for k in [x, y] {
+                w2[k] += w * w;
+                held[k] += 1;
+            }
         }
     });
     // Formation order by ids, independent of the storage order.
@@ -1337,6 +1360,19 @@ fn form_bonds(
             b.formed[k] = true;
         }
     }
+    let (k, w2max) = w2
+        .iter()
+        .enumerate()
+        .fold((0, 0.0), |m, (k, &v)| if v > m.1 { (k, v) } else { m });
+    let bound = 2.0 / w2max.sqrt();
+    (w2max > 0.0 && dt > bound).then(|| {
+        format!(
+            "bonds formed at {time:.4} s: particle {} holds {} of them, and the network's stability bound \
+             {bound:.3e} s (Gershgorin, over each particle's bonds) is below the time step {dt:.3e} s — \
+             bonds may break from numerical instability; lower the step (bond period / 20 is the reference's)",
+            p.id[k], held[k]
+        )
+    })
 }
 
 /// Checkpoint support: the whole mutable state, captured and restored verbatim (see

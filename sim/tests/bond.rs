@@ -458,6 +458,52 @@ fn bond_time_step_check() {
 }
 
 #[test]
+fn a_step_inside_the_pair_limit_but_above_the_networks_bound_is_warned_and_unstable() {
+    // A 3 × 3 × 3 cubic lattice, bonded at t = 0 (no Hertz contact at 2.02 R): the centre holds six
+    // bonds. A step at 0.9 of one pair's Verlet limit passes the time-step check, but the lattice's
+    // highest mode (neighbours moving against each other, up to six bonds pulling) is faster.
+    let bp = unbreakable().with_contact_radius(BondContactRadius::Scale(1.02));
+    let (t, s) = bond_table(bp);
+    let l = 2.02 * R;
+    let build = |dt: f64| {
+        let mut sim = Simulation::new(t.clone(), opts(dt)).unwrap();
+        for i in 0..27 {
+            let at = Vec3::new((i % 3) as f64, ((i / 3) % 3) as f64, (i / 9) as f64) * l;
+            let mut sp = ParticleSpec::new(at, R, s);
+            if i == 13 {
+                sp = sp
+                    .with_velocity(Vec3::new(1e-4, 2e-4, -1e-4))
+                    .with_angular_velocity(Vec3::new(0.1, -0.2, 0.3));
+            }
+            sim.add_particle(sp).unwrap();
+        }
+        sim
+    };
+    let limit = build(1e-7).time_step_report().unwrap().bond_stability_limit.unwrap();
+    let network = |sim: &mut Simulation| {
+        let w = sim.time_step_report().unwrap().warnings.clone();
+        w.into_iter().find(|w| w.contains("stability bound"))
+    };
+    let mut fast = build(0.9 * limit);
+    let mut slow = build(0.2 * limit);
+    let w = network(&mut fast).expect("the network bound must be warned at 0.9 of the pair limit");
+    assert!(w.contains("holds 6"), "{w}");
+    assert_eq!(network(&mut slow), None);
+    assert_eq!(fast.bonds_intact(), 54);
+    // The warning is right: the same kick grows without bound at the larger step (the engine stops
+    // at the first non-finite value) and stays within its energy at the smaller one.
+    let e0 = slow.kinetic_energy();
+    let grew = (0..200).any(|_| fast.step().is_err() || fast.kinetic_energy() > 1e6 * e0);
+    assert!(grew, "kinetic energy {} against {e0}", fast.kinetic_energy());
+    slow.run(900).unwrap();
+    assert!(
+        slow.kinetic_energy() < 1.01 * e0,
+        "{} against {e0}",
+        slow.kinetic_energy()
+    );
+}
+
+#[test]
 fn bonded_cantilever_matches_beam_theory() {
     // N + 1 spheres along x at spacing L = 2.02 R (no Hertz contact), 0 kinematic (clamped: no
     // translation, no rotation), tip load P along y on sphere N. Bond as a beam of length L:
