@@ -121,7 +121,7 @@ struct Scale {
 }
 
 impl Scale {
-    fn of(s: &Surrogate, reference: &Surrogate) -> Scale {
+    fn of(s: &Surrogate, reference: &Surrogate) -> Result<Scale> {
         let span = |s: &Surrogate, k: usize| s.factors[k].high - s.factors[k].low;
         // Speed set-points over the middle two thirds of the range, depth over 3/17–13/17 of it
         // (0.2–0.6 m/s and 0.11–0.21 m on the bundled surrogate).
@@ -137,13 +137,20 @@ impl Scale {
             s.predict(v.0 + 0.5 * v.1, d.0 + 0.5 * d.1, s.calibrated_moisture_pct_wet)
         };
         let (speed, depth) = set_points(s);
-        Scale {
+        let k_force = middle(s) / middle(reference);
+        if !(k_force.is_finite() && k_force > 0.0) {
+            bail!(
+                "the surrogate predicts {} N at the middle of its set-points: no campaign to size to it",
+                middle(s)
+            );
+        }
+        Ok(Scale {
             speed,
             depth,
             k_speed: span(s, 0) / span(reference, 0),
             k_depth: span(s, 1) / span(reference, 1),
-            k_force: middle(s) / middle(reference),
-        }
+            k_force,
+        })
     }
 
     /// The factor on an effect's magnitude range, in its unit.
@@ -387,7 +394,7 @@ pub async fn generate(s: &Surrogate, opts: &Options, dir: &Path) -> Result<Gener
     }
     std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
     let mut rng = Rng::new(opts.seed ^ 0x5348_4f56_454c);
-    let scale = Scale::of(s, &crate::fieldcli::bundled_surrogate()?);
+    let scale = Scale::of(s, &crate::fieldcli::bundled_surrogate()?)?;
     let (mag, freq) = match opts.effect {
         None => (0.0, 0.0),
         Some(e) => {

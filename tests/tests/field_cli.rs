@@ -208,6 +208,29 @@ fn bad_input_is_named_and_fails() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("s.toml"));
 
+    // A surrogate predicting no draft at the middle of its set-points: nothing to size a campaign to.
+    let analytic =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/surrogate/analytic.toml")).unwrap();
+    let negative = dir.path().join("negative.toml");
+    std::fs::write(
+        &negative,
+        analytic[..analytic.find("[[runs]]").unwrap()].replacen("coefficients = [", "coefficients = [-", 1),
+    )
+    .unwrap();
+    let out = shovel()
+        .args(["campaign", "generate", "--surrogate"])
+        .arg(&negative)
+        .arg("--out")
+        .arg(dir.path().join("neg"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("no campaign to size"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+
     let out = shovel()
         .args(["campaign", "generate", "--effect", "humidity", "--out"])
         .arg(dir.path().join("g"))
