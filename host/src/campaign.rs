@@ -112,7 +112,7 @@ struct Scale {
     speed: (f64, f64),
     /// First depth set-point and the span to the last (m).
     depth: (f64, f64),
-    /// Speed span over the bundled surrogate's.
+    /// Middle speed set-point over the bundled surrogate's.
     k_speed: f64,
     /// Depth span over the bundled surrogate's (depth undulations, depth offsets).
     k_depth: f64,
@@ -132,9 +132,13 @@ impl Scale {
                 (s.factors[1].low + d * (3.0 / 17.0), d * (10.0 / 17.0)),
             )
         };
+        let mid_speed = |s: &Surrogate| {
+            let (v, _) = set_points(s);
+            v.0 + 0.5 * v.1
+        };
         let middle = |s: &Surrogate| {
-            let (v, d) = set_points(s);
-            s.predict(v.0 + 0.5 * v.1, d.0 + 0.5 * d.1, s.calibrated_moisture_pct_wet)
+            let (_, d) = set_points(s);
+            s.predict(mid_speed(s), d.0 + 0.5 * d.1, s.calibrated_moisture_pct_wet)
         };
         let (speed, depth) = set_points(s);
         let k_force = middle(s) / middle(reference);
@@ -147,7 +151,7 @@ impl Scale {
         Ok(Scale {
             speed,
             depth,
-            k_speed: span(s, 0) / span(reference, 0),
+            k_speed: mid_speed(s) / mid_speed(reference),
             k_depth: span(s, 1) / span(reference, 1),
             k_force,
         })
