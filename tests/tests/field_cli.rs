@@ -2,7 +2,7 @@
 //! virtual bus → log → ingest), its new tables read back by h5py, `predict`, `compare`, `diagnose`,
 //! the study's case in `shovel demo`, and bad input.
 
-use shovel_tests::{ok, python, shovel};
+use shovel_tests::{fails, ok, python, shovel};
 use std::path::Path;
 
 fn json(out: &std::process::Output) -> serde_json::Value {
@@ -176,37 +176,32 @@ fn bad_input_is_named_and_fails() {
     let dir = tempfile::tempdir().unwrap();
     let not_h5 = dir.path().join("x.h5");
     std::fs::write(&not_h5, "not hdf5").unwrap();
-    let out = shovel().arg("diagnose").arg(&not_h5).arg("--json").output().unwrap();
-    assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("x.h5"));
+    assert!(fails(shovel().arg("diagnose").arg(&not_h5).arg("--json")).contains("x.h5"));
 
     let csv = dir.path().join("cond.csv");
     std::fs::write(&csv, "time,speed_m_per_s,depth_m\n0,0.2,0.15\n0.1,0.2,oops\n").unwrap();
-    let out = shovel()
-        .arg("predict")
-        .arg(&csv)
-        .args(["--moisture", "9", "--out"])
-        .arg(dir.path().join("p.csv"))
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    let e = String::from_utf8_lossy(&out.stderr);
+    let e = fails(
+        shovel()
+            .arg("predict")
+            .arg(&csv)
+            .args(["--moisture", "9", "--out"])
+            .arg(dir.path().join("p.csv")),
+    );
     assert!(e.contains("cond.csv:3") && e.contains("depth_m"), "{e}");
     assert!(!dir.path().join("p.csv").exists());
 
     let bad = dir.path().join("s.toml");
     std::fs::write(&bad, "format = \"shovel-surrogate\"\n").unwrap();
-    let out = shovel()
-        .arg("predict")
-        .arg(&csv)
-        .args(["--moisture", "9", "--surrogate"])
-        .arg(&bad)
-        .arg("--out")
-        .arg(dir.path().join("p.csv"))
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("s.toml"));
+    let e = fails(
+        shovel()
+            .arg("predict")
+            .arg(&csv)
+            .args(["--moisture", "9", "--surrogate"])
+            .arg(&bad)
+            .arg("--out")
+            .arg(dir.path().join("p.csv")),
+    );
+    assert!(e.contains("s.toml"));
 
     // A surrogate predicting no draft at the middle of its set-points: nothing to size a campaign to.
     let analytic =
@@ -217,25 +212,19 @@ fn bad_input_is_named_and_fails() {
         analytic[..analytic.find("[[runs]]").unwrap()].replacen("coefficients = [", "coefficients = [-", 1),
     )
     .unwrap();
-    let out = shovel()
-        .args(["campaign", "generate", "--surrogate"])
-        .arg(&negative)
-        .arg("--out")
-        .arg(dir.path().join("neg"))
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    assert!(
-        String::from_utf8_lossy(&out.stderr).contains("no campaign to size"),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let e = fails(
+        shovel()
+            .args(["campaign", "generate", "--surrogate"])
+            .arg(&negative)
+            .arg("--out")
+            .arg(dir.path().join("neg")),
     );
+    assert!(e.contains("no campaign to size"), "{e}");
 
-    let out = shovel()
-        .args(["campaign", "generate", "--effect", "humidity", "--out"])
-        .arg(dir.path().join("g"))
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("thermal-drift"));
+    let e = fails(
+        shovel()
+            .args(["campaign", "generate", "--effect", "humidity", "--out"])
+            .arg(dir.path().join("g")),
+    );
+    assert!(e.contains("thermal-drift"));
 }
