@@ -47,8 +47,8 @@ pub enum SimCmd {
         #[arg(long, value_name = "PARAMETERS")]
         calibration: Option<PathBuf>,
         /// A bond (UCF) calibration's parameters.toml: the bonds at --moisture, scaled to the bin's
-        /// particles (default for --moisture: the bundled data/calibration/ucs-demo/parameters.toml
-        /// when run from the repository).
+        /// particles (default for --moisture: the bundled data/calibration/ucs/parameters.toml, the
+        /// study column's, when run from the repository).
         #[arg(long, value_name = "PARAMETERS")]
         bond_calibration: Option<PathBuf>,
         /// Travel speed (m/s), replacing the file's.
@@ -229,7 +229,7 @@ pub fn run(cmd: SimCmd) -> Result<()> {
                 })
             };
             let calibration = bundled(calibration, "data/calibration/repose/parameters.toml");
-            let bond_calibration = bundled(bond_calibration, "data/calibration/ucs-demo/parameters.toml");
+            let bond_calibration = bundled(bond_calibration, "data/calibration/ucs/parameters.toml");
             let mut res = crate::soilbincli::resolve(
                 file.as_deref(),
                 preset.as_deref(),

@@ -7,7 +7,7 @@
 //! preset = "coarse"                 # or "study" (shovel_sim::soilbin::SoilBin::{coarse, study})
 //! moisture_pct_wet = 9.56           # with `calibration`: the soil–soil parameters at this moisture
 //! calibration = "../data/calibration/repose/parameters.toml"   # relative to this file
-//! bond_calibration = "../data/calibration/ucs-demo/parameters.toml"   # the bonds, likewise
+//! bond_calibration = "../data/calibration/ucs/parameters.toml"   # the bonds, likewise
 //! [bin]                             # any SoilBin field (docs/soilbin.md)
 //! travel_time = 2.0
 //! ```

@@ -188,7 +188,7 @@ fn bad_soil_bin_files_and_moistures_fail_by_name() {
 
 /// The committed bond calibration's moisture model at `m`, read here independently of the tool.
 fn bond_model_at(m: f64) -> (f64, Vec<(String, f64)>) {
-    let text = std::fs::read_to_string(repo().join("data/calibration/ucs-demo/parameters.toml")).unwrap();
+    let text = std::fs::read_to_string(repo().join("data/calibration/ucs/parameters.toml")).unwrap();
     let v: toml::Value = toml::from_str(&text).unwrap();
     let radius = v["particle_radius"].as_float().unwrap();
     let curves = v["moisture_model"]["curves"].as_array().unwrap();
@@ -210,7 +210,7 @@ fn bond_model_at(m: f64) -> (f64, Vec<(String, f64)>) {
 #[test]
 fn bonds_from_a_ucf_calibration_are_its_model_at_the_moisture_scaled_to_the_bins_particles() {
     let dir = tempfile::tempdir().unwrap();
-    let bonds = repo().join("data/calibration/ucs-demo/parameters.toml");
+    let bonds = repo().join("data/calibration/ucs/parameters.toml");
     let line = format!(
         "moisture_pct_wet = 9.56\nbond_calibration = {:?}",
         bonds.display().to_string()

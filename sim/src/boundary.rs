@@ -53,6 +53,8 @@ pub(crate) struct GeoCtx<'a> {
     pub(crate) materials: &'a MaterialTable,
     pub(crate) opts: ContactOptions,
     pub(crate) dt: f64,
+    /// The largest particle radius (m).
+    pub(crate) rmax: f64,
 }
 
 /// The particle side of a contact with a wall surface (plane, box face, cylinder or mesh facet):
@@ -321,7 +323,7 @@ pub(crate) fn geometry_forces(
     let ranges = team.map_or(1, |p| p.threads()).max(1);
     let chunk = team.map_or(n.max(1), |t| t.chunk(n));
     scratch.per_range.resize_with(ranges, Default::default);
-    let rmax = c.p.radius.iter().cloned().fold(0.0, f64::max);
+    let rmax = c.rmax;
     scratch.plane_gap.clear();
     for w in planes.iter() {
         // The cut-off gap grows with R* (= the particle radius against a wall).

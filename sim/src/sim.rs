@@ -485,7 +485,7 @@ impl Simulation {
 
     /// Reorders the particle arrays cell by cell for memory locality. Ids and contact history are kept.
     pub fn sort_spatially(&mut self) {
-        let cell = self.interaction_cell();
+        let cell = self.interaction_cell(self.particles.max_radius());
         let per = self.options.periodic;
         for x in &mut self.particles.position {
             *x = per.wrap(*x);
@@ -497,8 +497,8 @@ impl Simulation {
         self.roll.resize(self.particles.len(), 0.0);
     }
 
-    fn interaction_cell(&self) -> f64 {
-        let rmax = self.particles.radius.iter().cloned().fold(0.0, f64::max);
+    /// The neighbour grid's cell for particles up to `rmax` (m).
+    fn interaction_cell(&self, rmax: f64) -> f64 {
         (2.0 * rmax + self.max_gap).max(1e-12)
     }
 
@@ -514,7 +514,7 @@ impl Simulation {
         used.sort_unstable();
         used.dedup();
         let mut max_gap: f64 = 0.0;
-        let rmax = p.radius.iter().cloned().fold(0.0, f64::max);
+        let rmax = p.max_radius();
         for (k, &a) in used.iter().enumerate() {
             for &b in &used[k..] {
                 let pp = self.materials.require_pair(a, b)?;
@@ -1023,8 +1023,8 @@ impl Simulation {
     // Index loops: several struct-of-arrays fields are read and written per particle.
     #[allow(clippy::needless_range_loop)]
     fn compute_forces(&mut self, dt: f64, moved: Option<bool>) {
-        let cell = self.interaction_cell();
-        let rmax = self.particles.radius.iter().cloned().fold(0.0, f64::max);
+        let rmax = self.particles.max_radius();
+        let cell = self.interaction_cell(rmax);
         // The rolling guard always uses the integration step (also when `dt` = 0 on re-preparation).
         let step_dt = self.dt;
         let chunk = self.chunk();
@@ -1131,6 +1131,7 @@ impl Simulation {
                 materials,
                 opts,
                 dt,
+                rmax,
             };
             geometry_forces(
                 ctx,
@@ -1298,7 +1299,7 @@ fn form_bonds(
 ) -> Option<String> {
     let n_mat = materials.len();
     // Pending material pairs and the largest formation reach among them.
-    let rmax = p.radius.iter().cloned().fold(0.0, f64::max);
+    let rmax = p.max_radius();
     let mut reach: f64 = 0.0;
     let mut pending = vec![false; n_mat * n_mat];
     let mut any = false;

@@ -351,3 +351,35 @@ fn the_result_is_the_closest_round_not_the_last() {
         "every last round was the closest: the test does not test the choice"
     );
 }
+
+#[test]
+fn a_target_outside_the_ranges_is_named_unreachable_and_not_re_aimed() {
+    // The closed-form angle cannot go below 25.58° inside the plan's ranges (μs = 0.2, μr = 0.05,
+    // γ = 0): a 22° target is verified once at the surface's nearest point and reported as out of
+    // reach, with the factors standing at their bounds, instead of re-aimed at the same point.
+    let mut ts = targets();
+    ts.push(Target {
+        name: "24 %".into(),
+        moisture_pct_wet: 24.0,
+        value: 22.0,
+    });
+    let noisy = |x: &[f64], seed: u64| -> Result<f64, String> { Ok(angle(x) + 0.1 * normal(seed)) };
+    let opts = ChainOptions::default();
+    let mut store = RunStore::in_memory();
+    let r = run_chain(&factors(), &ts, &noisy, &mut store, &opts, &|_, _, _| {}).unwrap();
+    let out = r.targets.iter().find(|t| t.target.name == "24 %").unwrap();
+    assert_eq!(out.rounds.len(), 1, "re-aimed an unreachable target: {:?}", out.rounds);
+    let first = &out.rounds[0];
+    assert!(first.predicted > 25.0 && first.mean > 25.0, "{first:?}");
+    let note = out.note.as_deref().unwrap_or_default();
+    assert!(
+        note.contains("cannot reach") && note.contains("outside the narrowed ranges"),
+        "{note}"
+    );
+    assert!(note.contains("static_friction at its narrowed low bound"), "{note}");
+    // The reachable targets are not called unreachable.
+    for t in r.targets.iter().filter(|t| t.target.name != "24 %") {
+        let n = t.note.as_deref().unwrap_or_default();
+        assert!(!n.contains("cannot reach"), "{}: {n}", t.target.name);
+    }
+}

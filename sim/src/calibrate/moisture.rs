@@ -3,8 +3,11 @@
 //! calibrated range (the extension the reference study names as missing).
 //!
 //! Per parameter: least-squares polynomials of degree 1 and 2 in moisture; the quadratic is kept
-//! when it lowers the small-sample AIC (AICc) and — for a parameter declared monotone — stays
-//! monotone in the declared direction over the calibrated range; otherwise the line. Outside the
+//! when it predicts the sets it leaves out better than the line (lower PRESS, the leave-one-out
+//! error behind the DOE library's predicted R²) and — for a parameter declared monotone — stays
+//! monotone in the declared direction over the calibrated range; otherwise the line. Not AICc:
+//! with the study's six sets it asks a quadratic to cut the line's residual 148-fold, so a bond
+//! strength calibrated to a peaked UCF curve came out as a line that misses the peak. Outside the
 //! calibrated range the model refuses to extrapolate.
 
 use serde::{Deserialize, Serialize};
@@ -76,13 +79,22 @@ fn polyfit(m: &[f64], y: &[f64], d: usize) -> Option<(Vec<f64>, f64)> {
     Some((beta.iter().copied().collect(), rss))
 }
 
-fn aicc(rss: f64, n: usize, p: usize) -> f64 {
-    let n_f = n as f64;
-    let k = p as f64 + 1.0;
-    if n_f - k - 1.0 <= 0.0 {
-        return f64::INFINITY;
+/// Leave-one-out prediction error sum of squares of the degree-`d` fit (PRESS).
+fn press(m: &[f64], y: &[f64], d: usize) -> Option<f64> {
+    let mut sum = 0.0;
+    for i in 0..m.len() {
+        let (mi, yi): (Vec<f64>, Vec<f64>) = m
+            .iter()
+            .zip(y)
+            .enumerate()
+            .filter(|(k, _)| *k != i)
+            .map(|(_, (a, b))| (*a, *b))
+            .unzip();
+        let (c, _) = polyfit(&mi, &yi, d)?;
+        let pred = c.iter().rev().fold(0.0, |acc, c| acc * m[i] + c);
+        sum += (pred - y[i]).powi(2);
     }
-    n_f * (rss.max(1e-300) / n_f).ln() + 2.0 * k + 2.0 * k * (k + 1.0) / (n_f - k - 1.0)
+    Some(sum)
 }
 
 /// Whether `c` (degree ≤ 2) is monotone in direction `dir` on [lo, hi].
@@ -117,9 +129,13 @@ pub fn fit_moisture_model(
         let dir = monotone.get(j).copied().unwrap_or_default();
         let (lin, rss1) = polyfit(moisture, &y, 1).ok_or(format!("{name}: line fit failed"))?;
         let mut best = (lin, rss1);
-        if n >= 4 {
-            if let Some((q, rss2)) = polyfit(moisture, &y, 2) {
-                if aicc(rss2, n, 3) < aicc(rss1, n, 2) && is_monotone(&q, dir, lo, hi) {
+        // A line that fits to rounding (a factor held constant across the sets) stays a line.
+        let exact = rss1 <= 1e-24 * y.iter().map(|v| v * v).sum::<f64>();
+        if n >= 4 && !exact {
+            if let (Some((q, rss2)), Some(p1), Some(p2)) =
+                (polyfit(moisture, &y, 2), press(moisture, &y, 1), press(moisture, &y, 2))
+            {
+                if p2 < p1 && is_monotone(&q, dir, lo, hi) {
                     best = (q, rss2);
                 }
             }
@@ -167,5 +183,28 @@ mod tests {
             1.0,
             20.0
         ));
+    }
+
+    #[test]
+    fn a_peaked_calibration_keeps_its_peak_and_a_noisy_line_stays_a_line() {
+        let m = [1.0, 4.0, 8.0, 12.0, 16.0, 20.0];
+        // Critical shear stresses (MPa) calibrated against a UCF curve peaking at 12 %: AICc
+        // chose the line (RSS 0.21 against 0.005), which misses the peak by 0.26 MPa.
+        let peaked = [1.0007, 1.2721, 1.5007, 1.6891, 1.5918, 1.3281];
+        // A line with ±0.004 of alternating scatter.
+        let noisy: Vec<f64> = m
+            .iter()
+            .enumerate()
+            .map(|(i, x)| 0.5 - 0.01 * x + if i % 2 == 0 { 0.004 } else { -0.004 })
+            .collect();
+        // Held constant across the sets (not carried to the Box–Behnken), with rounding noise.
+        let flat = [1.9, 1.9 + 4e-16, 1.9, 1.9 - 4e-16, 1.9, 1.9];
+        let vals: Vec<Vec<f64>> = (0..6).map(|i| vec![peaked[i], noisy[i], flat[i]]).collect();
+        let names = vec!["tau_c".to_string(), "mu".to_string(), "sigma_c".to_string()];
+        let model = fit_moisture_model(&m, &names, &vals, &[Monotone::None; 3]).unwrap();
+        let degree = |k: usize| model.curves[k].coefficients.len() - 1;
+        assert_eq!((degree(0), degree(1), degree(2)), (2, 1, 1));
+        let at12 = model.at(12.0).unwrap()[0].1;
+        assert!((at12 - 1.6891).abs() < 0.06, "{at12}");
     }
 }

@@ -26,7 +26,10 @@
 //!   too), the slope kept within [1/4, 4] of the surface's so noise cannot send it off. A miss
 //!   inside the replicates' 95 % confidence interval is not re-aimed (it is scatter, not bias);
 //!   the note says how many replicates would bring the interval's half-width within the
-//!   tolerance (Student t; that is a 50 % chance of detecting a miss of exactly the tolerance). The
+//!   tolerance (Student t; that is a 50 % chance of detecting a miss of exactly the tolerance). An
+//!   aim the surface cannot reach inside the design region (its closest point predicts something
+//!   else) is not re-aimed either — the same point would come back; at round 0 (aim = target) the
+//!   note says the target is outside the narrowed ranges; it names the factors at a bound. The
 //!   closest round (smallest relative error; the later on a tie) is the result — the last one
 //!   when it met the tolerance, an earlier one when a re-aim went further off; every round is
 //!   reported.
@@ -483,6 +486,44 @@ fn verify_and_refine(
             if err <= options.tolerance_pct {
                 continue;
             }
+            // The surface's closest point to the aim inside the design region does not reach it;
+            // re-aiming would bring the same point back. At round 0 the aim is the target: it lies
+            // outside what the narrowed ranges give.
+            let predicted = rounds[i].last().map_or(aim, |r| r.predicted);
+            let out_of_reach = (predicted - aim).abs() > 1e-4 * t.abs();
+            let reach_note = || {
+                let pinned: Vec<String> = c
+                    .iter()
+                    .zip(chosen)
+                    .filter(|(v, _)| v.abs() >= 1.0 - 1e-6)
+                    .map(|(v, &j)| {
+                        let (side, value) = if *v < 0.0 {
+                            ("low", narrowed[j].low)
+                        } else {
+                            ("high", narrowed[j].high)
+                        };
+                        format!("{} at its narrowed {side} bound {value:.4}", narrowed[j].name)
+                    })
+                    .collect();
+                let pinned = if pinned.is_empty() {
+                    String::new()
+                } else {
+                    format!(", with {}", pinned.join(", "))
+                };
+                let what = if round == 0 {
+                    "the target is outside the narrowed ranges; widen them (chain.narrow_margin, or the plan's factor ranges)"
+                } else {
+                    "re-aiming further would return the same point"
+                };
+                format!(
+                    "round {round} missed by {err:.2} %; the surface cannot reach the aim {aim:.4} inside the \
+                     design region (its closest point predicts {predicted:.4}{pinned}): {what}"
+                )
+            };
+            if out_of_reach && round == 0 {
+                notes[i] = Some(reach_note());
+                continue;
+            }
             // A miss inside the replicates' confidence interval is not evidence of a biased
             // surface: re-aiming would chase the packing scatter. Say how many runs would resolve it.
             if let (Some(h), Some(sd)) = (ci95, sd) {
@@ -497,6 +538,10 @@ fn verify_and_refine(
                     ));
                     continue;
                 }
+            }
+            if out_of_reach {
+                notes[i] = Some(reach_note());
+                continue;
             }
             if round == options.refine_rounds {
                 notes[i] = Some(format!(
