@@ -1116,7 +1116,7 @@ impl Simulation {
             let n_mat = materials.len();
             bonds.formed.resize(n_mat * n_mat, false);
             if let (Some(w), Some(r)) = (
-                form_bonds(bonds, materials, p, grid, *time, step_dt, &per),
+                form_bonds(bonds, materials, p, rmax, grid, *time, step_dt, &per),
                 report.as_mut(),
             ) {
                 r.warnings.push(w);
@@ -1288,18 +1288,19 @@ fn apply_bond_loads(loads: &[BondLoad], lo: usize, force: &mut [Vec3], torque: &
 /// held by several bonds vibrates faster than one bonded pair (whose limit the time-step check
 /// takes), and the Gershgorin bound on the network's highest frequency is √(Σ ω²) over each
 /// particle's bonds.
+#[allow(clippy::too_many_arguments)]
 fn form_bonds(
     b: &mut BondState,
     materials: &MaterialTable,
     p: &Particles,
+    rmax: f64,
     grid: &mut CellGrid,
     time: f64,
     dt: f64,
     per: &Periodic,
 ) -> Option<String> {
     let n_mat = materials.len();
-    // Pending material pairs and the largest formation reach among them.
-    let rmax = p.max_radius();
+    // Pending material pairs and the largest formation reach among them (particles up to `rmax`).
     let mut reach: f64 = 0.0;
     let mut pending = vec![false; n_mat * n_mat];
     let mut any = false;

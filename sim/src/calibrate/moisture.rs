@@ -41,7 +41,7 @@ pub struct MoistureCurve {
 impl MoistureCurve {
     /// The value at moisture `m` (% wet basis).
     pub fn eval(&self, m: f64) -> f64 {
-        self.coefficients.iter().rev().fold(0.0, |acc, c| acc * m + c)
+        horner(&self.coefficients, m)
     }
 }
 
@@ -79,6 +79,11 @@ fn polyfit(m: &[f64], y: &[f64], d: usize) -> Option<(Vec<f64>, f64)> {
     Some((beta.iter().copied().collect(), rss))
 }
 
+/// Σ c_i m^i, constant first.
+fn horner(c: &[f64], m: f64) -> f64 {
+    c.iter().rev().fold(0.0, |acc, c| acc * m + c)
+}
+
 /// Leave-one-out prediction error sum of squares of the degree-`d` fit (PRESS).
 fn press(m: &[f64], y: &[f64], d: usize) -> Option<f64> {
     let mut sum = 0.0;
@@ -91,8 +96,7 @@ fn press(m: &[f64], y: &[f64], d: usize) -> Option<f64> {
             .map(|(_, (a, b))| (*a, *b))
             .unzip();
         let (c, _) = polyfit(&mi, &yi, d)?;
-        let pred = c.iter().rev().fold(0.0, |acc, c| acc * m[i] + c);
-        sum += (pred - y[i]).powi(2);
+        sum += (horner(&c, m[i]) - y[i]).powi(2);
     }
     Some(sum)
 }
