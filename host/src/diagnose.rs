@@ -78,6 +78,9 @@ const MOISTURE: usize = 2;
 /// ΔAIC within which two explanations are indistinguishable on this campaign.
 const TIE_AIC: f64 = 10.0;
 
+/// Largest neighbouring-segment correlation credited when widening the tie band (at most 9×).
+const MAX_SEGMENT_RHO: f64 = 0.8;
+
 /// Hampel threshold for impact spikes, robust standard deviations.
 const OUTLIER_K: f64 = 8.0;
 
@@ -825,7 +828,7 @@ pub fn diagnose(campaign: &Path, surrogate: &Surrogate, opts: &Options) -> Resul
     let nl = (2.0 * MAX_LAG_S / LAG_STEP_S).round() as usize + 1;
     let lags: Vec<f64> = (0..nl).map(|l| -MAX_LAG_S + l as f64 * LAG_STEP_S).collect();
     let zlag = lag_regressors(&runs, &lags);
-    let tau = if zlag.iter().all(|z| z.len() == segs.len()) {
+    let (tau, tau_index) = if zlag.iter().all(|z| z.len() == segs.len()) {
         let l = best_lag(&segs, &zlag, |_| true);
         let ho = held_out_lag(&segs, &fold, nf, &zlag);
         let (da, t, frac) = score(&segs, &zlag[l], &ho.pred, 2.0);
@@ -844,9 +847,9 @@ pub fn diagnose(campaign: &Path, surrogate: &Surrogate, opts: &Options) -> Resul
             significant: da >= opts.aic_threshold && t >= opts.t_threshold && frac > 0.0,
             evidence: format!("lag searched over ±{MAX_LAG_S} s; fold estimates within ±{spread:.2} s"),
         });
-        lags[l]
+        (lags[l], l)
     } else {
-        0.0
+        (0.0, 0)
     };
     thetas.push(tau);
     let spec = residual_spectrum(&runs);
@@ -866,7 +869,7 @@ pub fn diagnose(campaign: &Path, surrogate: &Surrogate, opts: &Options) -> Resul
     });
 
     // The verdict: the significant mean effect with the best ΔAIC, else vibration. The moisture model
-    // as it stands, when significant and within TIE_AIC of the best, wins over fitted terms: it
+    // as it stands, when significant and within the tie band of the best, wins over fitted terms: it
     // predicted the residual from the logged moisture, the others were fitted to it.
     let mut best_mean = cands
         .iter()
@@ -874,9 +877,24 @@ pub fn diagnose(campaign: &Path, surrogate: &Surrogate, opts: &Options) -> Resul
         .filter(|(_, c)| c.significant && c.effect != Effect::Vibration.name())
         .max_by(|a, b| a.1.delta_aic.total_cmp(&b.1.delta_aic))
         .map(|(i, _)| i);
+    // Segment residuals are correlated (soil heterogeneity spans several segments), so ΔAIC summed
+    // over segments overstates how well two close explanations are told apart: the tie band is
+    // TIE_AIC widened by n / n_eff of the best explanation's residual (AR(1) from its von Neumann
+    // ratio, ρ = 1 − 1/ratio).
+    let tie = best_mean.map_or(TIE_AIC, |b| {
+        let fitted: Vec<f64> = if b < LINEAR.len() {
+            segs.iter().map(|s| thetas[b] * s.z[b]).collect()
+        } else {
+            zlag.get(tau_index).cloned().unwrap_or_default()
+        };
+        let resid: Vec<f64> = segs.iter().zip(&fitted).map(|(s, f)| s.r - f).collect();
+        let rho = (1.0 - 1.0 / structure_ratio(&segs, &resid)).clamp(0.0, MAX_SEGMENT_RHO);
+        let rho = if rho.is_finite() { rho } else { 0.0 };
+        TIE_AIC * (1.0 + rho) / (1.0 - rho)
+    });
     if let Some(b) = best_mean {
         let m = &cands[MOISTURE];
-        if moisture_fixed && m.significant && cands[b].delta_aic - m.delta_aic <= TIE_AIC {
+        if moisture_fixed && m.significant && cands[b].delta_aic - m.delta_aic <= tie {
             best_mean = Some(MOISTURE);
         }
     }
@@ -885,7 +903,7 @@ pub fn diagnose(campaign: &Path, surrogate: &Surrogate, opts: &Options) -> Resul
             cands
                 .iter()
                 .enumerate()
-                .filter(|(i, c)| *i != b && c.significant && (cands[b].delta_aic - c.delta_aic).abs() <= TIE_AIC)
+                .filter(|(i, c)| *i != b && c.significant && (cands[b].delta_aic - c.delta_aic).abs() <= tie)
                 .map(|(_, c)| c.effect.clone())
                 .collect()
         })

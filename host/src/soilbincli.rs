@@ -14,6 +14,7 @@
 
 use std::path::{Path, PathBuf};
 
+use crate::stats::{self, MeanCi};
 use anyhow::{anyhow, bail, Context, Result};
 use serde::{Deserialize, Serialize};
 use shovel_sim::calibrate::moisture::MoistureModel;
@@ -274,12 +275,44 @@ pub struct Summary {
     pub applied_bond_parameters: Vec<(String, f64)>,
     /// The result, without its samples (those are trace.csv).
     pub result: SoilBinResult,
+    /// 95 % confidence interval of the slice's mean draft (N) over the steady samples, widened for
+    /// their autocorrelation ([`stats::mean_ci_autocorr`]): block failures make neighbouring
+    /// samples far from independent. `None` without two steady samples.
+    pub draft_ci95: Option<MeanCi>,
+    /// The same interval scaled to the report width (N): `[lo, hi]`.
+    pub draft_scaled_ci95: Option<[f64; 2]>,
     /// The analytic estimate.
     pub cross_check: Option<CrossCheck>,
     /// The bin that ran.
     pub bin: SoilBin,
     /// shovel version.
     pub version: String,
+}
+
+/// Relative 95 % half-width of the mean draft beyond which a run is warned about.
+const MEAN_DRAFT_PRECISION: f64 = 0.10;
+
+/// The 95 % interval of the mean draft over the steady samples; warns (in the result) when it is
+/// wider than ±[`MEAN_DRAFT_PRECISION`] of the mean.
+pub(crate) fn draft_ci(r: &mut SoilBinResult) -> Option<MeanCi> {
+    let x: Vec<f64> = r.steady().map(|s| s.draft).collect();
+    let ci = stats::mean_ci_autocorr(&x, 0.95);
+    if !ci.lo.is_finite() || !ci.hi.is_finite() {
+        return None;
+    }
+    let rel = ci.half_width() / ci.mean.abs();
+    if rel > MEAN_DRAFT_PRECISION {
+        r.warnings.push(format!(
+            "the mean draft is known to ±{:.0} % only (95 %): the {} steady samples are worth {:.1} \
+             independent ones (lag-1 autocorrelation {:.2}); a longer cut (travel_time) or a wider \
+             slice narrows it as the square root",
+            100.0 * rel,
+            ci.n,
+            ci.n_eff,
+            ci.lag1
+        ));
+    }
+    Some(ci)
 }
 
 /// The trace as CSV (SI units, names with units).
@@ -314,6 +347,8 @@ pub fn run(res: &Resolved, out: Option<&Path>, progress: bool) -> Result<Summary
     })
     .map_err(|e| anyhow!("soil bin: {e}"))?;
     bar.finish_and_clear();
+    let mut r = r;
+    let ci = draft_ci(&mut r);
     let moisture = res.moisture_pct_wet.unwrap_or(UNSTATED_MOISTURE_PCT_WET);
     let check = cross_check(&res.bin, &r, moisture);
     if let Err(e) = &check {
@@ -326,6 +361,8 @@ pub fn run(res: &Resolved, out: Option<&Path>, progress: bool) -> Result<Summary
         bond_calibration: res.bond_calibration.as_ref().map(|p| p.display().to_string()),
         applied_bond_parameters: res.applied_bond.clone(),
         cross_check: check.ok(),
+        draft_scaled_ci95: ci.map(|c| [c.lo, c.hi].map(|x| x * r.report_width / r.tool_width)),
+        draft_ci95: ci,
         result: r,
         bin: res.bin.clone(),
         version: env!("CARGO_PKG_VERSION").into(),
@@ -382,7 +419,15 @@ pub fn print(s: &Summary) {
             "draft               {:.2} N mean (sd {:.2}) over {} steady samples, {:.1} N/m of width",
             r.mean_draft, r.draft_std, r.steady_samples, r.draft_per_width
         );
-        println!("draft at {:.3} m     {:.1} N", r.report_width, r.draft_scaled);
+        match (&s.draft_ci95, s.draft_scaled_ci95) {
+            (Some(c), Some([lo, hi])) => {
+                println!(
+                    "draft at {:.3} m     {:.1} N, 95 % CI [{lo:.1}, {hi:.1}] ({:.1} independent samples)",
+                    r.report_width, r.draft_scaled, c.n_eff
+                );
+            }
+            _ => println!("draft at {:.3} m     {:.1} N", r.report_width, r.draft_scaled),
+        }
     }
     if let Some(c) = &s.cross_check {
         println!(
@@ -396,5 +441,82 @@ pub fn print(s: &Summary) {
     );
     for w in &r.warnings {
         eprintln!("warning: {w}");
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shovel_sim::generate::Rng;
+    use shovel_sim::soilbin::ToolSample;
+
+    /// A steady trace of `n` samples: `level` plus AR(1) noise of lag-1 correlation `rho` and
+    /// standard deviation `sd`, after 20 samples before the steady part.
+    fn result(n: usize, level: f64, sd: f64, rho: f64) -> SoilBinResult {
+        let mut rng = Rng::new(7);
+        let mut e = sd * rng.normal();
+        let samples = (0..n + 20)
+            .map(|i| {
+                e = rho * e + sd * (1.0 - rho * rho).sqrt() * rng.normal();
+                ToolSample {
+                    time: i as f64 * 0.01,
+                    edge_x: i as f64 * 0.002,
+                    depth: 0.05,
+                    speed: 0.2,
+                    draft: level + e,
+                    vertical: 0.0,
+                    lateral: 0.0,
+                    bonds_intact: 0,
+                }
+            })
+            .collect();
+        SoilBinResult {
+            samples,
+            mean_draft: level,
+            draft_std: sd,
+            mean_vertical: 0.0,
+            steady_samples: n,
+            steady_after_x: 20.0 * 0.002,
+            tool_width: 0.06,
+            draft_per_width: level / 0.06,
+            draft_scaled: level * 5.0,
+            report_width: 0.3,
+            particles: 0,
+            bonds_formed: 0,
+            bonds_intact_end: 0,
+            surface_z: 0.1,
+            bulk_density_profile: Vec::new(),
+            time_step: 1e-5,
+            steps: 0,
+            cut_steps: 0,
+            wall_time_s: 0.0,
+            warnings: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn block_failures_widen_the_mean_drafts_interval_by_the_ar1_count_and_are_warned() {
+        // ρ = 0.8: 4 000 samples are worth n (1 − ρ)/(1 + ρ) = 444 independent ones.
+        let mut r = result(4000, 150.0, 90.0, 0.8);
+        let ci = draft_ci(&mut r).unwrap();
+        assert_eq!(ci.n, 4000, "only the steady part");
+        assert!((ci.n_eff / 444.4 - 1.0).abs() < 0.15, "n_eff {}", ci.n_eff);
+        // ±1.96 · 90/√444 = ±8.4 N, 5.6 % of the mean: no warning.
+        assert!((ci.half_width() / 8.37 - 1.0).abs() < 0.15, "{}", ci.half_width());
+        assert!(r.warnings.is_empty(), "{:?}", r.warnings);
+        // 81 such samples (the coarse preset's steady part) are worth 9: warned, naming the count.
+        let mut r = result(81, 150.0, 90.0, 0.8);
+        let ci = draft_ci(&mut r).unwrap();
+        assert!(ci.half_width() > 0.1 * 150.0);
+        assert_eq!(r.warnings.len(), 1);
+        assert!(
+            r.warnings[0].contains("81 steady samples are worth"),
+            "{}",
+            r.warnings[0]
+        );
+        // A quiet independent trace is neither widened nor warned.
+        let mut r = result(400, 150.0, 3.0, 0.0);
+        let ci = draft_ci(&mut r).unwrap();
+        assert!(ci.n_eff > 360.0 && r.warnings.is_empty());
     }
 }

@@ -427,8 +427,9 @@ impl SoilbinSource {
         let beds: Vec<_> = beds.into_iter().collect::<Result<_>>()?;
         let done = std::sync::atomic::AtomicUsize::new(0);
         parallel_map(&bins, self.parallel_runs, |k, b| {
-            let res = shovel_sim::soilbin::cut(&beds[level_of(points[k][2])], b)
+            let mut res = shovel_sim::soilbin::cut(&beds[level_of(points[k][2])], b)
                 .map_err(|e| anyhow::anyhow!("soil bin at design point {k}: {e}"))?;
+            let ci = crate::soilbincli::draft_ci(&mut res);
             // A run that could not measure a steady draft must not enter the fit.
             if res.steady_samples < MIN_STEADY_SAMPLES || !res.draft_scaled.is_finite() {
                 bail!(
@@ -445,8 +446,9 @@ impl SoilbinSource {
             }
             let r = res.draft_scaled;
             let n = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
+            let pm = ci.map_or(f64::NAN, |c| c.half_width() * r / c.mean);
             eprintln!(
-                "soil bin {n}/{}: v = {:.3} m/s, d = {:.3} m, moisture {:.2} %: {r:.1} N",
+                "soil bin {n}/{}: v = {:.3} m/s, d = {:.3} m, moisture {:.2} %: {r:.1} N ± {pm:.1} (95 %)",
                 bins.len(),
                 b.speed,
                 b.working_depth,

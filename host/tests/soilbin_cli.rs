@@ -125,6 +125,27 @@ fn a_reduced_bin_at_the_field_moisture_writes_a_consistent_trace_and_summary() {
     assert!(rows.iter().all(|r| r[3] == 0.2 && r[2] == 0.05));
     let per_m = r["draft_per_width"].as_f64().unwrap();
     assert!((per_m * 0.30 - r["draft_scaled"].as_f64().unwrap()).abs() < 1e-9 * per_m.abs());
+    // The mean's 95 % interval: its effective sample count from the trace's own lag-1
+    // autocorrelation, n (1 − ρ)/(1 + ρ), and a half-width of at least 1.96 sd/√n_eff.
+    let ci = &j["draft_ci95"];
+    let (n, dev) = (steady.len() as f64, steady.iter().map(|x| x - mean).collect::<Vec<_>>());
+    let var = dev.iter().map(|d| d * d).sum::<f64>() / n;
+    let rho = dev.windows(2).map(|w| w[0] * w[1]).sum::<f64>() / (n - 1.0) / var;
+    let n_eff = ci["n_eff"].as_f64().unwrap();
+    assert!(
+        (n_eff - n * (1.0 - rho.max(0.0)) / (1.0 + rho.max(0.0))).abs() < 0.05 * n_eff,
+        "n_eff {n_eff} for ρ = {rho} over {n}"
+    );
+    let (lo, hi) = (ci["lo"].as_f64().unwrap(), ci["hi"].as_f64().unwrap());
+    let sd = r["draft_std"].as_f64().unwrap();
+    assert!(
+        lo < m && m < hi && 0.5 * (hi - lo) >= 1.96 * sd / n_eff.sqrt() * 0.999,
+        "[{lo}, {hi}]"
+    );
+    let scaled = &j["draft_scaled_ci95"];
+    let k = r["draft_scaled"].as_f64().unwrap() / m;
+    assert!((scaled[0].as_f64().unwrap() - k * lo).abs() < 1e-9 * k * hi.abs());
+    assert!((scaled[1].as_f64().unwrap() - k * hi).abs() < 1e-9 * k * hi.abs());
     // The analytic cross-check at the same moisture, geometry and width.
     let c = &j["cross_check"];
     assert_eq!(c["moisture_pct_wet"], 9.56);

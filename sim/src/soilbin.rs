@@ -204,6 +204,8 @@ pub struct SoilBinResult {
     pub mean_vertical: f64,
     /// Samples in the steady part.
     pub steady_samples: usize,
+    /// Where the steady part starts: samples with the edge at or past this x (m).
+    pub steady_after_x: f64,
     /// Width of the simulated tool (m).
     pub tool_width: f64,
     /// Mean draft per metre of tool width (N/m).
@@ -232,6 +234,18 @@ pub struct SoilBinResult {
     pub wall_time_s: f64,
     /// What looked wrong.
     pub warnings: Vec<String>,
+}
+
+impl SoilBinResult {
+    /// The samples of the steady part (the cutting edge at or past [`Self::steady_after_x`]).
+    pub fn steady(&self) -> impl Iterator<Item = &ToolSample> + '_ {
+        steady_part(&self.samples, self.steady_after_x)
+    }
+}
+
+/// The samples of `samples` with the edge at or past `x`.
+fn steady_part(samples: &[ToolSample], x: f64) -> impl Iterator<Item = &ToolSample> + '_ {
+    samples.iter().filter(move |s| s.edge_x >= x)
 }
 
 /// Why a soil-bin run failed.
@@ -920,7 +934,7 @@ pub fn cut_with(
     }
     let cut_steps = sim.step_count() - steps_before;
     let steady_x = bin.steady_after();
-    let steady: Vec<&ToolSample> = samples.iter().filter(|s| s.edge_x >= steady_x).collect();
+    let steady: Vec<&ToolSample> = steady_part(&samples, steady_x).collect();
     if steady.len() < 10 {
         warnings.push(format!(
             "only {} samples after the edge passed x = {steady_x:.3} m: lengthen travel_time or lower steady_after",
@@ -951,6 +965,7 @@ pub fn cut_with(
         draft_std,
         mean_vertical: mean(&|s| s.vertical),
         steady_samples: steady.len(),
+        steady_after_x: steady_x,
         samples,
         tool_width,
         draft_per_width,

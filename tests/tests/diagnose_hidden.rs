@@ -135,11 +135,39 @@ async fn hidden_effects_are_named_measured_and_improved_and_none_is_none() {
 }
 
 /// The same on the DEM surrogate, whose campaigns the generator sizes to its ranges and draft.
-/// Measured 2026-12-14: detection 88 % (time offsets leave almost no trace on this surrogate's
-/// flat speed response), false alarms 0 % — below the goal, so not part of the suite (README).
+/// Re-measured 2026-12-14 (evening) after the tie band was widened: detection 92 %, false alarms 0 % — the
+/// four misses are time offsets called `none`: ΔAIC 30–39 but a held-out t of 2.4–2.7 (< 3), the
+/// lag estimate pulled low by the depth readings' ±1 mm noise on this surrogate's 2–4 mm
+/// undulations. Below the goal, so not part of the suite (README).
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
-#[ignore = "a second 100-campaign sweep, below its goal today (88 %); cargo test -p shovel-tests --test diagnose_hidden -- --ignored"]
+#[ignore = "a second 100-campaign sweep, below its goal today (92 %); cargo test -p shovel-tests --test diagnose_hidden -- --ignored"]
 async fn hidden_effects_are_found_on_the_dem_surrogate_too() {
     let path = shovel_tests::root().join("data/surrogate/soilbin.toml");
     sweep(Surrogate::load(&path).unwrap()).await;
+}
+
+/// Two moisture offsets the DEM-surrogate sweep used to misname (seeds 15 and 26: density
+/// gradient, gain error). The moisture model as it stands fits them within 19 and 11 of the fitted
+/// terms' ΔAIC, but the segments' residuals are correlated (ρ ≈ 0.7 between neighbours), so that
+/// difference is within the widened tie band and the explanation predicted from the logged
+/// moisture wins.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_moisture_offset_on_the_dem_surrogate_is_named_moisture_not_a_fitted_bias() {
+    let path = shovel_tests::root().join("data/surrogate/soilbin.toml");
+    let s = std::sync::Arc::new(Surrogate::load(&path).unwrap());
+    let (a, b) = tokio::join!(
+        one(s.clone(), 15, Some(Effect::Moisture)),
+        one(s.clone(), 26, Some(Effect::Moisture))
+    );
+    for o in [a, b] {
+        println!(
+            "seed {} hidden {} {:.3} → {} {:.3}",
+            o.seed, o.hidden, o.hidden_mag, o.got, o.got_mag
+        );
+        assert!(
+            o.ok,
+            "seed {}: {} {:.3} named {} {:.3}",
+            o.seed, o.hidden, o.hidden_mag, o.got, o.got_mag
+        );
+    }
 }
