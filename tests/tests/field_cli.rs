@@ -140,6 +140,8 @@ fn a_campaign_on_the_dem_surrogate_is_sized_to_its_ranges_and_diagnosed() {
         .arg(&c)
         .arg("--surrogate")
         .arg(&dem)
+        .arg("--out")
+        .arg(dir.path().join("d"))
         .arg("--json"));
     let j = json(&out);
     let got = j["verdict"]["magnitude"].as_f64().unwrap().abs();
