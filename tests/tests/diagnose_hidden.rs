@@ -136,8 +136,8 @@ async fn hidden_effects_are_named_measured_and_improved_and_none_is_none() {
 
 /// The same on the DEM surrogate, whose campaigns the generator sizes to its ranges and draft.
 /// Re-measured 2026-12-14 (evening) after the tie band was widened: detection 92 %, false alarms 0 % — the
-/// four misses are time offsets called `none`: ΔAIC 30–39 but a held-out t of 2.4–2.7 (< 3), the
-/// lag estimate pulled low by the depth readings' ±1 mm noise on this surrogate's 2–4 mm
+/// four misses are time offsets called `none`: ΔAIC 30–39 but a held-out t of 2.4–2.7 (< 3), and
+/// the lag off by 10–30 % — a small trace on this surrogate's flat speed response and 2–4 mm depth
 /// undulations. Below the goal, so not part of the suite (README).
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 #[ignore = "a second 100-campaign sweep, below its goal today (92 %); cargo test -p shovel-tests --test diagnose_hidden -- --ignored"]
