@@ -383,3 +383,44 @@ fn a_target_outside_the_ranges_is_named_unreachable_and_not_re_aimed() {
         assert!(!n.contains("cannot reach"), "{}: {n}", t.target.name);
     }
 }
+
+#[test]
+fn misses_that_each_hide_in_their_scatter_but_lean_one_way_are_re_aimed_together() {
+    // The design's runs see the closed-form angle; fresh packings (the verification runs) come out
+    // 6 % higher, with 3 % scatter. Three replicates give each target a ±7 % interval, so every
+    // miss alone is "scatter"; six of them at +6 % together are a bias the chain must correct.
+    let mut store = RunStore::in_memory();
+    let plain = |x: &[f64], _seed: u64| -> Result<f64, String> { Ok(angle(x)) };
+    let opts = ChainOptions::default();
+    let r = run_chain(&factors(), &targets(), &plain, &mut store, &opts, &|_, _, _| {}).unwrap();
+    let design_runs = r.ccd.response.len() + r.screening.response.len() + r.bbd.response.len();
+    let calls = AtomicUsize::new(0);
+    let biased = |x: &[f64], seed: u64| -> Result<f64, String> {
+        let fresh = calls.fetch_add(1, Ordering::SeqCst) >= design_runs;
+        let k = if fresh { 1.06 * (1.0 + 0.03 * normal(seed)) } else { 1.0 };
+        Ok(angle(x) * k)
+    };
+    let mut store = RunStore::in_memory();
+    let r = run_chain(&factors(), &targets(), &biased, &mut store, &opts, &|_, _, _| {}).unwrap();
+    let mut before = Vec::new();
+    let mut hidden = 0;
+    for t in &r.targets {
+        let first = &t.rounds[0];
+        before.push((first.mean - t.target.value) / t.target.value);
+        if (first.mean - t.target.value).abs() <= first.ci95.unwrap() {
+            hidden += 1;
+        }
+        assert!(t.rounds.len() > 1, "{}: not re-aimed: {:?}", t.target.name, t.note);
+        // The second round aims at target / (1 + the common bias), below the target.
+        assert!(t.rounds[1].aim < t.target.value, "{:?}", t.rounds[1]);
+    }
+    let mean_before = 100.0 * before.iter().sum::<f64>() / before.len() as f64;
+    let mean_after = r.targets.iter().map(|t| t.relative_error_pct).sum::<f64>() / r.targets.len() as f64;
+    println!("mean miss {mean_before:+.2} % before, mean |error| {mean_after:.2} % after");
+    assert!(mean_before > 4.0, "{mean_before}");
+    // The premise: most misses alone hide in their scatter (the per-target rule would keep them).
+    assert!(hidden >= 4, "only {hidden} of 6 first misses inside their interval");
+    assert!(mean_after < 2.0, "{mean_after}");
+    let note = r.targets[0].note.as_deref().unwrap_or_default();
+    assert!(note.contains("common bias"), "{note}");
+}

@@ -26,7 +26,11 @@
 //!   too), the slope kept within [1/4, 4] of the surface's so noise cannot send it off. A miss
 //!   inside the replicates' 95 % confidence interval is not re-aimed (it is scatter, not bias);
 //!   the note says how many replicates would bring the interval's half-width within the
-//!   tolerance (Student t; that is a 50 % chance of detecting a miss of exactly the tolerance). An
+//!   tolerance (Student t; that is a 50 % chance of detecting a miss of exactly the tolerance).
+//!   Misses that are each inside their scatter can still lean one way together: when round 0's
+//!   signed relative misses over the reachable targets (at least three) have a mean that a
+//!   two-sided 95 % Student t over the targets tells from zero, the surface is biased along the
+//!   targets' path, and those targets are re-aimed at `target / (1 + mean miss)`. An
 //!   aim the surface cannot reach inside the design region (its closest point predicts something
 //!   else) is not re-aimed either — the same point would come back; at round 0 (aim = target) the
 //!   note says the target is outside the narrowed ranges; it names the factors at a bound. The
@@ -421,6 +425,28 @@ fn replicate_stats(y: &[f64]) -> (f64, Option<f64>, Option<f64>) {
     (mean, Some(sd), Some(t * sd / n.sqrt()))
 }
 
+/// The mean relative miss of round 0's reachable targets when it differs from zero (two-sided
+/// Student t at 95 % over the targets; at least three).
+struct PooledBias {
+    k: usize,
+    mean: f64,
+    t: f64,
+    limit: f64,
+}
+
+fn pooled_bias(misses: &[f64]) -> Option<PooledBias> {
+    let k = misses.len();
+    if k < 3 {
+        return None;
+    }
+    let n = k as f64;
+    let mean = misses.iter().sum::<f64>() / n;
+    let sd = (misses.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+    let t = mean / (sd / n.sqrt());
+    let limit = crate::doe::dist::t_quantile(0.975, n - 1.0);
+    (t.is_finite() && t.abs() > limit && mean > -1.0).then_some(PooledBias { k, mean, t, limit })
+}
+
 /// Step 5: each target's optimum verified by `verify_replicates` runs; targets missing the
 /// tolerance re-aimed and verified afresh, up to `refine_rounds` times. Round `r`'s runs are stage
 /// `verify` (r = 0) or `verify-r`, run `rep × targets + target`, so one replicate per target keeps
@@ -468,6 +494,10 @@ fn verify_and_refine(
             .collect();
         let (y, recalled) = ctx.run_numbered(&stage, &runs)?;
         resumed += recalled;
+        // Round 0's reachable targets: signed relative misses (pooled below) and the misses left
+        // as scatter, with their points.
+        let mut pooled: Vec<f64> = Vec::new();
+        let mut scatter: Vec<(usize, Vec<f64>)> = Vec::new();
         for (p, ((i, c, aim), x)) in points.into_iter().zip(xs).enumerate() {
             let responses: Vec<f64> = (0..reps).map(|r| y[r * m + p]).collect();
             let (mean, sd, ci95) = replicate_stats(&responses);
@@ -483,14 +513,17 @@ fn verify_and_refine(
                 ci95,
                 relative_error_pct: err,
             });
-            if err <= options.tolerance_pct {
-                continue;
-            }
             // The surface's closest point to the aim inside the design region does not reach it;
             // re-aiming would bring the same point back. At round 0 the aim is the target: it lies
             // outside what the narrowed ranges give.
             let predicted = rounds[i].last().map_or(aim, |r| r.predicted);
             let out_of_reach = (predicted - aim).abs() > 1e-4 * t.abs();
+            if round == 0 && !out_of_reach {
+                pooled.push((mean - t) / t);
+            }
+            if err <= options.tolerance_pct {
+                continue;
+            }
             let reach_note = || {
                 let pinned: Vec<String> = c
                     .iter()
@@ -536,6 +569,9 @@ fn verify_and_refine(
                          {reps} replicates (SD {sd:.3}): not distinguishable from the test's scatter; a 95 % \
                          interval within {tol} % of the target needs {need} replicates"
                     ));
+                    if round == 0 {
+                        scatter.push((i, c));
+                    }
                     continue;
                 }
             }
@@ -569,6 +605,35 @@ fn verify_and_refine(
                         "round {round} missed by {err:.2} %; no point of the surface reaches the corrected aim \
                          {aim:.4} inside the design region ({e})"
                     ))
+                }
+            }
+        }
+        if let Some(bias) = pooled_bias(&pooled) {
+            // Each miss was inside its own scatter, but together they lean one way: the surface is
+            // biased along the targets' path (or its runs' packings differ from fresh ones), so
+            // those targets are re-aimed by the common relative bias.
+            for (i, c) in scatter {
+                let t = targets[i].value;
+                let aim = t / (1.0 + bias.mean);
+                let why = format!(
+                    "round 0's {} reachable targets missed by {:+.2} % on average (t = {:.2} > {:.2}): a \
+                     common bias, each target inside its own scatter",
+                    bias.k,
+                    100.0 * bias.mean,
+                    bias.t,
+                    bias.limit
+                );
+                match solve(surface, aim, &c) {
+                    Ok(c2) => {
+                        next[i] = Some((c2, aim));
+                        notes[i] = Some(format!("{why}; re-aimed at {aim:.4}"));
+                    }
+                    Err(e) => {
+                        notes[i] = Some(format!(
+                            "{why}; no point of the surface reaches the corrected aim {aim:.4} inside the design \
+                             region ({e})"
+                        ))
+                    }
                 }
             }
         }
