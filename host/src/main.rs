@@ -507,7 +507,11 @@ async fn run(cli: Cli) -> Result<()> {
                         t.target.name, t.target.value, t.verified, t.relative_error_pct
                     );
                 }
-                println!("significant factors: {}", c.chain.significant.join(", "));
+                // A Box–Behnken needs three factors: the largest |t| fill up when fewer are significant.
+                println!(
+                    "carried to the Box–Behnken (significant, then the largest |t|): {}",
+                    c.chain.significant.join(", ")
+                );
                 for f in &c.files {
                     println!("wrote {f}");
                 }
