@@ -879,19 +879,22 @@ pub fn diagnose(campaign: &Path, surrogate: &Surrogate, opts: &Options) -> Resul
         .map(|(i, _)| i);
     // Segment residuals are correlated (soil heterogeneity spans several segments), so ΔAIC summed
     // over segments overstates how well two close explanations are told apart: the tie band is
-    // TIE_AIC widened by n / n_eff of the best explanation's residual (AR(1) from its von Neumann
-    // ratio, ρ = 1 − 1/ratio).
-    let tie = best_mean.map_or(TIE_AIC, |b| {
-        let fitted: Vec<f64> = if b < LINEAR.len() {
-            segs.iter().map(|s| thetas[b] * s.z[b]).collect()
-        } else {
-            zlag.get(tau_index).cloned().unwrap_or_default()
-        };
-        let resid: Vec<f64> = segs.iter().zip(&fitted).map(|(s, f)| s.r - f).collect();
-        let rho = (1.0 - 1.0 / structure_ratio(&segs, &resid)).clamp(0.0, MAX_SEGMENT_RHO);
-        let rho = if rho.is_finite() { rho } else { 0.0 };
-        TIE_AIC * (1.0 + rho) / (1.0 - rho)
-    });
+    // TIE_AIC widened by n / n_eff = (1 + ρ)/(1 − ρ), ρ the within-run lag-1 correlation of the best
+    // explanation's segment residual.
+    let tie = best_mean
+        .and_then(|b| {
+            let fitted: Vec<f64> = if b < LINEAR.len() {
+                segs.iter().map(|s| thetas[b] * s.z[b]).collect()
+            } else {
+                zlag.get(tau_index)?.clone()
+            };
+            (fitted.len() == segs.len()).then(|| {
+                let resid: Vec<f64> = segs.iter().zip(&fitted).map(|(s, f)| s.r - f).collect();
+                let rho = within_run_lag1(&segs, &resid).clamp(0.0, MAX_SEGMENT_RHO);
+                TIE_AIC * (1.0 + rho) / (1.0 - rho)
+            })
+        })
+        .unwrap_or(TIE_AIC);
     if let Some(b) = best_mean {
         let m = &cands[MOISTURE];
         if moisture_fixed && m.significant && cands[b].delta_aic - m.delta_aic <= tie {
@@ -1086,6 +1089,32 @@ pub fn diagnose(campaign: &Path, surrogate: &Surrogate, opts: &Options) -> Resul
         shortfall,
         series,
     })
+}
+
+/// Lag-1 correlation of `resid` between neighbouring segments of the same run, each run's residual
+/// centred on its own mean (so offsets between runs do not count as correlation); 0 when undefined.
+fn within_run_lag1(segs: &[Seg], resid: &[f64]) -> f64 {
+    let mut centred = resid.to_vec();
+    let mut a = 0;
+    while a < segs.len() {
+        let b = (a..segs.len())
+            .find(|&i| segs[i].run != segs[a].run)
+            .unwrap_or(segs.len());
+        let m = mean_of(resid[a..b].iter().copied());
+        centred[a..b].iter_mut().for_each(|r| *r -= m);
+        a = b;
+    }
+    let num: f64 = (1..segs.len())
+        .filter(|&i| segs[i].run == segs[i - 1].run)
+        .map(|i| centred[i] * centred[i - 1])
+        .sum();
+    let den: f64 = centred.iter().map(|r| r * r).sum();
+    let rho = num / den;
+    if rho.is_finite() {
+        rho
+    } else {
+        0.0
+    }
 }
 
 /// Mean square of the residual over half the mean square of its differences between neighbouring

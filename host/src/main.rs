@@ -509,7 +509,7 @@ async fn run(cli: Cli) -> Result<()> {
                 }
                 // A Box–Behnken needs three factors: the largest |t| fill up when fewer are significant.
                 println!(
-                    "carried to the Box–Behnken (significant, then the largest |t|): {}",
+                    "carried to the Box–Behnken (the significant factors, filled up to three by the largest |t|): {}",
                     c.chain.significant.join(", ")
                 );
                 for f in &c.files {

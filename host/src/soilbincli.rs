@@ -301,7 +301,7 @@ pub(crate) fn draft_ci(r: &mut SoilBinResult) -> Option<MeanCi> {
         return None;
     }
     let rel = ci.half_width() / ci.mean.abs();
-    if rel > MEAN_DRAFT_PRECISION {
+    if rel > MEAN_DRAFT_PRECISION && rel.is_finite() {
         r.warnings.push(format!(
             "the mean draft is known to ±{:.0} % only (95 %): the {} steady samples are worth {:.1} \
              independent ones (lag-1 autocorrelation {:.2}); a longer cut (travel_time) or a wider \

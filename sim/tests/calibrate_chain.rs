@@ -421,6 +421,33 @@ fn misses_that_each_hide_in_their_scatter_but_lean_one_way_are_re_aimed_together
     // The premise: most misses alone hide in their scatter (the per-target rule would keep them).
     assert!(hidden >= 4, "only {hidden} of 6 first misses inside their interval");
     assert!(mean_after < 2.0, "{mean_after}");
-    let note = r.targets[0].note.as_deref().unwrap_or_default();
-    assert!(note.contains("common bias"), "{note}");
+    for t in &r.targets {
+        let note = t.note.as_deref().unwrap_or_default();
+        assert!(
+            note.contains("common bias") || t.rounds.len() > 2 || t.relative_error_pct <= 2.0,
+            "{}: {note}",
+            t.target.name
+        );
+    }
+    // Without a refinement round left, nothing is re-aimed and no note claims it was.
+    let calls = AtomicUsize::new(0);
+    let biased = |x: &[f64], seed: u64| -> Result<f64, String> {
+        let fresh = calls.fetch_add(1, Ordering::SeqCst) >= design_runs;
+        let k = if fresh { 1.06 * (1.0 + 0.03 * normal(seed)) } else { 1.0 };
+        Ok(angle(x) * k)
+    };
+    let once = ChainOptions {
+        refine_rounds: 0,
+        ..ChainOptions::default()
+    };
+    let mut store = RunStore::in_memory();
+    let r = run_chain(&factors(), &targets(), &biased, &mut store, &once, &|_, _, _| {}).unwrap();
+    for t in &r.targets {
+        assert_eq!(t.rounds.len(), 1);
+        assert!(
+            !t.note.as_deref().unwrap_or_default().contains("re-aimed"),
+            "{:?}",
+            t.note
+        );
+    }
 }

@@ -148,13 +148,15 @@ async fn hidden_effects_are_found_on_the_dem_surrogate_too() {
 
 /// Two moisture offsets the DEM-surrogate sweep used to misname (seeds 15 and 26: density
 /// gradient, gain error). The moisture model as it stands fits them within 19 and 11 of the fitted
-/// terms' ΔAIC, but the segments' residuals are correlated (ρ ≈ 0.7 between neighbours), so that
+/// terms' ΔAIC, but the segments' residuals are correlated (ρ ≈ 0.6 between neighbours), so that
 /// difference is within the widened tie band and the explanation predicted from the logged
 /// moisture wins.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_moisture_offset_on_the_dem_surrogate_is_named_moisture_not_a_fitted_bias() {
     let path = shovel_tests::root().join("data/surrogate/soilbin.toml");
     let s = std::sync::Arc::new(Surrogate::load(&path).unwrap());
+    // The sweep's own campaigns: its draw gives moisture for both seeds.
+    assert_eq!((draw(15), draw(26)), (Effect::Moisture, Effect::Moisture));
     let (a, b) = tokio::join!(
         one(s.clone(), 15, Some(Effect::Moisture)),
         one(s.clone(), 26, Some(Effect::Moisture))

@@ -30,7 +30,8 @@
 //!   Misses that are each inside their scatter can still lean one way together: when round 0's
 //!   signed relative misses over the reachable targets (at least three) have a mean that a
 //!   two-sided 95 % Student t over the targets tells from zero, the surface is biased along the
-//!   targets' path, and those targets are re-aimed at `target / (1 + mean miss)`. An
+//!   targets' path, and the targets whose misses were beyond the tolerance but inside their own
+//!   interval are re-aimed at `target / (1 + mean miss)` (when a refinement round is left). An
 //!   aim the surface cannot reach inside the design region (its closest point predicts something
 //!   else) is not re-aimed either — the same point would come back; at round 0 (aim = target) the
 //!   note says the target is outside the narrowed ranges; it names the factors at a bound. The
@@ -442,9 +443,16 @@ fn pooled_bias(misses: &[f64]) -> Option<PooledBias> {
     let n = k as f64;
     let mean = misses.iter().sum::<f64>() / n;
     let sd = (misses.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
-    let t = mean / (sd / n.sqrt());
+    // Identical misses (no spread) are the plainest bias of all: t is infinite.
+    let t = if sd > 0.0 {
+        mean / (sd / n.sqrt())
+    } else if mean != 0.0 {
+        mean.signum() * f64::INFINITY
+    } else {
+        0.0
+    };
     let limit = crate::doe::dist::t_quantile(0.975, n - 1.0);
-    (t.is_finite() && t.abs() > limit && mean > -1.0).then_some(PooledBias { k, mean, t, limit })
+    (!t.is_nan() && t.abs() > limit && mean.is_finite() && mean > -1.0).then_some(PooledBias { k, mean, t, limit })
 }
 
 /// Step 5: each target's optimum verified by `verify_replicates` runs; targets missing the
@@ -608,10 +616,12 @@ fn verify_and_refine(
                 }
             }
         }
-        if let Some(bias) = pooled_bias(&pooled) {
-            // Each miss was inside its own scatter, but together they lean one way: the surface is
-            // biased along the targets' path (or its runs' packings differ from fresh ones), so
-            // those targets are re-aimed by the common relative bias.
+        if let Some(bias) = pooled_bias(&pooled).filter(|_| round < options.refine_rounds) {
+            // Each of these misses was beyond the tolerance but inside its own scatter; together
+            // with the other targets' they lean one way: the surface is biased along the targets'
+            // path (or its runs' packings differ from fresh ones), so these targets are re-aimed by
+            // the common relative bias. Targets within the tolerance stay; those re-aimed on their
+            // own evidence keep their own correction.
             for (i, c) in scatter {
                 let t = targets[i].value;
                 let aim = t / (1.0 + bias.mean);
