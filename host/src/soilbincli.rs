@@ -341,13 +341,12 @@ pub fn run(res: &Resolved, out: Option<&Path>, progress: bool) -> Result<Summary
     );
     let bar2 = bar.clone();
     bar.set_message(format!("{} particles: building the bed", res.bin.particle_count()));
-    let r = run_soil_bin_with(&res.bin, move |t, end| {
+    let mut r = run_soil_bin_with(&res.bin, move |t, end| {
         bar2.set_message(format!("cutting, {t:.2} of {end:.2} s"));
         bar2.set_position((1000.0 * t / end) as u64);
     })
     .map_err(|e| anyhow!("soil bin: {e}"))?;
     bar.finish_and_clear();
-    let mut r = r;
     let ci = draft_ci(&mut r);
     let moisture = res.moisture_pct_wet.unwrap_or(UNSTATED_MOISTURE_PCT_WET);
     let check = cross_check(&res.bin, &r, moisture);
@@ -361,7 +360,7 @@ pub fn run(res: &Resolved, out: Option<&Path>, progress: bool) -> Result<Summary
         bond_calibration: res.bond_calibration.as_ref().map(|p| p.display().to_string()),
         applied_bond_parameters: res.applied_bond.clone(),
         cross_check: check.ok(),
-        draft_scaled_ci95: ci.map(|c| [c.lo, c.hi].map(|x| x * r.report_width / r.tool_width)),
+        draft_scaled_ci95: ci.map(|c| [c.lo, c.hi].map(|x| r.scaled(x))),
         draft_ci95: ci,
         result: r,
         bin: res.bin.clone(),

@@ -446,7 +446,7 @@ impl SoilbinSource {
             }
             let r = res.draft_scaled;
             let n = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
-            let pm = ci.map_or(f64::NAN, |c| c.half_width() * res.report_width / res.tool_width);
+            let pm = ci.map_or(f64::NAN, |c| res.scaled(c.half_width()));
             eprintln!(
                 "soil bin {n}/{}: v = {:.3} m/s, d = {:.3} m, moisture {:.2} %: {r:.1} N ± {pm:.1} (95 %)",
                 bins.len(),

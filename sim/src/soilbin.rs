@@ -241,6 +241,11 @@ impl SoilBinResult {
     pub fn steady(&self) -> impl Iterator<Item = &ToolSample> + '_ {
         steady_part(&self.samples, self.steady_after_x)
     }
+
+    /// A force on the simulated tool scaled to [`Self::report_width`] (per unit width, N).
+    pub fn scaled(&self, force: f64) -> f64 {
+        force / self.tool_width * self.report_width
+    }
 }
 
 /// The samples of `samples` with the edge at or past `x`.

@@ -622,17 +622,16 @@ fn verify_and_refine(
             // path (or its runs' packings differ from fresh ones), so these targets are re-aimed by
             // the common relative bias. Targets within the tolerance stay; those re-aimed on their
             // own evidence keep their own correction.
+            let why = format!(
+                "round 0's {} reachable targets missed by {:+.2} % on average (t = {:.2} > {:.2}): a \
+                 common bias, each target inside its own scatter",
+                bias.k,
+                100.0 * bias.mean,
+                bias.t,
+                bias.limit
+            );
             for (i, c) in scatter {
-                let t = targets[i].value;
-                let aim = t / (1.0 + bias.mean);
-                let why = format!(
-                    "round 0's {} reachable targets missed by {:+.2} % on average (t = {:.2} > {:.2}): a \
-                     common bias, each target inside its own scatter",
-                    bias.k,
-                    100.0 * bias.mean,
-                    bias.t,
-                    bias.limit
-                );
+                let aim = targets[i].value / (1.0 + bias.mean);
                 match solve(surface, aim, &c) {
                     Ok(c2) => {
                         next[i] = Some((c2, aim));
