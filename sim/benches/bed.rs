@@ -126,9 +126,17 @@ fn run() -> Result<(), String> {
         sim.run(a.steps).map_err(|e| e.to_string())?;
         let wall = t.elapsed().as_secs_f64();
         let n = sim.particles().len();
+        // FNV-1a over the final state's bits: two builds that must agree bit for bit print the same.
+        let p = sim.particles();
+        let mut state = 0xcbf2_9ce4_8422_2325_u64;
+        for v in [p.positions(), p.velocities(), p.angular_velocities()] {
+            for x in v.iter().flat_map(|v| [v.x, v.y, v.z]) {
+                state = (state ^ x.to_bits()).wrapping_mul(0x100_0000_01b3);
+            }
+        }
         println!(
             "ours label={} cohesion={} threads={threads} particles={n} steps={} wall_s={wall:.3} \
-             particle_steps_per_s={:.4e} contacts_per_particle={:.3} list_per_particle={:.3} bytes_per_particle={:.0}",
+             particle_steps_per_s={:.4e} contacts_per_particle={:.3} list_per_particle={:.3} bytes_per_particle={:.0} state={state:016x}",
             a.label,
             a.cohesion,
             a.steps,

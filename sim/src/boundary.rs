@@ -184,7 +184,31 @@ fn range_contacts(
     out: &mut Vec<Touch>,
 ) {
     let p = &c.p;
-    for k in 0..force.len() {
+    let n = force.len();
+    // Most particles are far from every plane: the reach test runs plane by plane over the range
+    // first (a tight loop), and the particle loop below visits only the planes it flagged, in
+    // plane order as before. Beyond 64 planes every plane is visited.
+    let near = &mut scratch.near;
+    near.clear();
+    let many = planes.len() > 64;
+    if !many {
+        near.resize(n, 0);
+        let (pos, rad) = (&p.position[lo..lo + n], &p.radius[lo..lo + n]);
+        for (w_idx, w) in planes.iter().enumerate() {
+            let gap = plane_gap[w_idx];
+            for ((m, &x), &ri) in near.iter_mut().zip(pos).zip(rad) {
+                let dist = w.distance(x);
+                *m |= u64::from(dist > 0.0 && dist - ri <= gap) << w_idx;
+            }
+        }
+    } else {
+        near.resize(n, u64::MAX);
+    }
+    let skip_all = walls.iter().all(|w| !w.enabled);
+    for k in 0..n {
+        if skip_all && scratch.near[k] == 0 {
+            continue;
+        }
         let i = lo + k;
         let mut sink = Sink {
             force: &mut force[k],
@@ -193,9 +217,19 @@ fn range_contacts(
         };
         let ri = p.radius[i];
         let mut r3 = RadiusCbrt::new(ri);
-        for (w_idx, w) in planes.iter().enumerate() {
+        let (mut bits, mut next) = (scratch.near[k], 0);
+        loop {
+            // The next flagged plane (or, beyond 64 planes, the next plane).
+            let w_idx = if many {
+                next += 1;
+                next - 1
+            } else {
+                let w = bits.trailing_zeros() as usize;
+                bits &= bits.wrapping_sub(1);
+                w
+            };
+            let Some(w) = planes.get(w_idx) else { break };
             let dist = w.distance(p.position[i]);
-            // Most particles are far from every plane: reject them before the pair lookup.
             if !(dist > 0.0 && dist - ri <= plane_gap[w_idx]) {
                 continue;
             }

@@ -511,6 +511,8 @@ pub(crate) struct WallScratch {
     pub(crate) claimed: Vec<u32>,
     pub(crate) hits: Vec<MeshHit>,
     pub(crate) mesh: MeshScratch,
+    /// Per particle of a range, bit w set when plane w is within its reach (planes 0..64).
+    pub(crate) near: Vec<u64>,
 }
 
 impl WallContacts {

@@ -405,33 +405,12 @@ impl Hot {
     }
 }
 
-/// One list entry's history and contact flag, borrowed for an evaluation.
-struct Slot<'a> {
-    shear: &'a mut Vec3,
-    rolling: &'a mut Vec3,
-    active: &'a mut bool,
-    /// The entry's cached ∛R* (JKR scenes).
-    cbrt: Option<&'a f64>,
-}
-
 /// A block of list entries' histories and flags.
 struct Hist<'a> {
     shear: &'a mut [Vec3],
     rolling: &'a mut [Vec3],
     active: &'a mut [bool],
     cbrt: &'a [f64],
-}
-
-impl Hist<'_> {
-    #[inline(always)]
-    fn slot(&mut self, k: usize) -> Slot<'_> {
-        Slot {
-            shear: &mut self.shear[k],
-            rolling: &mut self.rolling[k],
-            active: &mut self.active[k],
-            cbrt: self.cbrt.get(k),
-        }
-    }
 }
 
 /// The pair kernel: packed particle state plus the laws.
@@ -447,49 +426,29 @@ struct Kernel<'a> {
 }
 
 impl Kernel<'_> {
-    /// Evaluates pair (a, b), updating its history (reset when out of contact).
+    /// Evaluates pair (a, b) whose centres are `dist2` apart (squared, `d` from a to b), already
+    /// within the scene's widest reach; `None` when they do not interact.
     #[inline(always)]
-    fn eval(&self, a: usize, b: usize, h: Slot<'_>) -> Option<Contribution> {
-        let epsd = matches!(self.opts.rolling, RollingModel::Epsd { .. });
-        let mut hist = ContactHistory {
-            shear: *h.shear,
-            rolling: if epsd { *h.rolling } else { Vec3::ZERO },
-        };
-        let c = self.contact(a, b, &mut hist, h.cbrt);
-        if c.is_some() {
-            *h.shear = hist.shear;
-            if epsd {
-                *h.rolling = hist.rolling;
-            }
-        } else if *h.active {
-            *h.shear = Vec3::ZERO;
-            *h.rolling = Vec3::ZERO;
-        }
-        *h.active = c.is_some();
-        c
-    }
-
-    #[inline(always)]
-    fn contact(&self, a: usize, b: usize, hist: &mut ContactHistory, cbrt: Option<&f64>) -> Option<Contribution> {
-        let (pi, pj) = (&self.hot[a], &self.hot[b]);
+    fn contact<const EPSD: bool>(
+        &self,
+        pi: &Hot,
+        pj: &Hot,
+        d: Vec3,
+        dist2: f64,
+        hist: &mut ContactHistory,
+        cbrt: Option<&f64>,
+    ) -> Option<Contribution> {
         let pair = self.materials.pair(pi.material, pj.material)?;
-        let d = self.periodic.min_image(pj.position - pi.position);
-        let dist2 = d.norm2();
         let (ri, rj) = (pi.radius, pj.radius);
         let sum = ri + rj;
-        // Most list entries are apart: reject them before any division (without JKR the reach is
-        // the radii sum). Written so a NaN distance is rejected too (the NaN check names it).
+        // Without JKR the reach is the radii sum (the caller's test, for a scene without JKR).
+        // Written so a NaN distance is rejected too (the NaN check names it).
         let (jkr_r_eff, r_eff_cbrt) = if pair.gamma == 0.0 {
             if dist2.is_nan() || dist2 >= sum * sum {
                 return None;
             }
             (None, 0.0)
         } else {
-            // The widest JKR gap of the scene first: most entries fail it without a cube root.
-            let outer = sum + self.max_gap;
-            if dist2.is_nan() || dist2 >= outer * outer {
-                return None;
-            }
             let r_eff = ri * rj / sum;
             let r3 = cbrt.map_or_else(|| cutoff_cbrt(r_eff), |&c| c);
             let reach = sum - pair.jkr_cutoff_from_cbrt(r3);
@@ -534,11 +493,7 @@ impl Kernel<'_> {
         let tf = n.cross(out.tangential);
         let (mut m, mut roll_i, mut roll_j) = (Vec3::ZERO, 0.0, 0.0);
         match self.opts.rolling {
-            RollingModel::ConstantTorque => {
-                roll_i = pair.mu_r * out.friction_normal * arm_i;
-                roll_j = pair.mu_r * out.friction_normal * arm_j;
-            }
-            RollingModel::Epsd { viscous_damping } => {
+            RollingModel::Epsd { viscous_damping } if EPSD => {
                 // 1/Ir = (1/1.4)(1/(mi Ri²) + 1/(mj Rj²)).
                 let inv_ir = (pi.inv_mass / (ri * ri) + pj.inv_mass / (rj * rj)) / 1.4;
                 let wr = pi.angular_velocity - pj.angular_velocity;
@@ -554,6 +509,10 @@ impl Kernel<'_> {
                     hist,
                     self.opts.history,
                 );
+            }
+            _ => {
+                roll_i = pair.mu_r * out.friction_normal * arm_i;
+                roll_j = pair.mu_r * out.friction_normal * arm_j;
             }
         }
         Some(Contribution {
@@ -601,6 +560,92 @@ fn split_at_bounds<'a, T>(mut s: &'a mut [T], bounds: &[usize]) -> Vec<&'a mut [
     out
 }
 
+/// Where a pair loop puts its contacts.
+trait Sink {
+    fn put(&mut self, a: usize, b: usize, c: &Contribution);
+}
+
+impl Sink for Acc<'_> {
+    #[inline(always)]
+    fn put(&mut self, a: usize, b: usize, c: &Contribution) {
+        self.add_a(a, c);
+        self.add_b(b, c);
+    }
+}
+
+impl Sink for Vec<(u32, u32, Contribution)> {
+    #[inline(always)]
+    fn put(&mut self, a: usize, b: usize, c: &Contribution) {
+        self.push((a as u32, b as u32, *c));
+    }
+}
+
+/// Evaluates the entries of `pairs` whose second particle `take`s, updating their histories
+/// (reset when out of contact), and hands each contact to `sink` in list order; returns how
+/// many are in contact. Specialised for EPSD rolling (whose history it reads) or not, so the
+/// loop carries no more live state than the scene's models need; apart entries are rejected on
+/// the scene's widest reach before anything else is read.
+#[inline(always)]
+fn pairs_body<const EPSD: bool>(
+    ctx: &Kernel<'_>,
+    pairs: &[(u32, u32)],
+    hist: &mut Hist<'_>,
+    take: impl Fn(usize) -> bool,
+    sink: &mut impl Sink,
+) -> usize {
+    let n = pairs.len();
+    let shear = &mut hist.shear[..n];
+    let active = &mut hist.active[..n];
+    let rolling = &mut hist.rolling[..if EPSD { n } else { 0 }];
+    let cbrt = hist.cbrt;
+    let hot = ctx.hot;
+    let mut count = 0;
+    for k in 0..n {
+        let (a, b) = (pairs[k].0 as usize, pairs[k].1 as usize);
+        if !take(b) {
+            continue;
+        }
+        let (pi, pj) = (&hot[a], &hot[b]);
+        let d = ctx.periodic.min_image(pj.position - pi.position);
+        let dist2 = d.norm2();
+        let outer = pi.radius + pj.radius + ctx.max_gap;
+        let c = if dist2 < outer * outer {
+            let mut h = ContactHistory {
+                shear: shear[k],
+                rolling: if EPSD { rolling[k] } else { Vec3::ZERO },
+            };
+            let c = ctx.contact::<EPSD>(pi, pj, d, dist2, &mut h, cbrt.get(k));
+            if c.is_some() {
+                shear[k] = h.shear;
+                if EPSD {
+                    rolling[k] = h.rolling;
+                }
+            }
+            c
+        } else {
+            // Apart, or a NaN distance (rejected here; the NaN check names it).
+            None
+        };
+        match c {
+            Some(c) => {
+                active[k] = true;
+                sink.put(a, b, &c);
+                count += 1;
+            }
+            None => {
+                if active[k] {
+                    shear[k] = Vec3::ZERO;
+                    if EPSD {
+                        rolling[k] = Vec3::ZERO;
+                    }
+                    active[k] = false;
+                }
+            }
+        }
+    }
+    count
+}
+
 /// Evaluates the pairs of `pairs` whose second particle is below `hi` and adds them to `acc`
 /// (in list order); returns how many are in contact. The plain loop.
 #[inline(always)]
@@ -611,19 +656,11 @@ fn inner_pairs_body(
     hi: usize,
     acc: &mut Acc<'_>,
 ) -> usize {
-    let mut count = 0;
-    for (k, &(a, b)) in pairs.iter().enumerate() {
-        let (a, b) = (a as usize, b as usize);
-        if b >= hi {
-            continue;
-        }
-        if let Some(c) = ctx.eval(a, b, hist.slot(k)) {
-            acc.add_a(a, &c);
-            acc.add_b(b, &c);
-            count += 1;
-        }
+    if acc.epsd {
+        pairs_body::<true>(ctx, pairs, hist, |b| b < hi, acc)
+    } else {
+        pairs_body::<false>(ctx, pairs, hist, |b| b < hi, acc)
     }
-    count
 }
 
 /// Evaluates the pairs of `pairs` whose second particle is at or above `hi` into `buf`; returns
@@ -637,15 +674,12 @@ fn crossing_pairs_body(
     buf: &mut Vec<(u32, u32, Contribution)>,
 ) -> usize {
     buf.clear();
-    for (k, &(a, b)) in pairs.iter().enumerate() {
-        if (b as usize) < hi {
-            continue;
-        }
-        if let Some(c) = ctx.eval(a as usize, b as usize, hist.slot(k)) {
-            buf.push((a, b, c));
-        }
+    let epsd = matches!(ctx.opts.rolling, RollingModel::Epsd { .. });
+    if epsd {
+        pairs_body::<true>(ctx, pairs, hist, |b| b >= hi, buf)
+    } else {
+        pairs_body::<false>(ctx, pairs, hist, |b| b >= hi, buf)
     }
-    buf.len()
 }
 
 /// The same loops compiled for AVX2 (three-operand instructions, more registers: ~15 % faster on

@@ -363,3 +363,29 @@ fn walls_use_the_plane_contact_law_including_jkr() {
         .with_facet_forces();
     assert_eq!(m.facet_forces().map(|f| f.len()), Some(2));
 }
+
+#[test]
+fn sphere_on_the_seventieth_plane_carries_its_weight() {
+    // Beyond 64 planes the plane pass visits every plane instead of the near ones it flagged.
+    let r = 5e-3;
+    let (t, p, w, _) = soil();
+    for count in [5usize, 70] {
+        let mut sim = Simulation::new(t.clone(), SimOptions::default()).unwrap();
+        sim.add_particle(ParticleSpec::new(Vec3::new(0.0, 0.0, r + 1e-4), r, p))
+            .unwrap();
+        // Far planes below the floor, the floor last.
+        for k in 1..count {
+            let z = -(k as f64);
+            sim.add_plane(Plane::new(Vec3::new(0.0, 0.0, z), Vec3::new(0.0, 0.0, 1.0), w).unwrap())
+                .unwrap();
+        }
+        sim.add_plane(Plane::new(Vec3::ZERO, Vec3::new(0.0, 0.0, 1.0), w).unwrap())
+            .unwrap();
+        let dt = sim.time_step().unwrap();
+        sim.run((0.5 / dt) as u64).unwrap();
+        let mg = mass(r) * 9.81;
+        let f = sim.planes()[count - 1].force();
+        assert!(rel(-f.z, mg) < 1e-6, "{count} planes: {f:?} vs {mg}");
+        assert!(sim.planes()[..count - 1].iter().all(|q| q.force() == Vec3::ZERO));
+    }
+}
