@@ -198,7 +198,7 @@ fn range_contacts(
             let gap = plane_gap[w_idx];
             for ((m, &x), &ri) in near.iter_mut().zip(pos).zip(rad) {
                 let dist = w.distance(x);
-                *m |= u64::from(dist > 0.0 && dist - ri <= gap) << w_idx;
+                *m |= u64::from((dist > 0.0) & (dist - ri <= gap)) << w_idx;
             }
         }
     } else {

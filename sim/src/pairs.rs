@@ -14,7 +14,7 @@ use crate::team::Team;
 
 use crate::contact::RollingModel;
 use crate::contact::{epsd_rolling_torque, hertz_mindlin, sjkr_area, ContactHistory, ContactInput, ContactOptions};
-use crate::material::{cutoff_cbrt, MaterialTable};
+use crate::material::{cutoff_cbrt, MaterialTable, PairParams};
 use crate::neighbour::CellGrid;
 use crate::particles::Particles;
 use crate::periodic::Periodic;
@@ -646,6 +646,174 @@ fn pairs_body<const EPSD: bool>(
     count
 }
 
+/// Evaluates entry `k` (in reach of the scene's widest reach) by the scalar law and hands it
+/// to `sink`, updating its history; returns 1 when in contact.
+#[inline(always)]
+fn settle_one(
+    ctx: &Kernel<'_>,
+    pairs: &[(u32, u32)],
+    shear: &mut [Vec3],
+    active: &mut [bool],
+    cbrt: &[f64],
+    k: usize,
+    sink: &mut impl Sink,
+) -> usize {
+    let (a, b) = (pairs[k].0 as usize, pairs[k].1 as usize);
+    let (pi, pj) = (&ctx.hot[a], &ctx.hot[b]);
+    let d = ctx.periodic.min_image(pj.position - pi.position);
+    let mut h = ContactHistory {
+        shear: shear[k],
+        rolling: Vec3::ZERO,
+    };
+    match ctx.contact::<false>(pi, pj, d, d.norm2(), &mut h, cbrt.get(k)) {
+        Some(c) => {
+            shear[k] = h.shear;
+            active[k] = true;
+            sink.put(a, b, &c);
+            1
+        }
+        None => {
+            if active[k] {
+                shear[k] = Vec3::ZERO;
+                active[k] = false;
+            }
+            0
+        }
+    }
+}
+
+/// Whether the eight-lane law ([`crate::lanes`]) covers this evaluation: no JKR pair in the
+/// scene, type A rolling, no normal-force clip, and a CPU that has it.
+fn lanes_cover(ctx: &Kernel<'_>) -> bool {
+    #[cfg(test)]
+    if tests::SCALAR_ONLY.load(std::sync::atomic::Ordering::Relaxed) {
+        return false;
+    }
+    ctx.max_gap == 0.0
+        && !matches!(ctx.opts.rolling, RollingModel::Epsd { .. })
+        && !ctx.opts.clip_attractive_normal
+        && crate::lanes::available()
+}
+
+/// [`pairs_body`] (without EPSD) for evaluations [`lanes_cover`]: the entries in reach whose
+/// bodies are both dynamic and whose material pair is the batch's are evaluated eight at a time
+/// by [`crate::lanes::law`]; any other entry first settles the pending ones by the scalar law,
+/// so the contributions reach `sink` in list order and every sum keeps its bits.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn pairs_body_lanes(
+    ctx: &Kernel<'_>,
+    pairs: &[(u32, u32)],
+    hist: &mut Hist<'_>,
+    take: impl Fn(usize) -> bool,
+    sink: &mut impl Sink,
+) -> usize {
+    use crate::lanes::{Batch, Out, LANES};
+    const PREFETCH: usize = 16;
+    let n = pairs.len();
+    let shear = &mut hist.shear[..n];
+    let active = &mut hist.active[..n];
+    let cbrt = hist.cbrt;
+    let hot = ctx.hot;
+    let mut count = 0;
+    let mut batch = Batch::default();
+    let mut out = Out::default();
+    let mut pend = [(0usize, 0usize, 0usize); LANES];
+    let mut np = 0;
+    let mut bpair: Option<&PairParams> = None;
+    for k in 0..n {
+        // The second particle of an entry a few ahead, on its way to the cache.
+        if let Some(&(_, b)) = pairs.get(k + PREFETCH) {
+            let p = (&hot[b as usize] as *const Hot).cast::<i8>();
+            // SAFETY: prefetching has no effect on memory; both lines of an element of `hot`.
+            unsafe {
+                core::arch::x86_64::_mm_prefetch::<{ core::arch::x86_64::_MM_HINT_T0 }>(p);
+                core::arch::x86_64::_mm_prefetch::<{ core::arch::x86_64::_MM_HINT_T0 }>(p.wrapping_add(64));
+            }
+        }
+        let (a, b) = (pairs[k].0 as usize, pairs[k].1 as usize);
+        if !take(b) {
+            continue;
+        }
+        let (pi, pj) = (&hot[a], &hot[b]);
+        let d = ctx.periodic.min_image(pj.position - pi.position);
+        let dist2 = d.norm2();
+        let outer = pi.radius + pj.radius + ctx.max_gap;
+        let in_reach = dist2 < outer * outer;
+        if !in_reach {
+            // Apart, or a NaN distance (rejected here; the NaN check names it).
+            if active[k] {
+                shear[k] = Vec3::ZERO;
+                active[k] = false;
+            }
+            continue;
+        }
+        let pair = ctx.materials.pair(pi.material, pj.material);
+        let fits = match (pair, bpair) {
+            (Some(p), Some(q)) => core::ptr::eq(p, q),
+            (Some(_), None) => true,
+            (None, _) => false,
+        } && pi.inv_mass + pj.inv_mass > 0.0;
+        if !fits {
+            for &(kk, _, _) in &pend[..np] {
+                count += settle_one(ctx, pairs, shear, active, cbrt, kk, sink);
+            }
+            (np, bpair) = (0, None);
+            count += settle_one(ctx, pairs, shear, active, cbrt, k, sink);
+            continue;
+        }
+        bpair = pair;
+        let l = np;
+        for c in 0..3 {
+            batch.d[c][l] = d[c];
+            batch.vi[c][l] = pi.velocity[c];
+            batch.vj[c][l] = pj.velocity[c];
+            batch.wi[c][l] = pi.angular_velocity[c];
+            batch.wj[c][l] = pj.angular_velocity[c];
+            batch.shear[c][l] = shear[k][c];
+        }
+        batch.dist2[l] = dist2;
+        batch.ri[l] = pi.radius;
+        batch.rj[l] = pj.radius;
+        batch.inv_mi[l] = pi.inv_mass;
+        batch.inv_mj[l] = pj.inv_mass;
+        pend[l] = (k, a, b);
+        np += 1;
+        if np == LANES {
+            let p = bpair.expect("a full batch has its pair");
+            #[cfg(test)]
+            tests::BATCHES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            // SAFETY: `lanes_cover` checked that the CPU has AVX-512F.
+            unsafe { crate::lanes::law(p, &ctx.opts, ctx.dt, &batch, &mut out) };
+            for (l, &(k, a, b)) in pend.iter().enumerate() {
+                let v3 = |x: &crate::lanes::L3| Vec3::new(x[0][l], x[1][l], x[2][l]);
+                if out.contact >> l & 1 != 0 {
+                    shear[k] = v3(&out.shear);
+                    active[k] = true;
+                    let c = Contribution {
+                        f_a: v3(&out.f_a),
+                        t_a: v3(&out.t_a),
+                        t_b: v3(&out.t_b),
+                        m_a: Vec3::ZERO,
+                        roll_a: out.roll_a[l],
+                        roll_b: out.roll_b[l],
+                    };
+                    sink.put(a, b, &c);
+                    count += 1;
+                } else if active[k] {
+                    shear[k] = Vec3::ZERO;
+                    active[k] = false;
+                }
+            }
+            (np, bpair) = (0, None);
+        }
+    }
+    for &(kk, _, _) in &pend[..np] {
+        count += settle_one(ctx, pairs, shear, active, cbrt, kk, sink);
+    }
+    count
+}
+
 /// Evaluates the pairs of `pairs` whose second particle is below `hi` and adds them to `acc`
 /// (in list order); returns how many are in contact. The plain loop.
 #[inline(always)]
@@ -712,6 +880,35 @@ mod avx2 {
     }
 }
 
+/// The loops over the eight-lane law ([`lanes_cover`]).
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    use super::*;
+
+    #[target_feature(enable = "avx2,avx512f")]
+    pub(super) fn inner_pairs(
+        ctx: &Kernel<'_>,
+        pairs: &[(u32, u32)],
+        hist: &mut Hist<'_>,
+        hi: usize,
+        acc: &mut Acc<'_>,
+    ) -> usize {
+        pairs_body_lanes(ctx, pairs, hist, |b| b < hi, acc)
+    }
+
+    #[target_feature(enable = "avx2,avx512f")]
+    pub(super) fn crossing_pairs(
+        ctx: &Kernel<'_>,
+        pairs: &[(u32, u32)],
+        hist: &mut Hist<'_>,
+        hi: usize,
+        buf: &mut Vec<(u32, u32, Contribution)>,
+    ) -> usize {
+        buf.clear();
+        pairs_body_lanes(ctx, pairs, hist, |b| b >= hi, buf)
+    }
+}
+
 #[inline]
 fn has_avx2() -> bool {
     #[cfg(target_arch = "x86_64")]
@@ -725,6 +922,11 @@ fn has_avx2() -> bool {
 }
 
 fn inner_pairs(ctx: &Kernel<'_>, pairs: &[(u32, u32)], hist: &mut Hist<'_>, hi: usize, acc: &mut Acc<'_>) -> usize {
+    #[cfg(target_arch = "x86_64")]
+    if lanes_cover(ctx) {
+        // SAFETY: the CPU supports AVX2 and AVX-512F (`lanes_cover` checked; AVX-512F implies AVX2).
+        return unsafe { avx512::inner_pairs(ctx, pairs, hist, hi, acc) };
+    }
     #[cfg(target_arch = "x86_64")]
     if has_avx2() {
         // SAFETY: the CPU supports AVX2 (checked just above).
@@ -740,6 +942,11 @@ fn crossing_pairs(
     hi: usize,
     buf: &mut Vec<(u32, u32, Contribution)>,
 ) -> usize {
+    #[cfg(target_arch = "x86_64")]
+    if lanes_cover(ctx) {
+        // SAFETY: as in `inner_pairs`.
+        return unsafe { avx512::crossing_pairs(ctx, pairs, hist, hi, buf) };
+    }
     #[cfg(target_arch = "x86_64")]
     if has_avx2() {
         // SAFETY: the CPU supports AVX2 (checked just above).
@@ -859,5 +1066,91 @@ impl PairList {
             });
         }
         self.n_active = counts.iter().sum();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::generate::Rng;
+    use crate::*;
+    use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+    /// Forces the scalar law (both laws give the same bits, so other tests see no difference).
+    pub(super) static SCALAR_ONLY: AtomicBool = AtomicBool::new(false);
+    /// Batches the eight-lane law has evaluated.
+    pub(super) static BATCHES: AtomicUsize = AtomicUsize::new(0);
+
+    /// A jostling cluster of 216 overlapping spheres (random radii, velocities and spins, one
+    /// fixed sphere, a second material pair) run for 150 steps; the state's bits.
+    fn cluster(contact: ContactOptions, mu_s: f64, sjkr: f64, threads: usize) -> Vec<u64> {
+        let mut t = MaterialTable::new();
+        let a = t.add(Material::new("a", 1e7, 0.3, 2500.0)).unwrap();
+        let b = t.add(Material::new("b", 3e7, 0.25, 2000.0)).unwrap();
+        let it = Interaction::new(0.4, mu_s, 0.3).with_cohesion_energy_density(sjkr);
+        for (x, y) in [(a, a), (a, b), (b, b)] {
+            t.set_interaction(x, y, it).unwrap();
+        }
+        let opts = SimOptions {
+            gravity: Vec3::ZERO,
+            contact,
+            threads,
+            ..SimOptions::default()
+        };
+        let mut sim = Simulation::new(t, opts).unwrap();
+        let mut rng = Rng::new(7);
+        let mut u = |s: f64| s * (2.0 * rng.uniform() - 1.0);
+        for i in 0..216 {
+            let (x, y, z) = ((i % 6) as f64, ((i / 6) % 6) as f64, (i / 36) as f64);
+            let pos = Vec3::new(x, y, z) * 3.95e-3 + Vec3::new(u(1e-4), u(1e-4), u(1e-4));
+            let mat = if i % 7 == 0 { b } else { a };
+            let mut p = ParticleSpec::new(pos, 2e-3 + u(1e-4), mat)
+                .with_velocity(Vec3::new(u(0.2), u(0.2), u(0.2)))
+                .with_angular_velocity(Vec3::new(u(80.0), u(80.0), u(80.0)));
+            if i == 100 {
+                p = p.fixed();
+            }
+            sim.add_particle(p).unwrap();
+        }
+        sim.run(150).unwrap();
+        let p = sim.particles();
+        [p.positions(), p.velocities(), p.angular_velocities()]
+            .iter()
+            .flat_map(|v| v.iter().flat_map(|v| [v.x, v.y, v.z]))
+            .map(f64::to_bits)
+            .collect()
+    }
+
+    #[test]
+    fn the_eight_lane_law_gives_the_scalar_laws_bits() {
+        let models = [
+            (SlidingConvention::Liggghts, HistoryUpdate::Project, 0.5, 1e5),
+            (SlidingConvention::Liggghts, HistoryUpdate::Rotate, 0.5, 0.0),
+            (SlidingConvention::DemEngine, HistoryUpdate::Rotate, 0.3, 2e5),
+            (SlidingConvention::DemEngine, HistoryUpdate::Project, 0.0, 0.0),
+        ];
+        let before = BATCHES.load(Ordering::Relaxed);
+        for (sliding, history, mu_s, sjkr) in models {
+            let contact = ContactOptions {
+                sliding,
+                history,
+                ..ContactOptions::default()
+            };
+            for threads in [1, 2] {
+                SCALAR_ONLY.store(true, Ordering::Relaxed);
+                let scalar = cluster(contact, mu_s, sjkr, threads);
+                SCALAR_ONLY.store(false, Ordering::Relaxed);
+                let lanes = cluster(contact, mu_s, sjkr, threads);
+                assert!(
+                    scalar == lanes,
+                    "{sliding:?} {history:?} μs {mu_s} sjkr {sjkr}, {threads} threads: the laws differ"
+                );
+            }
+        }
+        let batches = BATCHES.load(Ordering::Relaxed) - before;
+        eprintln!(
+            "eight-lane batches evaluated: {batches} (AVX-512F: {})",
+            crate::lanes::available()
+        );
+        assert!(batches > 0 || !crate::lanes::available());
     }
 }

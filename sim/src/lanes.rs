@@ -1,0 +1,311 @@
+//! The particle–particle contact law over eight contacts at once (AVX-512), for the common case:
+//! Hertz–Mindlin with or without `sjkr` cohesion, type A rolling, no JKR pair in the scene, both
+//! bodies dynamic. Each lane makes exactly the scalar law's operations in the scalar law's order
+//! (`contact::hertz_mindlin` and the pair kernel around it; no fused multiply–add, and the same
+//! NaN and signed-zero behaviour of `max`), so a lane gives the scalar law's bits. The caller
+//! gathers the lanes and adds their contributions in list order, so the sums are unchanged too.
+
+use crate::contact::{ContactOptions, HistoryUpdate, SlidingConvention};
+use crate::material::PairParams;
+
+/// Contacts per batch.
+pub(crate) const LANES: usize = 8;
+
+/// Eight lanes of one quantity.
+pub(crate) type L = [f64; LANES];
+/// Eight lanes of a vector (x, y, z).
+pub(crate) type L3 = [L; 3];
+
+/// What the law reads per lane, filled by the pair loop.
+#[derive(Default)]
+pub(crate) struct Batch {
+    /// Separation b − a (m), shortest image.
+    pub(crate) d: L3,
+    /// Its square (m²).
+    pub(crate) dist2: L,
+    pub(crate) ri: L,
+    pub(crate) rj: L,
+    pub(crate) inv_mi: L,
+    pub(crate) inv_mj: L,
+    pub(crate) vi: L3,
+    pub(crate) vj: L3,
+    pub(crate) wi: L3,
+    pub(crate) wj: L3,
+    /// Tangential spring before the step.
+    pub(crate) shear: L3,
+}
+
+/// What the law gives per lane.
+#[derive(Default)]
+pub(crate) struct Out {
+    /// Bit l set when lane l is in contact (the other fields are meaningless elsewhere).
+    pub(crate) contact: u8,
+    pub(crate) f_a: L3,
+    pub(crate) t_a: L3,
+    pub(crate) t_b: L3,
+    pub(crate) roll_a: L,
+    pub(crate) roll_b: L,
+    /// Tangential spring after the step.
+    pub(crate) shear: L3,
+}
+
+/// Whether this CPU runs [`law`].
+pub(crate) fn available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx512f")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+pub(crate) use x86::law;
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use super::*;
+    use core::arch::x86_64::*;
+
+    type V = __m512d;
+
+    /// Three lanes' worth of a vector.
+    #[derive(Clone, Copy)]
+    struct V3 {
+        x: V,
+        y: V,
+        z: V,
+    }
+
+    #[target_feature(enable = "avx512f")]
+    fn splat(a: f64) -> V {
+        _mm512_set1_pd(a)
+    }
+    #[target_feature(enable = "avx512f")]
+    fn load(a: &L) -> V {
+        // SAFETY: `a` is eight f64 (unaligned loads are allowed).
+        unsafe { _mm512_loadu_pd(a.as_ptr()) }
+    }
+    #[target_feature(enable = "avx512f")]
+    fn store(v: V, a: &mut L) {
+        // SAFETY: `a` is eight f64.
+        unsafe { _mm512_storeu_pd(a.as_mut_ptr(), v) }
+    }
+    #[target_feature(enable = "avx512f")]
+    fn load3(a: &L3) -> V3 {
+        V3 {
+            x: load(&a[0]),
+            y: load(&a[1]),
+            z: load(&a[2]),
+        }
+    }
+    #[target_feature(enable = "avx512f")]
+    fn store3(v: V3, a: &mut L3) {
+        store(v.x, &mut a[0]);
+        store(v.y, &mut a[1]);
+        store(v.z, &mut a[2]);
+    }
+    #[target_feature(enable = "avx512f")]
+    fn add(a: V, b: V) -> V {
+        _mm512_add_pd(a, b)
+    }
+    #[target_feature(enable = "avx512f")]
+    fn sub(a: V, b: V) -> V {
+        _mm512_sub_pd(a, b)
+    }
+    #[target_feature(enable = "avx512f")]
+    fn mul(a: V, b: V) -> V {
+        _mm512_mul_pd(a, b)
+    }
+    #[target_feature(enable = "avx512f")]
+    fn div(a: V, b: V) -> V {
+        _mm512_div_pd(a, b)
+    }
+    #[target_feature(enable = "avx512f")]
+    fn sqrt(a: V) -> V {
+        _mm512_sqrt_pd(a)
+    }
+    /// `a` where `m` is clear, `b` where it is set.
+    #[target_feature(enable = "avx512f")]
+    fn pick(m: __mmask8, a: V, b: V) -> V {
+        _mm512_mask_blend_pd(m, a, b)
+    }
+    #[target_feature(enable = "avx512f")]
+    fn lt(a: V, b: V) -> __mmask8 {
+        _mm512_cmp_pd_mask::<_CMP_LT_OQ>(a, b)
+    }
+    #[target_feature(enable = "avx512f")]
+    fn gt(a: V, b: V) -> __mmask8 {
+        _mm512_cmp_pd_mask::<_CMP_GT_OQ>(a, b)
+    }
+    #[target_feature(enable = "avx512f")]
+    fn add3(a: V3, b: V3) -> V3 {
+        V3 {
+            x: add(a.x, b.x),
+            y: add(a.y, b.y),
+            z: add(a.z, b.z),
+        }
+    }
+    #[target_feature(enable = "avx512f")]
+    fn sub3(a: V3, b: V3) -> V3 {
+        V3 {
+            x: sub(a.x, b.x),
+            y: sub(a.y, b.y),
+            z: sub(a.z, b.z),
+        }
+    }
+    /// `a * s` as `Vec3 * f64`.
+    #[target_feature(enable = "avx512f")]
+    fn scale(a: V3, s: V) -> V3 {
+        V3 {
+            x: mul(a.x, s),
+            y: mul(a.y, s),
+            z: mul(a.z, s),
+        }
+    }
+    /// `Vec3::dot`: x·x′ + y·y′ + z·z′, left to right.
+    #[target_feature(enable = "avx512f")]
+    fn dot(a: V3, b: V3) -> V {
+        add(add(mul(a.x, b.x), mul(a.y, b.y)), mul(a.z, b.z))
+    }
+    /// `Vec3::cross`.
+    #[target_feature(enable = "avx512f")]
+    fn cross(a: V3, b: V3) -> V3 {
+        V3 {
+            x: sub(mul(a.y, b.z), mul(a.z, b.y)),
+            y: sub(mul(a.z, b.x), mul(a.x, b.z)),
+            z: sub(mul(a.x, b.y), mul(a.y, b.x)),
+        }
+    }
+    #[target_feature(enable = "avx512f")]
+    fn pick3(m: __mmask8, a: V3, b: V3) -> V3 {
+        V3 {
+            x: pick(m, a.x, b.x),
+            y: pick(m, a.y, b.y),
+            z: pick(m, a.z, b.z),
+        }
+    }
+
+    /// The contact law of the eight lanes of `b` for pair parameters `p` (a pair without JKR),
+    /// options `o` (without the normal-force clip) and step `dt`.
+    #[target_feature(enable = "avx512f")]
+    pub(crate) fn law(p: &PairParams, o: &ContactOptions, dt: f64, b: &Batch, out: &mut Out) {
+        let zero = splat(0.0);
+        let (ri, rj) = (load(&b.ri), load(&b.rj));
+        let dist2 = load(&b.dist2);
+        let sum = add(ri, rj);
+        // In reach (a NaN distance is not), not coincident.
+        let mut contact = lt(dist2, mul(sum, sum)) & _mm512_cmp_pd_mask::<_CMP_NEQ_UQ>(dist2, zero);
+        let dist = sqrt(dist2);
+        let inv_m = add(load(&b.inv_mi), load(&b.inv_mj));
+        // 1/dist, R* and m* from one division (both bodies dynamic: the caller checked).
+        let q = div(splat(1.0), mul(mul(dist, sum), inv_m));
+        let inv_dist = mul(mul(q, sum), inv_m);
+        let r_eff = mul(mul(ri, rj), mul(mul(q, dist), inv_m));
+        let m_eff = mul(mul(q, dist), sum);
+        let n = scale(load3(&b.d), inv_dist);
+        let overlap = sub(sum, dist);
+        let half = mul(splat(0.5), overlap);
+        let (arm_i, arm_j) = (sub(ri, half), sub(rj, half));
+        let vi = add3(load3(&b.vi), cross(load3(&b.wi), scale(n, arm_i)));
+        let vj = add3(load3(&b.vj), cross(load3(&b.wj), scale(n, mul(arm_j, splat(-1.0)))));
+        let vrel = sub3(vi, vj);
+
+        // Hertz (contact::hertz_mindlin without JKR).
+        contact &= gt(overlap, zero);
+        let sq = sqrt(mul(r_eff, overlap));
+        let sn = mul(splat(2.0 * p.e_eff), sq);
+        let f_el = mul(mul(splat(2.0 / 3.0), sn), overlap);
+        let st = mul(splat(8.0 * p.g_eff), sq);
+        let un = dot(vrel, n);
+        let finite_m = lt(_mm512_abs_pd(m_eff), splat(f64::INFINITY));
+        let gn = pick(finite_m, zero, mul(splat(p.damping), sqrt(mul(sn, m_eff))));
+        let mut f = add(f_el, mul(gn, un));
+        let friction_normal = _mm512_abs_pd(add(f, zero));
+        if p.cohesion_k > 0.0 {
+            // sjkr_area(ri, rj, dist), after damping and outside the Coulomb limit.
+            let a = mul(
+                mul(
+                    mul(sub(sub(dist, ri), rj), sub(add(dist, ri), rj)),
+                    add(sub(dist, ri), rj),
+                ),
+                add(add(dist, ri), rj),
+            );
+            let area = _mm512_max_pd(div(mul(splat(0.25 * core::f64::consts::PI), a), mul(dist, dist)), zero);
+            f = sub(f, mul(splat(p.cohesion_k), area));
+        }
+
+        // Tangential spring in the current tangent plane, then accumulated.
+        let vt = sub3(vrel, scale(n, un));
+        let v = load3(&b.shear);
+        let mut s = sub3(v, scale(n, dot(v, n)));
+        if o.history == HistoryUpdate::Rotate {
+            let (l_new, l_old) = (dot(s, s), dot(v, v));
+            let grow = gt(l_new, zero);
+            s = pick3(grow, s, scale(s, sqrt(div(l_old, l_new))));
+        }
+        s = add3(s, scale(vt, splat(dt)));
+        let ft_el = scale(s, mul(st, splat(-1.0)));
+        let gt_damp = mul(gn, splat(p.damping_t_ratio));
+        let ft_damp = scale(vt, mul(gt_damp, splat(-1.0)));
+        let limit = mul(splat(p.mu_s), friction_normal);
+        let spring = gt(st, zero);
+        let inv_st = div(splat(-1.0), st);
+        let (mut ft, s_slide, slide) = match o.sliding {
+            SlidingConvention::Liggghts => {
+                let m2 = dot(ft_el, ft_el);
+                let slide = gt(m2, mul(limit, limit));
+                let capped = scale(ft_el, div(limit, sqrt(m2)));
+                let back = pick3(
+                    spring,
+                    V3 {
+                        x: zero,
+                        y: zero,
+                        z: zero,
+                    },
+                    scale(capped, inv_st),
+                );
+                (pick3(slide, add3(ft_el, ft_damp), capped), back, slide)
+            }
+            SlidingConvention::DemEngine => {
+                let trial = add3(ft_el, ft_damp);
+                let m2 = dot(trial, trial);
+                let slide = gt(m2, mul(limit, limit));
+                let capped = scale(trial, div(limit, sqrt(m2)));
+                let back = pick3(
+                    spring,
+                    V3 {
+                        x: zero,
+                        y: zero,
+                        z: zero,
+                    },
+                    scale(sub3(capped, ft_damp), inv_st),
+                );
+                (pick3(slide, trial, capped), back, slide)
+            }
+        };
+        s = pick3(slide, s, s_slide);
+        // No friction (μs = 0 or no repulsive load): no tangential force, no spring.
+        let none = _mm512_cmp_pd_mask::<_CMP_LE_OQ>(limit, zero);
+        let z3 = V3 {
+            x: zero,
+            y: zero,
+            z: zero,
+        };
+        ft = pick3(none, ft, z3);
+        s = pick3(none, s, z3);
+
+        let force = sub3(ft, scale(n, f));
+        let tf = cross(n, ft);
+        let roll = mul(splat(p.mu_r), friction_normal);
+        out.contact = contact;
+        store3(force, &mut out.f_a);
+        store3(scale(tf, arm_i), &mut out.t_a);
+        store3(scale(tf, arm_j), &mut out.t_b);
+        store(mul(roll, arm_i), &mut out.roll_a);
+        store(mul(roll, arm_j), &mut out.roll_b);
+        store3(s, &mut out.shear);
+    }
+}
