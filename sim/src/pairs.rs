@@ -1016,20 +1016,33 @@ impl PairList {
             .map(|&x| self.pairs.partition_point(|q| (q.0 as usize) < x))
             .collect();
         let pairs = &self.pairs;
-        self.cross.resize_with(threads, Vec::new);
+        self.cross.resize_with((threads - 1) * threads, Vec::new);
         let cross = &mut self.cross;
         let mut counts = vec![0usize; threads];
         let ctx = &ctx;
         {
-            // Phase 1: the pairs that reach into a higher range, into per-block buffers.
-            let ranges = blocks(&mut self.shear, &mut self.rolling, &mut self.active, &self.cbrt, &kb)
+            // Phase 1: the pairs that reach into a higher range, into buffers. Each block but the
+            // last (which has none) is cut into `threads` runs of entries, and run s of every
+            // block goes to thread s, so the crossings are shared evenly; the buffers in (block,
+            // run) order hold them in list order.
+            let nb = threads - 1;
+            let mut fine: Vec<usize> = (0..nb)
+                .flat_map(|r| (0..threads).map(move |s| (r, s)))
+                .map(|(r, s)| kb[r] + (kb[r + 1] - kb[r]) * s / threads)
+                .collect();
+            fine.extend([kb[nb], np]);
+            let mut runs: Vec<_> = blocks(&mut self.shear, &mut self.rolling, &mut self.active, &self.cbrt, &fine)
                 .into_iter()
                 .zip(cross.iter_mut())
-                .zip(counts.iter_mut())
+                .enumerate()
+                .take(nb * threads)
+                .map(|(i, (hist, buf))| (i % threads, i / threads, (fine[i], fine[i + 1]), hist, buf))
                 .collect();
-            team.map(ranges, |r, ((mut hist, buf), count)| {
-                *count += crossing_pairs(ctx, &pairs[kb[r]..kb[r + 1]], &mut hist, pb[r + 1], buf);
+            runs.sort_by_key(|x| (x.0, x.1));
+            let found = team.map(runs, |_, (_, r, (lo, hi), mut hist, buf)| {
+                crossing_pairs(ctx, &pairs[lo..hi], &mut hist, pb[r + 1], buf)
             });
+            counts[0] += found.iter().sum::<usize>();
             // Phase 2: each range adds its lower crossings, its inner pairs, its upper crossings.
             let cross = &*cross;
             let f_blocks = split_at_bounds(force, &pb);
@@ -1051,7 +1064,7 @@ impl PairList {
                     roll,
                     epsd,
                 };
-                for buf in &cross[..r] {
+                for buf in &cross[..r * threads] {
                     for (_, b, c) in buf {
                         let b = *b as usize;
                         if (lo..hi).contains(&b) {
@@ -1060,8 +1073,10 @@ impl PairList {
                     }
                 }
                 *count += inner_pairs(ctx, &pairs[kb[r]..kb[r + 1]], &mut hist, hi, &mut acc);
-                for (a, _, c) in &cross[r] {
-                    acc.add_a(*a as usize, c);
+                for buf in cross.get(r * threads..(r + 1) * threads).unwrap_or(&[]) {
+                    for (a, _, c) in buf {
+                        acc.add_a(*a as usize, c);
+                    }
                 }
             });
         }
