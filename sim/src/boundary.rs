@@ -6,9 +6,6 @@
 //! particles. The reactions on the geometry are summed afterwards on one thread, in particle order,
 //! from the contacts the ranges recorded.
 
-use std::collections::HashMap;
-use std::hash::BuildHasherDefault;
-
 use crate::team::Team;
 
 use crate::contact::{epsd_rolling_torque, hertz_mindlin, sjkr_wall_area, ContactHistory, ContactInput};
@@ -18,8 +15,84 @@ use crate::material::{cutoff_cbrt, MaterialId, MaterialTable, PairParams};
 use crate::pairs::ParticleView;
 use crate::vec3::Vec3;
 
-/// Plane contact history by (particle id << 32 | plane index).
-pub(crate) type PlaneContacts = HashMap<u64, ContactHistory, BuildHasherDefault<crate::sim::KeyHasher>>;
+/// Plane contact histories by key (particle id << 32 | plane index): the last evaluation's
+/// contacts in evaluation order, each particle's together, and per id where its contacts start.
+/// A lookup is an index and a short scan, and recording a contact a push (no hashing on the
+/// serial part of a two-thread step).
+#[derive(Debug, Clone, Default)]
+pub(crate) struct PlaneContacts {
+    list: Vec<(u64, ContactHistory)>,
+    /// Per particle id: the index in `list` where its contacts start. Stale for ids without
+    /// contacts now, which the key check in `get` catches.
+    first: Vec<u32>,
+}
+
+impl PlaneContacts {
+    /// The history of contact `key`.
+    pub(crate) fn get(&self, key: &u64) -> Option<&ContactHistory> {
+        let id = key >> 32;
+        let start = *self.first.get(id as usize)? as usize;
+        self.list
+            .get(start..)?
+            .iter()
+            .take_while(|(k, _)| k >> 32 == id)
+            .find(|(k, _)| k == key)
+            .map(|(_, h)| h)
+    }
+
+    /// Empties it for a new evaluation.
+    pub(crate) fn clear(&mut self) {
+        self.list.clear();
+    }
+
+    /// Records contact `key`; a particle's contacts must be pushed together.
+    pub(crate) fn push(&mut self, key: u64, hist: ContactHistory) {
+        let id = (key >> 32) as usize;
+        if self.list.last().is_none_or(|(k, _)| k >> 32 != id as u64) {
+            if id >= self.first.len() {
+                self.first.resize(id + 1, u32::MAX);
+            }
+            self.first[id] = self.list.len() as u32;
+        }
+        self.list.push((key, hist));
+    }
+
+    /// Number of contacts.
+    pub(crate) fn len(&self) -> usize {
+        self.list.len()
+    }
+
+    /// Heap bytes held.
+    pub(crate) fn memory_bytes(&self) -> usize {
+        self.list.capacity() * core::mem::size_of::<(u64, ContactHistory)>() + self.first.capacity() * 4
+    }
+
+    /// Keeps the contacts whose key `keep` accepts.
+    pub(crate) fn retain(&mut self, keep: impl Fn(u64) -> bool) {
+        let list = core::mem::take(&mut self.list);
+        for (k, h) in list.into_iter().filter(|(k, _)| keep(*k)) {
+            self.push(k, h);
+        }
+    }
+
+    /// The contacts, in evaluation order.
+    pub(crate) fn iter(&self) -> impl Iterator<Item = &(u64, ContactHistory)> {
+        self.list.iter()
+    }
+}
+
+impl FromIterator<(u64, ContactHistory)> for PlaneContacts {
+    fn from_iter<I: IntoIterator<Item = (u64, ContactHistory)>>(items: I) -> Self {
+        let mut v: Vec<_> = items.into_iter().collect();
+        // Each particle's contacts together.
+        v.sort_unstable_by_key(|x| x.0);
+        let mut c = PlaneContacts::default();
+        for (k, h) in v {
+            c.push(k, h);
+        }
+        c
+    }
+}
 
 /// What a contact is with.
 #[derive(Debug, Clone, Copy)]
@@ -410,7 +483,7 @@ pub(crate) fn geometry_forces(
                     let w = &mut planes[k as usize];
                     w.force -= t.force;
                     w.torque += (t.xc - w.point()).cross(-t.force);
-                    next.insert(((t.id as u64) << 32) | k as u64, t.hist);
+                    next.push(((t.id as u64) << 32) | k as u64, t.hist);
                 }
                 Target::Wall { wall, facet } => {
                     let w = &mut walls[wall as usize];

@@ -723,7 +723,7 @@ fn pairs_body_lanes(
     let mut bpair: Option<&PairParams> = None;
     for k in 0..n {
         // The second particle of an entry a few ahead, on its way to the cache.
-        if let Some(&(_, b)) = pairs.get(k + PREFETCH) {
+        if let Some(&(_, b)) = pairs.get(k + PREFETCH).filter(|e| take(e.1 as usize)) {
             let p = (&hot[b as usize] as *const Hot).cast::<i8>();
             // SAFETY: prefetching has no effect on memory; both lines of an element of `hot`.
             unsafe {

@@ -7,8 +7,6 @@
 
 use std::sync::Arc;
 
-use std::hash::Hasher;
-
 use crate::bond::{bond_frequencies, Bond, BondCounts, BondKinematics, BreakMode, BrokenBond};
 use crate::boundary::{geometry_forces, GeoCtx, GeoScratch, PlaneContacts};
 use crate::contact::{ContactHistory, ContactOptions, RollingModel};
@@ -115,24 +113,6 @@ pub fn rayleigh_time(radius: f64, density: f64, shear_modulus: f64, poisson_rati
 /// Hertz contact duration t_c = 2.868 (m*²/(R* E*² v))^{1/5} (s).
 pub fn hertz_contact_time(m_eff: f64, r_eff: f64, e_eff: f64, speed: f64) -> f64 {
     2.868 * (m_eff * m_eff / (r_eff * e_eff * e_eff * speed)).powf(0.2)
-}
-
-/// A multiplicative hasher for the 64-bit contact keys (std's SipHash is needlessly slow here).
-#[derive(Default, Clone, Copy)]
-pub(crate) struct KeyHasher(u64);
-
-impl Hasher for KeyHasher {
-    fn finish(&self) -> u64 {
-        self.0
-    }
-    fn write(&mut self, bytes: &[u8]) {
-        for &b in bytes {
-            self.0 = (self.0.rotate_left(5) ^ b as u64).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
-        }
-    }
-    fn write_u64(&mut self, k: u64) {
-        self.0 = (k ^ (k >> 29)).wrapping_mul(0x9e37_79b9_7f4a_7c15);
-    }
 }
 
 /// A DEM simulation. Build with [`Simulation::new`], add particles and planes, then call
@@ -455,7 +435,7 @@ impl Simulation {
             + cap(&p.inv_inertia)
             + cap(&p.material)
             + cap(&self.roll);
-        let walls = self.pw_contacts.capacity() * (size_of::<(u64, ContactHistory)>() + 1);
+        let walls = self.pw_contacts.memory_bytes();
         particles + self.pp_contacts.memory_bytes() + self.grid.memory_bytes() + walls
     }
 
@@ -816,7 +796,7 @@ impl Simulation {
             self.pp_contacts
                 .carry
                 .retain(|&(k, _)| ids.contains(&((k >> 32) as u32)) && ids.contains(&(k as u32)));
-            self.pw_contacts.retain(|&k, _| ids.contains(&((k >> 32) as u32)));
+            self.pw_contacts.retain(|k| ids.contains(&((k >> 32) as u32)));
             self.roll.resize(self.particles.len(), 0.0);
             self.prepared = false;
         }
@@ -1385,8 +1365,8 @@ impl Simulation {
     pub(crate) fn export_state(&self) -> crate::output::checkpoint::SimState {
         let b = &self.bonds;
         let pp = self.pp_contacts.sorted(&self.particles.id);
-        let mut pw: Vec<(u64, ContactHistory)> = self.pw_contacts.iter().map(|(&k, &h)| (k, h)).collect();
-        // Sorted so the file does not depend on the hash map's layout.
+        let mut pw: Vec<(u64, ContactHistory)> = self.pw_contacts.iter().copied().collect();
+        // Sorted by key, as the file has always been.
         pw.sort_unstable_by_key(|x| x.0);
         crate::output::checkpoint::SimState {
             particles: self.particles.clone(),
