@@ -500,3 +500,47 @@ pub(crate) fn geometry_forces(
     core::mem::swap(plane_hist, next);
     core::mem::swap(&mut wall_hist.map, &mut wall_hist.next);
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn h(x: f64) -> ContactHistory {
+        ContactHistory {
+            shear: Vec3::new(x, 0.0, 0.0),
+            rolling: Vec3::ZERO,
+        }
+    }
+
+    const fn key(id: u64, plane: u64) -> u64 {
+        (id << 32) | plane
+    }
+
+    #[test]
+    fn plane_contacts_find_this_evaluations_contacts_and_nothing_stale() {
+        let mut c = PlaneContacts::default();
+        c.push(key(5, 0), h(1.0));
+        c.push(key(5, 2), h(2.0));
+        c.push(key(9, 1), h(3.0));
+        assert_eq!(c.get(&key(5, 2)), Some(&h(2.0)));
+        assert_eq!(c.get(&key(9, 1)), Some(&h(3.0)));
+        assert_eq!(c.get(&key(5, 1)), None);
+        assert_eq!(c.get(&key(700, 0)), None);
+        // The next evaluation: particle 5 has left both planes; its start index is stale.
+        c.clear();
+        c.push(key(9, 1), h(4.0));
+        assert_eq!(c.get(&key(5, 0)), None);
+        assert_eq!(c.get(&key(9, 1)), Some(&h(4.0)));
+        assert_eq!(c.len(), 1);
+        // Restored from an unsorted list, then particle 9 removed.
+        let mut c: PlaneContacts = [(key(9, 3), h(5.0)), (key(2, 0), h(6.0)), (key(9, 0), h(7.0))]
+            .into_iter()
+            .collect();
+        assert_eq!(c.get(&key(9, 3)), Some(&h(5.0)));
+        assert_eq!(c.get(&key(9, 0)), Some(&h(7.0)));
+        c.retain(|k| k >> 32 != 9);
+        assert_eq!(c.get(&key(9, 3)), None);
+        assert_eq!(c.get(&key(2, 0)), Some(&h(6.0)));
+        assert_eq!(c.iter().count(), 1);
+    }
+}
