@@ -1,6 +1,5 @@
 //! The particle–particle contact law over eight contacts at once (AVX-512), for the common case:
-//! Hertz–Mindlin with or without `sjkr` cohesion, type A rolling, no JKR pair in the scene, both
-//! bodies dynamic. Each lane makes exactly the scalar law's operations in the scalar law's order
+//! Hertz–Mindlin with or without JKR or `sjkr` cohesion, type A rolling, both bodies dynamic. Each lane makes exactly the scalar law's operations in the scalar law's order
 //! (`contact::hertz_mindlin` and the pair kernel around it; no fused multiply–add, and the same
 //! NaN and signed-zero behaviour of `max`), so a lane gives the scalar law's bits. The caller
 //! gathers the lanes and adds their contributions in list order, so the sums are unchanged too.
@@ -33,6 +32,8 @@ pub(crate) struct Batch {
     pub(crate) wj: L3,
     /// Tangential spring before the step.
     pub(crate) shear: L3,
+    /// ∛R* of the pair (read for a JKR pair only).
+    pub(crate) r3: L,
 }
 
 /// What the law gives per lane.
@@ -188,22 +189,68 @@ mod x86 {
         }
     }
 
-    /// The contact law of the eight lanes of `b` for pair parameters `p` (a pair without JKR),
-    /// options `o` (without the normal-force clip) and step `dt`.
+    /// `contact::jkr_radius_solve` per lane: the contact radius a at `overlap` (lanes of
+    /// `active` only, each stopping where the scalar solve stops), and the lanes without a root.
+    #[target_feature(enable = "avx512f")]
+    fn jkr_radius(overlap: V, r_eff: V, c: V, xm: V, active: __mmask8) -> (V, __mmask8) {
+        let zero = splat(0.0);
+        let inv_r = div(splat(1.0), r_eff);
+        let g = |x: V| sub(sub(mul(mul(mul(mul(x, x), x), x), inv_r), mul(c, x)), overlap);
+        let no_root = gt(g(xm), zero);
+        let mut x = _mm512_max_pd(
+            sqrt(sqrt(mul(mul(splat(2.0), r_eff), _mm512_max_pd(overlap, zero)))),
+            mul(splat(2.0), xm),
+        );
+        for _ in 0..2 {
+            let y = sqrt(sqrt(_mm512_max_pd(mul(r_eff, add(overlap, mul(c, x))), zero)));
+            let take = _mm512_cmp_pd_mask::<_CMP_GE_OQ>(y, xm) & _mm512_cmp_pd_mask::<_CMP_LE_OQ>(y, x);
+            x = pick(take, x, y);
+        }
+        let mut run = active & !no_root;
+        for _ in 0..100 {
+            if run == 0 {
+                break;
+            }
+            let gx = g(x);
+            let dg = sub(mul(mul(mul(mul(splat(4.0), x), x), x), inv_r), c);
+            run &= !_mm512_cmp_pd_mask::<_CMP_LE_OQ>(dg, zero);
+            let step = div(gx, dg);
+            x = pick(run, x, sub(x, step));
+            run &= !_mm512_cmp_pd_mask::<_CMP_LE_OQ>(_mm512_abs_pd(step), mul(splat(1e-15), x));
+        }
+        let x = _mm512_max_pd(x, xm);
+        (mul(x, x), no_root)
+    }
+
+    /// The contact law of the eight lanes of `b` for pair parameters `p`, options `o` (without
+    /// the normal-force clip) and step `dt`.
     #[target_feature(enable = "avx512f")]
     pub(crate) fn law(p: &PairParams, o: &ContactOptions, dt: f64, b: &Batch, out: &mut Out) {
         let zero = splat(0.0);
+        let jkr = p.gamma != 0.0;
         let (ri, rj) = (load(&b.ri), load(&b.rj));
         let dist2 = load(&b.dist2);
         let sum = add(ri, rj);
+        // JKR: R* by its own division, the reach widened by the cut-off gap.
+        let (r_jkr, r3, cut) = if jkr {
+            let r3 = load(&b.r3);
+            (div(mul(ri, rj), sum), r3, mul(splat(p.jkr_cutoff_unit), r3))
+        } else {
+            (zero, zero, zero)
+        };
+        let reach = if jkr { sub(sum, cut) } else { sum };
         // In reach (a NaN distance is not), not coincident.
-        let mut contact = lt(dist2, mul(sum, sum)) & _mm512_cmp_pd_mask::<_CMP_NEQ_UQ>(dist2, zero);
+        let mut contact = lt(dist2, mul(reach, reach)) & _mm512_cmp_pd_mask::<_CMP_NEQ_UQ>(dist2, zero);
         let dist = sqrt(dist2);
         let inv_m = add(load(&b.inv_mi), load(&b.inv_mj));
         // 1/dist, R* and m* from one division (both bodies dynamic: the caller checked).
         let q = div(splat(1.0), mul(mul(dist, sum), inv_m));
         let inv_dist = mul(mul(q, sum), inv_m);
-        let r_eff = mul(mul(ri, rj), mul(mul(q, dist), inv_m));
+        let r_eff = if jkr {
+            r_jkr
+        } else {
+            mul(mul(ri, rj), mul(mul(q, dist), inv_m))
+        };
         let m_eff = mul(mul(q, dist), sum);
         let n = scale(load3(&b.d), inv_dist);
         let overlap = sub(sum, dist);
@@ -213,17 +260,38 @@ mod x86 {
         let vj = add3(load3(&b.vj), cross(load3(&b.wj), scale(n, mul(arm_j, splat(-1.0)))));
         let vrel = sub3(vi, vj);
 
-        // Hertz (contact::hertz_mindlin without JKR).
-        contact &= gt(overlap, zero);
-        let sq = sqrt(mul(r_eff, overlap));
-        let sn = mul(splat(2.0 * p.e_eff), sq);
-        let f_el = mul(mul(splat(2.0 / 3.0), sn), overlap);
-        let st = mul(splat(8.0 * p.g_eff), sq);
+        // contact::hertz_mindlin: JKR or Hertz.
+        let (f_el, sn, st, offset) = if jkr {
+            contact &= !lt(overlap, cut);
+            let xm = mul(splat(p.jkr_xm_unit), r3);
+            let (a, no_root) = jkr_radius(overlap, r_eff, splat(p.jkr_c), xm, contact);
+            contact &= !no_root;
+            let f = add(
+                mul(mul(splat(p.jkr_f_unit), a), sqrt(a)),
+                div(mul(mul(mul(splat(4.0 * p.e_eff), a), a), a), mul(splat(3.0), r_eff)),
+            );
+            (
+                f,
+                mul(splat(2.0 * p.e_eff), a),
+                mul(splat(8.0 * p.g_eff), a),
+                mul(splat(3.0 * core::f64::consts::PI * p.gamma), r_eff),
+            )
+        } else {
+            contact &= gt(overlap, zero);
+            let sq = sqrt(mul(r_eff, overlap));
+            let sn = mul(splat(2.0 * p.e_eff), sq);
+            (
+                mul(mul(splat(2.0 / 3.0), sn), overlap),
+                sn,
+                mul(splat(8.0 * p.g_eff), sq),
+                zero,
+            )
+        };
         let un = dot(vrel, n);
         let finite_m = lt(_mm512_abs_pd(m_eff), splat(f64::INFINITY));
         let gn = pick(finite_m, zero, mul(splat(p.damping), sqrt(mul(sn, m_eff))));
         let mut f = add(f_el, mul(gn, un));
-        let friction_normal = _mm512_abs_pd(add(f, zero));
+        let friction_normal = _mm512_abs_pd(add(f, offset));
         if p.cohesion_k > 0.0 {
             // sjkr_area(ri, rj, dist), after damping and outside the Coulomb limit.
             let a = mul(
@@ -234,7 +302,8 @@ mod x86 {
                 add(add(dist, ri), rj),
             );
             let area = _mm512_max_pd(div(mul(splat(0.25 * core::f64::consts::PI), a), mul(dist, dist)), zero);
-            f = sub(f, mul(splat(p.cohesion_k), area));
+            // Only while overlapping (a JKR pair also acts across a gap).
+            f = pick(gt(overlap, zero), f, sub(f, mul(splat(p.cohesion_k), area)));
         }
 
         // Tangential spring in the current tangent plane, then accumulated.

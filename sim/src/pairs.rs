@@ -682,15 +682,14 @@ fn settle_one(
     }
 }
 
-/// Whether the eight-lane law ([`crate::lanes`]) covers this evaluation: no JKR pair in the
-/// scene, type A rolling, no normal-force clip, and a CPU that has it.
+/// Whether the eight-lane law ([`crate::lanes`]) covers this evaluation: type A rolling, no
+/// normal-force clip, and a CPU that has it.
 fn lanes_cover(ctx: &Kernel<'_>) -> bool {
     #[cfg(test)]
     if tests::SCALAR_ONLY.load(std::sync::atomic::Ordering::Relaxed) {
         return false;
     }
-    ctx.max_gap == 0.0
-        && !matches!(ctx.opts.rolling, RollingModel::Epsd { .. })
+    !matches!(ctx.opts.rolling, RollingModel::Epsd { .. })
         && !ctx.opts.clip_attractive_normal
         && crate::lanes::available()
 }
@@ -773,6 +772,15 @@ fn pairs_body_lanes(
             batch.shear[c][l] = shear[k][c];
         }
         batch.dist2[l] = dist2;
+        // The entry's cached ∛R* (or the scalar law's own), for a JKR pair.
+        batch.r3[l] = match (cbrt.get(k), bpair) {
+            (Some(&c), _) => c,
+            (None, Some(p)) if p.gamma != 0.0 => {
+                let (ri, rj) = (pi.radius, pj.radius);
+                cutoff_cbrt(ri * rj / (ri + rj))
+            }
+            _ => 0.0,
+        };
         batch.ri[l] = pi.radius;
         batch.rj[l] = pj.radius;
         batch.inv_mi[l] = pi.inv_mass;
@@ -1096,12 +1104,15 @@ mod tests {
     pub(super) static BATCHES: AtomicUsize = AtomicUsize::new(0);
 
     /// A jostling cluster of 216 overlapping spheres (random radii, velocities and spins, one
-    /// fixed sphere, a second material pair) run for 150 steps; the state's bits.
-    fn cluster(contact: ContactOptions, mu_s: f64, sjkr: f64, threads: usize) -> Vec<u64> {
+    /// fixed sphere, a second material pair; JKR with `gamma` > 0) run for 150 steps; the
+    /// state's bits.
+    fn cluster(contact: ContactOptions, mu_s: f64, sjkr: f64, gamma: f64, threads: usize) -> Vec<u64> {
         let mut t = MaterialTable::new();
         let a = t.add(Material::new("a", 1e7, 0.3, 2500.0)).unwrap();
         let b = t.add(Material::new("b", 3e7, 0.25, 2000.0)).unwrap();
-        let it = Interaction::new(0.4, mu_s, 0.3).with_cohesion_energy_density(sjkr);
+        let it = Interaction::new(0.4, mu_s, 0.3)
+            .with_cohesion_energy_density(sjkr)
+            .with_surface_energy(gamma);
         for (x, y) in [(a, a), (a, b), (b, b)] {
             t.set_interaction(x, y, it).unwrap();
         }
@@ -1143,8 +1154,13 @@ mod tests {
             (SlidingConvention::DemEngine, HistoryUpdate::Rotate, 0.3, 2e5),
             (SlidingConvention::DemEngine, HistoryUpdate::Project, 0.0, 0.0),
         ];
+        let jkr = [
+            (SlidingConvention::Liggghts, HistoryUpdate::Project, 0.5, 0.0, 0.5),
+            (SlidingConvention::DemEngine, HistoryUpdate::Rotate, 0.3, 1e5, 2.0),
+        ];
+        let models = models.iter().map(|&(a, b, c, d)| (a, b, c, d, 0.0)).chain(jkr);
         let before = BATCHES.load(Ordering::Relaxed);
-        for (sliding, history, mu_s, sjkr) in models {
+        for (sliding, history, mu_s, sjkr, gamma) in models {
             let contact = ContactOptions {
                 sliding,
                 history,
@@ -1152,12 +1168,12 @@ mod tests {
             };
             for threads in [1, 2] {
                 SCALAR_ONLY.store(true, Ordering::Relaxed);
-                let scalar = cluster(contact, mu_s, sjkr, threads);
+                let scalar = cluster(contact, mu_s, sjkr, gamma, threads);
                 SCALAR_ONLY.store(false, Ordering::Relaxed);
-                let lanes = cluster(contact, mu_s, sjkr, threads);
+                let lanes = cluster(contact, mu_s, sjkr, gamma, threads);
                 assert!(
                     scalar == lanes,
-                    "{sliding:?} {history:?} μs {mu_s} sjkr {sjkr}, {threads} threads: the laws differ"
+                    "{sliding:?} {history:?} μs {mu_s} sjkr {sjkr} γ {gamma}, {threads} threads: the laws differ"
                 );
             }
         }
