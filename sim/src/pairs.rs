@@ -413,6 +413,55 @@ struct Hist<'a> {
     cbrt: &'a [f64],
 }
 
+impl Hist<'_> {
+    /// Entry `k` is out of contact: its history goes (EPSD's rolling moment too).
+    #[inline(always)]
+    fn release<const EPSD: bool>(&mut self, k: usize) {
+        if self.active[k] {
+            self.shear[k] = Vec3::ZERO;
+            if EPSD {
+                self.rolling[k] = Vec3::ZERO;
+            }
+            self.active[k] = false;
+        }
+    }
+
+    /// Evaluates entry `k` = (a, b), `dist2` = |`d`|² apart, by the scalar law, updates its
+    /// history and hands the contact to `sink`; returns 1 when in contact.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn settle<const EPSD: bool>(
+        &mut self,
+        ctx: &Kernel<'_>,
+        k: usize,
+        a: usize,
+        b: usize,
+        d: Vec3,
+        dist2: f64,
+        sink: &mut impl Sink,
+    ) -> usize {
+        let mut h = ContactHistory {
+            shear: self.shear[k],
+            rolling: if EPSD { self.rolling[k] } else { Vec3::ZERO },
+        };
+        match ctx.contact::<EPSD>(&ctx.hot[a], &ctx.hot[b], d, dist2, &mut h, self.cbrt.get(k)) {
+            Some(c) => {
+                self.shear[k] = h.shear;
+                if EPSD {
+                    self.rolling[k] = h.rolling;
+                }
+                self.active[k] = true;
+                sink.put(a, b, &c);
+                1
+            }
+            None => {
+                self.release::<EPSD>(k);
+                0
+            }
+        }
+    }
+}
+
 /// The pair kernel: packed particle state plus the laws.
 #[derive(Clone, Copy)]
 struct Kernel<'a> {
@@ -593,15 +642,10 @@ fn pairs_body<const EPSD: bool>(
     take: impl Fn(usize) -> bool,
     sink: &mut impl Sink,
 ) -> usize {
-    let n = pairs.len();
-    let shear = &mut hist.shear[..n];
-    let active = &mut hist.active[..n];
-    let rolling = &mut hist.rolling[..if EPSD { n } else { 0 }];
-    let cbrt = hist.cbrt;
     let hot = ctx.hot;
     let mut count = 0;
-    for k in 0..n {
-        let (a, b) = (pairs[k].0 as usize, pairs[k].1 as usize);
+    for (k, &(a, b)) in pairs.iter().enumerate() {
+        let (a, b) = (a as usize, b as usize);
         if !take(b) {
             continue;
         }
@@ -609,76 +653,29 @@ fn pairs_body<const EPSD: bool>(
         let d = ctx.periodic.min_image(pj.position - pi.position);
         let dist2 = d.norm2();
         let outer = pi.radius + pj.radius + ctx.max_gap;
-        let c = if dist2 < outer * outer {
-            let mut h = ContactHistory {
-                shear: shear[k],
-                rolling: if EPSD { rolling[k] } else { Vec3::ZERO },
-            };
-            let c = ctx.contact::<EPSD>(pi, pj, d, dist2, &mut h, cbrt.get(k));
-            if c.is_some() {
-                shear[k] = h.shear;
-                if EPSD {
-                    rolling[k] = h.rolling;
-                }
-            }
-            c
+        if dist2 < outer * outer {
+            count += hist.settle::<EPSD>(ctx, k, a, b, d, dist2, sink);
         } else {
             // Apart, or a NaN distance (rejected here; the NaN check names it).
-            None
-        };
-        match c {
-            Some(c) => {
-                active[k] = true;
-                sink.put(a, b, &c);
-                count += 1;
-            }
-            None => {
-                if active[k] {
-                    shear[k] = Vec3::ZERO;
-                    if EPSD {
-                        rolling[k] = Vec3::ZERO;
-                    }
-                    active[k] = false;
-                }
-            }
+            hist.release::<EPSD>(k);
         }
     }
     count
 }
 
-/// Evaluates entry `k` (in reach of the scene's widest reach) by the scalar law and hands it
-/// to `sink`, updating its history; returns 1 when in contact.
+/// [`pairs_body`] for the scene's rolling model.
 #[inline(always)]
-fn settle_one(
+fn scalar_body(
     ctx: &Kernel<'_>,
     pairs: &[(u32, u32)],
-    shear: &mut [Vec3],
-    active: &mut [bool],
-    cbrt: &[f64],
-    k: usize,
+    hist: &mut Hist<'_>,
+    take: impl Fn(usize) -> bool,
     sink: &mut impl Sink,
 ) -> usize {
-    let (a, b) = (pairs[k].0 as usize, pairs[k].1 as usize);
-    let (pi, pj) = (&ctx.hot[a], &ctx.hot[b]);
-    let d = ctx.periodic.min_image(pj.position - pi.position);
-    let mut h = ContactHistory {
-        shear: shear[k],
-        rolling: Vec3::ZERO,
-    };
-    match ctx.contact::<false>(pi, pj, d, d.norm2(), &mut h, cbrt.get(k)) {
-        Some(c) => {
-            shear[k] = h.shear;
-            active[k] = true;
-            sink.put(a, b, &c);
-            1
-        }
-        None => {
-            if active[k] {
-                shear[k] = Vec3::ZERO;
-                active[k] = false;
-            }
-            0
-        }
+    if matches!(ctx.opts.rolling, RollingModel::Epsd { .. }) {
+        pairs_body::<true>(ctx, pairs, hist, take, sink)
+    } else {
+        pairs_body::<false>(ctx, pairs, hist, take, sink)
     }
 }
 
@@ -700,7 +697,7 @@ fn lanes_cover(ctx: &Kernel<'_>) -> bool {
 /// so the contributions reach `sink` in list order and every sum keeps its bits.
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
-fn pairs_body_lanes(
+fn lanes_body(
     ctx: &Kernel<'_>,
     pairs: &[(u32, u32)],
     hist: &mut Hist<'_>,
@@ -709,18 +706,24 @@ fn pairs_body_lanes(
 ) -> usize {
     use crate::lanes::{Batch, Out, LANES};
     const PREFETCH: usize = 16;
-    let n = pairs.len();
-    let shear = &mut hist.shear[..n];
-    let active = &mut hist.active[..n];
-    let cbrt = hist.cbrt;
     let hot = ctx.hot;
     let mut count = 0;
     let mut batch = Batch::default();
     let mut out = Out::default();
+    // Entry, first and second particle of each pending lane.
     let mut pend = [(0usize, 0usize, 0usize); LANES];
     let mut np = 0;
     let mut bpair: Option<&PairParams> = None;
-    for k in 0..n {
+    // The pending lanes by the scalar law, from the separations the batch holds.
+    let settle = |hist: &mut Hist<'_>, batch: &Batch, pend: &[(usize, usize, usize)], sink: &mut _| {
+        let mut count = 0;
+        for (l, &(k, a, b)) in pend.iter().enumerate() {
+            let d = Vec3::new(batch.d[0][l], batch.d[1][l], batch.d[2][l]);
+            count += hist.settle::<false>(ctx, k, a, b, d, batch.dist2[l], sink);
+        }
+        count
+    };
+    for (k, &(a, b)) in pairs.iter().enumerate() {
         // The second particle of an entry a few ahead, on its way to the cache.
         if let Some(&(_, b)) = pairs.get(k + PREFETCH).filter(|e| take(e.1 as usize)) {
             let p = (&hot[b as usize] as *const Hot).cast::<i8>();
@@ -730,7 +733,7 @@ fn pairs_body_lanes(
                 core::arch::x86_64::_mm_prefetch::<{ core::arch::x86_64::_MM_HINT_T0 }>(p.wrapping_add(64));
             }
         }
-        let (a, b) = (pairs[k].0 as usize, pairs[k].1 as usize);
+        let (a, b) = (a as usize, b as usize);
         if !take(b) {
             continue;
         }
@@ -741,10 +744,7 @@ fn pairs_body_lanes(
         let in_reach = dist2 < outer * outer;
         if !in_reach {
             // Apart, or a NaN distance (rejected here; the NaN check names it).
-            if active[k] {
-                shear[k] = Vec3::ZERO;
-                active[k] = false;
-            }
+            hist.release::<false>(k);
             continue;
         }
         let pair = ctx.materials.pair(pi.material, pj.material);
@@ -754,11 +754,9 @@ fn pairs_body_lanes(
             (None, _) => false,
         } && pi.inv_mass + pj.inv_mass > 0.0;
         if !fits {
-            for &(kk, _, _) in &pend[..np] {
-                count += settle_one(ctx, pairs, shear, active, cbrt, kk, sink);
-            }
+            count += settle(hist, &batch, &pend[..np], sink);
             (np, bpair) = (0, None);
-            count += settle_one(ctx, pairs, shear, active, cbrt, k, sink);
+            count += hist.settle::<false>(ctx, k, a, b, d, dist2, sink);
             continue;
         }
         bpair = pair;
@@ -769,11 +767,11 @@ fn pairs_body_lanes(
             batch.vj[c][l] = pj.velocity[c];
             batch.wi[c][l] = pi.angular_velocity[c];
             batch.wj[c][l] = pj.angular_velocity[c];
-            batch.shear[c][l] = shear[k][c];
+            batch.shear[c][l] = hist.shear[k][c];
         }
         batch.dist2[l] = dist2;
         // The entry's cached ∛R* (or the scalar law's own), for a JKR pair.
-        batch.r3[l] = match (cbrt.get(k), bpair) {
+        batch.r3[l] = match (hist.cbrt.get(k), bpair) {
             (Some(&c), _) => c,
             (None, Some(p)) if p.gamma != 0.0 => {
                 let (ri, rj) = (pi.radius, pj.radius);
@@ -796,8 +794,8 @@ fn pairs_body_lanes(
             for (l, &(k, a, b)) in pend.iter().enumerate() {
                 let v3 = |x: &crate::lanes::L3| Vec3::new(x[0][l], x[1][l], x[2][l]);
                 if out.contact >> l & 1 != 0 {
-                    shear[k] = v3(&out.shear);
-                    active[k] = true;
+                    hist.shear[k] = v3(&out.shear);
+                    hist.active[k] = true;
                     let c = Contribution {
                         f_a: v3(&out.f_a),
                         t_a: v3(&out.t_a),
@@ -808,112 +806,45 @@ fn pairs_body_lanes(
                     };
                     sink.put(a, b, &c);
                     count += 1;
-                } else if active[k] {
-                    shear[k] = Vec3::ZERO;
-                    active[k] = false;
+                } else {
+                    hist.release::<false>(k);
                 }
             }
             (np, bpair) = (0, None);
         }
     }
-    for &(kk, _, _) in &pend[..np] {
-        count += settle_one(ctx, pairs, shear, active, cbrt, kk, sink);
-    }
-    count
+    count + settle(hist, &batch, &pend[..np], sink)
 }
 
-/// Evaluates the pairs of `pairs` whose second particle is below `hi` and adds them to `acc`
-/// (in list order); returns how many are in contact. The plain loop.
-#[inline(always)]
-fn inner_pairs_body(
-    ctx: &Kernel<'_>,
-    pairs: &[(u32, u32)],
-    hist: &mut Hist<'_>,
-    hi: usize,
-    acc: &mut Acc<'_>,
-) -> usize {
-    if acc.epsd {
-        pairs_body::<true>(ctx, pairs, hist, |b| b < hi, acc)
-    } else {
-        pairs_body::<false>(ctx, pairs, hist, |b| b < hi, acc)
-    }
-}
-
-/// Evaluates the pairs of `pairs` whose second particle is at or above `hi` into `buf`; returns
-/// how many are in contact.
-#[inline(always)]
-fn crossing_pairs_body(
-    ctx: &Kernel<'_>,
-    pairs: &[(u32, u32)],
-    hist: &mut Hist<'_>,
-    hi: usize,
-    buf: &mut Vec<(u32, u32, Contribution)>,
-) -> usize {
-    buf.clear();
-    let epsd = matches!(ctx.opts.rolling, RollingModel::Epsd { .. });
-    if epsd {
-        pairs_body::<true>(ctx, pairs, hist, |b| b >= hi, buf)
-    } else {
-        pairs_body::<false>(ctx, pairs, hist, |b| b >= hi, buf)
-    }
-}
-
-/// The same loops compiled for AVX2 (three-operand instructions, more registers: ~15 % faster on
-/// the machines measured); chosen at run time, so one binary runs everywhere. No FMA contraction
-/// happens in either (Rust never fuses `a * b + c` implicitly), so both give the same bits.
+/// The loops compiled for the CPU's widest instructions, chosen at run time so one binary runs
+/// everywhere: with AVX-512F the eight-lane law ([`lanes_cover`]), else the scalar law with AVX2
+/// (three-operand instructions, more registers: ~15 % faster on the machines measured) or
+/// baseline x86-64. No FMA contraction happens in any (Rust never fuses `a * b + c`
+/// implicitly), so all give the same bits.
 #[cfg(target_arch = "x86_64")]
-mod avx2 {
-    use super::*;
-
-    #[target_feature(enable = "avx2")]
-    pub(super) fn inner_pairs(
-        ctx: &Kernel<'_>,
-        pairs: &[(u32, u32)],
-        hist: &mut Hist<'_>,
-        hi: usize,
-        acc: &mut Acc<'_>,
-    ) -> usize {
-        inner_pairs_body(ctx, pairs, hist, hi, acc)
-    }
-
-    #[target_feature(enable = "avx2")]
-    pub(super) fn crossing_pairs(
-        ctx: &Kernel<'_>,
-        pairs: &[(u32, u32)],
-        hist: &mut Hist<'_>,
-        hi: usize,
-        buf: &mut Vec<(u32, u32, Contribution)>,
-    ) -> usize {
-        crossing_pairs_body(ctx, pairs, hist, hi, buf)
-    }
-}
-
-/// The loops over the eight-lane law ([`lanes_cover`]).
-#[cfg(target_arch = "x86_64")]
-mod avx512 {
+mod wide {
     use super::*;
 
     #[target_feature(enable = "avx2,avx512f")]
-    pub(super) fn inner_pairs(
+    pub(super) fn lanes(
         ctx: &Kernel<'_>,
         pairs: &[(u32, u32)],
         hist: &mut Hist<'_>,
-        hi: usize,
-        acc: &mut Acc<'_>,
+        take: impl Fn(usize) -> bool,
+        sink: &mut impl Sink,
     ) -> usize {
-        pairs_body_lanes(ctx, pairs, hist, |b| b < hi, acc)
+        lanes_body(ctx, pairs, hist, take, sink)
     }
 
-    #[target_feature(enable = "avx2,avx512f")]
-    pub(super) fn crossing_pairs(
+    #[target_feature(enable = "avx2")]
+    pub(super) fn scalar(
         ctx: &Kernel<'_>,
         pairs: &[(u32, u32)],
         hist: &mut Hist<'_>,
-        hi: usize,
-        buf: &mut Vec<(u32, u32, Contribution)>,
+        take: impl Fn(usize) -> bool,
+        sink: &mut impl Sink,
     ) -> usize {
-        buf.clear();
-        pairs_body_lanes(ctx, pairs, hist, |b| b >= hi, buf)
+        scalar_body(ctx, pairs, hist, take, sink)
     }
 }
 
@@ -929,20 +860,36 @@ fn has_avx2() -> bool {
     }
 }
 
-fn inner_pairs(ctx: &Kernel<'_>, pairs: &[(u32, u32)], hist: &mut Hist<'_>, hi: usize, acc: &mut Acc<'_>) -> usize {
+/// Evaluates the entries of `pairs` whose second particle `take`s into `sink`, by the widest
+/// loop this CPU and scene allow; returns how many are in contact.
+fn evaluate(
+    ctx: &Kernel<'_>,
+    pairs: &[(u32, u32)],
+    hist: &mut Hist<'_>,
+    take: impl Fn(usize) -> bool,
+    sink: &mut impl Sink,
+) -> usize {
     #[cfg(target_arch = "x86_64")]
     if lanes_cover(ctx) {
         // SAFETY: the CPU supports AVX2 and AVX-512F (`lanes_cover` checked; AVX-512F implies AVX2).
-        return unsafe { avx512::inner_pairs(ctx, pairs, hist, hi, acc) };
+        return unsafe { wide::lanes(ctx, pairs, hist, take, sink) };
     }
     #[cfg(target_arch = "x86_64")]
     if has_avx2() {
         // SAFETY: the CPU supports AVX2 (checked just above).
-        return unsafe { avx2::inner_pairs(ctx, pairs, hist, hi, acc) };
+        return unsafe { wide::scalar(ctx, pairs, hist, take, sink) };
     }
-    inner_pairs_body(ctx, pairs, hist, hi, acc)
+    scalar_body(ctx, pairs, hist, take, sink)
 }
 
+/// Evaluates the pairs of `pairs` whose second particle is below `hi` and adds them to `acc`
+/// (in list order); returns how many are in contact. The plain loop.
+fn inner_pairs(ctx: &Kernel<'_>, pairs: &[(u32, u32)], hist: &mut Hist<'_>, hi: usize, acc: &mut Acc<'_>) -> usize {
+    evaluate(ctx, pairs, hist, |b| b < hi, acc)
+}
+
+/// Evaluates the pairs of `pairs` whose second particle is at or above `hi` into `buf`; returns
+/// how many are in contact.
 fn crossing_pairs(
     ctx: &Kernel<'_>,
     pairs: &[(u32, u32)],
@@ -950,17 +897,8 @@ fn crossing_pairs(
     hi: usize,
     buf: &mut Vec<(u32, u32, Contribution)>,
 ) -> usize {
-    #[cfg(target_arch = "x86_64")]
-    if lanes_cover(ctx) {
-        // SAFETY: as in `inner_pairs`.
-        return unsafe { avx512::crossing_pairs(ctx, pairs, hist, hi, buf) };
-    }
-    #[cfg(target_arch = "x86_64")]
-    if has_avx2() {
-        // SAFETY: the CPU supports AVX2 (checked just above).
-        return unsafe { avx2::crossing_pairs(ctx, pairs, hist, hi, buf) };
-    }
-    crossing_pairs_body(ctx, pairs, hist, hi, buf)
+    buf.clear();
+    evaluate(ctx, pairs, hist, |b| b >= hi, buf)
 }
 
 impl PairList {
