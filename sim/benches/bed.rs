@@ -1,9 +1,9 @@
-//! Particle-steps per second on the LIGGGHTS comparison bed (see `sim/benches/liggghts/run.sh`,
+//! Particle-steps per second on the LIGGGHTS comparison bed (see `sim/benches/liggghts/compare.py`,
 //! which runs this and LIGGGHTS on the same bed and prints the ratios).
 //!
 //! ```text
 //! cargo bench -p shovel-sim --bench bed -- --counts 25,20,40 (--dump settled.dump | --settle 30000 [--frictionless])
-//!     [--cohesion sjkr|jkr|none] [--warm 500] [--steps 5000] [--threads 1,2] [--label A]
+//!     [--cohesion sjkr|jkr|none] [--warm 500] [--steps 5000] [--threads 1,2] [--label A] [--skin 0.0008]
 //! ```
 //! One line per thread count: `ours label=… cohesion=… threads=… particles=… steps=… wall_s=…
 //! particle_steps_per_s=… contacts_per_particle=… list_per_particle=…
@@ -26,6 +26,8 @@ struct Args {
     steps: u64,
     threads: Vec<usize>,
     label: String,
+    /// Verlet skin (m); `None` keeps the anchor's 0.8 mm.
+    skin: Option<f64>,
 }
 
 fn parse() -> Result<Args, String> {
@@ -39,6 +41,7 @@ fn parse() -> Result<Args, String> {
         steps: 5000,
         threads: vec![1, 2],
         label: "bed".into(),
+        skin: None,
     };
     let mut it = std::env::args().skip(1);
     while let Some(k) = it.next() {
@@ -63,6 +66,11 @@ fn parse() -> Result<Args, String> {
             "--warm" => a.warm = num(val()?)?,
             "--steps" => a.steps = num(val()?)?,
             "--label" => a.label = val()?,
+            "--skin" => {
+                let v = val()?;
+                let skin: f64 = v.parse().map_err(|_| format!("--skin: {v:?} is not a number"))?;
+                a.skin = Some(skin);
+            }
             "--threads" => {
                 a.threads = val()?
                     .split(',')
@@ -88,6 +96,9 @@ fn main() -> ExitCode {
 fn run() -> Result<(), String> {
     let a = parse()?;
     let mut bed = LatticeBed::anchor(a.counts);
+    if let Some(s) = a.skin {
+        bed.skin = s;
+    }
     bed.cohesion = match a.cohesion.as_str() {
         "sjkr" => BedCohesion::Sjkr(1e5),
         // A soil-like surface energy; the cut-off gap widens the neighbour reach as JKR needs.

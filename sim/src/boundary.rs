@@ -239,10 +239,48 @@ impl RadiusCbrt {
         pair.jkr_cutoff_from_cbrt(self.of(pair))
     }
 }
+crate::isa::avx2_pass! {
+    /// Sets bit w of `near[k]` for each plane w (of at most 64) that particle k (centre `pos[k]`,
+    /// radius `rad[k]`) is on the front side of and within its gap of: a tight loop over all
+    /// particles. (Compiled with AVX-512 it measured 6 % slower in all: it slowed the pair loop
+    /// that follows.)
+    fn flag_near_planes(planes: &[Plane], plane_gap: &[f64], pos: &[Vec3], rad: &[f64], near: &mut [u64]) -> () {
+        // In blocks that stay in L1 across the planes.
+        for ((near, pos), rad) in near.chunks_mut(512).zip(pos.chunks(512)).zip(rad.chunks(512)) {
+            for (w_idx, (w, &gap)) in planes.iter().zip(plane_gap).enumerate() {
+                for ((m, &x), &ri) in near.iter_mut().zip(pos).zip(rad) {
+                    let dist = w.distance(x);
+                    *m |= u64::from((dist > 0.0) & (dist - ri <= gap)) << w_idx;
+                }
+            }
+        }
+    }
+}
 
-/// The contacts of particles `lo..lo + force.len()` with every plane and wall.
+crate::isa::avx2_pass! {
+    /// The contacts of particles `lo..lo + force.len()` with every plane and wall.
+    fn range_contacts(
+        c: &GeoCtx<'_>,
+        lo: usize,
+        force: &mut [Vec3],
+        torque: &mut [Vec3],
+        roll: &mut [f64],
+        planes: &[Plane],
+        plane_gap: &[f64],
+        walls: &[Wall],
+        plane_hist: &PlaneContacts,
+        wall_hist: &WallContacts,
+        scratch: &mut WallScratch,
+        out: &mut Vec<Touch>,
+    ) -> () {
+        range_contacts_any(c, lo, force, torque, roll, planes, plane_gap, walls, plane_hist, wall_hist, scratch, out)
+    }
+}
+
+/// [`range_contacts`] for any instruction set.
 #[allow(clippy::too_many_arguments)]
-fn range_contacts(
+#[inline(always)]
+fn range_contacts_any(
     c: &GeoCtx<'_>,
     lo: usize,
     force: &mut [Vec3],
@@ -266,14 +304,7 @@ fn range_contacts(
     let many = planes.len() > 64;
     if !many {
         near.resize(n, 0);
-        let (pos, rad) = (&p.position[lo..lo + n], &p.radius[lo..lo + n]);
-        for (w_idx, w) in planes.iter().enumerate() {
-            let gap = plane_gap[w_idx];
-            for ((m, &x), &ri) in near.iter_mut().zip(pos).zip(rad) {
-                let dist = w.distance(x);
-                *m |= u64::from((dist > 0.0) & (dist - ri <= gap)) << w_idx;
-            }
-        }
+        flag_near_planes(planes, plane_gap, &p.position[lo..lo + n], &p.radius[lo..lo + n], near);
     } else {
         near.resize(n, u64::MAX);
     }

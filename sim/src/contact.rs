@@ -115,11 +115,14 @@ pub struct ContactInput {
 }
 
 /// Area of the intersection disc of two spheres of radii `ri`, `rj` at centre distance `r` (m²),
-/// LIGGGHTS `sjkr`: (π/4)(r−Ri−Rj)(r+Ri−Rj)(r−Ri+Rj)(r+Ri+Rj)/r².
+/// LIGGGHTS `sjkr`: (π/4)(Ri+Rj−r)(r+Ri−Rj)(r−Ri+Rj)(r+Ri+Rj)/r², zero once apart; `inv_r` = 1/r
+/// (the contact law has it already: a division saved). The reference's §2.3 writes the first
+/// factor as (r−Ri−Rj), which is negative while overlapping; LIGGGHTS' source negates the whole
+/// product (`- M_PI/4 * (...)`), and the disc's own geometry (π(Ri² − x²)) agrees with that.
 #[inline]
-pub fn sjkr_area(ri: f64, rj: f64, r: f64) -> f64 {
-    let a = (r - ri - rj) * (r + ri - rj) * (r - ri + rj) * (r + ri + rj);
-    (0.25 * PI * a / (r * r)).max(0.0)
+pub fn sjkr_area(ri: f64, rj: f64, r: f64, inv_r: f64) -> f64 {
+    let a = (ri + rj - r) * (r + ri - rj) * (r - ri + rj) * (r + ri + rj);
+    (0.25 * PI * a * (inv_r * inv_r)).max(0.0)
 }
 
 /// Area of the disc cut from a sphere of radius `ri` by a wall at centre distance `r` (m²),
@@ -448,6 +451,27 @@ pub fn epsd_rolling_torque(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn sjkr_area_is_the_intersection_disc() {
+        // The disc between two overlapping spheres: radius² Ri² − x², x = (r² + Ri² − Rj²)/2r
+        // from the first centre.
+        for (ri, rj) in [(2e-3, 2e-3), (1e-3, 3e-3), (5e-3, 2.5e-3)] {
+            for frac in [1e-6, 1e-3, 0.05, 0.3] {
+                let r: f64 = (ri + rj) * (1.0 - frac);
+                let x = (r * r + ri * ri - rj * rj) / (2.0 * r);
+                let disc = PI * (ri * ri - x * x);
+                let area = sjkr_area(ri, rj, r, 1.0 / r);
+                assert!(
+                    disc > 0.0 && (area - disc).abs() <= 1e-9 * disc,
+                    "{ri} {rj} {r}: {area} vs {disc}"
+                );
+            }
+            // Apart or just touching: no disc.
+            assert_eq!(sjkr_area(ri, rj, ri + rj, 1.0 / (ri + rj)), 0.0);
+            assert_eq!(sjkr_area(ri, rj, 1.01 * (ri + rj), 1.0 / (1.01 * (ri + rj))), 0.0);
+        }
+    }
 
     #[test]
     fn the_fast_cube_root_is_within_two_ulp() {

@@ -293,15 +293,18 @@ mod x86 {
         let mut f = add(f_el, mul(gn, un));
         let friction_normal = _mm512_abs_pd(add(f, offset));
         if p.cohesion_k > 0.0 {
-            // sjkr_area(ri, rj, dist), after damping and outside the Coulomb limit.
+            // sjkr_area(ri, rj, dist, inv_dist), after damping and outside the Coulomb limit.
             let a = mul(
                 mul(
-                    mul(sub(sub(dist, ri), rj), sub(add(dist, ri), rj)),
+                    mul(sub(add(ri, rj), dist), sub(add(dist, ri), rj)),
                     add(sub(dist, ri), rj),
                 ),
                 add(add(dist, ri), rj),
             );
-            let area = _mm512_max_pd(div(mul(splat(0.25 * core::f64::consts::PI), a), mul(dist, dist)), zero);
+            let area = _mm512_max_pd(
+                mul(mul(splat(0.25 * core::f64::consts::PI), a), mul(inv_dist, inv_dist)),
+                zero,
+            );
             // Only while overlapping (a JKR pair also acts across a gap).
             f = pick(gt(overlap, zero), f, sub(f, mul(splat(p.cohesion_k), area)));
         }
@@ -320,42 +323,38 @@ mod x86 {
         let gt_damp = mul(gn, splat(p.damping_t_ratio));
         let ft_damp = scale(vt, mul(gt_damp, splat(-1.0)));
         let limit = mul(splat(p.mu_s), friction_normal);
-        let spring = gt(st, zero);
-        let inv_st = div(splat(-1.0), st);
-        let (mut ft, s_slide, slide) = match o.sliding {
-            SlidingConvention::Liggghts => {
-                let m2 = dot(ft_el, ft_el);
-                let slide = gt(m2, mul(limit, limit));
-                let capped = scale(ft_el, div(limit, sqrt(m2)));
-                let back = pick3(
-                    spring,
-                    V3 {
-                        x: zero,
-                        y: zero,
-                        z: zero,
-                    },
-                    scale(capped, inv_st),
-                );
-                (pick3(slide, add3(ft_el, ft_damp), capped), back, slide)
-            }
+        // The Coulomb-limited branch (two divisions and a root) only when a contact lane slides:
+        // in a resting bed most batches have none.
+        let (stick, m2) = match o.sliding {
+            SlidingConvention::Liggghts => (add3(ft_el, ft_damp), dot(ft_el, ft_el)),
             SlidingConvention::DemEngine => {
                 let trial = add3(ft_el, ft_damp);
-                let m2 = dot(trial, trial);
-                let slide = gt(m2, mul(limit, limit));
-                let capped = scale(trial, div(limit, sqrt(m2)));
-                let back = pick3(
-                    spring,
-                    V3 {
-                        x: zero,
-                        y: zero,
-                        z: zero,
-                    },
-                    scale(sub3(capped, ft_damp), inv_st),
-                );
-                (pick3(slide, trial, capped), back, slide)
+                (trial, dot(trial, trial))
             }
         };
-        s = pick3(slide, s, s_slide);
+        let slide = gt(m2, mul(limit, limit));
+        let mut ft = stick;
+        if slide & contact != 0 {
+            let spring = gt(st, zero);
+            let inv_st = div(splat(-1.0), st);
+            let z3 = V3 {
+                x: zero,
+                y: zero,
+                z: zero,
+            };
+            let (capped, back) = match o.sliding {
+                SlidingConvention::Liggghts => {
+                    let capped = scale(ft_el, div(limit, sqrt(m2)));
+                    (capped, pick3(spring, z3, scale(capped, inv_st)))
+                }
+                SlidingConvention::DemEngine => {
+                    let capped = scale(stick, div(limit, sqrt(m2)));
+                    (capped, pick3(spring, z3, scale(sub3(capped, ft_damp), inv_st)))
+                }
+            };
+            ft = pick3(slide, ft, capped);
+            s = pick3(slide, s, back);
+        }
         // No friction (μs = 0 or no repulsive load): no tangential force, no spring.
         let none = _mm512_cmp_pd_mask::<_CMP_LE_OQ>(limit, zero);
         let z3 = V3 {

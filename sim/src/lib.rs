@@ -73,6 +73,7 @@ pub mod earthmoving;
 pub mod error;
 pub mod generate;
 pub mod geometry;
+mod isa;
 mod lanes;
 pub mod lattice_bed;
 pub mod material;

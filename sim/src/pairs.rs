@@ -41,10 +41,54 @@ pub(crate) fn pair_key(a: u32, b: u32) -> u64 {
     ((a.min(b) as u64) << 32) | a.max(b) as u64
 }
 
+/// Whether any of `pos` is more than √`lim2` (or NaN) from its `refs` entry.
+fn any_moved(pos: &[Vec3], refs: &[Vec3], lim2: f64, team: Option<&Team>, periodic: &Periodic) -> bool {
+    // A NaN displacement forces a rebuild too.
+    let moved = |p: &Vec3, q: &Vec3| {
+        let d2 = periodic.min_image(*p - *q).norm2();
+        d2 > lim2 || d2.is_nan()
+    };
+    match team {
+        None => pos.iter().zip(refs).any(|(p, q)| moved(p, q)),
+        Some(team) => {
+            let chunk = team.chunk(pos.len());
+            let ranges = pos.chunks(chunk).zip(refs.chunks(chunk)).collect();
+            team.map(ranges, |_, (p, q): (&[Vec3], &[Vec3])| {
+                p.iter().zip(q).any(|(p, q)| moved(p, q))
+            })
+            .contains(&true)
+        }
+    }
+}
+
 /// Particle–particle contact storage: a Verlet (skin) pair list with the history of every entry
 /// kept alongside it (no hashing per pair and step), plus the contacts carried over by id pair
 /// while the list is invalid (after re-sorting, removal, checkpoint import). The contacts are
 /// always `carry` ∪ the active list entries; one of the two is empty.
+///
+/// The list has two levels. The outer list holds the pairs within range + skin, searched on the
+/// cell grid; the evaluated list ([`PairList::pairs`]) holds those of the outer within range +
+/// a quarter of the skin, refilled from the outer (a linear pass, histories merged over) once
+/// a particle has moved an eighth of the skin, while the outer lasts until one has moved 3/8 of
+/// it. In a resting bed about half the entries of a one-level list are apart, and each costs a
+/// distance test per step; the inner list drops most. The force sums do not change: both lists
+/// are sorted, so the pairs in contact are met in the same order. A scene whose outer list
+/// lasted fewer than [`TWO_LEVEL_MIN_STEPS`] evaluations uses one level (inner skin = skin).
+/// A two-level list pays when its outer list lasts at least this many evaluations; a faster
+/// scene uses one level.
+pub(crate) const TWO_LEVEL_MIN_STEPS: u64 = 40;
+
+/// What the pair list needs before the next evaluation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Stale {
+    /// Nothing: no pair can have come into range.
+    Fresh,
+    /// A refill of the evaluated list from the outer list.
+    Inner,
+    /// A new grid search.
+    Outer,
+}
+
 #[derive(Debug, Clone, Default)]
 pub(crate) struct PairList {
     /// Candidate pairs (a < b, storage indices), sorted: the force sums then depend only on the
@@ -62,12 +106,20 @@ pub(crate) struct PairList {
     /// contact law need it at every step, the radii change only with a rebuild.
     cbrt: Vec<f64>,
     pub(crate) n_active: usize,
-    /// Positions at the last build.
+    /// Positions at the last fill of `pairs`.
     ref_pos: Vec<Vec3>,
     /// Interaction range the list was built for (m), skin excluded.
     built_range: f64,
     /// Skin the list was built with (m).
     built_skin: f64,
+    /// Skin of `pairs` (m): `built_skin` / 4, or `built_skin` (one level).
+    inner_skin: f64,
+    /// The outer list: candidate pairs within range + skin at the last grid search, sorted.
+    outer: Vec<(u32, u32)>,
+    /// Positions at the last grid search.
+    outer_pos: Vec<Vec3>,
+    /// Evaluations since the last grid search.
+    outer_age: u64,
     valid: bool,
     /// (key, history) sorted by key, waiting for the next build.
     pub(crate) carry: Vec<(u64, ContactHistory)>,
@@ -103,11 +155,12 @@ impl PairList {
     /// must be rebuilt, when it is valid.
     pub(crate) fn reference(&self) -> Option<(&[Vec3], f64)> {
         self.valid
-            .then(|| (&self.ref_pos[..], 0.25 * self.built_skin * self.built_skin))
+            .then(|| (&self.ref_pos[..], 0.25 * self.inner_skin * self.inner_skin))
     }
 
-    /// Whether the list may miss a pair within `range` of each other now; `moved` is the result of
-    /// the displacement check against [`PairList::reference`] when the caller already made it.
+    /// Whether the evaluated list may miss a pair within `range` of each other now, and if so
+    /// whether the outer list still holds every such pair; `moved` is the result of the
+    /// displacement check against [`PairList::reference`] when the caller already made it.
     pub(crate) fn stale(
         &self,
         pos: &[Vec3],
@@ -116,34 +169,27 @@ impl PairList {
         moved: Option<bool>,
         team: Option<&Team>,
         periodic: &Periodic,
-    ) -> bool {
+    ) -> Stale {
         if !self.valid || pos.len() != self.ref_pos.len() || range > self.built_range || skin != self.built_skin {
-            return true;
+            return Stale::Outer;
         }
-        if let Some(m) = moved {
-            return m;
+        let inner = 0.5 * self.inner_skin;
+        if !moved.unwrap_or_else(|| any_moved(pos, &self.ref_pos, inner * inner, team, periodic)) {
+            return Stale::Fresh;
         }
-        let lim = 0.25 * skin * skin;
-        // A NaN displacement forces a rebuild too.
-        let moved = |p: &Vec3, q: &Vec3| {
-            let d2 = periodic.min_image(*p - *q).norm2();
-            d2 > lim || d2.is_nan()
-        };
-        match team {
-            None => pos.iter().zip(&self.ref_pos).any(|(p, q)| moved(p, q)),
-            Some(team) => {
-                let chunk = team.chunk(pos.len());
-                let ranges = pos.chunks(chunk).zip(self.ref_pos.chunks(chunk)).collect();
-                team.map(ranges, |_, (p, q): (&[Vec3], &[Vec3])| {
-                    p.iter().zip(q).any(|(p, q)| moved(p, q))
-                })
-                .contains(&true)
-            }
+        // The outer list holds every pair within range + inner skin while no particle has moved
+        // (skin − inner skin)/2 since the search.
+        let outer = 0.5 * (self.built_skin - self.inner_skin);
+        if outer > 0.0 && !any_moved(pos, &self.outer_pos, outer * outer, team, periodic) {
+            Stale::Inner
+        } else {
+            Stale::Outer
         }
     }
 
-    /// Rebuilds the list for pairs within `range + skin`, carrying the history over by id pair;
-    /// `jkr_radius` (the radii, when the scene has JKR pairs) also caches each entry's ∛R*.
+    /// Rebuilds the list for pairs within `range + skin` by a grid search, carrying the history
+    /// over by id pair; `jkr_radius` (the radii, when the scene has JKR pairs) also caches each
+    /// entry's ∛R*.
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn rebuild(
         &mut self,
@@ -156,6 +202,10 @@ impl PairList {
         periodic: &Periodic,
         team: Option<&Team>,
     ) {
+        // One level for a scene whose last outer list did not last (flowing fast).
+        let two_level = (!self.valid || self.outer_age >= TWO_LEVEL_MIN_STEPS) && !tests::one_level();
+        #[cfg(test)]
+        tests::SEARCHES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         self.invalidate(ids);
         let reach = range + skin;
         let reach2 = reach * reach;
@@ -173,6 +223,7 @@ impl PairList {
             });
             pairs.sort_unstable();
         };
+        self.outer.clear();
         match team {
             Some(team) if team.threads() > 1 => {
                 let chunk = team.chunk(pos.len());
@@ -182,23 +233,19 @@ impl PairList {
                     search(first, &mut v);
                     v
                 });
-                self.pairs.extend(found.into_iter().flatten());
+                self.outer.extend(found.into_iter().flatten());
             }
-            _ => search(0..pos.len(), &mut self.pairs),
+            _ => search(0..pos.len(), &mut self.outer),
         }
-        let pairs = &self.pairs;
-        self.shear.resize(pairs.len(), Vec3::ZERO);
-        self.rolling.resize(pairs.len(), Vec3::ZERO);
-        self.active.resize(pairs.len(), false);
-        if let Some(r) = jkr_radius {
-            // The same expression as the contact law's, so the cached root is the same bits.
-            self.cbrt.extend(pairs.iter().map(|&(a, b)| {
-                let (ri, rj) = (r[a as usize], r[b as usize]);
-                cutoff_cbrt(ri * rj / (ri + rj))
-            }));
-        }
+        self.outer_pos.clear();
+        self.outer_pos.extend_from_slice(pos);
+        self.outer_age = 0;
+        self.built_range = range;
+        self.built_skin = skin;
+        self.inner_skin = if two_level { 0.25 * skin } else { skin };
+        self.refill(pos, jkr_radius, periodic);
         if !self.carry.is_empty() {
-            for (k, &(a, b)) in pairs.iter().enumerate() {
+            for (k, &(a, b)) in self.pairs.iter().enumerate() {
                 let (ia, ib) = (ids[a as usize], ids[b as usize]);
                 if let Ok(x) = self.carry.binary_search_by_key(&pair_key(ia, ib), |c| c.0) {
                     let h = oriented(self.carry[x].1, ia > ib);
@@ -211,10 +258,56 @@ impl PairList {
         }
         // Carried contacts not in the list are out of range: they end here, as they would have.
         self.carry.clear();
+    }
+
+    /// Refills the evaluated list with the outer list's pairs within range + inner skin at
+    /// `pos`, merging the histories of the entries both lists hold (both sorted); an entry
+    /// dropped is out of range, so its contact ends as it would have at the evaluation.
+    pub(crate) fn refill(&mut self, pos: &[Vec3], jkr_radius: Option<&[f64]>, periodic: &Periodic) {
+        #[cfg(test)]
+        tests::REFILLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let reach = self.built_range + self.inner_skin;
+        let reach2 = reach * reach;
+        // Fresh vectors (the old ones go at the end): a spare set kept would cost memory.
+        let cap = self.pairs.len() + self.pairs.len() / 8 + 16;
+        let mut pairs = Vec::with_capacity(cap);
+        let mut shear = Vec::with_capacity(cap);
+        let mut rolling = Vec::with_capacity(cap);
+        let mut active = Vec::with_capacity(cap);
+        let mut old = 0;
+        let mut n_active = 0;
+        for &(a, b) in &self.outer {
+            let d2 = periodic.min_image(pos[b as usize] - pos[a as usize]).norm2();
+            if !(d2 < reach2 || d2.is_nan()) {
+                continue;
+            }
+            while old < self.pairs.len() && self.pairs[old] < (a, b) {
+                old += 1;
+            }
+            pairs.push((a, b));
+            if old < self.pairs.len() && self.pairs[old] == (a, b) {
+                shear.push(self.shear[old]);
+                rolling.push(self.rolling[old]);
+                active.push(self.active[old]);
+                n_active += usize::from(self.active[old]);
+            } else {
+                shear.push(Vec3::ZERO);
+                rolling.push(Vec3::ZERO);
+                active.push(false);
+            }
+        }
+        (self.pairs, self.shear, self.rolling, self.active) = (pairs, shear, rolling, active);
+        self.n_active = n_active;
+        self.cbrt.clear();
+        if let Some(r) = jkr_radius {
+            // The same expression as the contact law's, so the cached root is the same bits.
+            self.cbrt.extend(self.pairs.iter().map(|&(a, b)| {
+                let (ri, rj) = (r[a as usize], r[b as usize]);
+                cutoff_cbrt(ri * rj / (ri + rj))
+            }));
+        }
         self.ref_pos.clear();
         self.ref_pos.extend_from_slice(pos);
-        self.built_range = range;
-        self.built_skin = skin;
         self.valid = true;
     }
 
@@ -241,7 +334,8 @@ impl PairList {
             + (self.shear.capacity() + self.rolling.capacity()) * size_of::<Vec3>()
             + self.active.capacity()
             + self.cbrt.capacity() * size_of::<f64>()
-            + self.ref_pos.capacity() * size_of::<Vec3>()
+            + (self.ref_pos.capacity() + self.outer_pos.capacity()) * size_of::<Vec3>()
+            + self.outer.capacity() * size_of::<(u32, u32)>()
             + self.hot.capacity() * size_of::<Hot>()
             + self.carry.capacity() * size_of::<(u64, ContactHistory)>()
             + self
@@ -391,15 +485,40 @@ struct Hot {
 impl Hot {
     /// Packs `p[lo..lo + out.len()]` into `out`.
     fn pack(p: &ParticleView<'_>, lo: usize, out: &mut [Hot]) {
-        for (k, h) in out.iter_mut().enumerate() {
-            let i = lo + k;
-            *h = Hot {
-                position: p.position[i],
-                radius: p.radius[i],
-                velocity: p.velocity[i],
-                inv_mass: p.inv_mass[i],
-                angular_velocity: p.angular_velocity[i],
-                material: p.material[i],
+        let r = lo..lo + out.len();
+        pack_range(
+            out,
+            &p.position[r.clone()],
+            &p.radius[r.clone()],
+            &p.velocity[r.clone()],
+            &p.inv_mass[r.clone()],
+            &p.angular_velocity[r.clone()],
+            &p.material[r],
+        )
+    }
+}
+
+crate::isa::avx2_pass! {
+    /// [`Hot::pack`] over slices of equal length.
+    fn pack_range(
+        out: &mut [Hot],
+        x: &[Vec3],
+        r: &[f64],
+        v: &[Vec3],
+        im: &[f64],
+        w: &[Vec3],
+        m: &[crate::material::MaterialId],
+    ) -> () {
+        let n = out.len();
+        let (x, r, v, im, w, m) = (&x[..n], &r[..n], &v[..n], &im[..n], &w[..n], &m[..n]);
+        for k in 0..n {
+            out[k] = Hot {
+                position: x[k],
+                radius: r[k],
+                velocity: v[k],
+                inv_mass: im[k],
+                angular_velocity: w[k],
+                material: m[k],
             };
         }
     }
@@ -533,7 +652,7 @@ impl Kernel<'_> {
             m_eff,
             vrel,
             cohesion_area: if pair.cohesion_k > 0.0 {
-                sjkr_area(ri, rj, dist)
+                sjkr_area(ri, rj, dist, inv_dist)
             } else {
                 0.0
             },
@@ -848,18 +967,6 @@ mod wide {
     }
 }
 
-#[inline]
-fn has_avx2() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::is_x86_feature_detected!("avx2")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
-}
-
 /// Evaluates the entries of `pairs` whose second particle `take`s into `sink`, by the widest
 /// loop this CPU and scene allow; returns how many are in contact.
 fn evaluate(
@@ -875,7 +982,7 @@ fn evaluate(
         return unsafe { wide::lanes(ctx, pairs, hist, take, sink) };
     }
     #[cfg(target_arch = "x86_64")]
-    if has_avx2() {
+    if crate::isa::has_avx2() {
         // SAFETY: the CPU supports AVX2 (checked just above).
         return unsafe { wide::scalar(ctx, pairs, hist, take, sink) };
     }
@@ -916,6 +1023,7 @@ impl PairList {
         let threads = team.map_or(1, |p| p.threads()).max(1);
         let n = force.len();
         let np = self.pairs.len();
+        self.outer_age += 1;
         self.hot.resize(n, Hot::default());
         match team {
             Some(team) if threads > 1 => {
@@ -1030,6 +1138,15 @@ impl PairList {
     }
 }
 
+/// Test switches, off outside tests.
+#[cfg(not(test))]
+mod tests {
+    #[inline(always)]
+    pub(super) fn one_level() -> bool {
+        false
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use crate::generate::Rng;
@@ -1040,11 +1157,45 @@ mod tests {
     pub(super) static SCALAR_ONLY: AtomicBool = AtomicBool::new(false);
     /// Batches the eight-lane law has evaluated.
     pub(super) static BATCHES: AtomicUsize = AtomicUsize::new(0);
+    /// Forces one-level pair lists (same bits).
+    pub(super) static ONE_LEVEL: AtomicBool = AtomicBool::new(false);
+    /// Fills of evaluated lists (from the outer list or after a grid search).
+    pub(super) static REFILLS: AtomicUsize = AtomicUsize::new(0);
+    /// Grid searches.
+    pub(super) static SEARCHES: AtomicUsize = AtomicUsize::new(0);
 
-    /// A jostling cluster of 216 overlapping spheres (random radii, velocities and spins, one
-    /// fixed sphere, a second material pair; JKR with `gamma` > 0) run for 150 steps; the
-    /// state's bits.
-    fn cluster(contact: ContactOptions, mu_s: f64, sjkr: f64, gamma: f64, threads: usize) -> Vec<u64> {
+    pub(super) fn one_level() -> bool {
+        ONE_LEVEL.load(Ordering::Relaxed)
+    }
+
+    /// How a test cluster starts and how long it runs.
+    #[derive(Clone, Copy)]
+    struct Motion {
+        steps: u64,
+        /// Lattice spacing (m; the radii are 2 mm ± 0.1 mm).
+        spacing: f64,
+        /// Largest initial speed per axis (m/s; spins 400/m times that).
+        speed: f64,
+    }
+
+    /// Overlapping spheres flying apart and jostling: every branch of the laws.
+    const JOSTLE: Motion = Motion {
+        steps: 150,
+        spacing: 3.95e-3,
+        speed: 0.2,
+    };
+
+    /// Spheres a little apart drifting into contact: lists that last, refilled between searches.
+    const DRIFT: Motion = Motion {
+        steps: 600,
+        spacing: 4.4e-3,
+        speed: 0.05,
+    };
+
+    /// A cluster of 216 spheres on a jittered lattice (random radii, velocities and spins, one
+    /// fixed sphere, a second material pair; JKR with `gamma` > 0) started and run as `m`
+    /// says; the state's bits.
+    fn cluster(contact: ContactOptions, mu_s: f64, sjkr: f64, gamma: f64, threads: usize, m: Motion) -> Vec<u64> {
         let mut t = MaterialTable::new();
         let a = t.add(Material::new("a", 1e7, 0.3, 2500.0)).unwrap();
         let b = t.add(Material::new("b", 3e7, 0.25, 2000.0)).unwrap();
@@ -1065,17 +1216,17 @@ mod tests {
         let mut u = |s: f64| s * (2.0 * rng.uniform() - 1.0);
         for i in 0..216 {
             let (x, y, z) = ((i % 6) as f64, ((i / 6) % 6) as f64, (i / 36) as f64);
-            let pos = Vec3::new(x, y, z) * 3.95e-3 + Vec3::new(u(1e-4), u(1e-4), u(1e-4));
+            let pos = Vec3::new(x, y, z) * m.spacing + Vec3::new(u(1e-4), u(1e-4), u(1e-4));
             let mat = if i % 7 == 0 { b } else { a };
             let mut p = ParticleSpec::new(pos, 2e-3 + u(1e-4), mat)
-                .with_velocity(Vec3::new(u(0.2), u(0.2), u(0.2)))
-                .with_angular_velocity(Vec3::new(u(80.0), u(80.0), u(80.0)));
+                .with_velocity(Vec3::new(u(m.speed), u(m.speed), u(m.speed)))
+                .with_angular_velocity(Vec3::new(u(400.0 * m.speed), u(400.0 * m.speed), u(400.0 * m.speed)));
             if i == 100 {
                 p = p.fixed();
             }
             sim.add_particle(p).unwrap();
         }
-        sim.run(150).unwrap();
+        sim.run(m.steps).unwrap();
         let p = sim.particles();
         [p.positions(), p.velocities(), p.angular_velocities()]
             .iter()
@@ -1106,9 +1257,9 @@ mod tests {
             };
             for threads in [1, 2] {
                 SCALAR_ONLY.store(true, Ordering::Relaxed);
-                let scalar = cluster(contact, mu_s, sjkr, gamma, threads);
+                let scalar = cluster(contact, mu_s, sjkr, gamma, threads, JOSTLE);
                 SCALAR_ONLY.store(false, Ordering::Relaxed);
-                let lanes = cluster(contact, mu_s, sjkr, gamma, threads);
+                let lanes = cluster(contact, mu_s, sjkr, gamma, threads, JOSTLE);
                 assert!(
                     scalar == lanes,
                     "{sliding:?} {history:?} μs {mu_s} sjkr {sjkr} γ {gamma}, {threads} threads: the laws differ"
@@ -1121,5 +1272,45 @@ mod tests {
             crate::lanes::available()
         );
         assert!(batches > 0 || !crate::lanes::available());
+    }
+
+    /// The two-level list (refills from the outer list between grid searches) evaluates the
+    /// same contacts in the same order as a one-level list: the same bits, on one and two
+    /// threads, through refills and grid searches; and a fast scene falls back to one level.
+    #[test]
+    fn the_two_level_list_gives_the_one_level_bits() {
+        let contact = ContactOptions::default();
+        for threads in [1, 2] {
+            for gamma in [0.0, 1.0] {
+                ONE_LEVEL.store(true, Ordering::Relaxed);
+                let one = cluster(contact, 0.5, 0.0, gamma, threads, DRIFT);
+                ONE_LEVEL.store(false, Ordering::Relaxed);
+                let before = (REFILLS.load(Ordering::Relaxed), SEARCHES.load(Ordering::Relaxed));
+                let two = cluster(contact, 0.5, 0.0, gamma, threads, DRIFT);
+                let fills = REFILLS.load(Ordering::Relaxed) - before.0;
+                let searches = SEARCHES.load(Ordering::Relaxed) - before.1;
+                assert!(one == two, "γ {gamma}, {threads} threads: the lists differ");
+                // Refills from the outer list happened (other tests running at the same time
+                // may add to both counts, never to make this pass wrongly often).
+                eprintln!("γ {gamma}, {threads} threads: {fills} fills, {searches} grid searches");
+                assert!(
+                    fills > searches + 2 && searches > 1,
+                    "{fills} fills, {searches} searches"
+                );
+            }
+        }
+        // An outer list that lasted fewer than TWO_LEVEL_MIN_STEPS evaluations: one level next.
+        let pos: Vec<Vec3> = (0..40).map(|i| Vec3::new(i as f64 * 1e-3, 0.0, 0.0)).collect();
+        let ids: Vec<u32> = (0..40).collect();
+        let (mut list, mut grid) = (super::PairList::default(), crate::neighbour::CellGrid::default());
+        let per = Periodic::default();
+        list.rebuild(&mut grid, &pos, &ids, None, 2e-3, 4e-4, &per, None);
+        assert_eq!(list.inner_skin, 1e-4);
+        list.outer_age = super::TWO_LEVEL_MIN_STEPS - 1;
+        list.rebuild(&mut grid, &pos, &ids, None, 2e-3, 4e-4, &per, None);
+        assert_eq!(list.inner_skin, 4e-4);
+        list.outer_age = super::TWO_LEVEL_MIN_STEPS;
+        list.rebuild(&mut grid, &pos, &ids, None, 2e-3, 4e-4, &per, None);
+        assert_eq!(list.inner_skin, 1e-4);
     }
 }

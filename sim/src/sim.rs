@@ -15,7 +15,7 @@ use crate::geometry::Plane;
 use crate::geometry::{Wall, WallContacts};
 use crate::material::{MaterialId, MaterialTable};
 use crate::neighbour::CellGrid;
-use crate::pairs::{PairCtx, PairList, ParticleView};
+use crate::pairs::{PairCtx, PairList, ParticleView, Stale};
 use crate::particles::{ParticleSpec, Particles};
 use crate::periodic::Periodic;
 use crate::team::Team;
@@ -818,8 +818,11 @@ impl Simulation {
         let refs = self.pp_contacts.reference();
         let per = self.options.periodic;
         let p = &mut self.particles;
+        /// The kick and drift of every particle (wrapped into the period along periodic axes),
+        /// then whether any moved more than the list allows (or to NaN) since the last build.
         #[allow(clippy::too_many_arguments)]
-        fn kernel(
+        #[inline(always)]
+        fn drift<const PER: bool>(
             x: &mut [Vec3],
             v: &mut [Vec3],
             w: &mut [Vec3],
@@ -832,20 +835,47 @@ impl Simulation {
             dt: f64,
             per: &Periodic,
         ) -> bool {
-            let mut moved = false;
-            for k in 0..x.len() {
+            let n = x.len();
+            let (v, w, f, t, im, ii) = (&mut v[..n], &mut w[..n], &f[..n], &t[..n], &im[..n], &ii[..n]);
+            for k in 0..n {
                 v[k] += f[k] * (h * im[k]);
                 w[k] += t[k] * (h * ii[k]);
                 x[k] += v[k] * dt;
-                // Centres stay in the period (at fixed steps, so a restart wraps the same way).
-                x[k] = per.wrap(x[k]);
-                if let Some((r, lim)) = refs {
-                    let d2 = per.min_image(x[k] - r[k]).norm2();
+                if PER {
+                    // Centres stay in the period (at fixed steps, so a restart wraps the same way).
+                    x[k] = per.wrap(x[k]);
+                }
+            }
+            let mut moved = false;
+            if let Some((r, lim)) = refs {
+                for (&x, &r) in x.iter().zip(&r[..n]) {
+                    let d2 = if PER { per.min_image(x - r) } else { x - r }.norm2();
                     // A NaN displacement forces a rebuild too.
-                    moved |= d2 > lim || d2.is_nan();
+                    moved |= (d2 > lim) | d2.is_nan();
                 }
             }
             moved
+        }
+        crate::isa::avx2_pass! {
+            fn kernel(
+                x: &mut [Vec3],
+                v: &mut [Vec3],
+                w: &mut [Vec3],
+                f: &[Vec3],
+                t: &[Vec3],
+                im: &[f64],
+                ii: &[f64],
+                refs: Option<(&[Vec3], f64)>,
+                h: f64,
+                dt: f64,
+                per: &Periodic,
+            ) -> bool {
+                if per.any() {
+                    drift::<true>(x, v, w, f, t, im, ii, refs, h, dt, per)
+                } else {
+                    drift::<false>(x, v, w, f, t, im, ii, refs, h, dt, per)
+                }
+            }
         }
         let n = p.len();
         let refs = refs.filter(|r| r.0.len() == n);
@@ -898,8 +928,13 @@ impl Simulation {
         let step_dt = self.dt;
         let p = &mut self.particles;
         let roll = &self.roll;
+        /// Type A rolling torque (capped so one step cannot reverse a spin), then the second
+        /// half kick; whether the state stayed finite. Branch-free per particle (selects, `&`
+        /// not `&&`) so it compiles to vector code; a particle the cap does not apply to keeps
+        /// its torque bit for bit.
         #[allow(clippy::too_many_arguments)]
-        fn kernel(
+        #[inline(always)]
+        fn roll_kick<const KICK: bool>(
             t: &mut [Vec3],
             v: &mut [Vec3],
             w: &mut [Vec3],
@@ -909,29 +944,54 @@ impl Simulation {
             ii: &[f64],
             r: &[f64],
             step_dt: f64,
-            kick: Option<f64>,
+            h: f64,
         ) -> bool {
             let mut finite = true;
-            for k in 0..t.len() {
-                if r[k] > 0.0 && ii[k] > 0.0 {
-                    let w_pred = w[k] + t[k] * (step_dt * ii[k]);
-                    let wn = w_pred.norm();
-                    if wn > 0.0 {
-                        let cap = if step_dt > 0.0 {
-                            wn / (ii[k] * step_dt)
-                        } else {
-                            f64::INFINITY
-                        };
-                        t[k] -= w_pred * (r[k].min(cap) / wn);
-                    }
-                }
-                if let Some(h) = kick {
+            let n = t.len();
+            let (v, w, x, f, im, ii, r) = (&mut v[..n], &mut w[..n], &x[..n], &f[..n], &im[..n], &ii[..n], &r[..n]);
+            for k in 0..n {
+                let w_pred = w[k] + t[k] * (step_dt * ii[k]);
+                let wn = w_pred.norm();
+                let cap = if step_dt > 0.0 {
+                    wn / (ii[k] * step_dt)
+                } else {
+                    f64::INFINITY
+                };
+                let capped = t[k] - w_pred * (r[k].min(cap) / wn);
+                let apply = (r[k] > 0.0) & (ii[k] > 0.0) & (wn > 0.0);
+                t[k] = Vec3::new(
+                    if apply { capped.x } else { t[k].x },
+                    if apply { capped.y } else { t[k].y },
+                    if apply { capped.z } else { t[k].z },
+                );
+                if KICK {
                     v[k] += f[k] * (h * im[k]);
                     w[k] += t[k] * (h * ii[k]);
-                    finite &= x[k].is_finite() && v[k].is_finite() && w[k].is_finite();
+                    // 0·a is 0 for finite a and NaN for ±∞ or NaN: the sum is 0 only if all are finite.
+                    let z = |a: Vec3| a.x * 0.0 + a.y * 0.0 + a.z * 0.0;
+                    finite &= z(x[k]) + z(v[k]) + z(w[k]) == 0.0;
                 }
             }
             finite
+        }
+        crate::isa::avx2_pass! {
+            fn kernel(
+                t: &mut [Vec3],
+                v: &mut [Vec3],
+                w: &mut [Vec3],
+                x: &[Vec3],
+                f: &[Vec3],
+                im: &[f64],
+                ii: &[f64],
+                r: &[f64],
+                step_dt: f64,
+                kick: Option<f64>,
+            ) -> bool {
+                match kick {
+                    Some(h) => roll_kick::<true>(t, v, w, x, f, im, ii, r, step_dt, h),
+                    None => roll_kick::<false>(t, v, w, x, f, im, ii, r, step_dt, 0.0),
+                }
+            }
         }
         let finite = match par {
             None => kernel(
@@ -1072,9 +1132,11 @@ impl Simulation {
         // Particle–particle, over the Verlet list (rebuilt only when it may miss a pair).
         let skin = options.neighbour_skin.unwrap_or(0.2 * rmax);
         let per = options.periodic;
-        if pp_contacts.stale(&p.position, cell, skin, moved, par, &per) {
-            let jkr_radius = (*max_gap > 0.0).then_some(&p.radius[..]);
-            pp_contacts.rebuild(grid, &p.position, &p.id, jkr_radius, cell, skin, &per, par);
+        let jkr_radius = (*max_gap > 0.0).then_some(&p.radius[..]);
+        match pp_contacts.stale(&p.position, cell, skin, moved, par, &per) {
+            Stale::Fresh => {}
+            Stale::Inner => pp_contacts.refill(&p.position, jkr_radius, &per),
+            Stale::Outer => pp_contacts.rebuild(grid, &p.position, &p.id, jkr_radius, cell, skin, &per, par),
         }
         {
             let (view, force, torque) = ParticleView::split(p);
