@@ -74,6 +74,9 @@ fn any_moved(pos: &[Vec3], refs: &[Vec3], lim2: f64, team: Option<&Team>, period
 /// distance test per step; the inner list drops most. The force sums do not change: both lists
 /// are sorted, so the pairs in contact are met in the same order. A scene whose outer list
 /// lasted fewer than [`TWO_LEVEL_MIN_STEPS`] evaluations uses one level (inner skin = skin).
+/// Reference positions of a list and the squared displacement (m²) beyond which it is stale.
+pub(crate) type Reference<'a> = Option<(&'a [Vec3], f64)>;
+
 /// A two-level list pays when its outer list lasts at least this many evaluations; a faster
 /// scene uses one level.
 pub(crate) const TWO_LEVEL_MIN_STEPS: u64 = 40;
@@ -127,6 +130,11 @@ pub(crate) struct PairList {
     cross: Vec<Vec<(u32, u32, Contribution)>>,
     /// Packed particle state of the current evaluation (scratch).
     hot: Vec<Hot>,
+    /// [`crate::particles::Particles::layout`] of the radii, masses and materials in `hot`.
+    hot_layout: Option<u64>,
+    /// `hot` holds the current positions and velocities too (the drift wrote them): the next
+    /// evaluation need not pack.
+    hot_fresh: bool,
 }
 
 impl PairList {
@@ -151,16 +159,26 @@ impl PairList {
         self.valid = false;
     }
 
-    /// The reference positions of the list and the squared displacement (m²) beyond which it
-    /// must be rebuilt, when it is valid.
-    pub(crate) fn reference(&self) -> Option<(&[Vec3], f64)> {
-        self.valid
-            .then(|| (&self.ref_pos[..], 0.25 * self.inner_skin * self.inner_skin))
+    /// For the drift: the reference positions of the evaluated list and the squared displacement
+    /// (m²) beyond which it must be refilled, when it is valid; and the packed state to write the new positions
+    /// and velocities into when the rest of it is still that of `layout` with `n` particles
+    /// (then call [`PairList::mark_fresh`]).
+    pub(crate) fn drift_views(&mut self, layout: u64, n: usize) -> (Reference<'_>, Option<&mut [Hot]>) {
+        let refs = self
+            .valid
+            .then(|| (&self.ref_pos[..], 0.25 * self.inner_skin * self.inner_skin));
+        let hot = (self.hot.len() == n && self.hot_layout == Some(layout)).then_some(&mut self.hot[..]);
+        (refs, hot)
+    }
+
+    /// The drift wrote the current positions and velocities into the packed state.
+    pub(crate) fn mark_fresh(&mut self) {
+        self.hot_fresh = true;
     }
 
     /// Whether the evaluated list may miss a pair within `range` of each other now, and if so
     /// whether the outer list still holds every such pair; `moved` is the result of the
-    /// displacement check against [`PairList::reference`] when the caller already made it.
+    /// displacement check against [`PairList::drift_views`]' reference when the caller already made it.
     pub(crate) fn stale(
         &self,
         pos: &[Vec3],
@@ -422,6 +440,8 @@ pub(crate) struct ParticleView<'a> {
     pub(crate) radius: &'a [f64],
     pub(crate) inv_mass: &'a [f64],
     pub(crate) material: &'a [crate::material::MaterialId],
+    /// [`Particles::layout`].
+    pub(crate) layout: u64,
 }
 
 impl<'a> ParticleView<'a> {
@@ -437,6 +457,7 @@ impl<'a> ParticleView<'a> {
             radius,
             inv_mass,
             material,
+            layout,
             ..
         } = p;
         (
@@ -448,6 +469,7 @@ impl<'a> ParticleView<'a> {
                 radius,
                 inv_mass,
                 material,
+                layout: *layout,
             },
             force,
             torque,
@@ -473,7 +495,7 @@ pub(crate) struct PairCtx<'a> {
 /// What the contact law reads of one particle, packed together (96 bytes): a pair then touches
 /// one or two cache lines per particle instead of one per array.
 #[derive(Debug, Clone, Copy, Default)]
-struct Hot {
+pub(crate) struct Hot {
     position: Vec3,
     radius: f64,
     velocity: Vec3,
@@ -483,6 +505,14 @@ struct Hot {
 }
 
 impl Hot {
+    /// Sets the state the drift changes (the rest stays as packed).
+    #[inline(always)]
+    pub(crate) fn set_motion(&mut self, x: Vec3, v: Vec3, w: Vec3) {
+        self.position = x;
+        self.velocity = v;
+        self.angular_velocity = w;
+    }
+
     /// Packs `p[lo..lo + out.len()]` into `out`.
     fn pack(p: &ParticleView<'_>, lo: usize, out: &mut [Hot]) {
         let r = lo..lo + out.len();
@@ -1024,15 +1054,19 @@ impl PairList {
         let n = force.len();
         let np = self.pairs.len();
         self.outer_age += 1;
-        self.hot.resize(n, Hot::default());
-        match team {
-            Some(team) if threads > 1 => {
-                let chunk = team.chunk(n);
-                let ranges = self.hot.chunks_mut(chunk).collect();
-                team.map(ranges, |r, out| Hot::pack(&ctx.p, r * chunk, out));
+        if !(self.hot_fresh && self.hot.len() == n && self.hot_layout == Some(ctx.p.layout)) {
+            self.hot.resize(n, Hot::default());
+            match team {
+                Some(team) if threads > 1 => {
+                    let chunk = team.chunk(n);
+                    let ranges = self.hot.chunks_mut(chunk).collect();
+                    team.map(ranges, |r, out| Hot::pack(&ctx.p, r * chunk, out));
+                }
+                _ => Hot::pack(&ctx.p, 0, &mut self.hot),
             }
-            _ => Hot::pack(&ctx.p, 0, &mut self.hot),
+            self.hot_layout = Some(ctx.p.layout);
         }
+        self.hot_fresh = false;
         let ctx = Kernel {
             hot: &self.hot,
             materials: ctx.materials,

@@ -71,6 +71,20 @@ pub struct Particles {
     pub(crate) inv_mass: Vec<f64>,
     pub(crate) inv_inertia: Vec<f64>,
     pub(crate) material: Vec<MaterialId>,
+    /// The largest of `radius` (0 when empty), kept up to date by every change of the radii:
+    /// it is read every step, and a scan of 100 000 radii was a serial 0.4 % of a two-thread step.
+    pub(crate) max_radius: f64,
+    /// Identifies the radii, masses and materials by storage index: a fresh value from a global
+    /// counter at every change of them (push, permute), so equal values mean equal data.
+    pub(crate) layout: u64,
+}
+
+/// Source of [`Particles::layout`] values.
+static LAYOUTS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
+
+/// A layout value not used before.
+pub(crate) fn new_layout() -> u64 {
+    LAYOUTS.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
 }
 
 impl Particles {
@@ -79,9 +93,14 @@ impl Particles {
         self.id.len()
     }
 
-    /// The largest radius (m; 0 without particles). Read every step, so four running maxima
-    /// instead of one (`f64::max` is exact in any order: the same value, four times faster).
+    /// The largest radius (m; 0 without particles).
     pub fn max_radius(&self) -> f64 {
+        self.max_radius
+    }
+
+    /// Recomputes [`Particles::max_radius`] from the radii (after they were replaced).
+    pub(crate) fn refresh_max_radius(&mut self) {
+        // Four running maxima (`f64::max` is exact in any order: the same value, faster).
         let mut m = [0.0f64; 4];
         let mut chunks = self.radius.chunks_exact(4);
         for c in &mut chunks {
@@ -90,7 +109,7 @@ impl Particles {
             }
         }
         let tail = chunks.remainder().iter().cloned().fold(0.0, f64::max);
-        m.iter().cloned().fold(tail, f64::max)
+        self.max_radius = m.iter().cloned().fold(tail, f64::max);
     }
 
     /// True when there is no particle.
@@ -108,6 +127,8 @@ impl Particles {
         self.ext_force.push(Vec3::ZERO);
         self.ext_torque.push(Vec3::ZERO);
         self.radius.push(s.radius);
+        self.max_radius = self.max_radius.max(s.radius);
+        self.layout = new_layout();
         self.inv_mass.push(inv_mass);
         self.inv_inertia.push(inv_inertia);
         self.material.push(s.material);
@@ -229,5 +250,7 @@ impl Particles {
         apply(&mut self.inv_mass, order);
         apply(&mut self.inv_inertia, order);
         apply(&mut self.material, order);
+        self.refresh_max_radius();
+        self.layout = new_layout();
     }
 }

@@ -15,7 +15,7 @@ use crate::geometry::Plane;
 use crate::geometry::{Wall, WallContacts};
 use crate::material::{MaterialId, MaterialTable};
 use crate::neighbour::CellGrid;
-use crate::pairs::{PairCtx, PairList, ParticleView, Stale};
+use crate::pairs::{Hot, PairCtx, PairList, ParticleView, Stale};
 use crate::particles::{ParticleSpec, Particles};
 use crate::periodic::Periodic;
 use crate::team::Team;
@@ -815,14 +815,16 @@ impl Simulation {
     fn kick_drift(&mut self, h: f64, dt: f64) -> Option<bool> {
         let chunk = self.chunk();
         let par = active_team(&self.team, self.particles.len(), self.par_min);
-        let refs = self.pp_contacts.reference();
         let per = self.options.periodic;
         let p = &mut self.particles;
+        let (refs, hot) = self.pp_contacts.drift_views(p.layout, p.len());
+        let fresh = hot.is_some();
+        let hot = hot.unwrap_or_default();
         /// The kick and drift of every particle (wrapped into the period along periodic axes),
         /// then whether any moved more than the list allows (or to NaN) since the last build.
         #[allow(clippy::too_many_arguments)]
         #[inline(always)]
-        fn drift<const PER: bool>(
+        fn drift<const PER: bool, const HOT: bool>(
             x: &mut [Vec3],
             v: &mut [Vec3],
             w: &mut [Vec3],
@@ -830,6 +832,7 @@ impl Simulation {
             t: &[Vec3],
             im: &[f64],
             ii: &[f64],
+            hot: &mut [Hot],
             refs: Option<(&[Vec3], f64)>,
             h: f64,
             dt: f64,
@@ -837,6 +840,7 @@ impl Simulation {
         ) -> bool {
             let n = x.len();
             let (v, w, f, t, im, ii) = (&mut v[..n], &mut w[..n], &f[..n], &t[..n], &im[..n], &ii[..n]);
+            let hot = if HOT { &mut hot[..n] } else { hot };
             for k in 0..n {
                 v[k] += f[k] * (h * im[k]);
                 w[k] += t[k] * (h * ii[k]);
@@ -844,6 +848,10 @@ impl Simulation {
                 if PER {
                     // Centres stay in the period (at fixed steps, so a restart wraps the same way).
                     x[k] = per.wrap(x[k]);
+                }
+                if HOT {
+                    // The pair kernel's packed copy, while the values are at hand.
+                    hot[k].set_motion(x[k], v[k], w[k]);
                 }
             }
             let mut moved = false;
@@ -865,20 +873,23 @@ impl Simulation {
                 t: &[Vec3],
                 im: &[f64],
                 ii: &[f64],
+                hot: &mut [Hot],
                 refs: Option<(&[Vec3], f64)>,
                 h: f64,
                 dt: f64,
                 per: &Periodic,
             ) -> bool {
-                if per.any() {
-                    drift::<true>(x, v, w, f, t, im, ii, refs, h, dt, per)
-                } else {
-                    drift::<false>(x, v, w, f, t, im, ii, refs, h, dt, per)
+                match (per.any(), !hot.is_empty()) {
+                    (true, true) => drift::<true, true>(x, v, w, f, t, im, ii, hot, refs, h, dt, per),
+                    (true, false) => drift::<true, false>(x, v, w, f, t, im, ii, hot, refs, h, dt, per),
+                    (false, true) => drift::<false, true>(x, v, w, f, t, im, ii, hot, refs, h, dt, per),
+                    (false, false) => drift::<false, false>(x, v, w, f, t, im, ii, hot, refs, h, dt, per),
                 }
             }
         }
         let n = p.len();
         let refs = refs.filter(|r| r.0.len() == n);
+        let has_refs = refs.is_some();
         let moved = match par {
             None => kernel(
                 &mut p.position,
@@ -888,12 +899,16 @@ impl Simulation {
                 &p.torque,
                 &p.inv_mass,
                 &p.inv_inertia,
+                hot,
                 refs,
                 h,
                 dt,
                 &per,
             ),
             Some(team) => {
+                // Without the packed copy, empty chunks of it (`chunks_mut` of an empty slice
+                // yields none, so pad with empty slices).
+                let hot_chunks = hot.chunks_mut(chunk).chain(std::iter::repeat_with(|| &mut [][..]));
                 let ranges = p
                     .position
                     .chunks_mut(chunk)
@@ -903,16 +918,20 @@ impl Simulation {
                     .zip(p.torque.chunks(chunk))
                     .zip(p.inv_mass.chunks(chunk))
                     .zip(p.inv_inertia.chunks(chunk))
+                    .zip(hot_chunks)
                     .collect();
-                team.map(ranges, |r, ((((((x, v), w), f), t), im), ii)| {
+                team.map(ranges, |r, (((((((x, v), w), f), t), im), ii), hot)| {
                     let lo = r * chunk;
                     let refs = refs.map(|(q, lim)| (&q[lo..lo + x.len()], lim));
-                    kernel(x, v, w, f, t, im, ii, refs, h, dt, &per)
+                    kernel(x, v, w, f, t, im, ii, hot, refs, h, dt, &per)
                 })
                 .contains(&true)
             }
         };
-        refs.map(|_| moved)
+        if fresh {
+            self.pp_contacts.mark_fresh();
+        }
+        has_refs.then_some(moved)
     }
 
     /// EDEM type A rolling friction, then (with `kick` = Some(h)) the second half kick, then the

@@ -385,7 +385,7 @@ fn decode_state(r: &mut Dec<'_>, sim: &Simulation) -> Result<SimState, Checkpoin
     let mut next = || vecs.next().unwrap_or_default();
     let mut scal = scal.into_iter();
     // A struct literal, not `..Default::default()`: a field added to `Particles` must be added here.
-    let p = Particles {
+    let mut p = Particles {
         id,
         position: next(),
         velocity: next(),
@@ -398,7 +398,10 @@ fn decode_state(r: &mut Dec<'_>, sim: &Simulation) -> Result<SimState, Checkpoin
         inv_mass: scal.next().unwrap_or_default(),
         inv_inertia: scal.next().unwrap_or_default(),
         material,
+        max_radius: 0.0,
+        layout: crate::particles::new_layout(),
     };
+    p.refresh_max_radius();
     if let Some(&m) = p.material.iter().find(|&&m| m as usize >= n_mat) {
         return Err(bad(format!("particle material {m}, but {n_mat} materials are defined")));
     }
