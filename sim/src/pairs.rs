@@ -130,6 +130,11 @@ pub(crate) struct PairList {
     cross: Vec<Vec<(u32, u32, Contribution)>>,
     /// Packed particle state of the current evaluation (scratch).
     hot: Vec<Hot>,
+    /// Counts the fills of `pairs` (a new list each).
+    version: u64,
+    /// For (version, threads, particles): each thread block's first entry that may cross into a
+    /// higher block.
+    cross_from: ((u64, usize, usize), Vec<usize>),
     /// [`crate::particles::Particles::layout`] of the radii, masses and materials in `hot`.
     hot_layout: Option<u64>,
     /// `hot` holds the current positions and velocities too (the drift wrote them): the next
@@ -315,6 +320,7 @@ impl PairList {
             }
         }
         (self.pairs, self.shear, self.rolling, self.active) = (pairs, shear, rolling, active);
+        self.version += 1;
         self.n_active = n_active;
         self.cbrt.clear();
         if let Some(r) = jkr_radius {
@@ -1112,19 +1118,46 @@ impl PairList {
             // Phase 1: the pairs that reach into a higher range, into buffers. Each block but the
             // last (which has none) is cut into `threads` runs of entries, and run s of every
             // block goes to thread s, so the crossings are shared evenly; the buffers in (block,
-            // run) order hold them in list order.
+            // run) order hold them in list order. The crossings sit at the end of a block (the list is sorted by first particle, and
+            // partners are near in storage order), so the runs share the entries from a block's
+            // first crossing on; the entries before it are no run's. That first crossing is a
+            // scan, kept while the list and the split stay.
             let nb = threads - 1;
-            let mut fine: Vec<usize> = (0..nb)
-                .flat_map(|r| (0..threads).map(move |s| (r, s)))
-                .map(|(r, s)| kb[r] + (kb[r + 1] - kb[r]) * s / threads)
-                .collect();
+            let key = (self.version, threads, n);
+            if self.cross_from.0 != key {
+                let from = (0..nb)
+                    .map(|r| {
+                        kb[r]
+                            + pairs[kb[r]..kb[r + 1]]
+                                .iter()
+                                .position(|q| q.1 as usize >= pb[r + 1])
+                                .unwrap_or(kb[r + 1] - kb[r])
+                    })
+                    .collect();
+                self.cross_from = (key, from);
+            }
+            let from = &self.cross_from.1;
+            let mut fine = Vec::with_capacity(nb * (threads + 1) + 2);
+            for r in 0..nb {
+                fine.push(kb[r]);
+                fine.extend((0..threads).map(|s| from[r] + (kb[r + 1] - from[r]) * s / threads));
+            }
             fine.extend([kb[nb], np]);
             let mut runs: Vec<_> = blocks(&mut self.shear, &mut self.rolling, &mut self.active, &self.cbrt, &fine)
                 .into_iter()
-                .zip(cross.iter_mut())
                 .enumerate()
-                .take(nb * threads)
-                .map(|(i, (hist, buf))| (i % threads, i / threads, (fine[i], fine[i + 1]), hist, buf))
+                .take(nb * (threads + 1))
+                .filter(|(i, _)| i % (threads + 1) != 0)
+                .zip(cross.iter_mut())
+                .map(|((i, hist), buf)| {
+                    (
+                        i % (threads + 1) - 1,
+                        i / (threads + 1),
+                        (fine[i], fine[i + 1]),
+                        hist,
+                        buf,
+                    )
+                })
                 .collect();
             runs.sort_by_key(|x| (x.0, x.1));
             let found = team.map(runs, |_, (_, r, (lo, hi), mut hist, buf)| {
