@@ -391,7 +391,7 @@ fn shank_for(effect: Option<Effect>, mag: f64) -> Option<ShankModel> {
 }
 
 /// Generates a campaign in `dir` (created; an existing campaign there is replaced), sized to the
-/// surrogate's ranges and draft ([`Scale`]).
+/// surrogate's ranges and draft (`Scale`).
 pub async fn generate(s: &Surrogate, opts: &Options, dir: &Path) -> Result<Generated> {
     if opts.runs == 0 || opts.duration_s.is_nan() || opts.duration_s < 8.0 {
         bail!("a campaign needs at least one run of at least 8 s");

@@ -4,7 +4,7 @@
 //! Why not rayon here: a step runs eight short parallel loops (a few hundred µs each on a soil
 //! bin). rayon's idle workers sleep after a few µs, and waking a sleeping vCPU costs 100 µs or
 //! more on a virtual machine, so the soil bin gained only 5 % from a second core. The team's
-//! workers spin for [`SPIN`] after each loop (long enough to span the step's serial parts), then
+//! workers spin for `SPIN` (2 ms) after each loop (long enough to span the step's serial parts), then
 //! park, so a team that is not used costs nothing. Work is cut into the same contiguous ranges
 //! for a given thread count, so results do not depend on timing.
 
