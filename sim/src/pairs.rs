@@ -81,6 +81,15 @@ pub(crate) type Reference<'a> = Option<(&'a [Vec3], f64)>;
 /// scene uses one level.
 pub(crate) const TWO_LEVEL_MIN_STEPS: u64 = 40;
 
+/// Whether lists may have two levels (a test can force one; the bits are the same).
+fn two_level_allowed() -> bool {
+    #[cfg(test)]
+    if tests::ONE_LEVEL.load(std::sync::atomic::Ordering::Relaxed) {
+        return false;
+    }
+    true
+}
+
 /// What the pair list needs before the next evaluation.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) enum Stale {
@@ -169,11 +178,15 @@ impl PairList {
     /// and velocities into when the rest of it is still that of `layout` with `n` particles
     /// (then call [`PairList::mark_fresh`]).
     pub(crate) fn drift_views(&mut self, layout: u64, n: usize) -> (Reference<'_>, Option<&mut [Hot]>) {
-        let refs = self
-            .valid
-            .then(|| (&self.ref_pos[..], 0.25 * self.inner_skin * self.inner_skin));
+        let lim = self.inner_limit2();
+        let refs = self.valid.then_some((&self.ref_pos[..], lim));
         let hot = (self.hot.len() == n && self.hot_layout == Some(layout)).then_some(&mut self.hot[..]);
         (refs, hot)
+    }
+
+    /// The squared displacement (m²) after which the evaluated list needs a refill: half its skin.
+    fn inner_limit2(&self) -> f64 {
+        0.25 * self.inner_skin * self.inner_skin
     }
 
     /// The drift wrote the current positions and velocities into the packed state.
@@ -196,8 +209,7 @@ impl PairList {
         if !self.valid || pos.len() != self.ref_pos.len() || range > self.built_range || skin != self.built_skin {
             return Stale::Outer;
         }
-        let inner = 0.5 * self.inner_skin;
-        if !moved.unwrap_or_else(|| any_moved(pos, &self.ref_pos, inner * inner, team, periodic)) {
+        if !moved.unwrap_or_else(|| any_moved(pos, &self.ref_pos, self.inner_limit2(), team, periodic)) {
             return Stale::Fresh;
         }
         // The outer list holds every pair within range + inner skin while no particle has moved
@@ -226,7 +238,7 @@ impl PairList {
         team: Option<&Team>,
     ) {
         // One level for a scene whose last outer list did not last (flowing fast).
-        let two_level = (!self.valid || self.outer_age >= TWO_LEVEL_MIN_STEPS) && !tests::one_level();
+        let two_level = (!self.valid || self.outer_age >= TWO_LEVEL_MIN_STEPS) && two_level_allowed();
         #[cfg(test)]
         tests::SEARCHES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         self.invalidate(ids);
@@ -1205,15 +1217,6 @@ impl PairList {
     }
 }
 
-/// Test switches, off outside tests.
-#[cfg(not(test))]
-mod tests {
-    #[inline(always)]
-    pub(super) fn one_level() -> bool {
-        false
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use crate::generate::Rng;
@@ -1230,10 +1233,6 @@ mod tests {
     pub(super) static REFILLS: AtomicUsize = AtomicUsize::new(0);
     /// Grid searches.
     pub(super) static SEARCHES: AtomicUsize = AtomicUsize::new(0);
-
-    pub(super) fn one_level() -> bool {
-        ONE_LEVEL.load(Ordering::Relaxed)
-    }
 
     /// How a test cluster starts and how long it runs.
     #[derive(Clone, Copy)]

@@ -13,6 +13,24 @@ fn soil() -> Material {
     Material::new("soil", 1e7, 0.3, 2500.0)
 }
 
+/// Force on particle 0 of the fixed scene `build` adds to a simulation of `wall` and soil with
+/// cohesion `k`, without gravity, as first evaluated (no motion: no damping).
+fn force_on_first(wall: &Material, k: f64, build: impl FnOnce(&mut Simulation, MaterialId, MaterialId)) -> Vec3 {
+    let (t, p, w) = table(
+        soil(),
+        wall.clone(),
+        Interaction::new(0.5, 0.5, 0.0).with_cohesion_energy_density(k),
+    );
+    let opts = SimOptions {
+        time_step: TimeStep::Fixed(1e-6),
+        ..no_gravity()
+    };
+    let mut sim = Simulation::new(t, opts).unwrap();
+    build(&mut sim, p, w);
+    sim.prepare().unwrap();
+    sim.particles().forces()[0]
+}
+
 /// Hertz's elastic force (4/3)E*√R* δ^{3/2}.
 fn hertz(es: f64, r_eff: f64, delta: f64) -> f64 {
     4.0 / 3.0 * es * r_eff.sqrt() * delta.powf(1.5)
@@ -28,22 +46,13 @@ fn sphere_pair_attraction_is_k_times_the_disc() {
     for delta in [1e-6, 1e-5, 4e-5] {
         let mut normal = [0.0; 2];
         for (slot, k) in [0.0, K].into_iter().enumerate() {
-            let (t, p, _) = table(
-                m.clone(),
-                m.clone(),
-                Interaction::new(0.5, 0.5, 0.0).with_cohesion_energy_density(k),
-            );
-            let opts = SimOptions {
-                time_step: TimeStep::Fixed(1e-6),
-                ..no_gravity()
-            };
-            let mut sim = Simulation::new(t, opts).unwrap();
-            sim.add_particle(ParticleSpec::new(Vec3::ZERO, R, p).fixed()).unwrap();
-            sim.add_particle(ParticleSpec::new(Vec3::new(2.0 * R - delta, 0.0, 0.0), R, p).fixed())
-                .unwrap();
-            sim.prepare().unwrap();
+            let f = force_on_first(&m, k, |sim, p, _| {
+                sim.add_particle(ParticleSpec::new(Vec3::ZERO, R, p).fixed()).unwrap();
+                sim.add_particle(ParticleSpec::new(Vec3::new(2.0 * R - delta, 0.0, 0.0), R, p).fixed())
+                    .unwrap();
+            });
             // Repulsion pushes particle 0 towards −x.
-            normal[slot] = -sim.particles().forces()[0].x;
+            normal[slot] = -f.x;
         }
         let r = 2.0 * R - delta;
         let disc = PI * (R * R - r * r / 4.0);
@@ -69,22 +78,13 @@ fn sphere_plane_attraction_is_k_times_the_cut_disc() {
     let delta = 1e-5;
     let mut up = [0.0; 2];
     for (slot, k) in [0.0, K].into_iter().enumerate() {
-        let (t, p, w) = table(
-            m.clone(),
-            steel.clone(),
-            Interaction::new(0.5, 0.5, 0.0).with_cohesion_energy_density(k),
-        );
-        let opts = SimOptions {
-            time_step: TimeStep::Fixed(1e-6),
-            ..no_gravity()
-        };
-        let mut sim = Simulation::new(t, opts).unwrap();
-        sim.add_particle(ParticleSpec::new(Vec3::new(0.0, 0.0, R - delta), R, p).fixed())
-            .unwrap();
-        sim.add_plane(Plane::new(Vec3::ZERO, Vec3::new(0.0, 0.0, 1.0), w).unwrap())
-            .unwrap();
-        sim.prepare().unwrap();
-        up[slot] = sim.particles().forces()[0].z;
+        up[slot] = force_on_first(&steel, k, |sim, p, w| {
+            sim.add_particle(ParticleSpec::new(Vec3::new(0.0, 0.0, R - delta), R, p).fixed())
+                .unwrap();
+            sim.add_plane(Plane::new(Vec3::ZERO, Vec3::new(0.0, 0.0, 1.0), w).unwrap())
+                .unwrap();
+        })
+        .z;
     }
     assert!(rel(up[0], hertz(es, R, delta)) < 1e-9, "{up:?}");
     let disc = PI * (R * R - (R - delta) * (R - delta));
