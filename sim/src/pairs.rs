@@ -11,6 +11,7 @@
 //! and its upper-range crossings — the same additions in the same order as one thread makes.
 
 use crate::team::Team;
+use std::time::Instant;
 
 use crate::contact::RollingModel;
 use crate::contact::{epsd_rolling_torque, hertz_mindlin, sjkr_area, ContactHistory, ContactInput, ContactOptions};
@@ -141,9 +142,8 @@ pub(crate) struct PairList {
     hot: Vec<Hot>,
     /// Counts the fills of `pairs` (a new list each).
     version: u64,
-    /// For (version, threads, particles): each thread block's first entry that may cross into a
-    /// higher block.
-    cross_from: ((u64, usize, usize), Vec<usize>),
+    /// How the threads share the list.
+    balance: Balance,
     /// [`crate::particles::Particles::layout`] of the radii, masses and materials in `hot`.
     hot_layout: Option<u64>,
     /// `hot` holds the current positions and velocities too (the drift wrote them): the next
@@ -765,6 +765,141 @@ fn blocks<'a>(
         .collect()
 }
 
+/// An entry in contact costs the law's evaluation on top of the walk over the list: about this many
+/// entries out of contact. Only the first split of a list rests on it; the measured speeds
+/// correct it.
+const CONTACT_COST: u32 = 4;
+
+/// Weight of one evaluation's measured speed in a thread's running estimate.
+const SPEED_WEIGHT: f64 = 0.1;
+
+/// A block boundary moves only when the balanced one is this fraction of the list away (a new
+/// split rescans each block for its first crossing).
+const SPLIT_SLACK: f64 = 0.002;
+
+/// How a multi-threaded evaluation cuts the list: particle bounds `pb` (`threads` + 1, first 0,
+/// last n), the list entries where each block starts `kb`, and each block's first entry that may
+/// cross into a higher block `from` (all but the last block).
+#[derive(Debug, Clone, Default)]
+struct Split {
+    pb: Vec<usize>,
+    kb: Vec<usize>,
+    from: Vec<usize>,
+}
+
+/// The cut of the list between the threads, balanced by each thread's measured speed: a vCPU that
+/// runs slower for a while (a shared host's neighbours, frequency) gets a shorter block, not a
+/// longer wait for the other. Any cut gives the same bits (each particle's contributions are
+/// added in list order, whatever the blocks), so only the speed depends on it.
+#[derive(Debug, Clone, Default)]
+struct Balance {
+    /// (list version, threads, particles) of `prefix`.
+    key: (u64, usize, usize),
+    /// `prefix[k]`: cost of the entries before k (`np` + 1 values).
+    prefix: Vec<u32>,
+    /// Each thread's running speed estimate (cost per ns of its block).
+    speed: Vec<f64>,
+    split: Split,
+}
+
+impl Balance {
+    /// The split for evaluating list `version`: refreshed for a new list or team, moved when the
+    /// speeds call for a boundary more than [`SPLIT_SLACK`] of the list away.
+    fn split(&mut self, version: u64, pairs: &[(u32, u32)], active: &[bool], threads: usize, n: usize) -> &Split {
+        let key = (version, threads, n);
+        let fresh = self.key != key || self.prefix.len() != pairs.len() + 1;
+        if fresh {
+            self.key = key;
+            self.prefix.clear();
+            self.prefix.reserve(pairs.len() + 1);
+            let mut acc = 0u32;
+            self.prefix.push(0);
+            for &a in active {
+                acc = acc.saturating_add(1 + CONTACT_COST * u32::from(a));
+                self.prefix.push(acc);
+            }
+        }
+        if self.speed.len() != threads {
+            // Unknown until measured: equal shares.
+            self.speed = vec![0.0; threads];
+        }
+        #[cfg(test)]
+        if tests::SKEWED.load(std::sync::atomic::Ordering::Relaxed) {
+            // Thread r as if 1 + 3r times as fast: a lopsided cut that moves with the list.
+            self.speed = (0..threads).map(|r| 1.0 + 3.0 * r as f64).collect();
+        }
+        // Entry bounds giving each thread a share of the cost in proportion to its speed.
+        let total = f64::from(*self.prefix.last().unwrap_or(&0));
+        let known = self.speed.iter().all(|&v| v > 0.0);
+        let speed = |r: usize| if known { self.speed[r] } else { 1.0 };
+        let sum: f64 = (0..threads).map(speed).sum();
+        let mut want = Vec::with_capacity(threads + 1);
+        let mut cum = 0.0;
+        want.push(0);
+        for r in 1..threads {
+            cum += speed(r - 1);
+            let c = total * cum / sum;
+            want.push(self.prefix.partition_point(|&p| f64::from(p) < c).min(pairs.len()));
+        }
+        want.push(pairs.len());
+        let slack = (SPLIT_SLACK * pairs.len() as f64) as usize;
+        let keep = !fresh
+            && self.split.kb.len() == threads + 1
+            && want.iter().zip(&self.split.kb).all(|(&w, &k)| w.abs_diff(k) <= slack);
+        if !keep {
+            self.split = Split::new(pairs, &want, n);
+        }
+        &self.split
+    }
+
+    /// Takes the phase-2 times (ns) of the blocks of the current split into the speed estimates.
+    fn measured(&mut self, nanos: &[u64]) {
+        let kb = &self.split.kb;
+        for (r, &t) in nanos.iter().enumerate() {
+            let cost = f64::from(self.prefix[kb[r + 1]] - self.prefix[kb[r]]);
+            if cost <= 0.0 || t == 0 {
+                continue;
+            }
+            let v = cost / t as f64;
+            let s = &mut self.speed[r];
+            if *s > 0.0 {
+                // One slow evaluation (an interrupt, a lost core) moves the estimate at most twofold.
+                *s += SPEED_WEIGHT * (v.clamp(0.5 * *s, 2.0 * *s) - *s);
+            } else {
+                *s = v;
+            }
+        }
+    }
+}
+
+impl Split {
+    /// The split at (about) the entry bounds `want`, moved to the next particle boundary so that
+    /// each block owns its particles' entries.
+    fn new(pairs: &[(u32, u32)], want: &[usize], n: usize) -> Split {
+        let threads = want.len() - 1;
+        let mut pb = vec![0usize; threads + 1];
+        pb[threads] = n;
+        for r in 1..threads {
+            let first = pairs.get(want[r]).map_or(n, |q| q.0 as usize);
+            pb[r] = first.clamp(pb[r - 1], n);
+        }
+        let kb: Vec<usize> = pb
+            .iter()
+            .map(|&x| pairs.partition_point(|q| (q.0 as usize) < x))
+            .collect();
+        let from = (0..threads - 1)
+            .map(|r| {
+                kb[r]
+                    + pairs[kb[r]..kb[r + 1]]
+                        .iter()
+                        .position(|q| q.1 as usize >= pb[r + 1])
+                        .unwrap_or(kb[r + 1] - kb[r])
+            })
+            .collect();
+        Split { pb, kb, from }
+    }
+}
+
 /// Cuts `s` at the (ascending) `bounds` (first 0, last `s.len()`) into `bounds.len() − 1` blocks.
 fn split_at_bounds<'a, T>(mut s: &'a mut [T], bounds: &[usize]) -> Vec<&'a mut [T]> {
     let mut out = Vec::with_capacity(bounds.len().saturating_sub(1));
@@ -1110,17 +1245,11 @@ impl PairList {
             self.n_active = inner_pairs(&ctx, &self.pairs, &mut hist, usize::MAX, &mut acc);
             return;
         };
-        // Particle ranges holding about equal numbers of pairs (by their first particle), and the
-        // pair blocks that start in each.
-        let mut pb = vec![0usize; threads + 1];
-        pb[threads] = n;
-        for r in 1..threads {
-            pb[r] = (self.pairs[r * np / threads].0 as usize).max(pb[r - 1]);
-        }
-        let kb: Vec<usize> = pb
-            .iter()
-            .map(|&x| self.pairs.partition_point(|q| (q.0 as usize) < x))
-            .collect();
+        let Split { pb, kb, from } = self
+            .balance
+            .split(self.version, &self.pairs, &self.active, threads, n)
+            .clone();
+        let (pb, kb, from) = (&pb, &kb, &from);
         let pairs = &self.pairs;
         self.cross.resize_with((threads - 1) * threads, Vec::new);
         let cross = &mut self.cross;
@@ -1130,25 +1259,11 @@ impl PairList {
             // Phase 1: the pairs that reach into a higher range, into buffers. Each block but the
             // last (which has none) is cut into `threads` runs of entries, and run s of every
             // block goes to thread s, so the crossings are shared evenly; the buffers in (block,
-            // run) order hold them in list order. The crossings sit at the end of a block (the list is sorted by first particle, and
-            // partners are near in storage order), so the runs share the entries from a block's
-            // first crossing on; the entries before it are no run's. That first crossing is a
-            // scan, kept while the list and the split stay.
+            // run) order hold them in list order. The crossings sit at the end of a block (the
+            // list is sorted by first particle, and partners are near in storage order), so the
+            // runs share the entries from a block's first crossing on; the entries before it are
+            // no run's.
             let nb = threads - 1;
-            let key = (self.version, threads, n);
-            if self.cross_from.0 != key {
-                let from = (0..nb)
-                    .map(|r| {
-                        kb[r]
-                            + pairs[kb[r]..kb[r + 1]]
-                                .iter()
-                                .position(|q| q.1 as usize >= pb[r + 1])
-                                .unwrap_or(kb[r + 1] - kb[r])
-                    })
-                    .collect();
-                self.cross_from = (key, from);
-            }
-            let from = &self.cross_from.1;
             let mut fine = Vec::with_capacity(nb * (threads + 1) + 2);
             for r in 0..nb {
                 fine.push(kb[r]);
@@ -1178,17 +1293,18 @@ impl PairList {
             counts[0] += found.iter().sum::<usize>();
             // Phase 2: each range adds its lower crossings, its inner pairs, its upper crossings.
             let cross = &*cross;
-            let f_blocks = split_at_bounds(force, &pb);
-            let t_blocks = split_at_bounds(torque, &pb);
-            let r_blocks = split_at_bounds(roll, &pb);
-            let ranges = blocks(&mut self.shear, &mut self.rolling, &mut self.active, &self.cbrt, &kb)
+            let f_blocks = split_at_bounds(force, pb);
+            let t_blocks = split_at_bounds(torque, pb);
+            let r_blocks = split_at_bounds(roll, pb);
+            let ranges = blocks(&mut self.shear, &mut self.rolling, &mut self.active, &self.cbrt, kb)
                 .into_iter()
                 .zip(f_blocks)
                 .zip(t_blocks)
                 .zip(r_blocks)
                 .zip(counts.iter_mut())
                 .collect();
-            team.map(ranges, |r, ((((mut hist, force), torque), roll), count)| {
+            let nanos = team.map(ranges, |r, ((((mut hist, force), torque), roll), count)| {
+                let start = Instant::now();
                 let (lo, hi) = (pb[r], pb[r + 1]);
                 let mut acc = Acc {
                     lo,
@@ -1211,7 +1327,9 @@ impl PairList {
                         acc.add_a(*a as usize, c);
                     }
                 }
+                start.elapsed().as_nanos() as u64
             });
+            self.balance.measured(&nanos);
         }
         self.n_active = counts.iter().sum();
     }
@@ -1233,6 +1351,8 @@ mod tests {
     pub(super) static REFILLS: AtomicUsize = AtomicUsize::new(0);
     /// Grid searches.
     pub(super) static SEARCHES: AtomicUsize = AtomicUsize::new(0);
+    /// Cuts multi-threaded evaluations as if the threads' speeds were 1, 4, 7, … (same bits).
+    pub(super) static SKEWED: AtomicBool = AtomicBool::new(false);
 
     /// How a test cluster starts and how long it runs.
     #[derive(Clone, Copy)]
@@ -1378,5 +1498,51 @@ mod tests {
         list.outer_age = super::TWO_LEVEL_MIN_STEPS;
         list.rebuild(&mut grid, &pos, &ids, None, 2e-3, 4e-4, &per, None);
         assert_eq!(list.inner_skin, 1e-4);
+    }
+
+    /// The cut between the threads follows their measured speeds, and any cut gives the same
+    /// bits: a drifting cluster on two and three threads cut as if the threads' speeds were 1, 4
+    /// (and 7) gives the one-thread state.
+    #[test]
+    fn any_cut_between_the_threads_gives_the_same_bits() {
+        let contact = ContactOptions::default();
+        for gamma in [0.0, 1.0] {
+            let one = cluster(contact, 0.5, 0.0, gamma, 1, DRIFT);
+            SKEWED.store(true, Ordering::Relaxed);
+            let skewed: Vec<_> = [2, 3].map(|t| cluster(contact, 0.5, 0.0, gamma, t, DRIFT)).into();
+            SKEWED.store(false, Ordering::Relaxed);
+            for (t, s) in [2, 3].iter().zip(&skewed) {
+                assert!(one == *s, "γ {gamma}, {t} threads cut lopsided: the state differs");
+            }
+        }
+    }
+
+    /// A thread measured slower gets a shorter block; a new list keeps the speeds learnt.
+    #[test]
+    fn a_slower_thread_gets_a_shorter_block() {
+        let n = 1000usize;
+        let pairs: Vec<(u32, u32)> = (0..n as u32 - 1)
+            .flat_map(|a| [(a, a + 1), (a, (a + 2).min(999))])
+            .collect();
+        let active = vec![false; pairs.len()];
+        let mut b = super::Balance::default();
+        let even = b.split(1, &pairs, &active, 2, n).clone();
+        assert!(even.pb[1].abs_diff(n / 2) <= 1, "{:?}", even.pb);
+        for _ in 0..100 {
+            // Thread 1 takes three times as long per entry.
+            let kb = b.split(1, &pairs, &active, 2, n).kb.clone();
+            b.measured(&[(kb[1] - kb[0]) as u64, 3 * (kb[2] - kb[1]) as u64]);
+        }
+        let cut = b.split(2, &pairs, &active, 2, n).clone();
+        // Equal times: block 1 a quarter of the entries.
+        assert!(cut.pb[1].abs_diff(3 * n / 4) <= 10, "{:?}", cut.pb);
+        // Contacts weigh CONTACT_COST more: the first half in contact moves the cut into it.
+        let mut b = super::Balance::default();
+        let half: Vec<bool> = (0..pairs.len()).map(|k| k < pairs.len() / 2).collect();
+        let c = b.split(1, &pairs, &half, 2, n).clone();
+        let (heavy, light) = (1 + super::CONTACT_COST as usize, 1);
+        let expect = n * (heavy + light) / (4 * heavy);
+        assert!(c.pb[1].abs_diff(expect) <= 2, "{:?}, expected {expect}", c.pb);
+        assert_eq!(c.kb, vec![0, 2 * c.pb[1], pairs.len()]);
     }
 }
