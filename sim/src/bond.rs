@@ -288,12 +288,23 @@ impl Bond {
 
     /// Maximum normal stress σ = −Fn/A + |Mb|RB/I (Pa; tension positive).
     pub fn normal_stress(&self) -> f64 {
-        -self.fn_ / self.area() + self.mb.norm() * self.radius / self.bending_moment_of_area()
+        self.stresses().0
     }
 
     /// Maximum shear stress τ = |Ft|/A + |Mn|RB/J (Pa).
     pub fn shear_stress(&self) -> f64 {
-        self.ft.norm() / self.area() + self.mn.abs() * self.radius / self.polar_moment()
+        self.stresses().1
+    }
+
+    /// (σ, τ) with one division: 1/A = 1/(π RB²), RB/I = 4/(A·RB) and RB/J = 2/(A·RB).
+    fn stresses(&self) -> (f64, f64) {
+        let inv_r = 1.0 / self.radius;
+        let inv_a = inv_r * inv_r * (1.0 / PI);
+        let arm = inv_a * inv_r;
+        (
+            -self.fn_ * inv_a + self.mb.norm() * (4.0 * arm),
+            self.ft.norm() * inv_a + self.mn.abs() * (2.0 * arm),
+        )
     }
 
     /// Advances the bond by `dt` with the pair's kinematics `k`; returns the break mode if a critical
@@ -308,7 +319,7 @@ impl Bond {
             // Remove the rounding drift out of the tangent plane.
             v - n * v.dot(n)
         };
-        let full = Rotation::new(rot);
+        let (full, half) = Rotation::with_half(rot);
         self.ft = carry(self.ft, &full);
         self.mb = carry(self.mb, &full);
         self.normal = n;
@@ -316,7 +327,6 @@ impl Bond {
         // Increments split along the mid-step normal (the step's velocities are chord velocities:
         // a rigid rotation then has exactly no normal rate), then brought into the current plane.
         let h = k.n_mid;
-        let half = Rotation::new(rot * 0.5);
         let a = self.area();
         let j = self.polar_moment();
         let i = 0.5 * j;
@@ -329,9 +339,10 @@ impl Bond {
         self.mn += -p.shear_stiffness * j * wn * dt;
         self.mb += carry(wt * (-p.normal_stiffness * i * dt), &half);
 
-        if self.normal_stress() > p.critical_normal_stress {
+        let (sigma, tau) = self.stresses();
+        if sigma > p.critical_normal_stress {
             Some(BreakMode::Normal)
-        } else if self.shear_stress() > p.critical_shear_stress {
+        } else if tau > p.critical_shear_stress {
             Some(BreakMode::Shear)
         } else {
             None
@@ -348,9 +359,10 @@ pub(crate) fn rotation_between(a: Vec3, b: Vec3) -> Vec3 {
         // atan2(s, c) / s; for the small turns of one step the series of atan(t)/t, t = s/c, is
         // exact to rounding (next term t⁶/7 < 1e-20) and avoids atan2.
         let ratio = if s < 1e-3 && c > 0.0 {
-            let t = s / c;
+            let inv_c = 1.0 / c;
+            let t = s * inv_c;
             let t2 = t * t;
-            (1.0 - t2 * (1.0 / 3.0 - t2 * (1.0 / 5.0))) / c
+            (1.0 - t2 * (1.0 / 3.0 - t2 * (1.0 / 5.0))) * inv_c
         } else {
             s.atan2(c) / s
         };

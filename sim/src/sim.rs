@@ -1258,11 +1258,11 @@ fn update_bonds(
         let d = per.min_image(pp.position[j] - pp.position[i]);
         let dist = d.norm();
         // Coincident centres (or NaN, reported by the NaN check): keep the previous normal.
-        let n = d.normalized().unwrap_or(bond.normal);
+        let n = d.normalized_fast().unwrap_or(bond.normal);
         let overlap = pp.radius[i] + pp.radius[j] - dist;
         let (arm_i, arm_j) = (pp.radius[i] - 0.5 * overlap, pp.radius[j] - 0.5 * overlap);
         // Velocities are mid-step values: take the contact arms along the mid-step normal.
-        let n_mid = (bond.normal + n).normalized().unwrap_or(n);
+        let n_mid = (bond.normal + n).normalized_fast().unwrap_or(n);
         let kin = BondKinematics {
             n,
             n_mid,

@@ -62,6 +62,14 @@ impl Vec3 {
         }
     }
 
+    /// Unit vector in the same direction by one division and three multiplications (rounding
+    /// may differ from [`Vec3::normalized`] in the last bit), or `None` as there.
+    #[inline]
+    pub fn normalized_fast(self) -> Option<Vec3> {
+        let n = self.norm();
+        (n > 0.0 && n.is_finite()).then(|| self * (1.0 / n))
+    }
+
     /// True when every component is finite.
     #[inline]
     pub fn is_finite(self) -> bool {
@@ -72,6 +80,12 @@ impl Vec3 {
     pub fn rotated(self, theta: Vec3) -> Vec3 {
         Rotation::new(theta).apply(self)
     }
+}
+
+/// Unit axis and angle of the rotation vector `theta`, `None` for no rotation.
+fn axis_angle(theta: Vec3) -> Option<(Vec3, f64)> {
+    let angle = theta.norm();
+    (angle != 0.0).then(|| (theta * (1.0 / angle), angle))
 }
 
 /// A rotation by a rotation vector (axis × angle, rad), prepared once to turn several vectors:
@@ -85,30 +99,45 @@ pub struct Rotation {
 }
 
 impl Rotation {
+    /// No rotation.
+    const IDENTITY: Rotation = Rotation {
+        axis: Vec3::ZERO,
+        sin: 0.0,
+        one_minus_cos: 0.0,
+    };
+
     /// The rotation by `theta` (axis × angle, rad).
     pub fn new(theta: Vec3) -> Rotation {
-        let angle = theta.norm();
-        if angle == 0.0 {
-            return Rotation {
-                axis: Vec3::ZERO,
-                sin: 0.0,
-                one_minus_cos: 0.0,
-            };
+        match axis_angle(theta) {
+            Some((axis, angle)) => Rotation::about(axis, angle),
+            None => Rotation::IDENTITY,
         }
+    }
+
+    /// The rotation by `theta` and the one by half of it (the axis found once).
+    pub fn with_half(theta: Vec3) -> (Rotation, Rotation) {
+        match axis_angle(theta) {
+            Some((axis, angle)) => (Rotation::about(axis, angle), Rotation::about(axis, 0.5 * angle)),
+            None => (Rotation::IDENTITY, Rotation::IDENTITY),
+        }
+    }
+
+    /// The rotation by `angle` (rad, > 0) about the unit `axis`.
+    fn about(axis: Vec3, angle: f64) -> Rotation {
         // Bond frames turn by ~1e-4 rad a step: there the series are exact to rounding (the
         // next terms are below 1e-20 relative) and cost a few multiplications instead of sincos.
         let (sin, one_minus_cos) = if angle < 1e-3 {
             let a2 = angle * angle;
             (
-                angle * (1.0 - a2 / 6.0 * (1.0 - a2 / 20.0)),
-                0.5 * a2 * (1.0 - a2 / 12.0 * (1.0 - a2 / 30.0)),
+                angle * (1.0 - a2 * (1.0 / 6.0) * (1.0 - a2 * (1.0 / 20.0))),
+                0.5 * a2 * (1.0 - a2 * (1.0 / 12.0) * (1.0 - a2 * (1.0 / 30.0))),
             )
         } else {
             let (s, c) = angle.sin_cos();
             (s, 1.0 - c)
         };
         Rotation {
-            axis: theta / angle,
+            axis,
             sin,
             one_minus_cos,
         }
