@@ -459,4 +459,25 @@ mod tests {
             assert!((t / 20.0 - want).abs() < 0.03 * want, "{t}");
         }
     }
+
+    #[test]
+    fn the_stresses_are_the_closed_forms() {
+        let mut b = Bond::new(0, 1, Vec3::new(0.0, 0.0, 1.0), 1.7e-3);
+        (b.fn_, b.ft, b.mn, b.mb) = (-2.5, Vec3::new(0.4, -1.1, 0.0), 3e-4, Vec3::new(-2e-4, 5e-4, 0.0));
+        let r: f64 = 1.7e-3;
+        let a = PI * r * r;
+        let (i, j) = (PI * r.powi(4) / 4.0, PI * r.powi(4) / 2.0);
+        let sigma = 2.5 / a + b.mb.norm() * r / i;
+        let tau = b.ft.norm() / a + 3e-4 * r / j;
+        assert!(
+            (b.normal_stress() - sigma).abs() < 1e-13 * sigma,
+            "{} {sigma}",
+            b.normal_stress()
+        );
+        assert!(
+            (b.shear_stress() - tau).abs() < 1e-13 * tau,
+            "{} {tau}",
+            b.shear_stress()
+        );
+    }
 }

@@ -290,4 +290,36 @@ mod tests {
         }
         assert_eq!(Rotation::new(Vec3::ZERO).apply(v), v);
     }
+
+    #[test]
+    fn the_half_rotation_applied_twice_is_the_full_one() {
+        let v = Vec3::new(0.3, -1.2, 0.7);
+        for angle in [0.0, 2e-4, 0.9, 2.5] {
+            let theta = Vec3::new(1.0, 2.0, -2.0) * (angle / 3.0);
+            let (full, half) = Rotation::with_half(theta);
+            assert_eq!(full, Rotation::new(theta), "angle {angle}");
+            assert!(
+                (half.apply(half.apply(v)) - full.apply(v)).norm() < 1e-14,
+                "angle {angle}"
+            );
+            assert!(
+                (half.apply(v) - Rotation::new(theta * 0.5).apply(v)).norm() < 1e-15,
+                "angle {angle}"
+            );
+        }
+    }
+
+    #[test]
+    fn the_fast_unit_vector_is_a_unit_vector_along_the_same_line() {
+        for v in [
+            Vec3::new(3.0, -4.0, 12.0),
+            Vec3::new(1e-9, 2e-9, -3e-9),
+            Vec3::new(-7.0, 0.0, 0.0),
+        ] {
+            let (u, w) = (v.normalized_fast().unwrap(), v.normalized().unwrap());
+            assert!((u.norm() - 1.0).abs() < 1e-15 && (u - w).norm() < 1e-15, "{v:?}");
+        }
+        assert_eq!(Vec3::ZERO.normalized_fast(), None);
+        assert_eq!(Vec3::new(f64::NAN, 0.0, 1.0).normalized_fast(), None);
+    }
 }
