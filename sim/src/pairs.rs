@@ -1245,11 +1245,7 @@ impl PairList {
             self.n_active = inner_pairs(&ctx, &self.pairs, &mut hist, usize::MAX, &mut acc);
             return;
         };
-        let Split { pb, kb, from } = self
-            .balance
-            .split(self.version, &self.pairs, &self.active, threads, n)
-            .clone();
-        let (pb, kb, from) = (&pb, &kb, &from);
+        let Split { pb, kb, from } = self.balance.split(self.version, &self.pairs, &self.active, threads, n);
         let pairs = &self.pairs;
         self.cross.resize_with((threads - 1) * threads, Vec::new);
         let cross = &mut self.cross;
