@@ -253,8 +253,13 @@ pub async fn run(cmd: FieldCmd) -> Result<()> {
             cmd: SurrogateCmd::Fit { plan, out, json },
         } => {
             let command = format!("shovel surrogate fit {} --out {}", plan.display(), out.display());
-            let s = crate::surrogate::run_plan(&plan, &command)?;
+            // The DEM runs' store sits beside the output until the fit is saved.
+            let store = out.with_extension("runs.h5");
+            let s = crate::surrogate::run_plan(&plan, &command, Some(&store))?;
             s.save(&out)?;
+            if store.exists() {
+                std::fs::remove_file(&store).with_context(|| format!("{}: cannot remove", store.display()))?;
+            }
             if json {
                 println!("{}", serde_json::to_string_pretty(&s)?);
             } else {

@@ -8,6 +8,7 @@
 
 use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
+use shovel_sim::calibrate::store::RunStore;
 use shovel_sim::doe::design::{central_composite, CcdFace, CcdOptions, Factor};
 use shovel_sim::doe::fit::{fit, Fit, Model, Term};
 use std::path::{Path, PathBuf};
@@ -387,6 +388,13 @@ fn steady_length() -> f64 {
     0.2
 }
 
+/// The run store's stage for soil-bin runs.
+const STORE_STAGE: &str = "soilbin";
+
+fn store_name(store: &RunStore) -> String {
+    store.path().map_or("memory".into(), |p| p.display().to_string())
+}
+
 /// Fewest steady samples a soil-bin run of the surrogate's design must record.
 const MIN_STEADY_SAMPLES: usize = 10;
 
@@ -396,8 +404,10 @@ fn two() -> usize {
 
 impl SoilbinSource {
     /// Mean draft (N) at every design point, the runs `parallel_runs` at a time; a progress line
-    /// per finished run on stderr.
-    pub fn drafts(&self, dir: &Path, points: &[[f64; 3]]) -> Result<Vec<f64>> {
+    /// per finished run on stderr. Each finished run goes into `store` (stage `soilbin`, keyed by
+    /// its design index and point), and a run already there is recalled instead of repeated, so an
+    /// interrupted fit resumes; the caller binds the store to the source's configuration.
+    pub fn drafts(&self, dir: &Path, points: &[[f64; 3]], store: &mut RunStore) -> Result<Vec<f64>> {
         let bin = dir.join(&self.bin);
         let cal = dir.join(&self.calibration);
         let mut bins = Vec::with_capacity(points.len());
@@ -413,8 +423,23 @@ impl SoilbinSource {
                 .map_err(|e| anyhow::anyhow!("design point v = {} m/s, d = {} m: {e}", p[0], p[1]))?;
             bins.push(r.bin);
         }
-        // One bed per moisture: the design's runs at a moisture differ only in the tool's motion.
-        let mut levels: Vec<f64> = points.iter().map(|p| p[2]).collect();
+        let stored: Vec<Option<f64>> = (0..points.len())
+            .map(|k| store.get(STORE_STAGE, k as u64, &points[k]))
+            .collect();
+        let recalled = stored.iter().flatten().count();
+        if recalled > 0 {
+            eprintln!(
+                "soil bin: {recalled} of {} runs recalled from {}",
+                points.len(),
+                store_name(store)
+            );
+        }
+        // One bed per moisture: the design's runs at a moisture differ only in the tool's motion;
+        // a moisture whose runs are all stored needs none.
+        let mut levels: Vec<f64> = (0..points.len())
+            .filter(|&k| stored[k].is_none())
+            .map(|k| points[k][2])
+            .collect();
         levels.sort_by(f64::total_cmp);
         levels.dedup();
         let level_of = |m: f64| levels.iter().position(|&l| l == m).unwrap_or(0);
@@ -425,8 +450,12 @@ impl SoilbinSource {
             bed
         });
         let beds: Vec<_> = beds.into_iter().collect::<Result<_>>()?;
-        let done = std::sync::atomic::AtomicUsize::new(0);
+        let done = std::sync::atomic::AtomicUsize::new(recalled);
+        let store = std::sync::Mutex::new(store);
         parallel_map(&bins, self.parallel_runs, |k, b| {
+            if let Some(y) = stored[k] {
+                return Ok(y);
+            }
             let mut res = shovel_sim::soilbin::cut(&beds[level_of(points[k][2])], b)
                 .map_err(|e| anyhow::anyhow!("soil bin at design point {k}: {e}"))?;
             let ci = crate::soilbincli::draft_ci(&mut res);
@@ -454,6 +483,10 @@ impl SoilbinSource {
                 b.working_depth,
                 points[k][2]
             );
+            store
+                .lock()
+                .map_err(|_| anyhow::anyhow!("a soil-bin run panicked while holding the run store"))?
+                .put(STORE_STAGE, k as u64, &FACTORS.map(String::from), &points[k], r)?;
             Ok(r)
         })
         .into_iter()
@@ -544,9 +577,11 @@ impl AnalyticSource {
     }
 }
 
-/// Runs a plan: evaluates the source on the design and fits the surrogate. `plan_text` is the
-/// plan file's text (its digest goes into the provenance).
-pub fn run_plan(plan_path: &Path, command: &str) -> Result<Surrogate> {
+/// Runs a plan: evaluates the source on the design and fits the surrogate (the plan file's
+/// digest goes into the provenance). A DEM source keeps its finished runs in the run store at
+/// `store` (if given), so an interrupted fit resumes; the store is refused if it holds runs of
+/// another bin, calibration or steady length.
+pub fn run_plan(plan_path: &Path, command: &str, store: Option<&Path>) -> Result<Surrogate> {
     use sha2::{Digest, Sha256};
     let text = std::fs::read_to_string(plan_path).with_context(|| format!("{}: cannot read", plan_path.display()))?;
     let plan: Plan = toml::from_str(&text).with_context(|| format!("{}: not a surrogate plan", plan_path.display()))?;
@@ -590,7 +625,22 @@ pub fn run_plan(plan_path: &Path, command: &str) -> Result<Surrogate> {
                 let b = src.bin.parent().unwrap_or(Path::new("")).join(b);
                 notes.push_str(&format!(", bonds from {} sha256:{}", b.display(), digest_of(&b)?));
             }
-            (src.drafts(dir, &points), "dem:soilbin", notes)
+            let mut runs = match store {
+                Some(p) => RunStore::open(p)?,
+                None => RunStore::in_memory(),
+            };
+            let description = format!(
+                "{notes}\nsteady_length_m = {}\nshovel {}",
+                src.steady_length_m,
+                env!("CARGO_PKG_VERSION")
+            );
+            if let Some(n) = runs.bind_experiment(&description)? {
+                eprintln!(
+                    "warning: {}: {n} runs of an unrecorded configuration",
+                    store_name(&runs)
+                );
+            }
+            (src.drafts(dir, &points, &mut runs), "dem:soilbin", notes)
         }
     };
     let y = y.with_context(|| format!("{}", plan_path.display()))?;

@@ -2,6 +2,7 @@
 //! calibration's moisture model, writes a trace and a summary that agree with each other and with
 //! the model; bad files and moistures fail naming what is wrong.
 
+use shovel_sim::calibrate::store::RunStore;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -294,10 +295,33 @@ fn the_dem_surrogate_source_runs_its_design_points_on_one_bed_per_moisture() {
         parallel_runs: 2,
         steady_length_m: 0.05,
     };
-    let d = src.drafts(dir.path(), &[[0.2, 0.03, 9.56], [0.2, 0.07, 9.56]]).unwrap();
+    let points = [[0.2, 0.03, 9.56], [0.2, 0.07, 9.56]];
+    // The first point only, as if the fit had been interrupted after it.
+    let path = dir.path().join("runs.h5");
+    let mut store = RunStore::open(&path).unwrap();
+    let first = src.drafts(dir.path(), &points[..1], &mut store).unwrap();
+    let mut store = RunStore::open(&path).unwrap();
+    assert_eq!(
+        store.get("soilbin", 0, &points[0]),
+        Some(first[0]),
+        "the finished run is in the file"
+    );
+    let d = src.drafts(dir.path(), &points, &mut store).unwrap();
     println!("drafts at 30 and 70 mm: {d:?} N");
     assert!(d[0] > 0.0 && d[1] > d[0], "{d:?}");
+    assert_eq!(d[0], first[0]);
+    // A stored run is recalled, not repeated: a response planted in the store comes back.
+    let mut planted = RunStore::in_memory();
+    let names: Vec<String> = shovel::surrogate::FACTORS.map(String::from).to_vec();
+    planted.put("soilbin", 1, &names, &points[1], 123.25).unwrap();
+    planted.put("soilbin", 0, &names, &points[0], 45.5).unwrap();
+    assert_eq!(
+        src.drafts(dir.path(), &points, &mut planted).unwrap(),
+        vec![45.5, 123.25]
+    );
     // Outside the calibrated moisture range: refused, naming it.
-    let e = src.drafts(dir.path(), &[[0.2, 0.05, 30.0]]).unwrap_err();
+    let e = src
+        .drafts(dir.path(), &[[0.2, 0.05, 30.0]], &mut RunStore::in_memory())
+        .unwrap_err();
     assert!(format!("{e:#}").contains("outside the calibrated range"), "{e:#}");
 }

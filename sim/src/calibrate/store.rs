@@ -189,6 +189,11 @@ impl RunStore {
         self.experiment.as_deref()
     }
 
+    /// The file the store is mirrored to (`None` in memory).
+    pub fn path(&self) -> Option<&Path> {
+        self.path.as_deref()
+    }
+
     /// Every stored run.
     pub fn runs(&self) -> &[StoredRun] {
         &self.runs
