@@ -6,7 +6,7 @@
 //! particles. The reactions on the geometry are summed afterwards on one thread, in particle order,
 //! from the contacts the ranges recorded.
 
-use crate::team::Team;
+use crate::team::{Parts, Team};
 
 use crate::contact::{epsd_rolling_torque, hertz_mindlin, sjkr_wall_area, ContactHistory, ContactInput};
 use crate::contact::{ContactOptions, RollingModel};
@@ -422,20 +422,13 @@ fn range_contacts_any(
     }
 }
 
-/// One range's share of the geometry pass: its index, force, torque and rolling accumulators,
-/// and its scratch with the contacts it records.
-type RangeWork<'a> = (
-    usize,
-    (
-        ((&'a mut [Vec3], &'a mut [Vec3]), &'a mut [f64]),
-        &'a mut (WallScratch, Vec<Touch>),
-    ),
-);
-
 /// Scratch of the geometry pass, kept between evaluations.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct GeoScratch {
-    per_range: Vec<(WallScratch, Vec<Touch>)>,
+    /// Per thread.
+    per_thread: Vec<WallScratch>,
+    /// The contacts of each grain of particles, in particle order.
+    per_grain: Vec<Vec<Touch>>,
     next_planes: PlaneContacts,
     /// Per plane: the widest JKR gap (m, ≥ 0) across which any particle material reaches it.
     plane_gap: Vec<f64>,
@@ -458,9 +451,15 @@ pub(crate) fn geometry_forces(
     team: Option<&Team>,
 ) {
     let n = force.len();
-    let ranges = team.map_or(1, |p| p.threads()).max(1);
-    let chunk = team.map_or(n.max(1), |t| t.chunk(n));
-    scratch.per_range.resize_with(ranges, Default::default);
+    let team = team.filter(|t| t.threads() > 1);
+    let grain = team.map_or(n, |t| t.grain_for(n)).max(1);
+    scratch
+        .per_thread
+        .resize_with(team.map_or(1, |t| t.threads()), Default::default);
+    // Every buffer is rewritten below: one per grain, or one for the whole range.
+    scratch
+        .per_grain
+        .resize_with(team.map_or(1, |_| n.div_ceil(grain)), Vec::new);
     let rmax = c.rmax;
     scratch.plane_gap.clear();
     for w in planes.iter() {
@@ -474,21 +473,36 @@ pub(crate) fn geometry_forces(
     {
         let (planes, walls, ph, wh) = (&*planes, &*walls, &*plane_hist, &*wall_hist);
         let gap = &scratch.plane_gap;
-        let work = |(r, (((f, t), ro), (ws, out))): RangeWork<'_>| {
-            out.clear();
-            range_contacts(&c, r * chunk, f, t, ro, planes, gap, walls, ph, wh, ws, out);
-        };
         match team {
-            Some(team) if ranges > 1 => {
-                let items = force
-                    .chunks_mut(chunk)
-                    .zip(torque.chunks_mut(chunk))
-                    .zip(roll.chunks_mut(chunk))
-                    .zip(scratch.per_range.iter_mut())
-                    .collect();
-                team.map(items, |r, item| work((r, item)));
+            Some(team) => {
+                let (f, t, ro) = (Parts::new(force), Parts::new(torque), Parts::new(roll));
+                let (ws, outs) = (Parts::new(&mut scratch.per_thread), Parts::new(&mut scratch.per_grain));
+                team.grains(n, grain, &|r, lo, hi| {
+                    // SAFETY: the grain's own particles and contact list, the thread's own scratch.
+                    let (f, t, ro) = unsafe { (f.get(lo, hi), t.get(lo, hi), ro.get(lo, hi)) };
+                    let (ws, out) = unsafe { (&mut ws.get(r, r + 1)[0], &mut outs.get(lo / grain, lo / grain + 1)[0]) };
+                    out.clear();
+                    range_contacts(&c, lo, f, t, ro, planes, gap, walls, ph, wh, ws, out);
+                });
             }
-            _ => work((0, (((force, torque), roll), &mut scratch.per_range[0]))),
+            None => {
+                let out = &mut scratch.per_grain[0];
+                out.clear();
+                range_contacts(
+                    &c,
+                    0,
+                    force,
+                    torque,
+                    roll,
+                    planes,
+                    gap,
+                    walls,
+                    ph,
+                    wh,
+                    &mut scratch.per_thread[0],
+                    out,
+                );
+            }
         }
     }
     // Reactions and histories, in particle order.
@@ -507,7 +521,7 @@ pub(crate) fn geometry_forces(
     let next = &mut scratch.next_planes;
     next.clear();
     wall_hist.next.clear();
-    for (_, touches) in &scratch.per_range {
+    for touches in &scratch.per_grain {
         for t in touches {
             match t.target {
                 Target::Plane(k) => {

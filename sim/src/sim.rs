@@ -5,6 +5,7 @@
 //! velocities (damping, tangential history increment vt·dt), second half kick. Second-order and
 //! symplectic for conservative forces; EDEM's default is first-order symplectic Euler.
 
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 use crate::bond::{bond_frequencies, Bond, BondCounts, BondKinematics, BreakMode, BrokenBond};
@@ -18,7 +19,7 @@ use crate::neighbour::CellGrid;
 use crate::pairs::{Hot, PairCtx, PairList, ParticleView, Stale};
 use crate::particles::{ParticleSpec, Particles};
 use crate::periodic::Periodic;
-use crate::team::Team;
+use crate::team::{Parts, Team};
 use crate::vec3::Vec3;
 
 /// How the time step is chosen.
@@ -803,17 +804,10 @@ impl Simulation {
         removed
     }
 
-    /// Chunk length of the per-particle loops: one chunk per thread.
-    fn chunk(&self) -> usize {
-        let n = self.particles.len();
-        self.team.as_ref().map_or(n.max(1), |t| t.chunk(n))
-    }
-
     /// First half kick and drift, fused: v += F·h/m, ω += T·h/I, x += v·dt. Returns whether any
     /// particle moved more than half the Verlet skin from the list's reference positions (`None`
     /// when the list has none to compare with).
     fn kick_drift(&mut self, h: f64, dt: f64) -> Option<bool> {
-        let chunk = self.chunk();
         let par = active_team(&self.team, self.particles.len(), self.par_min);
         let per = self.options.periodic;
         let p = &mut self.particles;
@@ -906,26 +900,26 @@ impl Simulation {
                 &per,
             ),
             Some(team) => {
-                // Without the packed copy, empty chunks of it (`chunks_mut` of an empty slice
-                // yields none, so pad with empty slices).
-                let hot_chunks = hot.chunks_mut(chunk).chain(std::iter::repeat_with(|| &mut [][..]));
-                let ranges = p
-                    .position
-                    .chunks_mut(chunk)
-                    .zip(p.velocity.chunks_mut(chunk))
-                    .zip(p.angular_velocity.chunks_mut(chunk))
-                    .zip(p.force.chunks(chunk))
-                    .zip(p.torque.chunks(chunk))
-                    .zip(p.inv_mass.chunks(chunk))
-                    .zip(p.inv_inertia.chunks(chunk))
-                    .zip(hot_chunks)
-                    .collect();
-                team.map(ranges, |r, (((((((x, v), w), f), t), im), ii), hot)| {
-                    let lo = r * chunk;
-                    let refs = refs.map(|(q, lim)| (&q[lo..lo + x.len()], lim));
-                    kernel(x, v, w, f, t, im, ii, hot, refs, h, dt, &per)
-                })
-                .contains(&true)
+                let n = p.len();
+                let (x, v, w, hot) = (
+                    Parts::new(&mut p.position),
+                    Parts::new(&mut p.velocity),
+                    Parts::new(&mut p.angular_velocity),
+                    // Empty without the packed copy: its pieces are empty too.
+                    Parts::new(hot),
+                );
+                let (f, t, im, ii) = (&p.force, &p.torque, &p.inv_mass, &p.inv_inertia);
+                let moved = AtomicBool::new(false);
+                team.grains(n, team.grain_for(n), &|_, lo, hi| {
+                    let refs = refs.map(|(q, lim)| (&q[lo..hi], lim));
+                    // SAFETY: one piece per grain, and the grains are disjoint.
+                    let (x, v, w, hot) = unsafe { (x.get(lo, hi), v.get(lo, hi), w.get(lo, hi), hot.get(lo, hi)) };
+                    let (f, t, im, ii) = (&f[lo..hi], &t[lo..hi], &im[lo..hi], &ii[lo..hi]);
+                    if kernel(x, v, w, f, t, im, ii, hot, refs, h, dt, &per) {
+                        moved.store(true, Ordering::Relaxed);
+                    }
+                });
+                moved.into_inner()
             }
         };
         if fresh {
@@ -942,7 +936,6 @@ impl Simulation {
     /// |τ| ≤ |ω_pred| I/dt, so one step can stop the spin but never reverse it, and a body whose
     /// driving torque is below μr Fn R stays at rest instead of creeping.
     fn finish_step(&mut self, kick: Option<f64>) -> Result<()> {
-        let chunk = self.chunk();
         let par = active_team(&self.team, self.particles.len(), self.par_min);
         let step_dt = self.dt;
         let p = &mut self.particles;
@@ -1026,22 +1019,23 @@ impl Simulation {
                 kick,
             ),
             Some(team) => {
-                let ranges = p
-                    .torque
-                    .chunks_mut(chunk)
-                    .zip(p.velocity.chunks_mut(chunk))
-                    .zip(p.angular_velocity.chunks_mut(chunk))
-                    .zip(p.position.chunks(chunk))
-                    .zip(p.force.chunks(chunk))
-                    .zip(p.inv_mass.chunks(chunk))
-                    .zip(p.inv_inertia.chunks(chunk))
-                    .zip(roll.chunks(chunk))
-                    .collect();
-                !team
-                    .map(ranges, |_, (((((((t, v), w), x), f), im), ii), r)| {
-                        kernel(t, v, w, x, f, im, ii, r, step_dt, kick)
-                    })
-                    .contains(&false)
+                let n = p.len();
+                let (t, v, w) = (
+                    Parts::new(&mut p.torque),
+                    Parts::new(&mut p.velocity),
+                    Parts::new(&mut p.angular_velocity),
+                );
+                let (x, f, im, ii) = (&p.position, &p.force, &p.inv_mass, &p.inv_inertia);
+                let finite = AtomicBool::new(true);
+                team.grains(n, team.grain_for(n), &|_, lo, hi| {
+                    // SAFETY: one piece per grain, and the grains are disjoint.
+                    let (t, v, w) = unsafe { (t.get(lo, hi), v.get(lo, hi), w.get(lo, hi)) };
+                    let (x, f, im, ii, r) = (&x[lo..hi], &f[lo..hi], &im[lo..hi], &ii[lo..hi], &roll[lo..hi]);
+                    if !kernel(t, v, w, x, f, im, ii, r, step_dt, kick) {
+                        finite.store(false, Ordering::Relaxed);
+                    }
+                });
+                finite.into_inner()
             }
         };
         if finite {
@@ -1086,7 +1080,6 @@ impl Simulation {
         let cell = self.interaction_cell(rmax);
         // The rolling guard always uses the integration step (also when `dt` = 0 on re-preparation).
         let step_dt = self.dt;
-        let chunk = self.chunk();
         let team = self.team.clone();
         let par = active_team(&team, self.particles.len(), self.par_min);
         let Simulation {
@@ -1135,16 +1128,14 @@ impl Simulation {
                 &p.ext_torque,
             ),
             Some(team) => {
-                let ranges = p
-                    .force
-                    .chunks_mut(chunk)
-                    .zip(p.torque.chunks_mut(chunk))
-                    .zip(roll.chunks_mut(chunk))
-                    .zip(p.inv_mass.chunks(chunk))
-                    .zip(p.ext_force.chunks(chunk))
-                    .zip(p.ext_torque.chunks(chunk))
-                    .collect();
-                team.map(ranges, |_, (((((f, t), r), im), ef), et)| init(f, t, r, im, ef, et));
+                let n = p.len();
+                let (f, t, r) = (Parts::new(&mut p.force), Parts::new(&mut p.torque), Parts::new(roll));
+                let (im, ef, et) = (&p.inv_mass, &p.ext_force, &p.ext_torque);
+                team.grains(n, team.grain_for(n), &|_, lo, hi| {
+                    // SAFETY: one piece per grain, and the grains are disjoint.
+                    let (f, t, r) = unsafe { (f.get(lo, hi), t.get(lo, hi), r.get(lo, hi)) };
+                    init(f, t, r, &im[lo..hi], &ef[lo..hi], &et[lo..hi]);
+                });
             }
         }
 
@@ -1287,12 +1278,21 @@ fn update_bonds(
     let nb = b.bonds.len();
     b.loads.resize(nb, BondLoad::default());
     let n = p.len();
+    // Whether a bond broke, found while its load is at hand (a scan of every load after the
+    // parallel loop would keep the other threads waiting).
+    let broke = AtomicBool::new(false);
+    let run = |bonds: &mut [Bond], loads: &mut [BondLoad]| {
+        bonds.iter_mut().zip(&mut *loads).for_each(|(x, o)| advance(x, o));
+        if loads.iter().any(|l| !l.intact) {
+            broke.store(true, Ordering::Relaxed);
+        }
+    };
     match team {
         Some(team) if nb >= 1024 => {
-            let chunk = team.chunk(nb);
-            let ranges = b.bonds.chunks_mut(chunk).zip(b.loads.chunks_mut(chunk)).collect();
-            team.map(ranges, |_, (bonds, loads): (&mut [Bond], &mut [BondLoad])| {
-                bonds.iter_mut().zip(loads).for_each(|(x, o)| advance(x, o))
+            let (bonds, loads) = (Parts::new(&mut b.bonds), Parts::new(&mut b.loads));
+            team.grains(nb, team.grain_for(nb), &|_, lo, hi| {
+                // SAFETY: one piece per grain, and the grains are disjoint.
+                run(unsafe { bonds.get(lo, hi) }, unsafe { loads.get(lo, hi) });
             });
             let chunk = team.chunk(n);
             let ranges = p.force.chunks_mut(chunk).zip(p.torque.chunks_mut(chunk)).collect();
@@ -1300,11 +1300,11 @@ fn update_bonds(
             team.map(ranges, |r, (f, t)| apply_bond_loads(loads, r * chunk, f, t));
         }
         _ => {
-            b.bonds.iter_mut().zip(&mut b.loads).for_each(|(x, o)| advance(x, o));
+            run(&mut b.bonds, &mut b.loads);
             apply_bond_loads(&b.loads, 0, &mut p.force, &mut p.torque);
         }
     }
-    if b.loads.iter().all(|l| l.intact) {
+    if !broke.into_inner() {
         return;
     }
     let mut keep = 0;

@@ -139,6 +139,43 @@ impl Team {
         }
     }
 
+    /// A grain for [`Team::grains`] over `n` per-item steps: about 16 per thread, so a thread that
+    /// finishes early can take a small share of a slower one's work, yet large enough that
+    /// claiming them (an atomic each) costs little against the work (≥ 256 items, a microsecond
+    /// or more).
+    pub fn grain_for(&self, n: usize) -> usize {
+        (n / (16 * self.threads)).max(256)
+    }
+
+    /// Calls `f(r, lo, hi)` on every grain `lo..hi` of `0..n` once, `r` the thread running it.
+    /// The grains are the blocks of `grain` items (the last may be shorter). Thread r starts on
+    /// its own contiguous range of them, front to back; when done it takes grains from the back
+    /// of the others' ranges, so a thread that runs slower for a moment (a shared host's vCPU) is
+    /// helped instead of waited for. Which thread runs a grain varies: `f` must give each item
+    /// the same result wherever it runs.
+    pub fn grains(&self, n: usize, grain: usize, f: &(dyn Fn(usize, usize, usize) + Sync)) {
+        let grain = grain.max(1);
+        if n > u32::MAX as usize {
+            // Beyond the packed bounds: fixed ranges, one grain each.
+            let chunk = self.chunk(n);
+            return self.run(&|r| f(r, (r * chunk).min(n), ((r + 1) * chunk).min(n)));
+        }
+        let per = n.div_ceil(self.threads).div_ceil(grain) * grain;
+        let left: Vec<Left> = (0..self.threads)
+            .map(|r| Left::new((r * per).min(n), ((r + 1) * per).min(n)))
+            .collect();
+        self.run(&|r| {
+            while let Some((lo, hi)) = left[r].take(grain, true) {
+                f(r, lo, hi);
+            }
+            for k in (1..self.threads).map(|d| (r + d) % self.threads) {
+                while let Some((lo, hi)) = left[k].take(grain, false) {
+                    f(r, lo, hi);
+                }
+            }
+        });
+    }
+
     /// Applies `f(k, item)` to every item, the items cut into `threads()` contiguous runs (one
     /// per thread), and returns the results in item order.
     pub fn map<T: Send, R: Send>(&self, items: Vec<T>, f: impl Fn(usize, T) -> R + Sync) -> Vec<R> {
@@ -163,6 +200,79 @@ impl Team {
             .into_iter()
             .map(|o| o.expect("a range left its slot empty"))
             .collect()
+    }
+}
+
+/// Grains of one [`Team::grains`] loop still to run in one thread's range: the front (next
+/// grain from the start) in the low half, the back (end of what is left) in the high half. On its
+/// own cache line, so the owner's claims do not slow the other threads.
+#[repr(align(64))]
+struct Left(AtomicU64);
+
+impl Left {
+    fn new(lo: usize, hi: usize) -> Left {
+        Left(AtomicU64::new(lo as u64 | (hi as u64) << 32))
+    }
+
+    /// Takes the next grain from the front (the owner), or from the back (a helper), as `(lo,
+    /// hi)`; every grain boundary is a multiple of `grain` (or the end of the items).
+    fn take(&self, grain: usize, front: bool) -> Option<(usize, usize)> {
+        let mut cur = self.0.load(Ordering::Acquire);
+        loop {
+            let (lo, hi) = ((cur & 0xffff_ffff) as usize, (cur >> 32) as usize);
+            if lo >= hi {
+                return None;
+            }
+            let (got, next) = if front {
+                let end = ((lo / grain + 1) * grain).min(hi);
+                ((lo, end), end as u64 | (hi as u64) << 32)
+            } else {
+                let start = ((hi - 1) / grain * grain).max(lo);
+                ((start, hi), lo as u64 | (start as u64) << 32)
+            };
+            match self
+                .0
+                .compare_exchange_weak(cur, next, Ordering::AcqRel, Ordering::Acquire)
+            {
+                Ok(_) => return Some(got),
+                Err(now) => cur = now,
+            }
+        }
+    }
+}
+
+/// A mutable slice whose disjoint pieces the grains of one [`Team::grains`] loop borrow.
+pub struct Parts<'a, T> {
+    ptr: *mut T,
+    len: usize,
+    _slice: std::marker::PhantomData<&'a mut [T]>,
+}
+
+// SAFETY: the pieces handed out are disjoint (the caller's promise in `Parts::get`), so sharing
+// the wrapper between threads is sharing `&mut` pieces of a `Send` slice.
+unsafe impl<T: Send> Sync for Parts<'_, T> {}
+
+impl<'a, T> Parts<'a, T> {
+    /// Wraps `slice` for one loop.
+    pub fn new(slice: &'a mut [T]) -> Self {
+        Parts {
+            ptr: slice.as_mut_ptr(),
+            len: slice.len(),
+            _slice: std::marker::PhantomData,
+        }
+    }
+
+    /// Items `lo..hi` (clamped to the slice's end, so a shorter slice gives a shorter piece).
+    ///
+    /// # Safety
+    /// No two pieces alive at the same time may overlap: in a loop over the slice's items, ask
+    /// only for the bounds of the grain being run; for per-thread state, only for the running
+    /// thread's own index.
+    #[allow(clippy::mut_from_ref)]
+    pub unsafe fn get(&self, lo: usize, hi: usize) -> &'a mut [T] {
+        let (lo, hi) = (lo.min(self.len), hi.min(self.len));
+        // SAFETY: in bounds; disjointness is the caller's promise above.
+        unsafe { std::slice::from_raw_parts_mut(self.ptr.add(lo), hi - lo) }
     }
 }
 
@@ -264,6 +374,55 @@ mod tests {
             let out = team.map(items, |k, v| (k as u32, v.iter().sum::<u32>()));
             assert_eq!(out, (0..n).map(|k| (k, 3 * k)).collect::<Vec<_>>());
         }
+    }
+
+    #[test]
+    fn grains_cover_every_item_once_on_aligned_bounds_and_a_slow_thread_is_helped() {
+        for threads in 1..=3 {
+            let team = Team::new(threads);
+            for (n, grain) in [(0, 4), (1, 4), (10, 3), (1000, 16), (1001, 1000), (37, 1)] {
+                let hits: Vec<AtomicUsize> = (0..n).map(|_| AtomicUsize::new(0)).collect();
+                team.grains(n, grain, &|_, lo, hi| {
+                    assert!(lo < hi && hi <= n && lo % grain == 0 && (hi % grain == 0 || hi == n));
+                    assert!(hi - lo <= grain);
+                    for h in &hits[lo..hi] {
+                        h.fetch_add(1, Ordering::Relaxed);
+                    }
+                });
+                assert!(
+                    hits.iter().all(|h| h.load(Ordering::Relaxed) == 1),
+                    "{threads} threads, {n} items"
+                );
+            }
+        }
+        // Range 0's thread stalls on its first grain: the other thread runs the rest of range 0.
+        let team = Team::new(2);
+        let by = [AtomicUsize::new(0), AtomicUsize::new(0)];
+        team.grains(64, 1, &|r, lo, _| {
+            if lo == 0 {
+                std::thread::sleep(Duration::from_millis(50));
+            }
+            by[r].fetch_add(1, Ordering::Relaxed);
+        });
+        assert!(by[1].load(Ordering::Relaxed) > 40, "helper ran {:?}", by);
+    }
+
+    #[test]
+    fn parts_hand_out_the_pieces_of_their_slice() {
+        let mut v: Vec<u32> = vec![0; 100];
+        let team = Team::new(2);
+        {
+            let parts = Parts::new(&mut v);
+            team.grains(100, 7, &|_, lo, hi| {
+                // SAFETY: one call per grain, grains disjoint.
+                for (k, x) in unsafe { parts.get(lo, hi) }.iter_mut().enumerate() {
+                    *x = (lo + k) as u32;
+                }
+            });
+            // SAFETY: no other piece is alive.
+            assert_eq!(unsafe { parts.get(95, 200) }.len(), 5);
+        }
+        assert_eq!(v, (0..100).collect::<Vec<u32>>());
     }
 
     #[test]
