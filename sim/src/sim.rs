@@ -164,8 +164,10 @@ struct BondState {
     formed: Vec<bool>,
     /// Whether any material pair in use has bond parameters.
     active: bool,
-    /// id → storage index, rebuilt per evaluation.
+    /// id → storage index, rebuilt when the storage order changes.
     slot: Vec<u32>,
+    /// The [`Particles::layout`] `slot` was built for (0: none).
+    slot_layout: u64,
     /// Per bond, the last evaluation's loads (scratch).
     loads: Vec<BondLoad>,
     broken_total: u64,
@@ -1232,11 +1234,15 @@ fn update_bonds(
     per: &Periodic,
     team: Option<&Team>,
 ) {
-    b.slot.clear();
-    b.slot
-        .resize(p.id.iter().map(|&x| x as usize + 1).max().unwrap_or(0), u32::MAX);
-    for (k, &id) in p.id.iter().enumerate() {
-        b.slot[id as usize] = k as u32;
+    if b.slot_layout != p.layout {
+        // A serial pass over every particle: done per storage order, not per step.
+        b.slot.clear();
+        b.slot
+            .resize(p.id.iter().map(|&x| x as usize + 1).max().unwrap_or(0), u32::MAX);
+        for (k, &id) in p.id.iter().enumerate() {
+            b.slot[id as usize] = k as u32;
+        }
+        b.slot_layout = p.layout;
     }
     let (slot, pp) = (&b.slot, &*p);
     let advance = |bond: &mut Bond, out: &mut BondLoad| {
@@ -1439,8 +1445,8 @@ fn form_bonds(
 }
 
 /// Checkpoint support: the whole mutable state, captured and restored verbatim (see
-/// [`crate::output::checkpoint`]). Scratch buffers (grid, `roll`, bond slots) are rebuilt every
-/// force evaluation and are not part of it; nor is the Verlet pair list (the contacts are saved by
+/// [`crate::output::checkpoint`]). Scratch buffers (grid, `roll`, bond slots) are rebuilt when
+/// needed and are not part of it; nor is the Verlet pair list (the contacts are saved by
 /// id pair and rebuilt into a fresh list at the next evaluation, which gives the same sums).
 impl Simulation {
     pub(crate) fn export_state(&self) -> crate::output::checkpoint::SimState {
@@ -1501,6 +1507,7 @@ impl Simulation {
             formed: s.bonds_formed,
             active: s.bonds_active,
             slot: Vec::new(),
+            slot_layout: 0,
             loads: Vec::new(),
             broken_total: s.broken_total,
             formed_step: s.formed_step,
