@@ -253,12 +253,19 @@ pub async fn run(cmd: FieldCmd) -> Result<()> {
             cmd: SurrogateCmd::Fit { plan, out, json },
         } => {
             let command = format!("shovel surrogate fit {} --out {}", plan.display(), out.display());
-            // The DEM runs' store sits beside the output until the fit is saved.
+            // A DEM source's runs are stored beside the output until the fit is saved. (The store
+            // does not know the engine's build: after changing the engine, delete it.)
             let store = out.with_extension("runs.h5");
             let s = crate::surrogate::run_plan(&plan, &command, Some(&store))?;
             s.save(&out)?;
-            if store.exists() {
-                std::fs::remove_file(&store).with_context(|| format!("{}: cannot remove", store.display()))?;
+            if s.provenance.source.starts_with("dem:") {
+                for f in [store.clone(), store.with_extension("h5.tmp")] {
+                    if f.exists() {
+                        if let Err(e) = std::fs::remove_file(&f) {
+                            eprintln!("warning: {}: cannot remove the run store: {e}", f.display());
+                        }
+                    }
+                }
             }
             if json {
                 println!("{}", serde_json::to_string_pretty(&s)?);

@@ -625,6 +625,21 @@ pub fn run_plan(plan_path: &Path, command: &str, store: Option<&Path>) -> Result
                 let b = src.bin.parent().unwrap_or(Path::new("")).join(b);
                 notes.push_str(&format!(", bonds from {} sha256:{}", b.display(), digest_of(&b)?));
             }
+            // A tool from STL: its mesh is an input too.
+            if let Some(p) = points.first() {
+                let r = crate::soilbincli::resolve(
+                    Some(&dir.join(&src.bin)),
+                    None,
+                    Some(p[2]),
+                    Some(&dir.join(&src.calibration)),
+                    None,
+                )?;
+                if let Some(stl) = &r.bin.tool.stl {
+                    // Already joined to the bin file's directory.
+                    let b = std::fs::read(stl).with_context(|| format!("{}: cannot read", stl.display()))?;
+                    notes.push_str(&format!(", tool {} sha256:{}", stl.display(), hex(&Sha256::digest(&b))));
+                }
+            }
             let mut runs = match store {
                 Some(p) => RunStore::open(p)?,
                 None => RunStore::in_memory(),
@@ -634,7 +649,11 @@ pub fn run_plan(plan_path: &Path, command: &str, store: Option<&Path>) -> Result
                 src.steady_length_m,
                 env!("CARGO_PKG_VERSION")
             );
-            if let Some(n) = runs.bind_experiment(&description)? {
+            let name = store_name(&runs);
+            let bound = runs
+                .bind_experiment(&description)
+                .with_context(|| format!("delete {name} to fit afresh (it holds the runs of another bin, calibration, tool or steady length)"))?;
+            if let Some(n) = bound {
                 eprintln!(
                     "warning: {}: {n} runs of an unrecorded configuration",
                     store_name(&runs)

@@ -5,8 +5,10 @@
 //! bin). rayon's idle workers sleep after a few µs, and waking a sleeping vCPU costs 100 µs or
 //! more on a virtual machine, so the soil bin gained only 5 % from a second core. The team's
 //! workers spin for `SPIN` (2 ms) after each loop (long enough to span the step's serial parts), then
-//! park, so a team that is not used costs nothing. Work is cut into the same contiguous ranges
-//! for a given thread count, so results do not depend on timing.
+//! park, so a team that is not used costs nothing. [`Team::run`] and [`Team::map`] cut work into
+//! the same contiguous ranges for a given thread count; [`Team::grains`] lets a thread that is done
+//! take grains of another's range, so which thread runs an item depends on timing, and its callers
+//! compute each item independently of where it runs. Either way results do not depend on timing.
 
 use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
 use std::sync::atomic::{AtomicBool, AtomicPtr, AtomicU64, AtomicUsize, Ordering};
@@ -155,12 +157,18 @@ impl Team {
     /// the same result wherever it runs.
     pub fn grains(&self, n: usize, grain: usize, f: &(dyn Fn(usize, usize, usize) + Sync)) {
         let grain = grain.max(1);
-        if n > u32::MAX as usize {
-            // Beyond the packed bounds: fixed ranges, one grain each.
-            let chunk = self.chunk(n);
-            return self.run(&|r| f(r, (r * chunk).min(n), ((r + 1) * chunk).min(n)));
-        }
         let per = n.div_ceil(self.threads).div_ceil(grain) * grain;
+        if n > u32::MAX as usize {
+            // Beyond the packed bounds: each thread its own range's grains, none taken.
+            return self.run(&|r| {
+                let (mut lo, hi) = ((r * per).min(n), ((r + 1) * per).min(n));
+                while lo < hi {
+                    let end = (lo + grain).min(hi);
+                    f(r, lo, end);
+                    lo = end;
+                }
+            });
+        }
         let left: Vec<Left> = (0..self.threads)
             .map(|r| Left::new((r * per).min(n), ((r + 1) * per).min(n)))
             .collect();
@@ -395,16 +403,21 @@ mod tests {
                 );
             }
         }
-        // Range 0's thread stalls on its first grain: the other thread runs the rest of range 0.
+        // The thread running grain 0 stalls until the other has run every other grain, its own
+        // range's and the rest of the stalled one's (or 20 s pass, on a machine too loaded).
         let team = Team::new(2);
         let by = [AtomicUsize::new(0), AtomicUsize::new(0)];
         team.grains(64, 1, &|r, lo, _| {
-            if lo == 0 {
-                std::thread::sleep(Duration::from_millis(50));
+            let start = Instant::now();
+            while lo == 0 && by[1 - r].load(Ordering::Relaxed) < 63 && start.elapsed() < Duration::from_secs(20) {
+                std::thread::sleep(Duration::from_millis(1));
             }
             by[r].fetch_add(1, Ordering::Relaxed);
         });
-        assert!(by[1].load(Ordering::Relaxed) > 40, "helper ran {:?}", by);
+        // (Range 0's thread takes its first grain at once, unless it lost its core before.)
+        let mut by = by.each_ref().map(|b| b.load(Ordering::Relaxed));
+        by.sort();
+        assert_eq!(by, [1, 63], "grains run by the stalled thread and by the other");
     }
 
     #[test]

@@ -8,7 +8,7 @@
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use shovel_sim::calibrate::store::RunStore;
-use shovel_sim::calibrate::workflow::{run_chain, ChainOptions, Experiment, Target};
+use shovel_sim::calibrate::workflow::{run_chain, ChainOptions, ChainResult, Experiment, Target};
 use shovel_sim::doe::design::Factor;
 
 /// Quadratic in (μs, μr, γ) with an interaction, plus ±0.05° of deterministic "noise".
@@ -188,6 +188,67 @@ fn replicated_verification_sees_a_surface_bias_and_re_aims_until_within_toleranc
     for (a, b) in one.targets.iter().zip(&again.targets) {
         assert_eq!(a.rounds[0].responses[0], b.rounds[0].responses[0]);
     }
+}
+
+#[test]
+fn verification_in_batches_stops_each_target_once_its_replicates_settle_it() {
+    let full = ChainOptions {
+        verify_replicates: 24,
+        ..ChainOptions::default()
+    };
+    let batched = ChainOptions {
+        verify_batch: 6,
+        ..full.clone()
+    };
+    let mut store = RunStore::in_memory();
+    let all = run_chain(&factors(), &targets(), &curved, &mut store, &full, &|_, _, _| {}).unwrap();
+    let mut store = RunStore::in_memory();
+    let b = run_chain(&factors(), &targets(), &curved, &mut store, &batched, &|_, _, _| {}).unwrap();
+    let runs = |r: &ChainResult| -> usize {
+        r.targets
+            .iter()
+            .flat_map(|t| &t.rounds)
+            .map(|x| x.responses.len())
+            .sum()
+    };
+    let mut early = 0;
+    for (t, ta) in b.targets.iter().zip(&all.targets) {
+        // The same run numbers and seeds: round 0's replicates are the full count's first ones.
+        let (r0, a0) = (&t.rounds[0].responses, &ta.rounds[0].responses);
+        assert_eq!(r0[..], a0[..r0.len()], "{}", t.target.name);
+        for (k, round) in t.rounds.iter().enumerate() {
+            let n = round.responses.len();
+            assert!(n % 6 == 0 && n <= 24, "{}: {n} replicates", t.target.name);
+            if n < 24 {
+                early += 1;
+                // Stopped early: its plain 95 % interval (narrower than the adjusted one) is inside
+                // the band, or the mean misses the band and the interval excludes the target.
+                let (miss, h) = ((round.mean - t.target.value).abs(), round.ci95.unwrap());
+                let band = 0.01 * batched.tolerance_pct * t.target.value;
+                assert!(
+                    miss + h <= band || (miss > band && miss > h),
+                    "{}: {round:?}",
+                    t.target.name
+                );
+                if miss > band {
+                    assert!(k + 1 < t.rounds.len(), "{}: a settled miss is re-aimed", t.target.name);
+                }
+            }
+        }
+        assert!(
+            t.relative_error_pct <= batched.tolerance_pct,
+            "{}: {:?}",
+            t.target.name,
+            t.rounds
+        );
+    }
+    assert!(early >= 1, "no round stopped early: the test does not test the looks");
+    println!(
+        "verification runs: {} in batches of 6, {} all at once",
+        runs(&b),
+        runs(&all)
+    );
+    assert!(runs(&b) < runs(&all));
 }
 
 #[test]

@@ -230,3 +230,32 @@ fn bad_input_is_named_and_fails() {
     );
     assert!(e.contains("thermal-drift"));
 }
+
+#[test]
+fn the_analytic_surrogate_refits_to_the_committed_file_and_leaves_a_dem_run_store_alone() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let out = dir.path().join("s.toml");
+    // A DEM fit's interrupted store beside the output is not this analytic fit's to remove.
+    let store = dir.path().join("s.runs.h5");
+    std::fs::write(&store, b"runs of an interrupted DEM fit").unwrap();
+    let o = ok(shovel()
+        .args(["surrogate", "fit"])
+        .arg(root.join("examples/surrogate/analytic.toml"))
+        .arg("--out")
+        .arg(&out)
+        .arg("--json"));
+    let fitted = json(&o);
+    let committed: toml::Value =
+        toml::from_str(&std::fs::read_to_string(root.join("data/surrogate/analytic.toml")).unwrap()).unwrap();
+    let (a, b) = (
+        fitted["coefficients"].as_array().unwrap(),
+        committed["coefficients"].as_array().unwrap(),
+    );
+    assert_eq!(a.len(), b.len());
+    for (x, y) in a.iter().zip(b) {
+        let (x, y) = (x.as_f64().unwrap(), y.as_float().unwrap());
+        assert!((x - y).abs() <= 1e-9 * y.abs().max(1.0), "{x} vs {y}");
+    }
+    assert!(out.exists() && store.exists());
+}

@@ -27,6 +27,9 @@
 //!   inside the replicates' 95 % confidence interval is not re-aimed (it is scatter, not bias);
 //!   the note says how many replicates would bring the interval's half-width within the
 //!   tolerance (Student t; that is a 50 % chance of detecting a miss of exactly the tolerance).
+//!   With `verify_batch` > 0 the replicates run in batches, and a target the replicates already
+//!   settle after a batch (its interval at the Bonferroni level for the number of looks inside
+//!   the tolerance band, or excluding the target with the mean outside the band) gets no more.
 //!   Misses that are each inside their scatter can still lean one way together: when round 0's
 //!   signed relative misses over the reachable targets (at least three) have a mean that a
 //!   two-sided 95 % Student t over the targets tells from zero, the surface is biased along the
@@ -107,6 +110,11 @@ pub struct ChainOptions {
     pub parallel_runs: usize,
     /// Independent verification runs per target (≥ 1); their mean is the verified response.
     pub verify_replicates: usize,
+    /// Verification runs per target between looks (0: all `verify_replicates` at once). At each
+    /// look but the last, a target whose replicates already settle it — its interval, at the
+    /// level adjusted for the number of looks, inside the tolerance band, or excluding the target
+    /// with the mean outside the band — gets no more runs this round.
+    pub verify_batch: usize,
     /// Bias-corrected re-aims after the first verification for targets still missing the
     /// tolerance (0: verify once).
     pub refine_rounds: usize,
@@ -126,6 +134,7 @@ impl Default for ChainOptions {
             bbd_centre: 3,
             parallel_runs: 2,
             verify_replicates: 3,
+            verify_batch: 0,
             refine_rounds: 3,
             tolerance_pct: 2.0,
         }
@@ -414,6 +423,23 @@ fn replicates_for_half_width(sd: f64, half_width: f64) -> Option<usize> {
     })
 }
 
+/// Whether a look at a target's replicates before the last settles it: the interval at the level
+/// adjusted for `looks` looks (Bonferroni, 95 % overall) lies inside the tolerance band around the
+/// target, or the mean misses the band and the interval excludes the target — what the full count
+/// would most likely conclude, at a fraction of the runs.
+fn settled(y: &[f64], target: f64, tolerance_pct: f64, looks: usize) -> bool {
+    let (mean, Some(sd), _) = replicate_stats(y) else {
+        return false;
+    };
+    let n = y.len() as f64;
+    if n < 3.0 {
+        return false;
+    }
+    let h = crate::doe::dist::t_quantile(1.0 - 0.025 / looks.max(1) as f64, n - 1.0) * sd / n.sqrt();
+    let (miss, band) = ((mean - target).abs(), 0.01 * tolerance_pct * target.abs());
+    miss + h <= band || (miss > band && miss > h)
+}
+
 /// Mean, sample SD and 95 % CI half-width of replicates.
 fn replicate_stats(y: &[f64]) -> (f64, Option<f64>, Option<f64>) {
     let n = y.len() as f64;
@@ -497,17 +523,42 @@ fn verify_and_refine(
             .map(|(_, c, _)| to_actual(c, chosen, narrowed, centre))
             .collect();
         let m = xs.len();
-        let runs: Vec<(usize, Vec<f64>)> = (0..reps)
-            .flat_map(|r| points.iter().zip(&xs).map(move |((i, _, _), x)| (r * n + i, x.clone())))
-            .collect();
-        let (y, recalled) = ctx.run_numbered(&stage, &runs)?;
-        resumed += recalled;
+        // Replicates in batches of `verify_batch` (all at once without): after each batch but the
+        // last, a target the replicates already settle (`settled`) gets no more.
+        let batch = match options.verify_batch {
+            0 => reps,
+            b => b.min(reps),
+        };
+        let looks = reps.div_ceil(batch);
+        let mut replicates: Vec<Vec<f64>> = vec![Vec::new(); m];
+        let mut open = vec![true; m];
+        let mut start = 0;
+        while start < reps && open.contains(&true) {
+            let end = (start + batch).min(reps);
+            let live: Vec<usize> = (0..m).filter(|&p| open[p]).collect();
+            let runs: Vec<(usize, Vec<f64>)> = (start..end)
+                .flat_map(|r| live.iter().map(move |&p| (r, p)))
+                .map(|(r, p)| (r * n + points[p].0, xs[p].clone()))
+                .collect();
+            let (y, recalled) = ctx.run_numbered(&stage, &runs)?;
+            resumed += recalled;
+            for (k, &v) in y.iter().enumerate() {
+                replicates[live[k % live.len()]].push(v);
+            }
+            if end < reps {
+                for &p in &live {
+                    open[p] = !settled(&replicates[p], targets[points[p].0].value, options.tolerance_pct, looks);
+                }
+            }
+            start = end;
+        }
         // Round 0's reachable targets: signed relative misses (pooled below) and the misses left
         // as scatter, with their points.
         let mut pooled: Vec<f64> = Vec::new();
         let mut scatter: Vec<(usize, Vec<f64>)> = Vec::new();
         for (p, ((i, c, aim), x)) in points.into_iter().zip(xs).enumerate() {
-            let responses: Vec<f64> = (0..reps).map(|r| y[r * m + p]).collect();
+            let responses = std::mem::take(&mut replicates[p]);
+            let reps = responses.len();
             let (mean, sd, ci95) = replicate_stats(&responses);
             let t = targets[i].value;
             let err = 100.0 * (mean - t).abs() / t.abs();
