@@ -421,6 +421,21 @@ mod tests {
     }
 
     #[test]
+    fn grains_called_inside_a_loop_of_the_same_team_run_on_the_caller_and_cover_every_item() {
+        let team = Team::new(2);
+        let hits: Vec<AtomicUsize> = (0..100).map(|_| AtomicUsize::new(0)).collect();
+        team.run(&|_| {
+            // The team is busy: each range's caller runs every grain itself.
+            team.grains(100, 8, &|_, lo, hi| {
+                for h in &hits[lo..hi] {
+                    h.fetch_add(1, Ordering::Relaxed);
+                }
+            });
+        });
+        assert!(hits.iter().all(|h| h.load(Ordering::Relaxed) == 2));
+    }
+
+    #[test]
     fn parts_hand_out_the_pieces_of_their_slice() {
         let mut v: Vec<u32> = vec![0; 100];
         let team = Team::new(2);
