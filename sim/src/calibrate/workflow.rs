@@ -28,8 +28,11 @@
 //!   the note says how many replicates would bring the interval's half-width within the
 //!   tolerance (Student t; that is a 50 % chance of detecting a miss of exactly the tolerance).
 //!   With `verify_batch` > 0 the replicates run in batches, and a target the replicates already
-//!   settle after a batch (its interval at the Bonferroni level for the number of looks inside
-//!   the tolerance band, or excluding the target with the mean outside the band) gets no more.
+//!   settle after a batch (its interval at a strict interim level, two-sided 0.001 —
+//!   Haybittle–Peto, so the overall level stays about 5 % — inside the tolerance band, or
+//!   excluding the target with the mean outside the band) gets no more. A round stopped early on
+//!   a miss overstates it a little (it stopped because its mean had wandered far): it is re-aimed
+//!   on its own evidence but left out of the pooled bias below.
 //!   Misses that are each inside their scatter can still lean one way together: when round 0's
 //!   signed relative misses over the reachable targets (at least three) have a mean that a
 //!   two-sided 95 % Student t over the targets tells from zero, the surface is biased along the
@@ -111,9 +114,9 @@ pub struct ChainOptions {
     /// Independent verification runs per target (≥ 1); their mean is the verified response.
     pub verify_replicates: usize,
     /// Verification runs per target between looks (0: all `verify_replicates` at once). At each
-    /// look but the last, a target whose replicates already settle it — its interval, at the
-    /// level adjusted for the number of looks, inside the tolerance band, or excluding the target
-    /// with the mean outside the band — gets no more runs this round.
+    /// look but the last, a target whose replicates already settle it — its interval at the
+    /// interim level (two-sided 0.001) inside the tolerance band, or excluding the target with
+    /// the mean outside the band — gets no more runs this round.
     pub verify_batch: usize,
     /// Bias-corrected re-aims after the first verification for targets still missing the
     /// tolerance (0: verify once).
@@ -423,11 +426,15 @@ fn replicates_for_half_width(sd: f64, half_width: f64) -> Option<usize> {
     })
 }
 
-/// Whether a look at a target's replicates before the last settles it: the interval at the level
-/// adjusted for `looks` looks (Bonferroni, 95 % overall) lies inside the tolerance band around the
-/// target, or the mean misses the band and the interval excludes the target — what the full count
-/// would most likely conclude, at a fraction of the runs.
-fn settled(y: &[f64], target: f64, tolerance_pct: f64, looks: usize) -> bool {
+/// Two-sided level of the looks before a round's last (Haybittle–Peto): so strict that the
+/// overall level stays about the last look's 5 % however many looks there are.
+const INTERIM_ALPHA: f64 = 0.001;
+
+/// Whether a look at a target's replicates before the last settles it: the interval at the
+/// interim level ([`INTERIM_ALPHA`]) lies inside the tolerance band around the target, or the
+/// mean misses the band and that interval excludes the target — what the full count would
+/// conclude, at a fraction of the runs.
+fn settled(y: &[f64], target: f64, tolerance_pct: f64) -> bool {
     let (mean, Some(sd), _) = replicate_stats(y) else {
         return false;
     };
@@ -435,9 +442,11 @@ fn settled(y: &[f64], target: f64, tolerance_pct: f64, looks: usize) -> bool {
     if n < 3.0 {
         return false;
     }
-    let h = crate::doe::dist::t_quantile(1.0 - 0.025 / looks.max(1) as f64, n - 1.0) * sd / n.sqrt();
-    let (miss, band) = ((mean - target).abs(), 0.01 * tolerance_pct * target.abs());
-    miss + h <= band || (miss > band && miss > h)
+    let h = crate::doe::dist::t_quantile(1.0 - 0.5 * INTERIM_ALPHA, n - 1.0) * sd / n.sqrt();
+    // In per cent of the target, as the decision after the looks compares.
+    let pct = |x: f64| 100.0 * x / target.abs();
+    let (err, h) = (pct((mean - target).abs()), pct(h));
+    err + h <= tolerance_pct || (err > tolerance_pct && err > h)
 }
 
 /// Mean, sample SD and 95 % CI half-width of replicates.
@@ -529,7 +538,6 @@ fn verify_and_refine(
             0 => reps,
             b => b.min(reps),
         };
-        let looks = reps.div_ceil(batch);
         let mut replicates: Vec<Vec<f64>> = vec![Vec::new(); m];
         let mut open = vec![true; m];
         let mut start = 0;
@@ -547,7 +555,7 @@ fn verify_and_refine(
             }
             if end < reps {
                 for &p in &live {
-                    open[p] = !settled(&replicates[p], targets[points[p].0].value, options.tolerance_pct, looks);
+                    open[p] = !settled(&replicates[p], targets[points[p].0].value, options.tolerance_pct);
                 }
             }
             start = end;
@@ -577,7 +585,9 @@ fn verify_and_refine(
             // outside what the narrowed ranges give.
             let predicted = rounds[i].last().map_or(aim, |r| r.predicted);
             let out_of_reach = (predicted - aim).abs() > 1e-4 * t.abs();
-            if round == 0 && !out_of_reach {
+            // A round stopped early on a miss overstates it: it is re-aimed on its own, not pooled.
+            let early_miss = reps < options.verify_replicates.max(1) && err > options.tolerance_pct;
+            if round == 0 && !out_of_reach && !early_miss {
                 pooled.push((mean - t) / t);
             }
             if err <= options.tolerance_pct {
