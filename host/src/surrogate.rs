@@ -382,7 +382,16 @@ pub struct SoilbinSource {
     /// far beyond the start of the steady part at the run's speed; default 0.2.
     #[serde(default = "steady_length")]
     pub steady_length_m: f64,
+    /// Beds per design point (default 1): replicate r is cut in a bed packed from the bin's seed
+    /// plus [`REPLICATE_SEED_STRIDE`] × r, and every replicate enters the fit, so its residuals
+    /// include the bed-to-bed scatter (a bonded soil that fails in blocks scatters much more
+    /// than one bed's runs show).
+    #[serde(default = "one")]
+    pub replicates: usize,
 }
+
+/// Seed step between a design's replicate beds (beyond the seeds one bed's layers use).
+pub const REPLICATE_SEED_STRIDE: u64 = 1000;
 
 fn steady_length() -> f64 {
     0.2
@@ -403,66 +412,74 @@ fn two() -> usize {
 }
 
 impl SoilbinSource {
-    /// Mean draft (N) at every design point, the runs `parallel_runs` at a time; a progress line
-    /// per finished run on stderr. Each finished run goes into `store` (stage `soilbin`, keyed by
-    /// its design index and point), and a run already there is recalled instead of repeated, so an
-    /// interrupted fit resumes; the caller binds the store to the source's configuration.
+    /// Mean draft (N) of every run: replicate r of design point k is run r × points + k, on the
+    /// bed of its moisture and replicate (bed seed + [`REPLICATE_SEED_STRIDE`] × r), and the
+    /// result is in run order. The runs go `parallel_runs` at a time, with a progress line per
+    /// finished run on stderr. Each finished run goes into `store` (stage `soilbin`, keyed by its
+    /// run number and point), and a run already there is recalled instead of repeated, so an
+    /// interrupted fit resumes (and a replicated fit recalls an unreplicated one's runs as its
+    /// replicate 0); the caller binds the store to the source's configuration.
     pub fn drafts(&self, dir: &Path, points: &[[f64; 3]], store: &mut RunStore) -> Result<Vec<f64>> {
         let bin = dir.join(&self.bin);
         let cal = dir.join(&self.calibration);
-        let mut bins = Vec::with_capacity(points.len());
-        for p in points {
-            let mut r = crate::soilbincli::resolve(Some(&bin), None, Some(p[2]), Some(&cal), None)?;
-            r.bin.speed = p[0];
-            r.bin.working_depth = p[1];
-            r.bin.profile.clear();
-            r.bin.threads = 1;
-            r.bin.travel_time = (r.bin.steady_after() + self.steady_length_m - r.bin.start_x()) / p[0];
-            r.bin
-                .validate()
-                .map_err(|e| anyhow::anyhow!("design point v = {} m/s, d = {} m: {e}", p[0], p[1]))?;
-            bins.push(r.bin);
+        let reps = self.replicates.max(1);
+        let mut bins = Vec::with_capacity(points.len() * reps);
+        for rep in 0..reps {
+            for p in points {
+                let mut r = crate::soilbincli::resolve(Some(&bin), None, Some(p[2]), Some(&cal), None)?;
+                r.bin.speed = p[0];
+                r.bin.working_depth = p[1];
+                r.bin.profile.clear();
+                r.bin.threads = 1;
+                r.bin.seed += REPLICATE_SEED_STRIDE * rep as u64;
+                r.bin.travel_time = (r.bin.steady_after() + self.steady_length_m - r.bin.start_x()) / p[0];
+                r.bin
+                    .validate()
+                    .map_err(|e| anyhow::anyhow!("design point v = {} m/s, d = {} m: {e}", p[0], p[1]))?;
+                bins.push(r.bin);
+            }
         }
-        let stored: Vec<Option<f64>> = (0..points.len())
-            .map(|k| store.get(STORE_STAGE, k as u64, &points[k]))
+        let point = |k: usize| &points[k % points.len()];
+        let stored: Vec<Option<f64>> = (0..bins.len())
+            .map(|k| store.get(STORE_STAGE, k as u64, point(k)))
             .collect();
         let recalled = stored.iter().flatten().count();
         if recalled > 0 {
             eprintln!(
                 "soil bin: {recalled} of {} runs recalled from {}",
-                points.len(),
+                bins.len(),
                 store_name(store)
             );
         }
-        // One bed per moisture: the design's runs at a moisture differ only in the tool's motion;
-        // a moisture whose runs are all stored needs none.
-        let mut levels: Vec<f64> = (0..points.len())
-            .filter(|&k| stored[k].is_none())
-            .map(|k| points[k][2])
-            .collect();
-        levels.sort_by(f64::total_cmp);
-        levels.dedup();
-        let level_of = |m: f64| levels.iter().position(|&l| l == m).unwrap_or(0);
-        let beds = parallel_map(&levels, self.parallel_runs, |_, &m| {
-            let b = &bins[points.iter().position(|p| p[2] == m).unwrap_or(0)];
-            let bed = shovel_sim::soilbin::prepare_bed(b).map_err(|e| anyhow::anyhow!("soil bin at {m} %: {e}"));
-            eprintln!("soil bin bed at {m:.2} % moisture prepared");
+        // One bed per moisture and replicate: the design's runs there differ only in the tool's
+        // motion; one whose runs are all stored needs none.
+        let bed_of = |k: usize| (k / points.len(), point(k)[2]);
+        let mut beds_needed: Vec<(usize, f64)> = (0..bins.len()).filter(|&k| stored[k].is_none()).map(bed_of).collect();
+        beds_needed.sort_by(|a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)));
+        beds_needed.dedup();
+        let beds = parallel_map(&beds_needed, self.parallel_runs, |_, &(rep, m)| {
+            let first = (0..bins.len()).find(|&k| bed_of(k) == (rep, m)).unwrap_or(0);
+            let bed = shovel_sim::soilbin::prepare_bed(&bins[first])
+                .map_err(|e| anyhow::anyhow!("soil bin at {m} % (replicate {rep}): {e}"));
+            eprintln!("soil bin bed at {m:.2} % moisture (replicate {rep}) prepared");
             bed
         });
         let beds: Vec<_> = beds.into_iter().collect::<Result<_>>()?;
+        let bed_index = |k: usize| beds_needed.iter().position(|&b| b == bed_of(k)).unwrap_or(0);
         let done = std::sync::atomic::AtomicUsize::new(recalled);
         let store = std::sync::Mutex::new(store);
         parallel_map(&bins, self.parallel_runs, |k, b| {
             if let Some(y) = stored[k] {
                 return Ok(y);
             }
-            let mut res = shovel_sim::soilbin::cut(&beds[level_of(points[k][2])], b)
-                .map_err(|e| anyhow::anyhow!("soil bin at design point {k}: {e}"))?;
+            let mut res = shovel_sim::soilbin::cut(&beds[bed_index(k)], b)
+                .map_err(|e| anyhow::anyhow!("soil bin at design point {} (run {k}): {e}", k % points.len()))?;
             let ci = crate::soilbincli::draft_ci(&mut res);
             // A run that could not measure a steady draft must not enter the fit.
             if res.steady_samples < MIN_STEADY_SAMPLES || !res.draft_scaled.is_finite() {
                 bail!(
-                    "soil bin at design point {k} (v = {} m/s, d = {} m): {} steady samples, draft {} N ({})",
+                    "soil bin at design point {} (run {k}, v = {} m/s, d = {} m): {} steady samples, draft {} N ({})",
+                    k % points.len(),
                     b.speed,
                     b.working_depth,
                     res.steady_samples,
@@ -471,22 +488,23 @@ impl SoilbinSource {
                 );
             }
             for w in &res.warnings {
-                eprintln!("warning: soil bin at design point {k}: {w}");
+                eprintln!("warning: soil bin run {k}: {w}");
             }
             let r = res.draft_scaled;
             let n = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
             let pm = ci.map_or(f64::NAN, |c| res.scaled(c.half_width()));
             eprintln!(
-                "soil bin {n}/{}: v = {:.3} m/s, d = {:.3} m, moisture {:.2} %: {r:.1} N ± {pm:.1} (95 %)",
+                "soil bin {n}/{}: v = {:.3} m/s, d = {:.3} m, moisture {:.2} %, replicate {}: {r:.1} N ± {pm:.1} (95 %)",
                 bins.len(),
                 b.speed,
                 b.working_depth,
-                points[k][2]
+                point(k)[2],
+                k / points.len()
             );
             store
                 .lock()
                 .map_err(|_| anyhow::anyhow!("a soil-bin run panicked while holding the run store"))?
-                .put(STORE_STAGE, k as u64, &FACTORS.map(String::from), &points[k], r)?;
+                .put(STORE_STAGE, k as u64, &FACTORS.map(String::from), point(k), r)?;
             Ok(r)
         })
         .into_iter()
@@ -601,7 +619,8 @@ pub fn run_plan(plan_path: &Path, command: &str, store: Option<&Path>) -> Result
         SourcePlan::Soilbin(src) => {
             if plan.centre_points > 1 {
                 bail!(
-                    "{}: centre_points = {}: the DEM runs are deterministic, replicates would be identical",
+                    "{}: centre_points = {}: the DEM runs are deterministic, so repeated points would be identical \
+                     (source.replicates cuts each point in fresh beds)",
                     plan_path.display(),
                     plan.centre_points
                 );
@@ -659,6 +678,9 @@ pub fn run_plan(plan_path: &Path, command: &str, store: Option<&Path>) -> Result
                     store_name(&runs)
                 );
             }
+            if src.replicates > 1 {
+                notes.push_str(&format!(", {} beds per design point", src.replicates));
+            }
             (src.drafts(dir, &points, &mut runs), "dem:soilbin", notes)
         }
     };
@@ -671,7 +693,9 @@ pub fn run_plan(plan_path: &Path, command: &str, store: Option<&Path>) -> Result
         plan: format!("{} sha256:{}", plan_path.display(), hex(&digest)),
         notes,
     };
-    fit_surrogate(plan.factor, &points, &y, plan.calibrated_moisture_pct_wet, provenance)
+    // Replicates repeat the design (run r × points + k is point k).
+    let at: Vec<[f64; 3]> = (0..y.len()).map(|k| points[k % points.len()]).collect();
+    fit_surrogate(plan.factor, &at, &y, plan.calibrated_moisture_pct_wet, provenance)
 }
 
 fn hex(b: &[u8]) -> String {

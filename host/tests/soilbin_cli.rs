@@ -294,6 +294,7 @@ fn the_dem_surrogate_source_runs_its_design_points_on_one_bed_per_moisture() {
         calibration: repo().join("data/calibration/repose/parameters.toml"),
         parallel_runs: 2,
         steady_length_m: 0.05,
+        replicates: 1,
     };
     let points = [[0.2, 0.03, 9.56], [0.2, 0.07, 9.56]];
     // The first point only, as if the fit had been interrupted after it.
@@ -319,6 +320,19 @@ fn the_dem_surrogate_source_runs_its_design_points_on_one_bed_per_moisture() {
         src.drafts(dir.path(), &points, &mut planted).unwrap(),
         vec![45.5, 123.25]
     );
+    // Two beds per point: replicate 0 is the first run above (recalled), replicate 1 is cut in a
+    // bed of its own, as run 1 of this one-point design.
+    let two = shovel::surrogate::SoilbinSource {
+        replicates: 2,
+        ..src.clone()
+    };
+    let mut store = RunStore::open(&path).unwrap();
+    let r = two.drafts(dir.path(), &points[..1], &mut store).unwrap();
+    println!("drafts on two beds at 30 mm: {r:?} N");
+    assert_eq!(r.len(), 2);
+    assert_eq!(r[0], first[0]);
+    assert!(r[1] > 0.0 && r[1] != r[0], "{r:?}");
+    assert_eq!(RunStore::open(&path).unwrap().get("soilbin", 1, &points[0]), Some(r[1]));
     // Outside the calibrated moisture range: refused, naming it.
     let e = src
         .drafts(dir.path(), &[[0.2, 0.05, 30.0]], &mut RunStore::in_memory())
