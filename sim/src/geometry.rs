@@ -467,7 +467,17 @@ impl Wall {
                 }
             }
             Shape::Cylinder { radius, height, side } => {
-                let rho = (x.x * x.x + x.y * x.y).sqrt();
+                let rho2 = x.x * x.x + x.y * x.y;
+                // Most particles inside a cylinder are far from its side: no root or division for
+                // them. The margin keeps the early answer that of the exact test below (whose
+                // distance is |radius − ρ| to rounding), so the hits are unchanged.
+                if *side == CylinderSide::Inside && x.z >= 0.0 && x.z <= *height && *radius > reach {
+                    let r_in = radius - reach;
+                    if rho2 < r_in * r_in * (1.0 - 1e-9) {
+                        return;
+                    }
+                }
+                let rho = rho2.sqrt();
                 if rho.is_nan() || rho <= 0.0 {
                     return;
                 }
@@ -607,6 +617,45 @@ impl WallContacts {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_cylinder_finds_the_side_exactly_within_reach_early_out_or_not() {
+        // Points inside the tube at every radius up to the wall, at the reach's boundary and away
+        // from it: a hit exactly when the side is nearer than the reach, at the radial point.
+        let (radius, height) = (0.021, 0.15);
+        let w = Wall::cylinder(
+            Vec3::ZERO,
+            Vec3::new(0.0, 0.0, 1.0),
+            radius,
+            height,
+            CylinderSide::Inside,
+            0,
+        )
+        .unwrap();
+        let mut scratch = MeshScratch::default();
+        let mut hits = Vec::new();
+        let mut rng = crate::generate::Rng::new(7);
+        for k in 0..20_000 {
+            let reach = 0.002 * (0.5 + rng.uniform());
+            // Half the points within 1e-12 m of the reach's boundary.
+            let rho = if k % 2 == 0 {
+                radius * rng.uniform()
+            } else {
+                radius - reach + 1e-12 * (2.0 * rng.uniform() - 1.0)
+            };
+            let phi = std::f64::consts::TAU * rng.uniform();
+            let x = Vec3::new(rho * phi.cos(), rho * phi.sin(), 0.01 + 0.13 * rng.uniform());
+            hits.clear();
+            w.contacts(x, reach, &mut scratch, &mut hits);
+            let rho = (x.x * x.x + x.y * x.y).sqrt();
+            let q = Vec3::new(x.x * (radius / rho), x.y * (radius / rho), x.z);
+            let want = (q - x).norm2() < reach * reach;
+            assert_eq!(hits.len(), usize::from(want), "ρ = {rho}, reach = {reach}");
+            if want {
+                assert_eq!((hits[0].facet, hits[0].point), (0, q));
+            }
+        }
+    }
 
     #[test]
     fn prescribed_rotation_and_translation() {
