@@ -268,12 +268,13 @@ crate::isa::avx2_pass! {
         planes: &[Plane],
         plane_gap: &[f64],
         walls: &[Wall],
+        wall_box: &[(Vec3, Vec3)],
         plane_hist: &PlaneContacts,
         wall_hist: &WallContacts,
         scratch: &mut WallScratch,
         out: &mut Vec<Touch>,
     ) -> () {
-        range_contacts_any(c, lo, force, torque, roll, planes, plane_gap, walls, plane_hist, wall_hist, scratch, out)
+        range_contacts_any(c, lo, force, torque, roll, planes, plane_gap, walls, wall_box, plane_hist, wall_hist, scratch, out)
     }
 }
 
@@ -289,6 +290,7 @@ fn range_contacts_any(
     planes: &[Plane],
     plane_gap: &[f64],
     walls: &[Wall],
+    wall_box: &[(Vec3, Vec3)],
     plane_hist: &PlaneContacts,
     wall_hist: &WallContacts,
     scratch: &mut WallScratch,
@@ -374,8 +376,14 @@ fn range_contacts_any(
             let Some(pair) = c.materials.pair(p.material[i], w.material) else {
                 continue;
             };
+            // Outside the wall's world box (padded by the largest reach): no contact, and no
+            // transform to its body frame.
+            let (x, (blo, bhi)) = (p.position[i], wall_box[w_idx]);
+            if !(x.x >= blo.x && x.x <= bhi.x && x.y >= blo.y && x.y <= bhi.y && x.z >= blo.z && x.z <= bhi.z) {
+                continue;
+            }
             let reach = ri - r3.cutoff(pair);
-            let xl = w.to_body(p.position[i]);
+            let xl = w.to_body(x);
             scratch.hits.clear();
             scratch.claimed.clear();
             w.contacts(xl, reach, &mut scratch.mesh, &mut scratch.hits);
@@ -432,6 +440,8 @@ pub(crate) struct GeoScratch {
     next_planes: PlaneContacts,
     /// Per plane: the widest JKR gap (m, ≥ 0) across which any particle material reaches it.
     plane_gap: Vec<f64>,
+    /// Per wall: its world box padded by the largest reach of any particle.
+    wall_box: Vec<(Vec3, Vec3)>,
 }
 
 /// Adds every particle–plane and particle–wall contact force to the particles, records the
@@ -470,9 +480,17 @@ pub(crate) fn geometry_forces(
             .fold(0.0, f64::max);
         scratch.plane_gap.push(gap);
     }
+    scratch.wall_box.clear();
+    for w in walls.iter() {
+        let gap = (0..c.materials.len())
+            .filter_map(|m| c.materials.pair(m as MaterialId, w.material))
+            .map(|pair| -pair.jkr_cutoff(rmax))
+            .fold(0.0, f64::max);
+        scratch.wall_box.push(w.world_box(rmax + gap));
+    }
     {
         let (planes, walls, ph, wh) = (&*planes, &*walls, &*plane_hist, &*wall_hist);
-        let gap = &scratch.plane_gap;
+        let (gap, wall_box) = (&scratch.plane_gap, &scratch.wall_box);
         match team {
             Some(team) => {
                 let (f, t, ro) = (Parts::new(force), Parts::new(torque), Parts::new(roll));
@@ -482,7 +500,7 @@ pub(crate) fn geometry_forces(
                     let (f, t, ro) = unsafe { (f.get(lo, hi), t.get(lo, hi), ro.get(lo, hi)) };
                     let (ws, out) = unsafe { (&mut ws.get(r, r + 1)[0], &mut outs.get(lo / grain, lo / grain + 1)[0]) };
                     out.clear();
-                    range_contacts(&c, lo, f, t, ro, planes, gap, walls, ph, wh, ws, out);
+                    range_contacts(&c, lo, f, t, ro, planes, gap, walls, wall_box, ph, wh, ws, out);
                 });
             }
             None => {
@@ -497,6 +515,7 @@ pub(crate) fn geometry_forces(
                     planes,
                     gap,
                     walls,
+                    wall_box,
                     ph,
                     wh,
                     &mut scratch.per_thread[0],

@@ -402,6 +402,34 @@ impl Wall {
         Vec3::new(d.dot(self.axes[0]), d.dot(self.axes[1]), d.dot(self.axes[2]))
     }
 
+    /// A world-frame box holding every point within `pad` of the wall's body-frame bounds (so a
+    /// particle outside it, with its reach ≤ `pad`, is outside what [`Wall::contacts`] tests): the
+    /// box of the padded bounds' eight corners, widened by a hair for the rounding of
+    /// [`Wall::to_body`].
+    pub(crate) fn world_box(&self, pad: f64) -> (Vec3, Vec3) {
+        let (lo, hi) = self.bounds;
+        let (lo, hi) = (lo - Vec3::new(pad, pad, pad), hi + Vec3::new(pad, pad, pad));
+        let mut b = (
+            Vec3::new(f64::INFINITY, f64::INFINITY, f64::INFINITY),
+            -Vec3::new(f64::INFINITY, f64::INFINITY, f64::INFINITY),
+        );
+        for c in 0..8 {
+            let l = Vec3::new(
+                if c & 1 == 0 { lo.x } else { hi.x },
+                if c & 2 == 0 { lo.y } else { hi.y },
+                if c & 4 == 0 { lo.z } else { hi.z },
+            );
+            let w = self.to_world(l);
+            b = (
+                Vec3::new(b.0.x.min(w.x), b.0.y.min(w.y), b.0.z.min(w.z)),
+                Vec3::new(b.1.x.max(w.x), b.1.y.max(w.y), b.1.z.max(w.z)),
+            );
+        }
+        let size = (b.1 - b.0).norm() + self.origin.norm();
+        let hair = Vec3::new(1.0, 1.0, 1.0) * (1e-9 * size);
+        (b.0 - hair, b.1 + hair)
+    }
+
     /// World coordinates of body point `l`.
     #[inline]
     pub fn to_world(&self, l: Vec3) -> Vec3 {
@@ -653,6 +681,31 @@ mod tests {
             assert_eq!(hits.len(), usize::from(want), "ρ = {rho}, reach = {reach}");
             if want {
                 assert_eq!((hits[0].facet, hits[0].point), (0, q));
+            }
+        }
+    }
+
+    #[test]
+    fn the_world_box_holds_every_point_within_the_pad_of_a_turned_wall() {
+        let mut rng = crate::generate::Rng::new(3);
+        for _ in 0..200 {
+            let axis = Vec3::new(rng.uniform() - 0.5, rng.uniform() - 0.5, rng.uniform() - 0.5);
+            let base = Vec3::new(rng.uniform(), rng.uniform(), rng.uniform()) * 10.0;
+            let w = Wall::cylinder(base, axis, 0.02, 0.15, CylinderSide::Inside, 0).unwrap();
+            let pad = 0.003;
+            let (lo, hi) = w.world_box(pad);
+            for _ in 0..50 {
+                // A body-frame point anywhere within the pad of the bounds, on their faces too.
+                let l = Vec3::new(
+                    -0.023 + 0.046 * rng.uniform().round(),
+                    -0.023 + 0.046 * rng.uniform(),
+                    -0.003 + 0.156 * rng.uniform(),
+                );
+                let x = w.to_world(l);
+                assert!(
+                    x.x >= lo.x && x.x <= hi.x && x.y >= lo.y && x.y <= hi.y && x.z >= lo.z && x.z <= hi.z,
+                    "{x:?} outside {lo:?}–{hi:?}"
+                );
             }
         }
     }
