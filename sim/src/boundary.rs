@@ -540,14 +540,16 @@ pub(crate) fn geometry_forces(
     let next = &mut scratch.next_planes;
     next.clear();
     wall_hist.next.clear();
-    for touches in &scratch.per_grain {
-        for t in touches {
+    let touches = &scratch.per_grain;
+    // The reactions and the next histories, each in particle order: two independent passes
+    // over the contacts, side by side on two threads (the others wait for either way).
+    let reactions = |planes: &mut [Plane], walls: &mut [Wall]| {
+        for t in touches.iter().flatten() {
             match t.target {
                 Target::Plane(k) => {
                     let w = &mut planes[k as usize];
                     w.force -= t.force;
                     w.torque += (t.xc - w.point()).cross(-t.force);
-                    next.push(((t.id as u64) << 32) | k as u64, t.hist);
                 }
                 Target::Wall { wall, facet } => {
                     let w = &mut walls[wall as usize];
@@ -556,9 +558,42 @@ pub(crate) fn geometry_forces(
                     if let Some(f) = w.facet_forces.get_mut(facet as usize) {
                         *f -= t.force;
                     }
-                    wall_hist.next.insert((t.id, wall, facet), t.hist);
                 }
             }
+        }
+    };
+    let histories = |next: &mut PlaneContacts,
+                     walls_next: &mut std::collections::BTreeMap<(u32, u32, u32), ContactHistory>| {
+        for t in touches.iter().flatten() {
+            match t.target {
+                Target::Plane(k) => next.push(((t.id as u64) << 32) | k as u64, t.hist),
+                Target::Wall { wall, facet } => {
+                    walls_next.insert((t.id, wall, facet), t.hist);
+                }
+            }
+        }
+    };
+    match team {
+        Some(team) if team.threads() > 1 => {
+            let reacted = std::sync::Mutex::new((planes, walls));
+            let histories_of = std::sync::Mutex::new((&mut *next, &mut wall_hist.next));
+            team.run(&|r| match r {
+                0 => {
+                    let mut g = reacted.lock().unwrap_or_else(|e| e.into_inner());
+                    let (p, w) = &mut *g;
+                    reactions(p, w);
+                }
+                1 => {
+                    let mut g = histories_of.lock().unwrap_or_else(|e| e.into_inner());
+                    let (n, w) = &mut *g;
+                    histories(n, w);
+                }
+                _ => {}
+            });
+        }
+        _ => {
+            reactions(planes, walls);
+            histories(next, &mut wall_hist.next);
         }
     }
     core::mem::swap(plane_hist, next);

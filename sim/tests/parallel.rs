@@ -24,6 +24,12 @@ fn state(sim: &Simulation) -> Vec<u64> {
         }
     }
     v.push(sim.particle_contact_count() as u64);
+    // The reactions on the planes too (summed over their contacts in particle order).
+    for pl in sim.planes() {
+        for x in [pl.force(), pl.torque()] {
+            v.extend([x.x.to_bits(), x.y.to_bits(), x.z.to_bits()]);
+        }
+    }
     v
 }
 
