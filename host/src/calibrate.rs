@@ -354,7 +354,10 @@ pub fn calibrate(plan_path: &Path, out: Option<PathBuf>, progress: bool) -> Resu
         .map(|(k, f)| Factor::new(f.name.clone(), f.low, f.high).map_err(|e| anyhow!("factor[{k}]: {e}")))
         .collect::<Result<Vec<_>>>()?;
     let mut store = RunStore::open(&out.join("runs.h5"))?;
-    if let Some(n) = store.bind_experiment(&experiment_description(&plan)?)? {
+    if let Some(n) = store
+        .bind_experiment(&experiment_description(&plan)?)
+        .context("use a fresh output directory, or restore the plan's [experiment] and factor paths")?
+    {
         eprintln!(
             "warning: {}: its {n} runs were stored before run stores recorded their plan; this plan's \
              [experiment] and factors are recorded now, and those runs are reused as if made with them",

@@ -361,7 +361,7 @@ fn one() -> usize {
 pub enum SourcePlan {
     /// The analytic narrow-tine estimate with soil strength tabulated against moisture.
     Analytic(AnalyticSource),
-    /// DEM soil-bin runs (`shovel sim soilbin`), one per design point.
+    /// DEM soil-bin runs (`shovel sim soilbin`), one per design point and replicate bed.
     Soilbin(SoilbinSource),
 }
 
@@ -422,7 +422,10 @@ impl SoilbinSource {
     pub fn drafts(&self, dir: &Path, points: &[[f64; 3]], store: &mut RunStore) -> Result<Vec<f64>> {
         let bin = dir.join(&self.bin);
         let cal = dir.join(&self.calibration);
-        let reps = self.replicates.max(1);
+        if self.replicates == 0 {
+            bail!("source.replicates: 0; at least 1 bed per design point");
+        }
+        let reps = self.replicates;
         let mut bins = Vec::with_capacity(points.len() * reps);
         for rep in 0..reps {
             for p in points {
@@ -488,7 +491,11 @@ impl SoilbinSource {
                 );
             }
             for w in &res.warnings {
-                eprintln!("warning: soil bin run {k}: {w}");
+                eprintln!(
+                    "warning: soil bin at design point {} (run {k}, replicate {}): {w}",
+                    k % points.len(),
+                    k / points.len()
+                );
             }
             let r = res.draft_scaled;
             let n = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
@@ -598,7 +605,7 @@ impl AnalyticSource {
 /// Runs a plan: evaluates the source on the design and fits the surrogate (the plan file's
 /// digest goes into the provenance). A DEM source keeps its finished runs in the run store at
 /// `store` (if given), so an interrupted fit resumes; the store is refused if it holds runs of
-/// another bin, calibration or steady length.
+/// another bin file, calibration, bond calibration, STL tool, steady length or shovel version.
 pub fn run_plan(plan_path: &Path, command: &str, store: Option<&Path>) -> Result<Surrogate> {
     use sha2::{Digest, Sha256};
     let text = std::fs::read_to_string(plan_path).with_context(|| format!("{}: cannot read", plan_path.display()))?;
@@ -654,9 +661,14 @@ pub fn run_plan(plan_path: &Path, command: &str, store: Option<&Path>) -> Result
                     None,
                 )?;
                 if let Some(stl) = &r.bin.tool.stl {
-                    // Already joined to the bin file's directory.
+                    // Already joined to the plan's directory; recorded relative to it, as the rest.
                     let b = std::fs::read(stl).with_context(|| format!("{}: cannot read", stl.display()))?;
-                    notes.push_str(&format!(", tool {} sha256:{}", stl.display(), hex(&Sha256::digest(&b))));
+                    let shown = stl.strip_prefix(dir).unwrap_or(stl);
+                    notes.push_str(&format!(
+                        ", tool {} sha256:{}",
+                        shown.display(),
+                        hex(&Sha256::digest(&b))
+                    ));
                 }
             }
             let mut runs = match store {

@@ -333,6 +333,15 @@ fn the_dem_surrogate_source_runs_its_design_points_on_one_bed_per_moisture() {
     assert_eq!(r[0], first[0]);
     assert!(r[1] > 0.0 && r[1] != r[0], "{r:?}");
     assert_eq!(RunStore::open(&path).unwrap().get("soilbin", 1, &points[0]), Some(r[1]));
+    // No bed per point: refused, naming the field.
+    let none = shovel::surrogate::SoilbinSource {
+        replicates: 0,
+        ..src.clone()
+    };
+    let e = none
+        .drafts(dir.path(), &points[..1], &mut RunStore::in_memory())
+        .unwrap_err();
+    assert!(format!("{e:#}").contains("source.replicates"), "{e:#}");
     // Outside the calibrated moisture range: refused, naming it.
     let e = src
         .drafts(dir.path(), &[[0.2, 0.05, 30.0]], &mut RunStore::in_memory())

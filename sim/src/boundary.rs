@@ -1,10 +1,11 @@
 //! Particle–geometry contacts (planes and walls: boxes, cylinders, meshes), evaluated in parallel
-//! over particle ranges with results identical bit for bit for every thread count.
+//! over grains of particles ([`Team::grains`]) with results identical bit for bit for every thread
+//! count.
 //!
 //! Why identical: a particle's force from geometry is the sum over planes, then walls (and per wall
-//! its touched facets), in that order, whoever evaluates it; each range writes only its own
-//! particles. The reactions on the geometry are summed afterwards on one thread, in particle order,
-//! from the contacts the ranges recorded.
+//! its touched facets), in that order, whoever evaluates it; each grain writes only its own
+//! particles and keeps its own contact list. The reactions on the geometry are then summed on one
+//! thread, in particle order, from those lists, while another builds the next contact histories.
 
 use crate::team::{Parts, Team};
 
@@ -472,21 +473,20 @@ pub(crate) fn geometry_forces(
         .resize_with(team.map_or(1, |_| n.div_ceil(grain)), Vec::new);
     let rmax = c.rmax;
     scratch.plane_gap.clear();
-    for w in planes.iter() {
-        // The cut-off gap grows with R* (= the particle radius against a wall).
-        let gap = (0..c.materials.len())
-            .filter_map(|m| c.materials.pair(m as MaterialId, w.material))
+    // The widest JKR gap (m, ≥ 0) across which any particle material reaches geometry of
+    // `material`: the cut-off gap grows with R* (= the particle radius against a wall).
+    let widest_gap = |material: MaterialId| {
+        (0..c.materials.len())
+            .filter_map(|m| c.materials.pair(m as MaterialId, material))
             .map(|pair| -pair.jkr_cutoff(rmax))
-            .fold(0.0, f64::max);
-        scratch.plane_gap.push(gap);
+            .fold(0.0, f64::max)
+    };
+    for w in planes.iter() {
+        scratch.plane_gap.push(widest_gap(w.material));
     }
     scratch.wall_box.clear();
     for w in walls.iter() {
-        let gap = (0..c.materials.len())
-            .filter_map(|m| c.materials.pair(m as MaterialId, w.material))
-            .map(|pair| -pair.jkr_cutoff(rmax))
-            .fold(0.0, f64::max);
-        scratch.wall_box.push(w.world_box(rmax + gap));
+        scratch.wall_box.push(w.world_box(rmax + widest_gap(w.material)));
     }
     {
         let (planes, walls, ph, wh) = (&*planes, &*walls, &*plane_hist, &*wall_hist);
@@ -574,7 +574,7 @@ pub(crate) fn geometry_forces(
         }
     };
     match team {
-        Some(team) if team.threads() > 1 => {
+        Some(team) => {
             let reacted = std::sync::Mutex::new((planes, walls));
             let histories_of = std::sync::Mutex::new((&mut *next, &mut wall_hist.next));
             team.run(&|r| match r {

@@ -501,7 +501,8 @@ impl Wall {
                 // distance is |radius − ρ| to rounding), so the hits are unchanged.
                 if *side == CylinderSide::Inside && x.z >= 0.0 && x.z <= *height && *radius > reach {
                     let r_in = radius - reach;
-                    if rho2 < r_in * r_in * (1.0 - 1e-9) {
+                    // The margin scales with the radius, as the rounding of |radius − ρ| does.
+                    if rho2 < r_in * r_in - 1e-9 * radius * radius {
                         return;
                     }
                 }
@@ -665,11 +666,15 @@ mod tests {
         let mut rng = crate::generate::Rng::new(7);
         for k in 0..20_000 {
             let reach = 0.002 * (0.5 + rng.uniform());
-            // Half the points within 1e-12 m of the reach's boundary.
-            let rho = if k % 2 == 0 {
-                radius * rng.uniform()
-            } else {
-                radius - reach + 1e-12 * (2.0 * rng.uniform() - 1.0)
+            // A third anywhere, a third within 1e-12 m of the reach's boundary, a third about the
+            // edge of the early answer (1e-9 radius² below (radius − reach)²).
+            let rho = match k % 3 {
+                0 => radius * rng.uniform(),
+                1 => radius - reach + 1e-12 * (2.0 * rng.uniform() - 1.0),
+                _ => {
+                    let r_in = radius - reach;
+                    (r_in * r_in - 1e-9 * radius * radius * (0.5 + rng.uniform())).sqrt()
+                }
             };
             let phi = std::f64::consts::TAU * rng.uniform();
             let x = Vec3::new(rho * phi.cos(), rho * phi.sin(), 0.01 + 0.13 * rng.uniform());

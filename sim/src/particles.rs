@@ -74,8 +74,8 @@ pub struct Particles {
     /// The largest of `radius` (0 when empty), kept up to date by every change of the radii:
     /// it is read every step, and a scan of 100 000 radii was a serial 0.4 % of a two-thread step.
     pub(crate) max_radius: f64,
-    /// Identifies the radii, masses and materials by storage index: a fresh value from a global
-    /// counter at every change of them (push, permute), so equal values mean equal data.
+    /// Identifies the ids, radii, masses and materials by storage index: a fresh value from a
+    /// global counter at every change of them (push, permute), so equal values mean equal data.
     pub(crate) layout: u64,
 }
 

@@ -902,7 +902,6 @@ impl Simulation {
                 &per,
             ),
             Some(team) => {
-                let n = p.len();
                 let (x, v, w, hot) = (
                     Parts::new(&mut p.position),
                     Parts::new(&mut p.velocity),

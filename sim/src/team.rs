@@ -278,7 +278,8 @@ impl<'a, T> Parts<'a, T> {
     /// thread's own index.
     #[allow(clippy::mut_from_ref)]
     pub unsafe fn get(&self, lo: usize, hi: usize) -> &'a mut [T] {
-        let (lo, hi) = (lo.min(self.len), hi.min(self.len));
+        let hi = hi.min(self.len);
+        let lo = lo.min(hi);
         // SAFETY: in bounds; disjointness is the caller's promise above.
         unsafe { std::slice::from_raw_parts_mut(self.ptr.add(lo), hi - lo) }
     }
@@ -403,18 +404,21 @@ mod tests {
                 );
             }
         }
-        // The thread running grain 0 stalls until the other has run every other grain, its own
-        // range's and the rest of the stalled one's (or 20 s pass, on a machine too loaded).
+        // The thread running the first grain stalls until the other has run every other grain,
+        // its own range's and the rest of the stalled one's (or 20 s pass, on a machine too
+        // loaded).
         let team = Team::new(2);
         let by = [AtomicUsize::new(0), AtomicUsize::new(0)];
-        team.grains(64, 1, &|r, lo, _| {
+        let first = AtomicBool::new(true);
+        team.grains(64, 1, &|r, _, _| {
             let start = Instant::now();
-            while lo == 0 && by[1 - r].load(Ordering::Relaxed) < 63 && start.elapsed() < Duration::from_secs(20) {
-                std::thread::sleep(Duration::from_millis(1));
+            if first.swap(false, Ordering::Relaxed) {
+                while by[1 - r].load(Ordering::Relaxed) < 63 && start.elapsed() < Duration::from_secs(20) {
+                    std::thread::sleep(Duration::from_millis(1));
+                }
             }
             by[r].fetch_add(1, Ordering::Relaxed);
         });
-        // (Range 0's thread takes its first grain at once, unless it lost its core before.)
         let mut by = by.each_ref().map(|b| b.load(Ordering::Relaxed));
         by.sort();
         assert_eq!(by, [1, 63], "grains run by the stalled thread and by the other");

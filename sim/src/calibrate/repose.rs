@@ -1181,9 +1181,9 @@ pub fn run_repose(test: &ReposeTest) -> Result<ReposeResult, ReposeError> {
         },
         threads: test.threads,
         // The heap flows the whole run (filling, then the lift): a skin of half the largest radius
-        // rebuilds the pair list less often than the default fifth, for 4 % less time at the
+        // rebuilds the pair list less often than the default fifth, for about 3 % less time at the
         // study's geometry (0.2 r: 18.5 / 18.7 s; 0.4 r: 17.8; 0.5 r: 18.0; 0.6 r: 17.6 / 17.9;
-        // 0.8 r: 18.6), the same bits (the lists are sorted).
+        // 0.8 r: 18.6; one run each, 0.4–0.6 r alike), the same bits (the lists are sorted).
         neighbour_skin: Some(0.5 * test.radii().max_radius()),
         ..SimOptions::default()
     };

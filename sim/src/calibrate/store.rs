@@ -166,10 +166,7 @@ impl RunStore {
                     .unwrap_or(("(blank lines differ)", ""));
                 Err(err(
                     &p,
-                    format!(
-                        "holds runs of another experiment configuration (stored `{old}`, now `{new}`): \
-                         use a fresh output directory, or restore the plan's [experiment] and factor paths"
-                    ),
+                    format!("holds runs of another configuration (stored `{old}`, now `{new}`)"),
                 ))
             }
             Some(_) => Ok(None),
