@@ -166,7 +166,7 @@ impl RunStore {
                     .unwrap_or(("(blank lines differ)", ""));
                 Err(err(
                     &p,
-                    format!("holds runs of another configuration (stored `{old}`, now `{new}`)"),
+                    format!("holds runs of another experiment configuration (stored `{old}`, now `{new}`)"),
                 ))
             }
             Some(_) => Ok(None),
