@@ -911,7 +911,7 @@ impl Simulation {
                 );
                 let (f, t, im, ii) = (&p.force, &p.torque, &p.inv_mass, &p.inv_inertia);
                 let moved = AtomicBool::new(false);
-                team.grains(n, team.grain_for(n), &|_, lo, hi| {
+                team.each_grain(n, &|_, lo, hi| {
                     let refs = refs.map(|(q, lim)| (&q[lo..hi], lim));
                     // SAFETY: one piece per grain, and the grains are disjoint.
                     let (x, v, w, hot) = unsafe { (x.get(lo, hi), v.get(lo, hi), w.get(lo, hi), hot.get(lo, hi)) };
@@ -1028,7 +1028,7 @@ impl Simulation {
                 );
                 let (x, f, im, ii) = (&p.position, &p.force, &p.inv_mass, &p.inv_inertia);
                 let finite = AtomicBool::new(true);
-                team.grains(n, team.grain_for(n), &|_, lo, hi| {
+                team.each_grain(n, &|_, lo, hi| {
                     // SAFETY: one piece per grain, and the grains are disjoint.
                     let (t, v, w) = unsafe { (t.get(lo, hi), v.get(lo, hi), w.get(lo, hi)) };
                     let (x, f, im, ii, r) = (&x[lo..hi], &f[lo..hi], &im[lo..hi], &ii[lo..hi], &roll[lo..hi]);
@@ -1132,7 +1132,7 @@ impl Simulation {
                 let n = p.len();
                 let (f, t, r) = (Parts::new(&mut p.force), Parts::new(&mut p.torque), Parts::new(roll));
                 let (im, ef, et) = (&p.inv_mass, &p.ext_force, &p.ext_torque);
-                team.grains(n, team.grain_for(n), &|_, lo, hi| {
+                team.each_grain(n, &|_, lo, hi| {
                     // SAFETY: one piece per grain, and the grains are disjoint.
                     let (f, t, r) = unsafe { (f.get(lo, hi), t.get(lo, hi), r.get(lo, hi)) };
                     init(f, t, r, &im[lo..hi], &ef[lo..hi], &et[lo..hi]);
@@ -1295,7 +1295,7 @@ fn update_bonds(
     match team {
         Some(team) if nb >= 1024 => {
             let (bonds, loads) = (Parts::new(&mut b.bonds), Parts::new(&mut b.loads));
-            team.grains(nb, team.grain_for(nb), &|_, lo, hi| {
+            team.each_grain(nb, &|_, lo, hi| {
                 // SAFETY: one piece per grain, and the grains are disjoint.
                 run(unsafe { bonds.get(lo, hi) }, unsafe { loads.get(lo, hi) });
             });

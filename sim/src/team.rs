@@ -149,6 +149,12 @@ impl Team {
         (n / (16 * self.threads)).max(256)
     }
 
+    /// [`Team::grains`] with the grain of [`Team::grain_for`].
+    #[inline]
+    pub fn each_grain(&self, n: usize, f: &(dyn Fn(usize, usize, usize) + Sync)) {
+        self.grains(n, self.grain_for(n), f)
+    }
+
     /// Calls `f(r, lo, hi)` on every grain `lo..hi` of `0..n` once, `r` the thread running it.
     /// The grains are the blocks of `grain` items (the last may be shorter). Thread r starts on
     /// its own contiguous range of them, front to back; when done it takes grains from the back
