@@ -40,10 +40,10 @@ pub fn repose(file: Option<&Path>, threads: Option<usize>, out: Option<&Path>) -
     }
     let r = run_repose(&t).map_err(|e| anyhow!("{}: {e}", source(file)))?;
     if let Some(dir) = out {
-        let mut csv = String::from("plane,s_m,top_m\n");
+        let mut csv = String::from("azimuth_deg,s_m,top_m\n");
         for p in &r.profiles {
             for q in &p.points {
-                let _ = writeln!(csv, "{:?},{},{}", p.plane, q.s, q.top);
+                let _ = writeln!(csv, "{},{},{}", p.plane.azimuth_deg, q.s, q.top);
             }
         }
         write_outputs(dir, &r, "profile.csv", &csv)?;
@@ -84,10 +84,10 @@ pub fn print_repose(r: &ReposeResult) {
     for f in &r.flanks {
         match f.line {
             Some(l) => println!(
-                "  {:?} {:?} flank  {:.2}°  R² {:.3}  ({} bins)",
+                "  {} {:?} flank  {:.2}°  R² {:.3}  ({} bins)",
                 f.plane, f.side, l.angle_deg, l.r2, f.points
             ),
-            None => println!("  {:?} {:?} flank  not fitted", f.plane, f.side),
+            None => println!("  {} {:?} flank  not fitted", f.plane, f.side),
         }
     }
     println!("heap height         {:.1} mm", 1e3 * r.heap_height);

@@ -84,7 +84,7 @@ fn main() -> ExitCode {
                     let line = f.line.map_or("not fitted".into(), |l| {
                         format!("angle_deg={:.2} r2={:.3}", l.angle_deg, l.r2)
                     });
-                    println!("  flank {:?}/{:?}: {line} points={}", f.plane, f.side, f.points);
+                    println!("  flank {}/{:?}: {line} points={}", f.plane, f.side, f.points);
                 }
                 for w in &r.warnings {
                     println!("  warning: {w}");

@@ -16,13 +16,18 @@ const D: f64 = 2.0 * R;
 /// random height offset in [0, D), up to the surface `height(ρ)` (ρ the distance from the axis),
 /// every top at or below the surface: the top of each column lies within one diameter of it.
 fn heap(height: impl Fn(f64) -> f64, extent: f64, seed: u64) -> (Vec<Vec3>, Vec<f64>) {
+    heap_xy(|x, y| height(x.hypot(y)), extent, seed)
+}
+
+/// [`heap`] under any surface `height(x, y)`.
+fn heap_xy(height: impl Fn(f64, f64) -> f64, extent: f64, seed: u64) -> (Vec<Vec3>, Vec<f64>) {
     let mut rng = Rng::new(seed);
     let n = (extent / D).ceil() as i64;
     let mut pos = Vec::new();
     for i in -n..=n {
         for j in -n..=n {
             let (x, y) = (i as f64 * D, j as f64 * D);
-            let top = height(x.hypot(y));
+            let top = height(x, y);
             let mut z = R + rng.uniform() * D;
             while z + R <= top {
                 pos.push(Vec3::new(x, y, z));
@@ -52,7 +57,7 @@ fn profile_keeps_the_highest_top_per_bin_within_the_slab() {
         Vec3::new(f64::NAN, 0.0, 0.0),    // skipped
     ];
     let radii = [R; 6];
-    let p = surface_profile(&pos, &radii, (0.0, 0.0), 0.0, ProfilePlane::Xz, D, 2.0 * D);
+    let p = surface_profile(&pos, &radii, (0.0, 0.0), 0.0, ProfilePlane::XZ, D, 2.0 * D);
     let got: Vec<(i64, f64, f64)> = p.points.iter().map(|q| (q.bin, q.s, q.top)).collect();
     let want = [(-1, -0.001, 0.004), (0, 0.001, 0.005), (2, 0.005, 0.011)];
     assert_eq!(got.len(), want.len(), "{got:?}");
@@ -62,7 +67,7 @@ fn profile_keeps_the_highest_top_per_bin_within_the_slab() {
     }
     // In the y–z plane the slab is |x| ≤ 4 mm: the last two spheres (x = 5 mm) are out, the first
     // three (y = 0, 1, 0 mm) all fall in bin 0, whose highest top is 5 mm.
-    let q = surface_profile(&pos, &radii, (0.0, 0.0), 0.0, ProfilePlane::Yz, D, 2.0 * D);
+    let q = surface_profile(&pos, &radii, (0.0, 0.0), 0.0, ProfilePlane::YZ, D, 2.0 * D);
     let tops: Vec<(i64, f64)> = q.points.iter().map(|p| (p.bin, p.top)).collect();
     assert_eq!(tops.len(), 1, "{tops:?}");
     assert_eq!(tops[0].0, 0);
@@ -90,6 +95,46 @@ fn flank_fits_recover_synthetic_cones() {
         let h = base * deg.to_radians().tan();
         assert!(m.heap_height <= h && m.heap_height > h - D, "{} vs {h}", m.heap_height);
         assert!((m.base_radius - base).abs() < 1.5 * D, "{} vs {base}", m.base_radius);
+    }
+}
+
+#[test]
+fn more_planes_average_the_slope_over_azimuth_and_keep_the_study_planes_bit_for_bit() {
+    // An elliptical cone: the slope along azimuth θ is tanα·√(cos²θ + sin²θ/k²), 35° along x.
+    let (base, k, t) = (30.0 * D, 1.5, 35f64.to_radians().tan());
+    let (pos, radii) = heap_xy(|x, y| (base - x.hypot(y / k)) * t, base, 9);
+    let two = MeasureOptions::for_diameter(D);
+    let twelve = MeasureOptions { planes: 12, ..two };
+    let m2 = measure_heap(&pos, &radii, (0.0, 0.0), 0.0, &two).unwrap();
+    let m12 = measure_heap(&pos, &radii, (0.0, 0.0), 0.0, &twelve).unwrap();
+    assert_eq!(m12.flanks.len(), 24);
+    // Planes 0 (0°) and 6 (90°) of twelve are the study's two, bin for bin.
+    assert_eq!(m12.profiles[0], m2.profiles[0]);
+    assert_eq!(m12.profiles[6], m2.profiles[1]);
+    assert_eq!(m12.profiles[1].plane.azimuth_deg, 15.0);
+    // Each flank follows its azimuth's slope; the mean is the azimuth average, which the study's
+    // two planes (one steepest, one flattest) only bracket.
+    let slope = |th: f64| {
+        (t * (th.cos().powi(2) + (th.sin() / k).powi(2)).sqrt())
+            .atan()
+            .to_degrees()
+    };
+    for f in &m12.flanks {
+        let want = slope(f.plane.azimuth_deg.to_radians());
+        let got = f.line.expect("fitted").angle_deg;
+        assert!((got - want).abs() < 1.5, "{}: {got:.2}° vs {want:.2}°", f.plane);
+    }
+    let average = (0..3600)
+        .map(|i| slope(i as f64 * core::f64::consts::PI / 3600.0))
+        .sum::<f64>()
+        / 3600.0;
+    assert!((m12.angle_deg - average).abs() < 0.5, "{} vs {average}", m12.angle_deg);
+    assert!((m2.angle_deg - 0.5 * (slope(0.0) + slope(core::f64::consts::FRAC_PI_2))).abs() < 1.0);
+    let mut bad = two;
+    bad.planes = 0;
+    match measure_heap(&pos, &radii, (0.0, 0.0), 0.0, &bad) {
+        Err(ReposeError::Sim(SimError::InvalidParameter { field, .. })) => assert_eq!(field, "measure.planes"),
+        other => panic!("{other:?}"),
     }
 }
 

@@ -25,7 +25,8 @@
 //! line is fitted (least squares) to the bins between toe and apex, leaving out [`FitOptions::apex_exclusion`] and
 //! [`FitOptions::toe_exclusion`] of the flank length at the two ends (the rounded apex and the
 //! skirt of the toe are not part of the slope); the flank angle is atan(|slope|) and the fit's R²
-//! is kept. [`measure_heap`] does both planes and both flanks. Heaps that are not cones get
+//! is kept. [`measure_heap`] does both planes and both flanks ([`ReposeTest::profile_planes`]
+//! adds planes between them). Heaps that are not cones get
 //! warnings ([`ReposeWarning`]) rather than a silent number.
 //!
 //! **Default fill height (60 mm).** A column of radius a and height h collapsing into a cone of angle
@@ -196,7 +197,7 @@ pub struct FitOptions {
     /// A flank whose fitted line, extended to the tube axis, passes above the heap height by more
     /// than this share of the heap height is flagged non-conical (default 0.3: a flat top).
     pub max_apex_excess: f64,
-    /// The four flank angles spreading over more than this (degrees) are flagged (default 5°).
+    /// Flank angles spreading over more than this (degrees) are flagged (default 5°).
     pub max_flank_spread_deg: f64,
 }
 
@@ -262,6 +263,9 @@ pub struct MeasureOptions {
     /// Half-thickness of the slab around each vertical plane (m), > 0: particles whose centre is
     /// within this distance of the plane make its profile.
     pub slab_half_width: f64,
+    /// Vertical planes through the axis, evenly spaced over half a turn
+    /// ([`ProfilePlane::evenly_spaced`]), ≥ 1; 2 are the study's front and side views.
+    pub planes: usize,
     /// Toe height (m), ≥ 0: the flank ends at its last bin higher than this (the bins beyond are the
     /// one-layer skirt on the plate, whose top is one diameter). A heap no higher than this is a
     /// flat layer and its flanks are its whole contiguous extent.
@@ -277,6 +281,7 @@ impl MeasureOptions {
         MeasureOptions {
             bin_width: d,
             slab_half_width: 2.0 * d,
+            planes: 2,
             toe_height: 1.25 * d,
             fit: FitOptions::default(),
         }
@@ -295,6 +300,12 @@ impl MeasureOptions {
             self.slab_half_width,
             self.slab_half_width > 0.0,
             "> 0 m",
+        )?;
+        check(
+            || format!("{prefix}.planes"),
+            self.planes as f64,
+            self.planes >= 1,
+            ">= 1",
         )?;
         check(
             || format!("{prefix}.toe_height"),
@@ -377,6 +388,11 @@ pub struct ReposeTest {
     /// the surface particle of each bin (fewer holes in the profile); a photograph's silhouette,
     /// the study's contour, is the infinitely wide slab.
     pub slab_half_width_diameters: f64,
+    /// Vertical planes the heap is profiled in, evenly spaced over half a turn, ≥ 1 (default 2:
+    /// the study's front and side views). Each plane's two flanks scatter far more than the heap's
+    /// mean slope (a single flank by several degrees), so more planes measure the same angle (the
+    /// heap has no preferred direction) with less scatter per packing; see docs/calibration.md.
+    pub profile_planes: usize,
     /// Toe height in mean diameters (default 1.25: a quarter diameter above one layer; keep it
     /// above 1 + `radius_spread`).
     pub toe_height_diameters: f64,
@@ -441,6 +457,7 @@ impl ReposeTest {
             rayleigh_fraction: 0.3,
             bin_width_diameters: 1.0,
             slab_half_width_diameters: 2.0,
+            profile_planes: 2,
             toe_height_diameters: 1.25,
             fit: FitOptions::default(),
             threads: 0,
@@ -482,6 +499,7 @@ impl ReposeTest {
         MeasureOptions {
             bin_width: self.bin_width_diameters * d,
             slab_half_width: self.slab_half_width_diameters * d,
+            planes: self.profile_planes,
             toe_height: self.toe_height_diameters * d,
             fit: self.fit,
         }
@@ -607,14 +625,52 @@ impl ReposeTest {
     }
 }
 
-/// A vertical plane through the heap axis.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ProfilePlane {
-    /// The x–z plane (the "front" view); the profile's abscissa is x − x_axis.
-    Xz,
+/// A vertical plane through the heap axis, by the azimuth of its horizontal axis: the profile's
+/// abscissa runs along (cos a, sin a) from the heap axis. The study's front and side views are
+/// [`ProfilePlane::XZ`] (0°) and [`ProfilePlane::YZ`] (90°).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ProfilePlane {
+    /// Azimuth of the abscissa from the x axis (degrees, in [0, 180)).
+    pub azimuth_deg: f64,
+}
+
+impl ProfilePlane {
+    /// The x–z plane (the "front" view); the abscissa is x − x_axis.
+    pub const XZ: ProfilePlane = ProfilePlane { azimuth_deg: 0.0 };
     /// The y–z plane (the "side" view); the abscissa is y − y_axis.
-    Yz,
+    pub const YZ: ProfilePlane = ProfilePlane { azimuth_deg: 90.0 };
+
+    /// `n` planes evenly spaced over half a turn from the x–z plane: for `n` = 2 the study's two
+    /// orthogonal views; every even `n` includes both.
+    pub fn evenly_spaced(n: usize) -> Vec<ProfilePlane> {
+        (0..n)
+            .map(|k| ProfilePlane {
+                azimuth_deg: 180.0 * k as f64 / n as f64,
+            })
+            .collect()
+    }
+
+    /// (cos a, sin a), exact at 0° and 90° so the study's planes bin exactly x and y.
+    fn direction(self) -> (f64, f64) {
+        match self.azimuth_deg {
+            0.0 => (1.0, 0.0),
+            90.0 => (0.0, 1.0),
+            a => {
+                let (s, c) = a.to_radians().sin_cos();
+                (c, s)
+            }
+        }
+    }
+}
+
+impl fmt::Display for ProfilePlane {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.azimuth_deg {
+            0.0 => f.write_str("x–z"),
+            90.0 => f.write_str("y–z"),
+            a => write!(f, "{a:.1}°"),
+        }
+    }
 }
 
 /// A side of the apex.
@@ -664,15 +720,14 @@ pub fn surface_profile(
     slab_half_width: f64,
 ) -> Profile {
     let mut bins = std::collections::BTreeMap::<i64, f64>::new();
+    let (c, sn) = plane.direction();
     if bin_width > 0.0 && slab_half_width > 0.0 {
         for (p, &r) in positions.iter().zip(radii) {
             if !p.is_finite() || !r.is_finite() {
                 continue;
             }
-            let (s, off) = match plane {
-                ProfilePlane::Xz => (p.x - axis.0, p.y - axis.1),
-                ProfilePlane::Yz => (p.y - axis.1, p.x - axis.0),
-            };
+            let (dx, dy) = (p.x - axis.0, p.y - axis.1);
+            let (s, off) = (dx * c + dy * sn, dy * c - dx * sn);
             if off.abs() > slab_half_width {
                 continue;
             }
@@ -907,12 +962,12 @@ impl fmt::Display for ReposeWarning {
                 apex_excess,
             } => write!(
                 f,
-                "heap not conical: flank {plane:?}/{side:?} R² = {}, line above the apex by {}",
+                "heap not conical: flank {plane}/{side:?} R² = {}, line above the apex by {}",
                 r2.map_or("n/a".into(), |v| format!("{v:.3}")),
                 apex_excess.map_or("n/a".into(), |v| format!("{:.0} %", 100.0 * v))
             ),
             ReposeWarning::FitFailed { plane, side, points } => {
-                write!(f, "flank {plane:?}/{side:?} has only {points} bins to fit; left out")
+                write!(f, "flank {plane}/{side:?} has only {points} bins to fit; left out")
             }
             ReposeWarning::FlankSpread { min_deg, max_deg } => {
                 write!(f, "flank angles spread from {min_deg:.1}° to {max_deg:.1}°")
@@ -952,7 +1007,8 @@ impl fmt::Display for ReposeWarning {
 pub struct HeapMeasurement {
     /// Mean of the fitted flank angles (degrees).
     pub angle_deg: f64,
-    /// The four flanks: x–z negative, x–z positive, y–z negative, y–z positive.
+    /// The flanks, negative then positive side of each plane in turn (for the study's two planes:
+    /// x–z −, x–z +, y–z −, y–z +).
     pub flanks: Vec<FlankFit>,
     /// The x–z and y–z profiles.
     pub profiles: Vec<Profile>,
@@ -965,7 +1021,7 @@ pub struct HeapMeasurement {
 }
 
 /// Measures the heap of spheres (`positions`, `radii`) around the vertical axis at `axis` = (x, y)
-/// on the plate at `base_z`: the two profiles, the four flank fits, their mean angle and the
+/// on the plate at `base_z`: the profiles of `opts.planes`, their flank fits, the mean angle and the
 /// warnings of [`FitOptions`]. An error if no flank can be fitted.
 pub fn measure_heap(
     positions: &[Vec3],
@@ -986,18 +1042,18 @@ pub fn measure_heap(
             reason: "no particles".into(),
         });
     }
-    let profiles: Vec<Profile> = [ProfilePlane::Xz, ProfilePlane::Yz]
+    let profiles: Vec<Profile> = ProfilePlane::evenly_spaced(opts.planes)
         .into_iter()
         .map(|pl| surface_profile(positions, radii, axis, base_z, pl, opts.bin_width, opts.slab_half_width))
         .collect();
-    let mut flanks = Vec::with_capacity(4);
+    let mut flanks = Vec::with_capacity(2 * profiles.len());
     for p in &profiles {
         for side in [FlankSide::Negative, FlankSide::Positive] {
             flanks.extend(fit_flank(p, side, opts.toe_height, &opts.fit));
         }
     }
     let mut warnings = Vec::new();
-    let mut angles = Vec::with_capacity(4);
+    let mut angles = Vec::with_capacity(flanks.len());
     for fl in &flanks {
         match fl.line {
             None => warnings.push(ReposeWarning::FitFailed {
@@ -1053,7 +1109,8 @@ pub fn measure_heap(
 pub struct ReposeResult {
     /// Static angle of repose: the mean of the fitted flank angles (degrees).
     pub angle_deg: f64,
-    /// The four flanks (x–z −, x–z +, y–z −, y–z +) with their fits, R² and bin counts.
+    /// The flanks (for the study's two planes x–z −, x–z +, y–z −, y–z +) with their fits, R² and
+    /// bin counts.
     pub flanks: Vec<FlankFit>,
     /// The x–z and y–z profiles (for the report).
     pub profiles: Vec<Profile>,
