@@ -42,6 +42,9 @@
 //! Units (§3.4): stiffness per unit area N/m³, critical stresses Pa, radii m, time s.
 
 use crate::error::{check, Result};
+use crate::material::MaterialTable;
+use crate::particles::Particles;
+use crate::periodic::Periodic;
 use crate::vec3::{Rotation, Vec3};
 use core::f64::consts::PI;
 
@@ -348,6 +351,70 @@ impl Bond {
             None
         }
     }
+}
+
+/// What a bond's step reads besides the bond (crate internal): the particles, the storage slot of
+/// each particle id, the bond parameters and the periodic images.
+pub(crate) struct BondInputs<'a> {
+    pub slot: &'a [u32],
+    pub p: &'a Particles,
+    pub materials: &'a MaterialTable,
+    pub per: &'a Periodic,
+}
+
+/// One bond's step: its particles (storage indices), its loads on them, and whether it broke
+/// (crate internal).
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct BondLoad {
+    pub i: u32,
+    pub j: u32,
+    /// Force on i (−force on j), N.
+    pub force: Vec3,
+    /// Torques on i and j, N·m.
+    pub torque_i: Vec3,
+    pub torque_j: Vec3,
+    /// Whether the bond holds (its loads apply); false for a broken one.
+    pub intact: bool,
+    pub broke: Option<BreakMode>,
+}
+
+/// Advances `bond` by `dt` on the particles of `c` and writes its loads to `out`.
+pub(crate) fn advance(bond: &mut Bond, c: &BondInputs<'_>, dt: f64, out: &mut BondLoad) {
+    let (pp, slot) = (c.p, c.slot);
+    let (i, j) = (slot[bond.i as usize] as usize, slot[bond.j as usize] as usize);
+    // The table cannot change after construction, so a formed bond always finds its parameters.
+    let Some(params) = c.materials.bond(pp.material[i], pp.material[j]) else {
+        *out = BondLoad::default();
+        return;
+    };
+    let d = c.per.min_image(pp.position[j] - pp.position[i]);
+    let dist = d.norm();
+    // Coincident centres (or NaN, reported by the NaN check): keep the previous normal.
+    let n = d.normalized_fast().unwrap_or(bond.normal);
+    let overlap = pp.radius[i] + pp.radius[j] - dist;
+    let (arm_i, arm_j) = (pp.radius[i] - 0.5 * overlap, pp.radius[j] - 0.5 * overlap);
+    // Velocities are mid-step values: take the contact arms along the mid-step normal.
+    let n_mid = (bond.normal + n).normalized_fast().unwrap_or(n);
+    let kin = BondKinematics {
+        n,
+        n_mid,
+        vrel: (pp.velocity[i] + pp.angular_velocity[i].cross(n_mid * arm_i))
+            - (pp.velocity[j] + pp.angular_velocity[j].cross(n_mid * (-arm_j))),
+        wrel: pp.angular_velocity[i] - pp.angular_velocity[j],
+        wmean: (pp.angular_velocity[i] + pp.angular_velocity[j]) * 0.5,
+    };
+    let broke = bond.update(params, &kin, dt);
+    let m = n * bond.mn + bond.mb;
+    let tf = n.cross(bond.ft);
+    *out = BondLoad {
+        i: i as u32,
+        j: j as u32,
+        force: bond.force(),
+        torque_i: tf * arm_i + m,
+        torque_j: tf * arm_j - m,
+        intact: broke.is_none(),
+        broke,
+    };
 }
 
 /// Rotation vector (axis × angle) of the shortest rotation taking unit `a` to unit `b`.

@@ -66,36 +66,36 @@ pub(crate) fn available() -> bool {
 pub(crate) use x86::law;
 
 #[cfg(target_arch = "x86_64")]
-mod x86 {
+pub(crate) mod x86 {
     use super::*;
     use core::arch::x86_64::*;
 
-    type V = __m512d;
+    pub(crate) type V = __m512d;
 
     /// Three lanes' worth of a vector.
     #[derive(Clone, Copy)]
-    struct V3 {
-        x: V,
-        y: V,
-        z: V,
+    pub(crate) struct V3 {
+        pub(crate) x: V,
+        pub(crate) y: V,
+        pub(crate) z: V,
     }
 
     #[target_feature(enable = "avx512f")]
-    fn splat(a: f64) -> V {
+    pub(crate) fn splat(a: f64) -> V {
         _mm512_set1_pd(a)
     }
     #[target_feature(enable = "avx512f")]
-    fn load(a: &L) -> V {
+    pub(crate) fn load(a: &L) -> V {
         // SAFETY: `a` is eight f64 (unaligned loads are allowed).
         unsafe { _mm512_loadu_pd(a.as_ptr()) }
     }
     #[target_feature(enable = "avx512f")]
-    fn store(v: V, a: &mut L) {
+    pub(crate) fn store(v: V, a: &mut L) {
         // SAFETY: `a` is eight f64.
         unsafe { _mm512_storeu_pd(a.as_mut_ptr(), v) }
     }
     #[target_feature(enable = "avx512f")]
-    fn load3(a: &L3) -> V3 {
+    pub(crate) fn load3(a: &L3) -> V3 {
         V3 {
             x: load(&a[0]),
             y: load(&a[1]),
@@ -103,46 +103,46 @@ mod x86 {
         }
     }
     #[target_feature(enable = "avx512f")]
-    fn store3(v: V3, a: &mut L3) {
+    pub(crate) fn store3(v: V3, a: &mut L3) {
         store(v.x, &mut a[0]);
         store(v.y, &mut a[1]);
         store(v.z, &mut a[2]);
     }
     #[target_feature(enable = "avx512f")]
-    fn add(a: V, b: V) -> V {
+    pub(crate) fn add(a: V, b: V) -> V {
         _mm512_add_pd(a, b)
     }
     #[target_feature(enable = "avx512f")]
-    fn sub(a: V, b: V) -> V {
+    pub(crate) fn sub(a: V, b: V) -> V {
         _mm512_sub_pd(a, b)
     }
     #[target_feature(enable = "avx512f")]
-    fn mul(a: V, b: V) -> V {
+    pub(crate) fn mul(a: V, b: V) -> V {
         _mm512_mul_pd(a, b)
     }
     #[target_feature(enable = "avx512f")]
-    fn div(a: V, b: V) -> V {
+    pub(crate) fn div(a: V, b: V) -> V {
         _mm512_div_pd(a, b)
     }
     #[target_feature(enable = "avx512f")]
-    fn sqrt(a: V) -> V {
+    pub(crate) fn sqrt(a: V) -> V {
         _mm512_sqrt_pd(a)
     }
     /// `a` where `m` is clear, `b` where it is set.
     #[target_feature(enable = "avx512f")]
-    fn pick(m: __mmask8, a: V, b: V) -> V {
+    pub(crate) fn pick(m: __mmask8, a: V, b: V) -> V {
         _mm512_mask_blend_pd(m, a, b)
     }
     #[target_feature(enable = "avx512f")]
-    fn lt(a: V, b: V) -> __mmask8 {
+    pub(crate) fn lt(a: V, b: V) -> __mmask8 {
         _mm512_cmp_pd_mask::<_CMP_LT_OQ>(a, b)
     }
     #[target_feature(enable = "avx512f")]
-    fn gt(a: V, b: V) -> __mmask8 {
+    pub(crate) fn gt(a: V, b: V) -> __mmask8 {
         _mm512_cmp_pd_mask::<_CMP_GT_OQ>(a, b)
     }
     #[target_feature(enable = "avx512f")]
-    fn add3(a: V3, b: V3) -> V3 {
+    pub(crate) fn add3(a: V3, b: V3) -> V3 {
         V3 {
             x: add(a.x, b.x),
             y: add(a.y, b.y),
@@ -150,7 +150,7 @@ mod x86 {
         }
     }
     #[target_feature(enable = "avx512f")]
-    fn sub3(a: V3, b: V3) -> V3 {
+    pub(crate) fn sub3(a: V3, b: V3) -> V3 {
         V3 {
             x: sub(a.x, b.x),
             y: sub(a.y, b.y),
@@ -159,7 +159,7 @@ mod x86 {
     }
     /// `a * s` as `Vec3 * f64`.
     #[target_feature(enable = "avx512f")]
-    fn scale(a: V3, s: V) -> V3 {
+    pub(crate) fn scale(a: V3, s: V) -> V3 {
         V3 {
             x: mul(a.x, s),
             y: mul(a.y, s),
@@ -168,12 +168,12 @@ mod x86 {
     }
     /// `Vec3::dot`: x·x′ + y·y′ + z·z′, left to right.
     #[target_feature(enable = "avx512f")]
-    fn dot(a: V3, b: V3) -> V {
+    pub(crate) fn dot(a: V3, b: V3) -> V {
         add(add(mul(a.x, b.x), mul(a.y, b.y)), mul(a.z, b.z))
     }
     /// `Vec3::cross`.
     #[target_feature(enable = "avx512f")]
-    fn cross(a: V3, b: V3) -> V3 {
+    pub(crate) fn cross(a: V3, b: V3) -> V3 {
         V3 {
             x: sub(mul(a.y, b.z), mul(a.z, b.y)),
             y: sub(mul(a.z, b.x), mul(a.x, b.z)),
@@ -181,7 +181,7 @@ mod x86 {
         }
     }
     #[target_feature(enable = "avx512f")]
-    fn pick3(m: __mmask8, a: V3, b: V3) -> V3 {
+    pub(crate) fn pick3(m: __mmask8, a: V3, b: V3) -> V3 {
         V3 {
             x: pick(m, a.x, b.x),
             y: pick(m, a.y, b.y),

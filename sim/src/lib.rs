@@ -65,6 +65,7 @@
 #![deny(missing_docs)]
 
 pub mod bond;
+mod bond_lanes;
 mod boundary;
 pub mod calibrate;
 pub mod contact;

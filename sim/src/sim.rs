@@ -8,7 +8,7 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
-use crate::bond::{bond_frequencies, Bond, BondCounts, BondKinematics, BreakMode, BrokenBond};
+use crate::bond::{bond_frequencies, Bond, BondCounts, BondInputs, BondLoad, BrokenBond};
 use crate::boundary::{geometry_forces, GeoCtx, GeoScratch, PlaneContacts};
 use crate::contact::{ContactHistory, ContactOptions, RollingModel};
 use crate::error::{check, Result, SimError};
@@ -1202,21 +1202,6 @@ impl Simulation {
     }
 }
 
-/// One bond's step: its particles (storage indices), its loads on them, and whether it broke.
-#[derive(Debug, Clone, Copy, Default)]
-struct BondLoad {
-    i: u32,
-    j: u32,
-    /// Force on i (−force on j), N.
-    force: Vec3,
-    /// Torques on i and j, N·m.
-    torque_i: Vec3,
-    torque_j: Vec3,
-    /// Whether the bond holds (its loads apply); false for a broken one.
-    intact: bool,
-    broke: Option<BreakMode>,
-}
-
 /// Advances every bond by `dt`, applies the loads of the intact ones and removes the broken ones
 /// (order kept, for reproducible runs). The bonds are advanced in parallel (each reads the particle
 /// state and writes only itself); then each thread adds to its own particles the loads of every
@@ -1243,42 +1228,11 @@ fn update_bonds(
         }
         b.slot_layout = p.layout;
     }
-    let (slot, pp) = (&b.slot, &*p);
-    let advance = |bond: &mut Bond, out: &mut BondLoad| {
-        let (i, j) = (slot[bond.i as usize] as usize, slot[bond.j as usize] as usize);
-        // The table cannot change after construction, so a formed bond always finds its parameters.
-        let Some(params) = materials.bond(pp.material[i], pp.material[j]) else {
-            *out = BondLoad::default();
-            return;
-        };
-        let d = per.min_image(pp.position[j] - pp.position[i]);
-        let dist = d.norm();
-        // Coincident centres (or NaN, reported by the NaN check): keep the previous normal.
-        let n = d.normalized_fast().unwrap_or(bond.normal);
-        let overlap = pp.radius[i] + pp.radius[j] - dist;
-        let (arm_i, arm_j) = (pp.radius[i] - 0.5 * overlap, pp.radius[j] - 0.5 * overlap);
-        // Velocities are mid-step values: take the contact arms along the mid-step normal.
-        let n_mid = (bond.normal + n).normalized_fast().unwrap_or(n);
-        let kin = BondKinematics {
-            n,
-            n_mid,
-            vrel: (pp.velocity[i] + pp.angular_velocity[i].cross(n_mid * arm_i))
-                - (pp.velocity[j] + pp.angular_velocity[j].cross(n_mid * (-arm_j))),
-            wrel: pp.angular_velocity[i] - pp.angular_velocity[j],
-            wmean: (pp.angular_velocity[i] + pp.angular_velocity[j]) * 0.5,
-        };
-        let broke = bond.update(params, &kin, dt);
-        let m = n * bond.mn + bond.mb;
-        let tf = n.cross(bond.ft);
-        *out = BondLoad {
-            i: i as u32,
-            j: j as u32,
-            force: bond.force(),
-            torque_i: tf * arm_i + m,
-            torque_j: tf * arm_j - m,
-            intact: broke.is_none(),
-            broke,
-        };
+    let inputs = BondInputs {
+        slot: &b.slot,
+        p: &*p,
+        materials,
+        per,
     };
     let nb = b.bonds.len();
     b.loads.resize(nb, BondLoad::default());
@@ -1287,7 +1241,7 @@ fn update_bonds(
     // parallel loop would keep the other threads waiting).
     let broke = AtomicBool::new(false);
     let run = |bonds: &mut [Bond], loads: &mut [BondLoad]| {
-        bonds.iter_mut().zip(&mut *loads).for_each(|(x, o)| advance(x, o));
+        crate::bond_lanes::advance_all(bonds, loads, &inputs, dt);
         if loads.iter().any(|l| !l.intact) {
             broke.store(true, Ordering::Relaxed);
         }
