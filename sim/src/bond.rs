@@ -312,6 +312,8 @@ impl Bond {
 
     /// Advances the bond by `dt` with the pair's kinematics `k`; returns the break mode if a critical
     /// stress is now exceeded (the caller then removes the bond and applies nothing).
+    /// `bond_lanes` repeats these operations in the same order over eight bonds; a change here
+    /// must be made there too (its test compares the bits).
     pub(crate) fn update(&mut self, p: &BondParams, k: &BondKinematics, dt: f64) -> Option<BreakMode> {
         let n = k.n;
         // Carry the stored tangential vectors with the frame: n_old → n, then spin about n.
