@@ -5,9 +5,14 @@
 //! by 1e-3 rad or more in one step (the scalar step then uses `atan2` and `sin_cos`), or anything
 //! NaN. In a bonded bed that is almost never, and the bits are the same either way.
 
-use crate::bond::{advance, Bond, BondInputs, BondLoad, BreakMode};
-use crate::lanes::{L, L3, LANES};
-use crate::vec3::Vec3;
+use crate::bond::{advance, Bond, BondInputs, BondLoad};
+use crate::lanes::LANES;
+#[cfg(target_arch = "x86_64")]
+use crate::{
+    bond::BreakMode,
+    lanes::{L, L3},
+    vec3::Vec3,
+};
 
 /// Forces the scalar step, so tests can compare the two.
 #[cfg(test)]
@@ -18,6 +23,7 @@ static WIDE: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::ne
 #[cfg(test)]
 static NARROW: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
 
+#[cfg(target_arch = "x86_64")]
 /// What the step reads per lane.
 #[derive(Default)]
 struct Batch {
@@ -46,6 +52,7 @@ struct Batch {
     tc: L,
 }
 
+#[cfg(target_arch = "x86_64")]
 /// What the step gives per lane.
 #[derive(Default)]
 struct Out {
@@ -119,14 +126,17 @@ pub(crate) fn advance_all(bonds: &mut [Bond], loads: &mut [BondLoad], c: &BondIn
     }
 }
 
+#[cfg(target_arch = "x86_64")]
 fn put3(a: &mut L3, l: usize, v: Vec3) {
     (a[0][l], a[1][l], a[2][l]) = (v.x, v.y, v.z);
 }
 
+#[cfg(target_arch = "x86_64")]
 fn get3(a: &L3, l: usize) -> Vec3 {
     Vec3::new(a[0][l], a[1][l], a[2][l])
 }
 
+#[cfg(target_arch = "x86_64")]
 /// Fills lane `l` with `bond` and its particles; `None` (lane left to the scalar step) without
 /// bond parameters.
 fn gather(bond: &Bond, c: &BondInputs<'_>, l: usize, b: &mut Batch) -> Option<(u32, u32)> {
@@ -149,6 +159,7 @@ fn gather(bond: &Bond, c: &BondInputs<'_>, l: usize, b: &mut Batch) -> Option<(u
     Some((i as u32, j as u32))
 }
 
+#[cfg(target_arch = "x86_64")]
 /// Writes lane `l`'s new state to `bond` and returns its loads.
 fn scatter(bond: &mut Bond, o: &Out, l: usize, (i, j): (u32, u32)) -> BondLoad {
     bond.normal = get3(&o.normal, l);
@@ -362,6 +373,7 @@ mod tests {
     use crate::bond::{BondContactRadius, BondParams};
     use crate::lattice_bed::LatticeBed;
     use crate::sim::Simulation;
+    use crate::vec3::Vec3;
     use std::sync::atomic::Ordering::Relaxed;
 
     /// A bonded block shaken hard (some bonds break, some spin fast enough for the scalar path)
