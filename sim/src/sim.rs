@@ -170,6 +170,9 @@ struct BondState {
     slot_layout: u64,
     /// Per bond, the last evaluation's loads (scratch).
     loads: Vec<BondLoad>,
+    /// Per bond, the particles its load goes to (`u32::MAX` for a broken one): what each thread
+    /// scans for its own particles, a tenth of the loads' bytes (scratch, several threads only).
+    ends: Vec<[u32; 2]>,
     broken_total: u64,
     /// Counters and events of the current step.
     formed_step: usize,
@@ -1248,15 +1251,24 @@ fn update_bonds(
     };
     match team {
         Some(team) if nb >= 1024 => {
-            let (bonds, loads) = (Parts::new(&mut b.bonds), Parts::new(&mut b.loads));
+            b.ends.resize(nb, [u32::MAX; 2]);
+            let (bonds, loads, ends) = (
+                Parts::new(&mut b.bonds),
+                Parts::new(&mut b.loads),
+                Parts::new(&mut b.ends),
+            );
             team.each_grain(nb, &|_, lo, hi| {
                 // SAFETY: one piece per grain, and the grains are disjoint.
-                run(unsafe { bonds.get(lo, hi) }, unsafe { loads.get(lo, hi) });
+                let (loads, ends) = unsafe { (loads.get(lo, hi), ends.get(lo, hi)) };
+                run(unsafe { bonds.get(lo, hi) }, loads);
+                for (e, l) in ends.iter_mut().zip(&*loads) {
+                    *e = if l.intact { [l.i, l.j] } else { [u32::MAX; 2] };
+                }
             });
             let chunk = team.chunk(n);
             let ranges = p.force.chunks_mut(chunk).zip(p.torque.chunks_mut(chunk)).collect();
-            let loads = &b.loads;
-            team.map(ranges, |r, (f, t)| apply_bond_loads(loads, r * chunk, f, t));
+            let (loads, ends) = (&b.loads, &b.ends);
+            team.map(ranges, |r, (f, t)| apply_range_loads(loads, ends, r * chunk, f, t));
         }
         _ => {
             run(&mut b.bonds, &mut b.loads);
@@ -1285,6 +1297,24 @@ fn update_bonds(
         }
     }
     b.bonds.truncate(keep);
+}
+
+/// [`apply_bond_loads`] with the loads' particles in `ends`: the loads of other ranges' bonds are
+/// not read.
+fn apply_range_loads(loads: &[BondLoad], ends: &[[u32; 2]], lo: usize, force: &mut [Vec3], torque: &mut [Vec3]) {
+    let hi = lo + force.len();
+    for (l, &[i, j]) in loads.iter().zip(ends) {
+        let (i, j) = (i as usize, j as usize);
+        // A broken bond's ends are u32::MAX, beyond every range.
+        if (lo..hi).contains(&i) {
+            force[i - lo] += l.force;
+            torque[i - lo] += l.torque_i;
+        }
+        if (lo..hi).contains(&j) {
+            force[j - lo] -= l.force;
+            torque[j - lo] += l.torque_j;
+        }
+    }
 }
 
 /// Adds the intact bonds' loads to the particles `lo..lo + force.len()`, in bond order.
@@ -1462,6 +1492,7 @@ impl Simulation {
             slot: Vec::new(),
             slot_layout: 0,
             loads: Vec::new(),
+            ends: Vec::new(),
             broken_total: s.broken_total,
             formed_step: s.formed_step,
             events: s.events,
