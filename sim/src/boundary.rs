@@ -16,29 +16,63 @@ use crate::material::{cutoff_cbrt, MaterialId, MaterialTable, PairParams};
 use crate::pairs::ParticleView;
 use crate::vec3::Vec3;
 
-/// Plane contact histories by key (particle id << 32 | plane index): the last evaluation's
-/// contacts in evaluation order, each particle's together, and per id where its contacts start.
-/// A lookup is an index and a short scan, and recording a contact a push (no hashing on the
-/// serial part of a two-thread step).
-#[derive(Debug, Clone, Default)]
-pub(crate) struct PlaneContacts {
-    list: Vec<(u64, ContactHistory)>,
+/// A contact key that names its particle.
+pub(crate) trait ParticleKey: Copy + Ord {
+    /// The particle's id.
+    fn particle(&self) -> u32;
+}
+
+/// Plane contacts: particle id << 32 | plane index.
+impl ParticleKey for u64 {
+    fn particle(&self) -> u32 {
+        (self >> 32) as u32
+    }
+}
+
+/// Wall contacts: (particle id, wall, facet).
+impl ParticleKey for (u32, u32, u32) {
+    fn particle(&self) -> u32 {
+        self.0
+    }
+}
+
+/// Contact histories by key: the last evaluation's contacts in evaluation order, each particle's
+/// together, and per id where its contacts start. A lookup is an index and a short scan, and
+/// recording a contact a push (no hashing or tree on the serial part of a two-thread step).
+#[derive(Debug, Clone)]
+pub(crate) struct ByParticle<K> {
+    list: Vec<(K, ContactHistory)>,
     /// Per particle id: the index in `list` where its contacts start. Stale for ids without
-    /// contacts now, which the key check in `get` catches.
+    /// contacts now, which the key check in `of` catches.
     first: Vec<u32>,
 }
 
-impl PlaneContacts {
+/// Plane contact histories.
+pub(crate) type PlaneContacts = ByParticle<u64>;
+
+impl<K> Default for ByParticle<K> {
+    fn default() -> Self {
+        ByParticle {
+            list: Vec::new(),
+            first: Vec::new(),
+        }
+    }
+}
+
+impl<K: ParticleKey> ByParticle<K> {
+    /// The contacts of particle `id`, in evaluation order.
+    pub(crate) fn of(&self, id: u32) -> &[(K, ContactHistory)] {
+        let Some(&start) = self.first.get(id as usize) else {
+            return &[];
+        };
+        let rest = self.list.get(start as usize..).unwrap_or(&[]);
+        let n = rest.iter().take_while(|(k, _)| k.particle() == id).count();
+        &rest[..n]
+    }
+
     /// The history of contact `key`.
-    pub(crate) fn get(&self, key: &u64) -> Option<&ContactHistory> {
-        let id = key >> 32;
-        let start = *self.first.get(id as usize)? as usize;
-        self.list
-            .get(start..)?
-            .iter()
-            .take_while(|(k, _)| k >> 32 == id)
-            .find(|(k, _)| k == key)
-            .map(|(_, h)| h)
+    pub(crate) fn get(&self, key: &K) -> Option<&ContactHistory> {
+        self.of(key.particle()).iter().find(|(k, _)| k == key).map(|(_, h)| h)
     }
 
     /// Empties it for a new evaluation.
@@ -47,9 +81,10 @@ impl PlaneContacts {
     }
 
     /// Records contact `key`; a particle's contacts must be pushed together.
-    pub(crate) fn push(&mut self, key: u64, hist: ContactHistory) {
-        let id = (key >> 32) as usize;
-        if self.list.last().is_none_or(|(k, _)| k >> 32 != id as u64) {
+    pub(crate) fn push(&mut self, key: K, hist: ContactHistory) {
+        let id = key.particle();
+        if self.list.last().is_none_or(|(k, _)| k.particle() != id) {
+            let id = id as usize;
             if id >= self.first.len() {
                 self.first.resize(id + 1, u32::MAX);
             }
@@ -65,11 +100,11 @@ impl PlaneContacts {
 
     /// Heap bytes held.
     pub(crate) fn memory_bytes(&self) -> usize {
-        self.list.capacity() * core::mem::size_of::<(u64, ContactHistory)>() + self.first.capacity() * 4
+        self.list.capacity() * core::mem::size_of::<(K, ContactHistory)>() + self.first.capacity() * 4
     }
 
     /// Keeps the contacts whose key `keep` accepts.
-    pub(crate) fn retain(&mut self, keep: impl Fn(u64) -> bool) {
+    pub(crate) fn retain(&mut self, keep: impl Fn(K) -> bool) {
         let list = core::mem::take(&mut self.list);
         for (k, h) in list.into_iter().filter(|(k, _)| keep(*k)) {
             self.push(k, h);
@@ -77,17 +112,17 @@ impl PlaneContacts {
     }
 
     /// The contacts, in evaluation order.
-    pub(crate) fn iter(&self) -> impl Iterator<Item = &(u64, ContactHistory)> {
+    pub(crate) fn iter(&self) -> impl Iterator<Item = &(K, ContactHistory)> {
         self.list.iter()
     }
 }
 
-impl FromIterator<(u64, ContactHistory)> for PlaneContacts {
-    fn from_iter<I: IntoIterator<Item = (u64, ContactHistory)>>(items: I) -> Self {
+impl<K: ParticleKey> FromIterator<(K, ContactHistory)> for ByParticle<K> {
+    fn from_iter<I: IntoIterator<Item = (K, ContactHistory)>>(items: I) -> Self {
         let mut v: Vec<_> = items.into_iter().collect();
         // Each particle's contacts together.
         v.sort_unstable_by_key(|x| x.0);
-        let mut c = PlaneContacts::default();
+        let mut c = ByParticle::default();
         for (k, h) in v {
             c.push(k, h);
         }
@@ -400,7 +435,7 @@ fn range_contacts_any(
                 let key = (p.id[i], w_idx as u32, hit.facet);
                 let mut hist = match wall_hist.map.get(&key) {
                     Some(h) => *h,
-                    None => inherit(&wall_hist.map, &scratch.hits, &mut scratch.claimed, key),
+                    None => inherit(wall_hist.map.of(key.0), &scratch.hits, &mut scratch.claimed, key),
                 };
                 let sv = |x| w.surface_velocity(x);
                 if let Some((f, xc)) = particle_side(
@@ -562,13 +597,12 @@ pub(crate) fn geometry_forces(
             }
         }
     };
-    let histories = |next: &mut PlaneContacts,
-                     walls_next: &mut std::collections::BTreeMap<(u32, u32, u32), ContactHistory>| {
+    let histories = |next: &mut PlaneContacts, walls_next: &mut ByParticle<(u32, u32, u32)>| {
         for t in touches.iter().flatten() {
             match t.target {
                 Target::Plane(k) => next.push(((t.id as u64) << 32) | k as u64, t.hist),
                 Target::Wall { wall, facet } => {
-                    walls_next.insert((t.id, wall, facet), t.hist);
+                    walls_next.push((t.id, wall, facet), t.hist);
                 }
             }
         }

@@ -8,7 +8,7 @@
 //! wall, the new contact takes over the history of the facet it left, so friction carries across
 //! mesh edges instead of resetting.
 
-use std::collections::BTreeMap;
+use crate::boundary::ByParticle;
 
 use crate::contact::ContactHistory;
 use crate::error::{check, Result};
@@ -538,9 +538,9 @@ impl Wall {
 /// Tangential history of wall contacts, keyed by (particle id, wall index, facet), and scratch.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct WallContacts {
-    // Ordered, so the contacts of one (particle, wall) are a range (history hand-over below).
-    pub(crate) map: BTreeMap<(u32, u32, u32), ContactHistory>,
-    pub(crate) next: BTreeMap<(u32, u32, u32), ContactHistory>,
+    /// By (particle id, wall, facet), each particle's together.
+    pub(crate) map: ByParticle<(u32, u32, u32)>,
+    pub(crate) next: ByParticle<(u32, u32, u32)>,
 }
 
 /// Per-thread scratch of the wall contact search.
@@ -565,20 +565,26 @@ impl WallContacts {
 /// same particle and wall on a facet no longer touched (the sphere moved on to a neighbouring facet,
 /// so the tangential spring carries over and is rotated into the new tangent plane by the contact
 /// law), or a fresh one.
+/// `previous` are the particle's contacts of the previous step; of those free, the lowest facet's
+/// is taken.
 pub(crate) fn inherit(
-    map: &BTreeMap<(u32, u32, u32), ContactHistory>,
+    previous: &[((u32, u32, u32), ContactHistory)],
     hits: &[MeshHit],
     claimed: &mut Vec<u32>,
     key: (u32, u32, u32),
 ) -> ContactHistory {
-    let (id, wall, _) = key;
-    for (&(_, _, f), h) in map.range((id, wall, 0)..=(id, wall, u32::MAX)) {
-        if !claimed.contains(&f) && !hits.iter().any(|x| x.facet == f) {
+    let (_, wall, _) = key;
+    let free = previous
+        .iter()
+        .filter(|((_, w, f), _)| *w == wall && !claimed.contains(f) && !hits.iter().any(|x| x.facet == *f))
+        .min_by_key(|((_, _, f), _)| *f);
+    match free {
+        Some(&((_, _, f), h)) => {
             claimed.push(f);
-            return *h;
+            h
         }
+        None => ContactHistory::default(),
     }
-    ContactHistory::default()
 }
 
 /// Dynamic state of a wall, for checkpoints (the shape and flags come from the scene).
@@ -632,7 +638,7 @@ impl Wall {
 impl WallContacts {
     /// Contact history, sorted by key.
     pub(crate) fn history(&self) -> Vec<((u32, u32, u32), ContactHistory)> {
-        let mut v: Vec<_> = self.map.iter().map(|(&k, &h)| (k, h)).collect();
+        let mut v: Vec<_> = self.map.iter().copied().collect();
         v.sort_unstable_by_key(|x| x.0);
         v
     }
