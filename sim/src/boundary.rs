@@ -294,6 +294,24 @@ crate::isa::avx2_pass! {
 }
 
 crate::isa::avx2_pass! {
+    /// Sets bit w of `near[k]` for each enabled wall w (of at most 64) that particle k (centre
+    /// `pos[k]`) may touch: inside the wall's padded world box `wall_box[w]` and not certainly
+    /// clear of a cylinder's side by the pad `wall_pad[w]` ([`Wall::clear_of_side`]; a particle's
+    /// reach is at most the pad, so [`Wall::contacts`] would find nothing for the others).
+    fn flag_near_walls(walls: &[Wall], wall_box: &[(Vec3, Vec3)], wall_pad: &[f64], pos: &[Vec3], near: &mut [u64]) -> () {
+        for (w_idx, w) in walls.iter().enumerate().filter(|(_, w)| w.enabled) {
+            let ((lo, hi), pad) = (wall_box[w_idx], wall_pad[w_idx]);
+            for (m, &x) in near.iter_mut().zip(pos) {
+                let inside = x.x >= lo.x && x.x <= hi.x && x.y >= lo.y && x.y <= hi.y && x.z >= lo.z && x.z <= hi.z;
+                if inside && !w.clear_of_side(w.to_body(x), pad) {
+                    *m |= 1 << w_idx;
+                }
+            }
+        }
+    }
+}
+
+crate::isa::avx2_pass! {
     /// The contacts of particles `lo..lo + force.len()` with every plane and wall.
     fn range_contacts(
         c: &GeoCtx<'_>,
@@ -305,12 +323,13 @@ crate::isa::avx2_pass! {
         plane_gap: &[f64],
         walls: &[Wall],
         wall_box: &[(Vec3, Vec3)],
+        wall_pad: &[f64],
         plane_hist: &PlaneContacts,
         wall_hist: &WallContacts,
         scratch: &mut WallScratch,
         out: &mut Vec<Touch>,
     ) -> () {
-        range_contacts_any(c, lo, force, torque, roll, planes, plane_gap, walls, wall_box, plane_hist, wall_hist, scratch, out)
+        range_contacts_any(c, lo, force, torque, roll, planes, plane_gap, walls, wall_box, wall_pad, plane_hist, wall_hist, scratch, out)
     }
 }
 
@@ -327,6 +346,7 @@ fn range_contacts_any(
     plane_gap: &[f64],
     walls: &[Wall],
     wall_box: &[(Vec3, Vec3)],
+    wall_pad: &[f64],
     plane_hist: &PlaneContacts,
     wall_hist: &WallContacts,
     scratch: &mut WallScratch,
@@ -346,9 +366,18 @@ fn range_contacts_any(
     } else {
         near.resize(n, u64::MAX);
     }
-    let skip_all = walls.iter().all(|w| !w.enabled);
+    // Likewise the walls each particle may touch (beyond 64 walls, every one).
+    let near_walls = &mut scratch.near_walls;
+    near_walls.clear();
+    let many_walls = walls.len() > 64;
+    if !many_walls {
+        near_walls.resize(n, 0);
+        flag_near_walls(walls, wall_box, wall_pad, &p.position[lo..lo + n], near_walls);
+    } else {
+        near_walls.resize(n, u64::MAX);
+    }
     for k in 0..n {
-        if skip_all && scratch.near[k] == 0 {
+        if scratch.near[k] == 0 && scratch.near_walls[k] == 0 {
             continue;
         }
         let i = lo + k;
@@ -406,7 +435,7 @@ fn range_contacts_any(
             }
         }
         for (w_idx, w) in walls.iter().enumerate() {
-            if !w.enabled {
+            if !w.enabled || (!many_walls && scratch.near_walls[k] & (1 << w_idx) == 0) {
                 continue;
             }
             let Some(pair) = c.materials.pair(p.material[i], w.material) else {
@@ -476,8 +505,9 @@ pub(crate) struct GeoScratch {
     next_planes: PlaneContacts,
     /// Per plane: the widest JKR gap (m, ≥ 0) across which any particle material reaches it.
     plane_gap: Vec<f64>,
-    /// Per wall: its world box padded by the largest reach of any particle.
+    /// Per wall: its world box padded by the largest reach of any particle, and that reach.
     wall_box: Vec<(Vec3, Vec3)>,
+    wall_pad: Vec<f64>,
 }
 
 /// Adds every particle–plane and particle–wall contact force to the particles, records the
@@ -520,12 +550,15 @@ pub(crate) fn geometry_forces(
         scratch.plane_gap.push(widest_gap(w.material));
     }
     scratch.wall_box.clear();
+    scratch.wall_pad.clear();
     for w in walls.iter() {
-        scratch.wall_box.push(w.world_box(rmax + widest_gap(w.material)));
+        let pad = rmax + widest_gap(w.material);
+        scratch.wall_box.push(w.world_box(pad));
+        scratch.wall_pad.push(pad);
     }
     {
         let (planes, walls, ph, wh) = (&*planes, &*walls, &*plane_hist, &*wall_hist);
-        let (gap, wall_box) = (&scratch.plane_gap, &scratch.wall_box);
+        let (gap, wall_box, wall_pad) = (&scratch.plane_gap, &scratch.wall_box, &scratch.wall_pad);
         match team {
             Some(team) => {
                 let (f, t, ro) = (Parts::new(force), Parts::new(torque), Parts::new(roll));
@@ -535,7 +568,9 @@ pub(crate) fn geometry_forces(
                     let (f, t, ro) = unsafe { (f.get(lo, hi), t.get(lo, hi), ro.get(lo, hi)) };
                     let (ws, out) = unsafe { (&mut ws.get(r, r + 1)[0], &mut outs.get(lo / grain, lo / grain + 1)[0]) };
                     out.clear();
-                    range_contacts(&c, lo, f, t, ro, planes, gap, walls, wall_box, ph, wh, ws, out);
+                    range_contacts(
+                        &c, lo, f, t, ro, planes, gap, walls, wall_box, wall_pad, ph, wh, ws, out,
+                    );
                 });
             }
             None => {
@@ -551,6 +586,7 @@ pub(crate) fn geometry_forces(
                     gap,
                     walls,
                     wall_box,
+                    wall_pad,
                     ph,
                     wh,
                     &mut scratch.per_thread[0],

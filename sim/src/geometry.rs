@@ -465,6 +465,26 @@ impl Wall {
         }
     }
 
+    /// Whether body point `x` is certainly more than `reach` inside a cylinder's side, level with
+    /// it (false for other shapes): most particles inside a cylinder are, and need no root or
+    /// division. True for a reach implies true for every smaller one. The margin keeps the answer
+    /// that of the exact test of [`Wall::contacts`] (whose distance is |radius − ρ| to rounding).
+    #[inline]
+    pub(crate) fn clear_of_side(&self, x: Vec3, reach: f64) -> bool {
+        match &self.shape {
+            Shape::Cylinder {
+                radius,
+                height,
+                side: CylinderSide::Inside,
+            } if x.z >= 0.0 && x.z <= *height && *radius > reach => {
+                let r_in = radius - reach;
+                // The margin scales with the radius, as the rounding of |radius − ρ| does.
+                x.x * x.x + x.y * x.y < r_in * r_in - 1e-9 * radius * radius
+            }
+            _ => false,
+        }
+    }
+
     /// Contacts of a sphere at body-frame `x` within `reach` of the surface: (facet, closest body
     /// point). Appended to `out`.
     pub(crate) fn contacts(&self, x: Vec3, reach: f64, scratch: &mut MeshScratch, out: &mut Vec<MeshHit>) {
@@ -495,18 +515,10 @@ impl Wall {
                 }
             }
             Shape::Cylinder { radius, height, side } => {
-                let rho2 = x.x * x.x + x.y * x.y;
-                // Most particles inside a cylinder are far from its side: no root or division for
-                // them. The margin keeps the early answer that of the exact test below (whose
-                // distance is |radius − ρ| to rounding), so the hits are unchanged.
-                if *side == CylinderSide::Inside && x.z >= 0.0 && x.z <= *height && *radius > reach {
-                    let r_in = radius - reach;
-                    // The margin scales with the radius, as the rounding of |radius − ρ| does.
-                    if rho2 < r_in * r_in - 1e-9 * radius * radius {
-                        return;
-                    }
+                if self.clear_of_side(x, reach) {
+                    return;
                 }
-                let rho = rho2.sqrt();
+                let rho = (x.x * x.x + x.y * x.y).sqrt();
                 if rho.is_nan() || rho <= 0.0 {
                     return;
                 }
@@ -552,6 +564,8 @@ pub(crate) struct WallScratch {
     pub(crate) mesh: MeshScratch,
     /// Per particle of a range, bit w set when plane w is within its reach (planes 0..64).
     pub(crate) near: Vec<u64>,
+    /// Per particle of a range, bit w set when it may touch wall w (walls 0..64).
+    pub(crate) near_walls: Vec<u64>,
 }
 
 impl WallContacts {
@@ -692,6 +706,15 @@ mod tests {
             assert_eq!(hits.len(), usize::from(want), "ρ = {rho}, reach = {reach}");
             if want {
                 assert_eq!((hits[0].facet, hits[0].point), (0, q));
+            }
+            // Clear of the side by a pad is clear by any smaller reach: what lets the geometry
+            // pass skip the wall for a particle flagged clear by the largest reach.
+            let pad = reach * (1.0 + rng.uniform());
+            if w.clear_of_side(x, pad) {
+                assert!(
+                    w.clear_of_side(x, reach) && hits.is_empty(),
+                    "ρ = {rho}, reach {reach}, pad {pad}"
+                );
             }
         }
     }
