@@ -2,8 +2,9 @@
 //! exactly the scalar step's operations in its order (no fused multiply–add), so a lane gives the
 //! scalar step's bits. A lane takes the scalar path instead when the scalar step would leave the
 //! common case: no bond parameters, coincident centres or a non-finite separation, a frame turning
-//! by 1e-3 rad or more in one step (the scalar step then uses `atan2` and `sin_cos`), or anything
-//! NaN. In a bonded bed that is almost never, and the bits are the same either way.
+//! by 1e-3 rad or more in one step (the scalar step then uses `atan2` and `sin_cos`), or non-finite
+//! stresses (so a NaN from any input is the scalar step's NaN too). In a bonded bed that is almost
+//! never, and the bits are the same either way.
 
 use crate::bond::{advance, Bond, BondInputs, BondLoad};
 use crate::lanes::LANES;
@@ -191,15 +192,16 @@ mod x86 {
     use core::arch::x86_64::*;
     use core::f64::consts::PI;
 
-    #[target_feature(enable = "avx512f")]
-    fn eq(a: V, b: V) -> __mmask8 {
-        _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(a, b)
-    }
-
     /// x > 0 and finite (NaN is not).
     #[target_feature(enable = "avx512f")]
     fn positive_finite(x: V) -> __mmask8 {
         gt(x, splat(0.0)) & lt(x, splat(f64::INFINITY))
+    }
+
+    /// |x| < ∞ (NaN is not).
+    #[target_feature(enable = "avx512f")]
+    fn finite(x: V) -> __mmask8 {
+        lt(_mm512_abs_pd(x), splat(f64::INFINITY))
     }
 
     /// `Rotation::about`'s series for angles below 1e-3: (sin, 1 − cos).
@@ -350,6 +352,7 @@ mod x86 {
             mul(_mm512_abs_pd(mn), mul(splat(2.0), arm)),
         );
         let broke_normal = gt(sigma, load(&b.sc));
+        ok &= finite(sigma) & finite(tau);
 
         let m = add3(scale(n, mn), mb);
         let tf = cross(n, ft);
@@ -377,8 +380,10 @@ mod tests {
     use std::sync::atomic::Ordering::Relaxed;
 
     /// A bonded block shaken hard (some bonds break, some spin fast enough for the scalar path)
-    /// on `threads`: the bits of every particle and bond after 300 steps.
-    fn shaken(threads: usize) -> Vec<u64> {
+    /// on `threads`, or (`calm`) left at rest without gravity, so that no bond frame turns or
+    /// spins at all (the lanes' identity rotations): the bits of every particle and bond after
+    /// 300 steps.
+    fn shaken(threads: usize, calm: bool) -> Vec<u64> {
         let mut bed = LatticeBed::anchor([6, 6, 10]);
         bed.spacing = 0.0041;
         bed.jitter = 0.00004;
@@ -387,7 +392,11 @@ mod tests {
         let mut materials = built.materials().clone();
         let b = BondParams::new(1e9, 1e9, 3e4, 3e4).with_contact_radius(BondContactRadius::Scale(1.1));
         materials.set_bond(0, 0, b).unwrap();
-        let mut sim = Simulation::new(materials, *built.options()).unwrap();
+        let mut opts = *built.options();
+        if calm {
+            opts.gravity = Vec3::ZERO;
+        }
+        let mut sim = Simulation::new(materials, opts).unwrap();
         for pl in built.planes() {
             sim.add_plane(pl.clone()).unwrap();
         }
@@ -397,7 +406,7 @@ mod tests {
                 .unwrap();
         }
         let mut rng = crate::generate::Rng::new(11);
-        let mut u = |s: f64| s * (2.0 * rng.uniform() - 1.0);
+        let mut u = |s: f64| if calm { 0.0 } else { s * (2.0 * rng.uniform() - 1.0) };
         let pm = sim.particles_mut();
         for v in pm.velocities_mut() {
             *v = Vec3::new(u(0.3), u(0.3), u(0.3));
@@ -409,7 +418,7 @@ mod tests {
         }
         sim.run(300).unwrap();
         assert!(
-            sim.bonds_intact() > 0 && sim.bonds_broken() > 0,
+            sim.bonds_intact() > 0 && (calm || sim.bonds_broken() > 0),
             "{} intact, {} broken",
             sim.bonds_intact(),
             sim.bonds_broken()
@@ -444,12 +453,12 @@ mod tests {
     #[test]
     fn the_eight_lane_bond_step_gives_the_scalar_steps_bits() {
         let (wide, narrow) = (WIDE.load(Relaxed), NARROW.load(Relaxed));
-        for threads in [1, 2] {
+        for (threads, calm) in [(1, false), (2, false), (1, true)] {
             SCALAR_ONLY.store(true, Relaxed);
-            let scalar = shaken(threads);
+            let scalar = shaken(threads, calm);
             SCALAR_ONLY.store(false, Relaxed);
-            let lanes = shaken(threads);
-            assert!(scalar == lanes, "{threads} threads: the bond steps differ");
+            let lanes = shaken(threads, calm);
+            assert!(scalar == lanes, "{threads} threads, calm {calm}: the bond steps differ");
         }
         let (wide, narrow) = (WIDE.load(Relaxed) - wide, NARROW.load(Relaxed) - narrow);
         eprintln!(

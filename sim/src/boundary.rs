@@ -293,6 +293,12 @@ crate::isa::avx2_pass! {
     }
 }
 
+/// Whether `x` lies in the box (lo, hi), faces included (NaN does not).
+#[inline(always)]
+fn in_box(x: Vec3, (lo, hi): (Vec3, Vec3)) -> bool {
+    x.x >= lo.x && x.x <= hi.x && x.y >= lo.y && x.y <= hi.y && x.z >= lo.z && x.z <= hi.z
+}
+
 crate::isa::avx2_pass! {
     /// Sets bit w of `near[k]` for each enabled wall w (of at most 64) that particle k (centre
     /// `pos[k]`) may touch: inside the wall's padded world box `wall_box[w]` and not certainly
@@ -302,8 +308,7 @@ crate::isa::avx2_pass! {
         for (w_idx, w) in walls.iter().enumerate().filter(|(_, w)| w.enabled) {
             let ((lo, hi), pad) = (wall_box[w_idx], wall_pad[w_idx]);
             for (m, &x) in near.iter_mut().zip(pos) {
-                let inside = x.x >= lo.x && x.x <= hi.x && x.y >= lo.y && x.y <= hi.y && x.z >= lo.z && x.z <= hi.z;
-                if inside && !w.clear_of_side(w.to_body(x), pad) {
+                if in_box(x, (lo, hi)) && !w.clear_of_side(w.to_body(x), pad) {
                     *m |= 1 << w_idx;
                 }
             }
@@ -442,9 +447,9 @@ fn range_contacts_any(
                 continue;
             };
             // Outside the wall's world box (padded by the largest reach): no contact, and no
-            // transform to its body frame.
-            let (x, (blo, bhi)) = (p.position[i], wall_box[w_idx]);
-            if !(x.x >= blo.x && x.x <= bhi.x && x.y >= blo.y && x.y <= bhi.y && x.z >= blo.z && x.z <= bhi.z) {
+            // transform to its body frame (the pre-pass tested it for at most 64 walls).
+            let x = p.position[i];
+            if many_walls && !in_box(x, wall_box[w_idx]) {
                 continue;
             }
             let reach = ri - r3.cutoff(pair);

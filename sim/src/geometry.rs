@@ -465,8 +465,8 @@ impl Wall {
         }
     }
 
-    /// Whether body point `x` is certainly more than `reach` inside a cylinder's side, level with
-    /// it (false for other shapes): most particles inside a cylinder are, and need no root or
+    /// Whether body point `x` is certainly more than `reach` inside a cylinder's side, with
+    /// 0 ≤ z ≤ height (false for other shapes): most particles inside a cylinder are, and need no root or
     /// division. True for a reach implies true for every smaller one. The margin keeps the answer
     /// that of the exact test of [`Wall::contacts`] (whose distance is |radius − ρ| to rounding).
     #[inline]

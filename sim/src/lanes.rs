@@ -3,6 +3,7 @@
 //! (`contact::hertz_mindlin` and the pair kernel around it; no fused multiply–add, and the same
 //! NaN and signed-zero behaviour of `max`), so a lane gives the scalar law's bits. The caller
 //! gathers the lanes and adds their contributions in list order, so the sums are unchanged too.
+//! Its eight-lane helpers (`x86`) also serve the bond step ([`crate::bond_lanes`]).
 
 use crate::contact::{ContactOptions, HistoryUpdate, SlidingConvention};
 use crate::material::PairParams;
@@ -72,7 +73,7 @@ pub(crate) mod x86 {
 
     pub(crate) type V = __m512d;
 
-    /// Three lanes' worth of a vector.
+    /// Eight lanes of a vector's x, y and z.
     #[derive(Clone, Copy)]
     pub(crate) struct V3 {
         pub(crate) x: V,
@@ -140,6 +141,10 @@ pub(crate) mod x86 {
     #[target_feature(enable = "avx512f")]
     pub(crate) fn gt(a: V, b: V) -> __mmask8 {
         _mm512_cmp_pd_mask::<_CMP_GT_OQ>(a, b)
+    }
+    #[target_feature(enable = "avx512f")]
+    pub(crate) fn eq(a: V, b: V) -> __mmask8 {
+        _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(a, b)
     }
     #[target_feature(enable = "avx512f")]
     pub(crate) fn add3(a: V3, b: V3) -> V3 {

@@ -1262,17 +1262,25 @@ fn update_bonds(
                 let (loads, ends) = unsafe { (loads.get(lo, hi), ends.get(lo, hi)) };
                 run(unsafe { bonds.get(lo, hi) }, loads);
                 for (e, l) in ends.iter_mut().zip(&*loads) {
-                    *e = if l.intact { [l.i, l.j] } else { [u32::MAX; 2] };
+                    *e = load_ends(l);
                 }
             });
             let chunk = team.chunk(n);
             let ranges = p.force.chunks_mut(chunk).zip(p.torque.chunks_mut(chunk)).collect();
             let (loads, ends) = (&b.loads, &b.ends);
-            team.map(ranges, |r, (f, t)| apply_range_loads(loads, ends, r * chunk, f, t));
+            // Each thread reads the compact ends of every bond, and the loads of its own only.
+            team.map(ranges, |r, (f, t)| {
+                apply_bond_loads(loads.iter().zip(ends.iter().copied()), r * chunk, f, t)
+            });
         }
         _ => {
             run(&mut b.bonds, &mut b.loads);
-            apply_bond_loads(&b.loads, 0, &mut p.force, &mut p.torque);
+            apply_bond_loads(
+                b.loads.iter().map(|l| (l, load_ends(l))),
+                0,
+                &mut p.force,
+                &mut p.torque,
+            );
         }
     }
     if !broke.into_inner() {
@@ -1299,13 +1307,17 @@ fn update_bonds(
     b.bonds.truncate(keep);
 }
 
-/// [`apply_bond_loads`] with the loads' particles in `ends`: the loads of other ranges' bonds are
-/// not read.
-fn apply_range_loads(loads: &[BondLoad], ends: &[[u32; 2]], lo: usize, force: &mut [Vec3], torque: &mut [Vec3]) {
+/// Adds the loads of `loads` (each with the particles it goes to, `u32::MAX` for a broken bond)
+/// to the particles `lo..lo + force.len()`, in bond order.
+fn apply_bond_loads<'a>(
+    loads: impl Iterator<Item = (&'a BondLoad, [u32; 2])>,
+    lo: usize,
+    force: &mut [Vec3],
+    torque: &mut [Vec3],
+) {
     let hi = lo + force.len();
-    for (l, &[i, j]) in loads.iter().zip(ends) {
+    for (l, [i, j]) in loads {
         let (i, j) = (i as usize, j as usize);
-        // A broken bond's ends are u32::MAX, beyond every range.
         if (lo..hi).contains(&i) {
             force[i - lo] += l.force;
             torque[i - lo] += l.torque_i;
@@ -1317,19 +1329,12 @@ fn apply_range_loads(loads: &[BondLoad], ends: &[[u32; 2]], lo: usize, force: &m
     }
 }
 
-/// Adds the intact bonds' loads to the particles `lo..lo + force.len()`, in bond order.
-fn apply_bond_loads(loads: &[BondLoad], lo: usize, force: &mut [Vec3], torque: &mut [Vec3]) {
-    let hi = lo + force.len();
-    for l in loads.iter().filter(|l| l.intact) {
-        let (i, j) = (l.i as usize, l.j as usize);
-        if (lo..hi).contains(&i) {
-            force[i - lo] += l.force;
-            torque[i - lo] += l.torque_i;
-        }
-        if (lo..hi).contains(&j) {
-            force[j - lo] -= l.force;
-            torque[j - lo] += l.torque_j;
-        }
+/// The particles a load goes to, or `u32::MAX` (beyond every range) for a broken bond.
+fn load_ends(l: &BondLoad) -> [u32; 2] {
+    if l.intact {
+        [l.i, l.j]
+    } else {
+        [u32::MAX; 2]
     }
 }
 

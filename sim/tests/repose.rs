@@ -191,8 +191,9 @@ type Edit = fn(&mut ReposeTest);
 #[test]
 fn bad_input_is_an_error_naming_the_field() {
     let q = ReposeTest::quick();
-    let cases: [(Edit, &str); 12] = [
+    let cases: [(Edit, &str); 13] = [
         (|t| t.particle_radius = -0.001, "repose.particle_radius"),
+        (|t| t.profile_planes = 0, "repose.profile_planes"),
         (|t| t.fill_height = t.cylinder_height + 0.01, "repose.fill_height"),
         (
             |t| t.cylinder_inner_diameter = 3.0 * t.particle_radius,

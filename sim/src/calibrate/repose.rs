@@ -25,8 +25,8 @@
 //! line is fitted (least squares) to the bins between toe and apex, leaving out [`FitOptions::apex_exclusion`] and
 //! [`FitOptions::toe_exclusion`] of the flank length at the two ends (the rounded apex and the
 //! skirt of the toe are not part of the slope); the flank angle is atan(|slope|) and the fit's R²
-//! is kept. [`measure_heap`] does both planes and both flanks ([`ReposeTest::profile_planes`]
-//! adds planes between them). Heaps that are not cones get
+//! is kept. [`measure_heap`] does both flanks of every plane ([`ReposeTest::profile_planes`] adds
+//! planes between the two). Heaps that are not cones get
 //! warnings ([`ReposeWarning`]) rather than a silent number.
 //!
 //! **Default fill height (60 mm).** A column of radius a and height h collapsing into a cone of angle
@@ -391,7 +391,9 @@ pub struct ReposeTest {
     /// Vertical planes the heap is profiled in, evenly spaced over half a turn, ≥ 1 (default 2:
     /// the study's front and side views). Each plane's two flanks scatter far more than the heap's
     /// mean slope (a single flank by several degrees), so more planes measure the same angle (the
-    /// heap has no preferred direction) with less scatter per packing; see docs/calibration.md.
+    /// heap has no preferred direction) with less scatter per packing — less than one might hope:
+    /// docs/calibration.md. The flank-spread warning compares every flank, so with more planes it
+    /// fires more often.
     pub profile_planes: usize,
     /// Toe height in mean diameters (default 1.25: a quarter diameter above one layer; keep it
     /// above 1 + `radius_spread`).
@@ -525,6 +527,12 @@ impl ReposeTest {
         pos("cylinder_height", self.cylinder_height)?;
         pos("fill_height", self.fill_height)?;
         pos("particle_radius", self.particle_radius)?;
+        check(
+            f("profile_planes"),
+            self.profile_planes as f64,
+            self.profile_planes >= 1,
+            ">= 1",
+        )?;
         check(
             f("radius_spread"),
             self.radius_spread,
@@ -1010,7 +1018,7 @@ pub struct HeapMeasurement {
     /// The flanks, negative then positive side of each plane in turn (for the study's two planes:
     /// x–z −, x–z +, y–z −, y–z +).
     pub flanks: Vec<FlankFit>,
-    /// The x–z and y–z profiles.
+    /// One profile per plane (for the study's two: x–z, y–z).
     pub profiles: Vec<Profile>,
     /// Highest particle top above the plate (m).
     pub heap_height: f64,
@@ -1112,7 +1120,7 @@ pub struct ReposeResult {
     /// The flanks (for the study's two planes x–z −, x–z +, y–z −, y–z +) with their fits, R² and
     /// bin counts.
     pub flanks: Vec<FlankFit>,
-    /// The x–z and y–z profiles (for the report).
+    /// One profile per plane (for the study's two: x–z, y–z; for the report).
     pub profiles: Vec<Profile>,
     /// Heap height above the plate (m).
     pub heap_height: f64,
