@@ -375,7 +375,6 @@ mod tests {
     use super::*;
     use crate::bond::{BondContactRadius, BondParams};
     use crate::lattice_bed::LatticeBed;
-    use crate::sim::Simulation;
     use crate::vec3::Vec3;
     use std::sync::atomic::Ordering::Relaxed;
 
@@ -388,23 +387,15 @@ mod tests {
         bed.spacing = 0.0041;
         bed.jitter = 0.00004;
         bed.threads = threads;
-        let built = bed.build().unwrap();
-        let mut materials = built.materials().clone();
-        let b = BondParams::new(1e9, 1e9, 3e4, 3e4).with_contact_radius(BondContactRadius::Scale(1.1));
-        materials.set_bond(0, 0, b).unwrap();
-        let mut opts = *built.options();
-        if calm {
-            opts.gravity = Vec3::ZERO;
-        }
-        let mut sim = Simulation::new(materials, opts).unwrap();
-        for pl in built.planes() {
-            sim.add_plane(pl.clone()).unwrap();
-        }
-        let p = built.particles();
-        for i in 0..p.len() {
-            sim.add_particle(crate::ParticleSpec::new(p.positions()[i], p.radii()[i], 0))
-                .unwrap();
-        }
+        let mut sim = bed
+            .build_with(|materials, opts| {
+                let b = BondParams::new(1e9, 1e9, 3e4, 3e4).with_contact_radius(BondContactRadius::Scale(1.1));
+                if calm {
+                    opts.gravity = Vec3::ZERO;
+                }
+                materials.set_bond(0, 0, b)
+            })
+            .unwrap();
         let mut rng = crate::generate::Rng::new(11);
         let mut u = |s: f64| if calm { 0.0 } else { s * (2.0 * rng.uniform() - 1.0) };
         let pm = sim.particles_mut();

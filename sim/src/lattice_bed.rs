@@ -100,6 +100,15 @@ impl LatticeBed {
 
     /// The simulation with materials and walls but no particles.
     pub fn empty(&self) -> Result<Simulation> {
+        self.empty_with(|_, _| Ok(()))
+    }
+
+    /// [`LatticeBed::empty`] with `edit` applied to its materials (the bed's is material 0) and
+    /// options first: bonds, gravity, rolling model and the like.
+    pub fn empty_with(
+        &self,
+        edit: impl FnOnce(&mut MaterialTable, &mut SimOptions) -> Result<()>,
+    ) -> Result<Simulation> {
         let mut t = MaterialTable::new();
         let m = t.add(Material::new(
             "bed",
@@ -114,7 +123,7 @@ impl LatticeBed {
             BedCohesion::Jkr(g) => it = it.with_surface_energy(g),
         }
         t.set_interaction(m, m, it)?;
-        let opts = SimOptions {
+        let mut opts = SimOptions {
             // LIGGGHTS' tangential history: the spring is projected into the new tangent plane,
             // not also rescaled to its old length (our default), so the models are the same.
             contact: ContactOptions {
@@ -126,6 +135,7 @@ impl LatticeBed {
             threads: self.threads,
             ..SimOptions::default()
         };
+        edit(&mut t, &mut opts)?;
         let mut sim = Simulation::new(t, opts)?;
         let (lx, ly) = self.box_size();
         for (p, n) in [
@@ -159,7 +169,16 @@ impl LatticeBed {
 
     /// The bed with spheres at `positions`, at rest, sorted for locality.
     pub fn build_from(&self, positions: &[Vec3]) -> Result<Simulation> {
-        let mut sim = self.empty()?;
+        self.build_from_with(positions, |_, _| Ok(()))
+    }
+
+    /// [`LatticeBed::build_from`] with the edit of [`LatticeBed::empty_with`].
+    pub fn build_from_with(
+        &self,
+        positions: &[Vec3],
+        edit: impl FnOnce(&mut MaterialTable, &mut SimOptions) -> Result<()>,
+    ) -> Result<Simulation> {
+        let mut sim = self.empty_with(edit)?;
         for &p in positions {
             sim.add_particle(ParticleSpec::new(p, self.radius, 0))?;
         }
@@ -170,6 +189,14 @@ impl LatticeBed {
     /// The unsettled lattice bed.
     pub fn build(&self) -> Result<Simulation> {
         self.build_from(&self.lattice())
+    }
+
+    /// [`LatticeBed::build`] with the edit of [`LatticeBed::empty_with`].
+    pub fn build_with(
+        &self,
+        edit: impl FnOnce(&mut MaterialTable, &mut SimOptions) -> Result<()>,
+    ) -> Result<Simulation> {
+        self.build_from_with(&self.lattice(), edit)
     }
 }
 

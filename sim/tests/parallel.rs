@@ -40,28 +40,20 @@ fn run(cohesion: BedCohesion, rolling: RollingModel, bonds: bool, threads: usize
     bed.jitter = 0.00004;
     bed.cohesion = cohesion;
     bed.threads = threads;
-    let mut sim = bed.build().unwrap();
-    let mut opts = *sim.options();
-    opts.contact.rolling = rolling;
-    // Re-sorted three times in the run: the ranges change while contacts and bonds hold.
-    opts.sort_every = 250;
-    let mut materials = sim.materials().clone();
-    if bonds {
-        // Bonds between the touching neighbours at the start (more than the 1 024 above which
-        // they are advanced in parallel), weak enough that some break.
-        let b = BondParams::new(1e9, 1e9, 3e4, 3e4).with_contact_radius(BondContactRadius::Scale(1.1));
-        materials.set_bond(0, 0, b).unwrap();
-    }
-    let mut sim2 = Simulation::new(materials, opts).unwrap();
-    for pl in sim.planes() {
-        sim2.add_plane(pl.clone()).unwrap();
-    }
-    let p = sim.particles();
-    for i in 0..p.len() {
-        sim2.add_particle(shovel_sim::ParticleSpec::new(p.positions()[i], p.radii()[i], 0))
-            .unwrap();
-    }
-    sim = sim2;
+    let mut sim = bed
+        .build_with(|materials, opts| {
+            opts.contact.rolling = rolling;
+            // Re-sorted three times in the run: the ranges change while contacts and bonds hold.
+            opts.sort_every = 250;
+            if bonds {
+                // Bonds between the touching neighbours at the start (more than the 1 024 above
+                // which they are advanced in parallel), weak enough that some break.
+                let b = BondParams::new(1e9, 1e9, 3e4, 3e4).with_contact_radius(BondContactRadius::Scale(1.1));
+                materials.set_bond(0, 0, b)?;
+            }
+            Ok(())
+        })
+        .unwrap();
     // Random velocities (±0.3 m/s) so contacts form, break and cross the thread ranges.
     let mut rng = shovel_sim::generate::Rng::new(7);
     for v in sim.particles_mut().velocities_mut() {
