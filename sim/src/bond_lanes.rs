@@ -1,4 +1,5 @@
-//! The bond step ([`crate::bond::advance`]) over eight bonds at once (AVX-512). Each lane makes
+//! The bond step ([`crate::bond::advance`]) over eight bonds at once (AVX-512, or AVX2 as two
+//! halves of four, with [`crate::lanes`]' helpers). Each lane makes
 //! exactly the scalar step's operations in its order (no fused multiply–add), so a lane gives the
 //! scalar step's bits. A lane takes the scalar path instead when the scalar step would leave the
 //! common case: no bond parameters, coincident centres or a non-finite separation, a frame turning
@@ -15,9 +16,9 @@ use crate::{
     vec3::Vec3,
 };
 
-/// Forces the scalar step, so tests can compare the two.
+/// A test's choice of the scalar step or one instruction set's lanes, so tests can compare them.
 #[cfg(test)]
-pub(crate) static SCALAR_ONLY: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+pub(crate) static CHOICE: crate::lanes::TestChoice = crate::lanes::TestChoice::new();
 /// Bonds of full batches advanced by the eight-lane step and by the scalar one (tests check both ran).
 #[cfg(test)]
 static WIDE: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
@@ -72,25 +73,25 @@ struct Out {
     torque_j: L3,
 }
 
-/// Whether the eight-lane step runs here.
-fn covered() -> bool {
+/// The eight-lane step that runs here, if any.
+fn covered() -> Option<crate::lanes::Isa> {
     #[cfg(test)]
-    if SCALAR_ONLY.load(std::sync::atomic::Ordering::Relaxed) {
-        return false;
-    }
+    return CHOICE.get();
+    #[cfg(not(test))]
     crate::lanes::available()
 }
 
 /// Advances every bond of `bonds` by `dt` and writes its loads to the same place of `loads`, eight
 /// at a time where the CPU allows, with the scalar step's bits.
 pub(crate) fn advance_all(bonds: &mut [Bond], loads: &mut [BondLoad], c: &BondInputs<'_>, dt: f64) {
-    let split = if covered() {
+    let isa = covered();
+    let split = if isa.is_some() {
         bonds.len() - bonds.len() % LANES
     } else {
         0
     };
     #[cfg(target_arch = "x86_64")]
-    if split > 0 {
+    if let Some(isa) = isa.filter(|_| split > 0) {
         let (mut batch, mut out) = (Batch::default(), Out::default());
         let mut slots = [(0u32, 0u32); LANES];
         let chunks = bonds[..split]
@@ -104,8 +105,13 @@ pub(crate) fn advance_all(bonds: &mut [Bond], loads: &mut [BondLoad], c: &BondIn
                     have |= 1 << l;
                 }
             }
-            // SAFETY: `covered` found AVX-512F.
-            unsafe { x86::step(&batch, dt, &mut out) };
+            // SAFETY: `covered` found `isa` on this CPU.
+            unsafe {
+                match isa {
+                    crate::lanes::Isa::Avx512 => x86::avx512::step(&batch, dt, &mut out),
+                    crate::lanes::Isa::Avx2 => x86::avx2::step(&batch, dt, &mut out),
+                }
+            };
             let wide = have & out.ok;
             for (l, (bond, load)) in bs.iter_mut().zip(ls.iter_mut()).enumerate() {
                 if wide & (1 << l) != 0 {
@@ -187,186 +193,204 @@ fn scatter(bond: &mut Bond, o: &Out, l: usize, (i, j): (u32, u32)) -> BondLoad {
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use super::*;
-    use crate::lanes::x86::*;
-    use core::arch::x86_64::*;
-    use core::f64::consts::PI;
+    //! The step once per instruction set, on [`crate::lanes::x86`]'s primitives.
 
-    /// x > 0 and finite (NaN is not).
-    #[target_feature(enable = "avx512f")]
-    fn positive_finite(x: V) -> __mmask8 {
-        gt(x, splat(0.0)) & lt(x, splat(f64::INFINITY))
-    }
+    /// The bond step on a module's lane helpers, each function compiled with `$feat`.
+    macro_rules! bond_step {
+        ($feat:literal) => {
+            /// x > 0 and finite (NaN is not).
+            #[target_feature(enable = $feat)]
+            fn positive_finite(x: V) -> M {
+                gt(x, splat(0.0)) & lt(x, splat(f64::INFINITY))
+            }
 
-    /// |x| < ∞ (NaN is not).
-    #[target_feature(enable = "avx512f")]
-    fn finite(x: V) -> __mmask8 {
-        lt(_mm512_abs_pd(x), splat(f64::INFINITY))
-    }
+            /// |x| < ∞ (NaN is not).
+            #[target_feature(enable = $feat)]
+            fn finite(x: V) -> M {
+                lt(abs(x), splat(f64::INFINITY))
+            }
 
-    /// `Rotation::about`'s series for angles below 1e-3: (sin, 1 − cos).
-    #[target_feature(enable = "avx512f")]
-    fn series(angle: V) -> (V, V) {
-        let one = splat(1.0);
-        let a2 = mul(angle, angle);
-        let sin = mul(
-            angle,
-            sub(
-                one,
-                mul(mul(a2, splat(1.0 / 6.0)), sub(one, mul(a2, splat(1.0 / 20.0)))),
-            ),
-        );
-        let omc = mul(
-            mul(splat(0.5), a2),
-            sub(
-                one,
-                mul(mul(a2, splat(1.0 / 12.0)), sub(one, mul(a2, splat(1.0 / 30.0)))),
-            ),
-        );
-        (sin, omc)
-    }
+            /// `Rotation::about`'s series for angles below 1e-3: (sin, 1 − cos).
+            #[target_feature(enable = $feat)]
+            fn series(angle: V) -> (V, V) {
+                let one = splat(1.0);
+                let a2 = mul(angle, angle);
+                let sin = mul(
+                    angle,
+                    sub(
+                        one,
+                        mul(mul(a2, splat(1.0 / 6.0)), sub(one, mul(a2, splat(1.0 / 20.0)))),
+                    ),
+                );
+                let omc = mul(
+                    mul(splat(0.5), a2),
+                    sub(
+                        one,
+                        mul(mul(a2, splat(1.0 / 12.0)), sub(one, mul(a2, splat(1.0 / 30.0)))),
+                    ),
+                );
+                (sin, omc)
+            }
 
-    /// A rotation per lane as `Rotation` holds it; `id` marks the identity lanes.
-    #[derive(Clone, Copy)]
-    struct Turn {
-        axis: V3,
-        sin: V,
-        omc: V,
-        id: __mmask8,
-    }
+            /// A rotation per lane as `Rotation` holds it; `id` marks the identity lanes.
+            #[derive(Clone, Copy)]
+            struct Turn {
+                axis: V3,
+                sin: V,
+                omc: V,
+                id: M,
+            }
 
-    /// `Rotation::apply`.
-    #[target_feature(enable = "avx512f")]
-    fn apply(r: Turn, v: V3) -> V3 {
-        let k = r.axis;
-        let turned = add3(
-            add3(scale(v, sub(splat(1.0), r.omc)), scale(cross(k, v), r.sin)),
-            scale(k, mul(dot(k, v), r.omc)),
-        );
-        pick3(r.id, turned, v)
-    }
+            /// `Rotation::apply`.
+            #[target_feature(enable = $feat)]
+            fn apply(r: Turn, v: V3) -> V3 {
+                let k = r.axis;
+                let turned = add3(
+                    add3(scale(v, sub(splat(1.0), r.omc)), scale(cross(k, v), r.sin)),
+                    scale(k, mul(dot(k, v), r.omc)),
+                );
+                pick3(r.id, turned, v)
+            }
 
-    /// `Bond::update`'s carry: turned by `r`, then by the spin, then put back in the plane ⟂ `n`.
-    #[target_feature(enable = "avx512f")]
-    fn carry(v: V3, r: Turn, spin: Turn, n: V3) -> V3 {
-        let v = apply(spin, apply(r, v));
-        sub3(v, scale(n, dot(v, n)))
-    }
+            /// `Bond::update`'s carry: turned by `r`, then by the spin, then put back in the plane ⟂ `n`.
+            #[target_feature(enable = $feat)]
+            fn carry(v: V3, r: Turn, spin: Turn, n: V3) -> V3 {
+                let v = apply(spin, apply(r, v));
+                sub3(v, scale(n, dot(v, n)))
+            }
 
-    /// `bond::advance` from the gather on, for the eight lanes of `b`.
-    #[target_feature(enable = "avx512f")]
-    pub(super) fn step(b: &Batch, dt: f64, out: &mut Out) {
-        let (zero, one, minus, small) = (splat(0.0), splat(1.0), splat(-1.0), splat(1e-3));
-        let d = load3(&b.d);
-        let dist = sqrt(dot(d, d));
-        let mut ok = positive_finite(dist);
-        let n = scale(d, div(one, dist));
-        let (ri, rj) = (load(&b.ri), load(&b.rj));
-        let overlap = sub(add(ri, rj), dist);
-        let half_overlap = mul(splat(0.5), overlap);
-        let (arm_i, arm_j) = (sub(ri, half_overlap), sub(rj, half_overlap));
-        let old = load3(&b.normal);
-        let sum = add3(old, n);
-        let sum_len = sqrt(dot(sum, sum));
-        ok &= positive_finite(sum_len);
-        let h = scale(sum, div(one, sum_len));
-        let (wi, wj) = (load3(&b.wi), load3(&b.wj));
-        let vrel = sub3(
-            add3(load3(&b.vi), cross(wi, scale(h, arm_i))),
-            add3(load3(&b.vj), cross(wj, scale(h, mul(arm_j, minus)))),
-        );
-        let wrel = sub3(wi, wj);
-        let wmean = scale(add3(wi, wj), splat(0.5));
+            /// `bond::advance` from the gather on, for the eight lanes of `b`.
+            #[target_feature(enable = $feat)]
+            pub(in crate::bond_lanes) fn step(b: &Batch, dt: f64, out: &mut Out) {
+                let (zero, one, minus, small) = (splat(0.0), splat(1.0), splat(-1.0), splat(1e-3));
+                let d = load3(&b.d);
+                let dist = sqrt(dot(d, d));
+                let mut ok = positive_finite(dist);
+                let n = scale(d, div(one, dist));
+                let (ri, rj) = (load(&b.ri), load(&b.rj));
+                let overlap = sub(add(ri, rj), dist);
+                let half_overlap = mul(splat(0.5), overlap);
+                let (arm_i, arm_j) = (sub(ri, half_overlap), sub(rj, half_overlap));
+                let old = load3(&b.normal);
+                let sum = add3(old, n);
+                let sum_len = sqrt(dot(sum, sum));
+                ok &= positive_finite(sum_len);
+                let h = scale(sum, div(one, sum_len));
+                let (wi, wj) = (load3(&b.wi), load3(&b.wj));
+                let vrel = sub3(
+                    add3(load3(&b.vi), cross(wi, scale(h, arm_i))),
+                    add3(load3(&b.vj), cross(wj, scale(h, mul(arm_j, minus)))),
+                );
+                let wrel = sub3(wi, wj);
+                let wmean = scale(add3(wi, wj), splat(0.5));
 
-        // rotation_between(old, n) by its series; no turn at all when the normals are the same.
-        let axis = cross(old, n);
-        let s = sqrt(dot(axis, axis));
-        let c = dot(old, n);
-        let still = eq(s, zero);
-        ok &= still | (gt(s, zero) & lt(s, small) & gt(c, zero));
-        let inv_c = div(one, c);
-        let t = mul(s, inv_c);
-        let t2 = mul(t, t);
-        let ratio = mul(
-            sub(one, mul(t2, sub(splat(1.0 / 3.0), mul(t2, splat(1.0 / 5.0))))),
-            inv_c,
-        );
-        let rot = scale(axis, ratio);
-        // Rotation::with_half(rot).
-        let angle = sqrt(dot(rot, rot));
-        let rot_id = still | eq(angle, zero);
-        ok &= rot_id | lt(angle, small);
-        let rot_axis = scale(rot, div(one, angle));
-        let (sin, omc) = series(angle);
-        let full = Turn {
-            axis: rot_axis,
-            sin,
-            omc,
-            id: rot_id,
+                // rotation_between(old, n) by its series; no turn at all when the normals are the same.
+                let axis = cross(old, n);
+                let s = sqrt(dot(axis, axis));
+                let c = dot(old, n);
+                let still = eq(s, zero);
+                ok &= still | (gt(s, zero) & lt(s, small) & gt(c, zero));
+                let inv_c = div(one, c);
+                let t = mul(s, inv_c);
+                let t2 = mul(t, t);
+                let ratio = mul(
+                    sub(one, mul(t2, sub(splat(1.0 / 3.0), mul(t2, splat(1.0 / 5.0))))),
+                    inv_c,
+                );
+                let rot = scale(axis, ratio);
+                // Rotation::with_half(rot).
+                let angle = sqrt(dot(rot, rot));
+                let rot_id = still | eq(angle, zero);
+                ok &= rot_id | lt(angle, small);
+                let rot_axis = scale(rot, div(one, angle));
+                let (sin, omc) = series(angle);
+                let full = Turn {
+                    axis: rot_axis,
+                    sin,
+                    omc,
+                    id: rot_id,
+                };
+                let (sin, omc) = series(mul(splat(0.5), angle));
+                let half = Turn {
+                    axis: rot_axis,
+                    sin,
+                    omc,
+                    id: rot_id,
+                };
+                // The spin about n: Rotation::new(n · (ω̄·n) dt).
+                let theta = scale(n, mul(dot(wmean, n), splat(dt)));
+                let spin_angle = sqrt(dot(theta, theta));
+                let spin_id = eq(spin_angle, zero);
+                ok &= spin_id | lt(spin_angle, small);
+                let (sin, omc) = series(spin_angle);
+                let spin = Turn {
+                    axis: scale(theta, div(one, spin_angle)),
+                    sin,
+                    omc,
+                    id: spin_id,
+                };
+
+                let ft = carry(load3(&b.ft), full, spin, n);
+                let mb = carry(load3(&b.mb), full, spin, n);
+                let (area, polar) = (load(&b.area), load(&b.polar));
+                let inertia = mul(splat(0.5), polar);
+                let un = dot(vrel, h);
+                let vt = sub3(vrel, scale(h, un));
+                let wn = dot(wrel, h);
+                let wt = sub3(wrel, scale(h, wn));
+                let (kn, ks, dtv) = (load(&b.kn), load(&b.ks), splat(dt));
+                let (neg_kn, neg_ks) = (mul(kn, minus), mul(ks, minus));
+                let fn_ = add(load(&b.fn_), mul(mul(mul(kn, area), un), dtv));
+                let ft = add3(ft, carry(scale(vt, mul(mul(neg_ks, area), dtv)), half, spin, n));
+                let mn = add(load(&b.mn), mul(mul(mul(neg_ks, polar), wn), dtv));
+                let mb = add3(
+                    mb,
+                    carry(scale(wt, mul(mul(neg_kn, inertia), dtv)), half, spin, n),
+                );
+
+                // Bond::stresses.
+                let inv_r = div(one, load(&b.radius));
+                let inv_a = mul(mul(inv_r, inv_r), splat(1.0 / PI));
+                let arm = mul(inv_a, inv_r);
+                let sigma = add(
+                    mul(mul(fn_, minus), inv_a),
+                    mul(sqrt(dot(mb, mb)), mul(splat(4.0), arm)),
+                );
+                let tau = add(mul(sqrt(dot(ft, ft)), inv_a), mul(abs(mn), mul(splat(2.0), arm)));
+                let broke_normal = gt(sigma, load(&b.sc));
+                ok &= finite(sigma) & finite(tau);
+
+                let m = add3(scale(n, mn), mb);
+                let tf = cross(n, ft);
+                out.ok = ok;
+                out.broke_normal = broke_normal;
+                out.broke_shear = !broke_normal & gt(tau, load(&b.tc));
+                store3(n, &mut out.normal);
+                store3(ft, &mut out.ft);
+                store3(mb, &mut out.mb);
+                store(fn_, &mut out.fn_);
+                store(mn, &mut out.mn);
+                store3(sub3(ft, scale(n, fn_)), &mut out.force);
+                store3(add3(scale(tf, arm_i), m), &mut out.torque_i);
+                store3(sub3(scale(tf, arm_j), m), &mut out.torque_j);
+            }
         };
-        let (sin, omc) = series(mul(splat(0.5), angle));
-        let half = Turn {
-            axis: rot_axis,
-            sin,
-            omc,
-            id: rot_id,
-        };
-        // The spin about n: Rotation::new(n · (ω̄·n) dt).
-        let theta = scale(n, mul(dot(wmean, n), splat(dt)));
-        let spin_angle = sqrt(dot(theta, theta));
-        let spin_id = eq(spin_angle, zero);
-        ok &= spin_id | lt(spin_angle, small);
-        let (sin, omc) = series(spin_angle);
-        let spin = Turn {
-            axis: scale(theta, div(one, spin_angle)),
-            sin,
-            omc,
-            id: spin_id,
-        };
+    }
 
-        let ft = carry(load3(&b.ft), full, spin, n);
-        let mb = carry(load3(&b.mb), full, spin, n);
-        let (area, polar) = (load(&b.area), load(&b.polar));
-        let inertia = mul(splat(0.5), polar);
-        let un = dot(vrel, h);
-        let vt = sub3(vrel, scale(h, un));
-        let wn = dot(wrel, h);
-        let wt = sub3(wrel, scale(h, wn));
-        let (kn, ks, dtv) = (load(&b.kn), load(&b.ks), splat(dt));
-        let (neg_kn, neg_ks) = (mul(kn, minus), mul(ks, minus));
-        let fn_ = add(load(&b.fn_), mul(mul(mul(kn, area), un), dtv));
-        let ft = add3(ft, carry(scale(vt, mul(mul(neg_ks, area), dtv)), half, spin, n));
-        let mn = add(load(&b.mn), mul(mul(mul(neg_ks, polar), wn), dtv));
-        let mb = add3(mb, carry(scale(wt, mul(mul(neg_kn, inertia), dtv)), half, spin, n));
+    pub(super) mod avx512 {
+        use super::super::*;
+        use crate::lanes::x86::avx512::*;
+        use core::f64::consts::PI;
 
-        // Bond::stresses.
-        let inv_r = div(one, load(&b.radius));
-        let inv_a = mul(mul(inv_r, inv_r), splat(1.0 / PI));
-        let arm = mul(inv_a, inv_r);
-        let sigma = add(
-            mul(mul(fn_, minus), inv_a),
-            mul(sqrt(dot(mb, mb)), mul(splat(4.0), arm)),
-        );
-        let tau = add(
-            mul(sqrt(dot(ft, ft)), inv_a),
-            mul(_mm512_abs_pd(mn), mul(splat(2.0), arm)),
-        );
-        let broke_normal = gt(sigma, load(&b.sc));
-        ok &= finite(sigma) & finite(tau);
+        bond_step!("avx512f");
+    }
 
-        let m = add3(scale(n, mn), mb);
-        let tf = cross(n, ft);
-        out.ok = ok;
-        out.broke_normal = broke_normal;
-        out.broke_shear = !broke_normal & gt(tau, load(&b.tc));
-        store3(n, &mut out.normal);
-        store3(ft, &mut out.ft);
-        store3(mb, &mut out.mb);
-        store(fn_, &mut out.fn_);
-        store(mn, &mut out.mn);
-        store3(sub3(ft, scale(n, fn_)), &mut out.force);
-        store3(add3(scale(tf, arm_i), m), &mut out.torque_i);
-        store3(sub3(scale(tf, arm_j), m), &mut out.torque_j);
+    pub(super) mod avx2 {
+        use super::super::*;
+        use crate::lanes::x86::avx2::*;
+        use core::f64::consts::PI;
+
+        bond_step!("avx2");
     }
 }
 
@@ -444,18 +468,24 @@ mod tests {
     #[test]
     fn the_eight_lane_bond_step_gives_the_scalar_steps_bits() {
         let (wide, narrow) = (WIDE.load(Relaxed), NARROW.load(Relaxed));
+        let isas = crate::lanes::supported();
         for (threads, calm) in [(1, false), (2, false), (1, true)] {
-            SCALAR_ONLY.store(true, Relaxed);
+            CHOICE.set(None);
             let scalar = shaken(threads, calm);
-            SCALAR_ONLY.store(false, Relaxed);
-            let lanes = shaken(threads, calm);
-            assert!(scalar == lanes, "{threads} threads, calm {calm}: the bond steps differ");
+            for &isa in &isas {
+                CHOICE.set(Some(isa));
+                let lanes = shaken(threads, calm);
+                assert!(
+                    scalar == lanes,
+                    "{threads} threads, calm {calm}, {isa:?}: the bond steps differ"
+                );
+            }
+            CHOICE.reset();
         }
         let (wide, narrow) = (WIDE.load(Relaxed) - wide, NARROW.load(Relaxed) - narrow);
         eprintln!(
-            "bonds in full batches: {wide} by eight lanes, {narrow} by the scalar step (AVX-512F: {})",
-            crate::lanes::available()
+            "bonds in full batches: {wide} by eight lanes, {narrow} by the scalar step (instruction sets: {isas:?})"
         );
-        assert!(!crate::lanes::available() || (wide > 0 && narrow > 0));
+        assert!(isas.is_empty() || (wide > 0 && narrow > 0));
     }
 }

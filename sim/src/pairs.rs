@@ -981,21 +981,19 @@ fn scalar_body(
     }
 }
 
-/// Whether the eight-lane law ([`crate::lanes`]) covers this evaluation: type A rolling, no
-/// normal-force clip, and a CPU that has it.
-fn lanes_cover(ctx: &Kernel<'_>) -> bool {
+/// The eight-lane law ([`crate::lanes`]) that covers this evaluation, if one does: type A rolling,
+/// no normal-force clip, and a CPU that has AVX-512F or AVX2.
+fn lanes_cover(ctx: &Kernel<'_>) -> Option<crate::lanes::Isa> {
     #[cfg(test)]
-    if tests::SCALAR_ONLY.load(std::sync::atomic::Ordering::Relaxed) {
-        return false;
-    }
-    !matches!(ctx.opts.rolling, RollingModel::Epsd { .. })
-        && !ctx.opts.clip_attractive_normal
-        && crate::lanes::available()
+    let isa = tests::CHOICE.get();
+    #[cfg(not(test))]
+    let isa = crate::lanes::available();
+    isa.filter(|_| !matches!(ctx.opts.rolling, RollingModel::Epsd { .. }) && !ctx.opts.clip_attractive_normal)
 }
 
 /// [`pairs_body`] (without EPSD) for evaluations [`lanes_cover`]: the entries in reach whose
 /// bodies are both dynamic and whose material pair is the batch's are evaluated eight at a time
-/// by [`crate::lanes::law`]; any other entry first settles the pending ones by the scalar law,
+/// by the eight-lane law of `isa`; any other entry first settles the pending ones by the scalar law,
 /// so the contributions reach `sink` in list order and every sum keeps its bits.
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
@@ -1005,8 +1003,9 @@ fn lanes_body(
     hist: &mut Hist<'_>,
     take: impl Fn(usize) -> bool,
     sink: &mut impl Sink,
+    isa: crate::lanes::Isa,
 ) -> usize {
-    use crate::lanes::{Batch, Out, LANES};
+    use crate::lanes::{x86, Batch, Isa, Out, LANES};
     const PREFETCH: usize = 16;
     let hot = ctx.hot;
     let mut count = 0;
@@ -1091,8 +1090,13 @@ fn lanes_body(
             let p = bpair.expect("a full batch has its pair");
             #[cfg(test)]
             tests::BATCHES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-            // SAFETY: `lanes_cover` checked that the CPU has AVX-512F.
-            unsafe { crate::lanes::law(p, &ctx.opts, ctx.dt, &batch, &mut out) };
+            // SAFETY: `lanes_cover` found `isa` on this CPU.
+            unsafe {
+                match isa {
+                    Isa::Avx512 => x86::avx512::law(p, &ctx.opts, ctx.dt, &batch, &mut out),
+                    Isa::Avx2 => x86::avx2::law(p, &ctx.opts, ctx.dt, &batch, &mut out),
+                }
+            };
             for (l, &(k, a, b)) in pend.iter().enumerate() {
                 let v3 = |x: &crate::lanes::L3| Vec3::new(x[0][l], x[1][l], x[2][l]);
                 if out.contact >> l & 1 != 0 {
@@ -1119,23 +1123,35 @@ fn lanes_body(
 }
 
 /// The loops compiled for the CPU's widest instructions, chosen at run time so one binary runs
-/// everywhere: with AVX-512F the eight-lane law ([`lanes_cover`]), else the scalar law with AVX2
-/// (three-operand instructions, more registers: ~15 % faster on the machines measured) or
-/// baseline x86-64. No FMA contraction happens in any (Rust never fuses `a * b + c`
+/// everywhere: the eight-lane law ([`lanes_cover`]) with AVX-512F or AVX2, else the scalar law
+/// with AVX2 (three-operand instructions, more registers: ~15 % faster on the machines measured)
+/// or baseline x86-64. No FMA contraction happens in any (Rust never fuses `a * b + c`
 /// implicitly), so all give the same bits.
 #[cfg(target_arch = "x86_64")]
 mod wide {
     use super::*;
+    use crate::lanes::Isa;
 
     #[target_feature(enable = "avx2,avx512f")]
-    pub(super) fn lanes(
+    pub(super) fn lanes512(
         ctx: &Kernel<'_>,
         pairs: &[(u32, u32)],
         hist: &mut Hist<'_>,
         take: impl Fn(usize) -> bool,
         sink: &mut impl Sink,
     ) -> usize {
-        lanes_body(ctx, pairs, hist, take, sink)
+        lanes_body(ctx, pairs, hist, take, sink, Isa::Avx512)
+    }
+
+    #[target_feature(enable = "avx2")]
+    pub(super) fn lanes256(
+        ctx: &Kernel<'_>,
+        pairs: &[(u32, u32)],
+        hist: &mut Hist<'_>,
+        take: impl Fn(usize) -> bool,
+        sink: &mut impl Sink,
+    ) -> usize {
+        lanes_body(ctx, pairs, hist, take, sink, Isa::Avx2)
     }
 
     #[target_feature(enable = "avx2")]
@@ -1160,14 +1176,20 @@ fn evaluate(
     sink: &mut impl Sink,
 ) -> usize {
     #[cfg(target_arch = "x86_64")]
-    if lanes_cover(ctx) {
-        // SAFETY: the CPU supports AVX2 and AVX-512F (`lanes_cover` checked; AVX-512F implies AVX2).
-        return unsafe { wide::lanes(ctx, pairs, hist, take, sink) };
-    }
-    #[cfg(target_arch = "x86_64")]
-    if crate::isa::has_avx2() {
-        // SAFETY: the CPU supports AVX2 (checked just above).
-        return unsafe { wide::scalar(ctx, pairs, hist, take, sink) };
+    {
+        use crate::lanes::Isa;
+        match lanes_cover(ctx) {
+            // SAFETY: the CPU supports AVX-512F and AVX2 (`lanes_cover` found AVX-512F, which
+            // implies AVX2).
+            Some(Isa::Avx512) => return unsafe { wide::lanes512(ctx, pairs, hist, take, sink) },
+            // SAFETY: the CPU supports AVX2 (`lanes_cover` found it).
+            Some(Isa::Avx2) => return unsafe { wide::lanes256(ctx, pairs, hist, take, sink) },
+            None => {}
+        }
+        if crate::isa::has_avx2() {
+            // SAFETY: the CPU supports AVX2 (checked just above).
+            return unsafe { wide::scalar(ctx, pairs, hist, take, sink) };
+        }
     }
     scalar_body(ctx, pairs, hist, take, sink)
 }
@@ -1337,8 +1359,9 @@ mod tests {
     use crate::*;
     use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
-    /// Forces the scalar law (both laws give the same bits, so other tests see no difference).
-    pub(super) static SCALAR_ONLY: AtomicBool = AtomicBool::new(false);
+    /// The law the pair loop uses: a test's choice of the scalar law or one instruction set's
+    /// eight lanes (all give the same bits, so other tests see no difference).
+    pub(super) static CHOICE: crate::lanes::TestChoice = crate::lanes::TestChoice::new();
     /// Batches the eight-lane law has evaluated.
     pub(super) static BATCHES: AtomicUsize = AtomicUsize::new(0);
     /// Forces one-level pair lists (same bits).
@@ -1430,6 +1453,7 @@ mod tests {
             (SlidingConvention::DemEngine, HistoryUpdate::Rotate, 0.3, 1e5, 2.0),
         ];
         let models = models.iter().map(|&(a, b, c, d)| (a, b, c, d, 0.0)).chain(jkr);
+        let isas = crate::lanes::supported();
         let before = BATCHES.load(Ordering::Relaxed);
         for (sliding, history, mu_s, sjkr, gamma) in models {
             let contact = ContactOptions {
@@ -1438,22 +1462,22 @@ mod tests {
                 ..ContactOptions::default()
             };
             for threads in [1, 2] {
-                SCALAR_ONLY.store(true, Ordering::Relaxed);
+                CHOICE.set(None);
                 let scalar = cluster(contact, mu_s, sjkr, gamma, threads, JOSTLE);
-                SCALAR_ONLY.store(false, Ordering::Relaxed);
-                let lanes = cluster(contact, mu_s, sjkr, gamma, threads, JOSTLE);
-                assert!(
-                    scalar == lanes,
-                    "{sliding:?} {history:?} μs {mu_s} sjkr {sjkr} γ {gamma}, {threads} threads: the laws differ"
-                );
+                for &isa in &isas {
+                    CHOICE.set(Some(isa));
+                    let lanes = cluster(contact, mu_s, sjkr, gamma, threads, JOSTLE);
+                    assert!(
+                        scalar == lanes,
+                        "{sliding:?} {history:?} μs {mu_s} sjkr {sjkr} γ {gamma}, {threads} threads, {isa:?}: the laws differ"
+                    );
+                }
+                CHOICE.reset();
             }
         }
         let batches = BATCHES.load(Ordering::Relaxed) - before;
-        eprintln!(
-            "eight-lane batches evaluated: {batches} (AVX-512F: {})",
-            crate::lanes::available()
-        );
-        assert!(batches > 0 || !crate::lanes::available());
+        eprintln!("eight-lane batches evaluated: {batches} (instruction sets: {isas:?})");
+        assert!(batches > 0 || isas.is_empty());
     }
 
     /// The two-level list (refills from the outer list between grid searches) evaluates the
