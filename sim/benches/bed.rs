@@ -3,8 +3,13 @@
 //!
 //! ```text
 //! cargo bench -p shovel-sim --bench bed -- --counts 25,20,40 (--dump settled.dump | --settle 30000 [--frictionless])
-//!     [--cohesion sjkr|jkr|none] [--warm 500] [--steps 5000] [--threads 1,2] [--label A] [--skin 0.0008]
+//!     [--cohesion sjkr|jkr|none] [--warm 500] [--steps 5000] [--threads 1,2] [--rounds 1] [--label A] [--skin 0.0008]
 //! ```
+//! With `--rounds K` every thread count's simulation is built first and the timed steps run in K
+//! rounds, each giving every thread count steps/K of them in turn: a busy neighbour on a shared host
+//! then slows all thread counts alike instead of whichever ran during it, so their speed-up is
+//! measured paired (the steps, and so the final state, are the same as in one go).
+//!
 //! One line per thread count: `ours label=… cohesion=… threads=… particles=… steps=… wall_s=…
 //! particle_steps_per_s=… contacts_per_particle=… list_per_particle=…
 //! bytes_per_particle=…`.
@@ -25,6 +30,8 @@ struct Args {
     warm: u64,
     steps: u64,
     threads: Vec<usize>,
+    /// Rounds the timed steps are shared out in, across the thread counts.
+    rounds: u64,
     label: String,
     /// Verlet skin (m); `None` keeps the anchor's 0.8 mm.
     skin: Option<f64>,
@@ -40,6 +47,7 @@ fn parse() -> Result<Args, String> {
         warm: 500,
         steps: 5000,
         threads: vec![1, 2],
+        rounds: 1,
         label: "bed".into(),
         skin: None,
     };
@@ -66,6 +74,7 @@ fn parse() -> Result<Args, String> {
             "--warm" => a.warm = num(val()?)?,
             "--steps" => a.steps = num(val()?)?,
             "--label" => a.label = val()?,
+            "--rounds" => a.rounds = num(val()?)?.max(1),
             "--skin" => {
                 let v = val()?;
                 let skin: f64 = v.parse().map_err(|_| format!("--skin: {v:?} is not a number"))?;
@@ -128,14 +137,24 @@ fn run() -> Result<(), String> {
             sim.particles().positions().to_vec()
         }
     };
+    let mut sims = Vec::new();
     for &threads in &a.threads {
         let mut b = bed.clone();
         b.threads = threads;
         let mut sim = b.build_from(&start).map_err(|e| e.to_string())?;
         sim.run(a.warm).map_err(|e| e.to_string())?;
-        let t = Instant::now();
-        sim.run(a.steps).map_err(|e| e.to_string())?;
-        let wall = t.elapsed().as_secs_f64();
+        sims.push((threads, sim, 0.0));
+    }
+    for round in 0..a.rounds {
+        // Round r runs steps (r+1)·S/K − r·S/K, so the rounds add up to S.
+        let n = (round + 1) * a.steps / a.rounds - round * a.steps / a.rounds;
+        for (_, sim, wall) in &mut sims {
+            let t = Instant::now();
+            sim.run(n).map_err(|e| e.to_string())?;
+            *wall += t.elapsed().as_secs_f64();
+        }
+    }
+    for (threads, sim, wall) in &sims {
         let n = sim.particles().len();
         // FNV-1a over the final state's bits: two builds that must agree bit for bit print the same.
         let p = sim.particles();
@@ -146,11 +165,12 @@ fn run() -> Result<(), String> {
             }
         }
         println!(
-            "ours label={} cohesion={} threads={threads} particles={n} steps={} wall_s={wall:.3} \
+            "ours label={} cohesion={} threads={threads} particles={n} steps={} rounds={} wall_s={wall:.3} \
              particle_steps_per_s={:.4e} contacts_per_particle={:.3} list_per_particle={:.3} bytes_per_particle={:.0} state={state:016x}",
             a.label,
             a.cohesion,
             a.steps,
+            a.rounds,
             n as f64 * a.steps as f64 / wall,
             2.0 * sim.particle_contact_count() as f64 / n as f64,
             sim.neighbour_list_len() as f64 / n as f64,

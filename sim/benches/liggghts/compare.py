@@ -9,7 +9,9 @@ Cases (as ../shared/reference/liggghts-anchor/RESULTS.md): A = 20,000 spheres, B
 bed once (cached under target/liggghts-bench/) and writes the positions; both engines then start
 from those positions, warm up, and time the same number of steps. Our engine runs with sjkr (the
 same model) and again with JKR in its place. --quick settles and times far fewer steps (beds not
-fully at rest: a smoke run, not the figures). Output lines:
+fully at rest: a smoke run, not the figures). Our thread counts run in one process, their timed steps
+in --rounds alternating rounds, so that a busy neighbour on a shared host slows both alike and the
+speed-up is paired (LIGGGHTS' ranks are separate runs). Output lines:
 
     ratio case=A threads=1 model=sjkr ours=5.1e6 liggghts=2.4e6 ratio=2.12
     speedup case=A engine=ours model=sjkr threads=2 speedup=1.9
@@ -66,6 +68,8 @@ def main():
     ap.add_argument("--cases", default="A,Ad,B,Bd")
     ap.add_argument("--threads", default="1,2")
     ap.add_argument("--models", default="sjkr,jkr")
+    ap.add_argument("--rounds", type=int, default=10,
+                    help="rounds our thread counts' timed steps alternate in (paired speed-up)")
     a = ap.parse_args()
     table = QUICK if a.quick else FULL
     threads = [int(t) for t in a.threads.split(",")]
@@ -97,18 +101,21 @@ def main():
             sh(mpirun(t) + ["-var", "NAME", case, "-var", "NWARM", str(warm), "-var", "NBENCH", str(steps),
                             "-log", log.name, "-in", "bench.in"], d, d / f"screen.bench_np{t}")
             rates[(case, "liggghts", "sjkr", t)] = liggghts_rate(log)
-            for model in a.models.split(","):
-                out = subprocess.run(
-                    ["cargo", "bench", "-q", "-p", "shovel-sim", "--bench", "bed", "--",
-                     "--counts", ",".join(map(str, counts)), "--dump", str(dump), "--cohesion", model,
-                     "--warm", str(warm), "--steps", str(steps), "--threads", str(t), "--label", case],
-                    cwd=ROOT, capture_output=True, text=True)
-                if out.returncode != 0:
-                    sys.exit(f"compare.py: our bench failed: {out.stderr}")
-                line = [l for l in out.stdout.splitlines() if l.startswith("ours ")][-1]
+        for model in a.models.split(","):
+            # All thread counts in one process, their timed steps in alternating rounds (paired).
+            out = subprocess.run(
+                ["cargo", "bench", "-q", "-p", "shovel-sim", "--bench", "bed", "--",
+                 "--counts", ",".join(map(str, counts)), "--dump", str(dump), "--cohesion", model,
+                 "--warm", str(warm), "--steps", str(steps), "--threads", ",".join(map(str, threads)),
+                 "--rounds", str(a.rounds), "--label", case],
+                cwd=ROOT, capture_output=True, text=True)
+            if out.returncode != 0:
+                sys.exit(f"compare.py: our bench failed: {out.stderr}")
+            for line in (l for l in out.stdout.splitlines() if l.startswith("ours ")):
                 print(line, flush=True)
                 kv = dict(x.split("=", 1) for x in line.split()[1:])
-                rates[(case, "ours", model, t)] = float(kv["particle_steps_per_s"])
+                rates[(case, "ours", model, int(kv["threads"]))] = float(kv["particle_steps_per_s"])
+        for t in threads:
             lg = rates[(case, "liggghts", "sjkr", t)]
             print(f"liggghts label={case} ranks={t} particle_steps_per_s={lg:.4e}", flush=True)
             for model in a.models.split(","):
