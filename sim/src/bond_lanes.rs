@@ -21,9 +21,9 @@ use crate::{
 pub(crate) static CHOICE: crate::lanes::TestChoice = crate::lanes::TestChoice::new();
 /// Bonds of full batches advanced by the eight-lane step and by the scalar one (tests check both ran).
 #[cfg(test)]
-static WIDE: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+static WIDE: crate::lanes::PerIsa = crate::lanes::PerIsa::new();
 #[cfg(test)]
-static NARROW: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+static NARROW: crate::lanes::PerIsa = crate::lanes::PerIsa::new();
 
 #[cfg(target_arch = "x86_64")]
 /// What the step reads per lane.
@@ -122,9 +122,8 @@ pub(crate) fn advance_all(bonds: &mut [Bond], loads: &mut [BondLoad], c: &BondIn
             }
             #[cfg(test)]
             {
-                use std::sync::atomic::Ordering::Relaxed;
-                WIDE.fetch_add(wide.count_ones() as usize, Relaxed);
-                NARROW.fetch_add(wide.count_zeros() as usize, Relaxed);
+                WIDE.add(isa, wide.count_ones() as usize);
+                NARROW.add(isa, wide.count_zeros() as usize);
             }
         }
     }
@@ -400,7 +399,6 @@ mod tests {
     use crate::bond::{BondContactRadius, BondParams};
     use crate::lattice_bed::LatticeBed;
     use crate::vec3::Vec3;
-    use std::sync::atomic::Ordering::Relaxed;
 
     /// A bonded block shaken hard (some bonds break, some spin fast enough for the scalar path)
     /// on `threads`, or (`calm`) left at rest without gravity, so that no bond frame turns or
@@ -467,25 +465,26 @@ mod tests {
 
     #[test]
     fn the_eight_lane_bond_step_gives_the_scalar_steps_bits() {
-        let (wide, narrow) = (WIDE.load(Relaxed), NARROW.load(Relaxed));
         let isas = crate::lanes::supported();
+        let (mut wide, mut narrow) = (vec![0; isas.len()], vec![0; isas.len()]);
         for (threads, calm) in [(1, false), (2, false), (1, true)] {
-            CHOICE.set(None);
-            let scalar = shaken(threads, calm);
-            for &isa in &isas {
-                CHOICE.set(Some(isa));
+            let scalar = {
+                let _scalar = CHOICE.set(None);
+                shaken(threads, calm)
+            };
+            for (k, &isa) in isas.iter().enumerate() {
+                let _forced = CHOICE.set(Some(isa));
+                let before = (WIDE.get(isa), NARROW.get(isa));
                 let lanes = shaken(threads, calm);
+                wide[k] += WIDE.get(isa) - before.0;
+                narrow[k] += NARROW.get(isa) - before.1;
                 assert!(
                     scalar == lanes,
                     "{threads} threads, calm {calm}, {isa:?}: the bond steps differ"
                 );
             }
-            CHOICE.reset();
         }
-        let (wide, narrow) = (WIDE.load(Relaxed) - wide, NARROW.load(Relaxed) - narrow);
-        eprintln!(
-            "bonds in full batches: {wide} by eight lanes, {narrow} by the scalar step (instruction sets: {isas:?})"
-        );
-        assert!(isas.is_empty() || (wide > 0 && narrow > 0));
+        eprintln!("bonds in full batches, by instruction set {isas:?}: {wide:?} by eight lanes, {narrow:?} by the scalar step");
+        assert!(wide.iter().chain(&narrow).all(|&n| n > 0));
     }
 }

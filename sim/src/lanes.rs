@@ -62,34 +62,49 @@ pub(crate) enum Isa {
     Avx2,
 }
 
-/// The widest eight-lane code this CPU runs, if any.
-pub(crate) fn available() -> Option<Isa> {
+/// Whether this CPU runs `isa`'s eight-lane code.
+fn runs(isa: Isa) -> bool {
     #[cfg(target_arch = "x86_64")]
     {
-        if std::is_x86_feature_detected!("avx512f") {
-            return Some(Isa::Avx512);
-        }
-        if crate::isa::has_avx2() {
-            return Some(Isa::Avx2);
+        match isa {
+            Isa::Avx512 => std::is_x86_feature_detected!("avx512f") && crate::isa::has_avx2(),
+            Isa::Avx2 => crate::isa::has_avx2(),
         }
     }
-    None
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let _ = isa;
+        false
+    }
+}
+
+/// The widest eight-lane code this CPU runs, if any.
+pub(crate) fn available() -> Option<Isa> {
+    [Isa::Avx512, Isa::Avx2].into_iter().find(|&isa| runs(isa))
 }
 
 /// Every eight-lane code this CPU runs (tests compare each with the scalar code).
 #[cfg(test)]
 pub(crate) fn supported() -> Vec<Isa> {
-    match available() {
-        Some(Isa::Avx512) => vec![Isa::Avx512, Isa::Avx2],
-        Some(Isa::Avx2) => vec![Isa::Avx2],
-        None => Vec::new(),
-    }
+    [Isa::Avx512, Isa::Avx2].into_iter().filter(|&isa| runs(isa)).collect()
 }
 
 /// A test's choice of code for one caller of the lanes: the CPU's widest, the scalar code, or one
 /// instruction set.
 #[cfg(test)]
 pub(crate) struct TestChoice(std::sync::atomic::AtomicU8);
+
+/// Holds a [`TestChoice`] until dropped (also by a failing assertion), then restores the CPU's
+/// widest.
+#[cfg(test)]
+pub(crate) struct Chosen<'a>(&'a TestChoice);
+
+#[cfg(test)]
+impl Drop for Chosen<'_> {
+    fn drop(&mut self) {
+        self.0 .0.store(0, std::sync::atomic::Ordering::Relaxed);
+    }
+}
 
 #[cfg(test)]
 impl TestChoice {
@@ -98,19 +113,17 @@ impl TestChoice {
         TestChoice(std::sync::atomic::AtomicU8::new(0))
     }
 
-    /// Asks for `isa` (`None`: the scalar code).
-    pub(crate) fn set(&self, isa: Option<Isa>) {
+    /// Asks for `isa` (`None`: the scalar code) while the guard lives; an instruction set this CPU
+    /// does not run is refused (its code would fault).
+    pub(crate) fn set(&self, isa: Option<Isa>) -> Chosen<'_> {
+        assert!(isa.is_none_or(runs), "{isa:?} does not run on this CPU");
         let v = match isa {
             None => 1,
             Some(Isa::Avx2) => 2,
             Some(Isa::Avx512) => 3,
         };
         self.0.store(v, std::sync::atomic::Ordering::Relaxed);
-    }
-
-    /// Back to the CPU's widest.
-    pub(crate) fn reset(&self) {
-        self.0.store(0, std::sync::atomic::Ordering::Relaxed);
+        Chosen(self)
     }
 
     /// The code to run: the test's choice, else [`available`].
@@ -121,6 +134,37 @@ impl TestChoice {
             3 => Some(Isa::Avx512),
             _ => available(),
         }
+    }
+}
+
+/// Per-instruction-set counters of batches (tests check that each forced set really ran).
+#[cfg(test)]
+pub(crate) struct PerIsa([std::sync::atomic::AtomicUsize; 2]);
+
+#[cfg(test)]
+impl PerIsa {
+    pub(crate) const fn new() -> Self {
+        PerIsa([
+            std::sync::atomic::AtomicUsize::new(0),
+            std::sync::atomic::AtomicUsize::new(0),
+        ])
+    }
+
+    fn slot(&self, isa: Isa) -> &std::sync::atomic::AtomicUsize {
+        &self.0[match isa {
+            Isa::Avx512 => 0,
+            Isa::Avx2 => 1,
+        }]
+    }
+
+    /// Counts `n` for `isa`.
+    pub(crate) fn add(&self, isa: Isa, n: usize) {
+        self.slot(isa).fetch_add(n, std::sync::atomic::Ordering::Relaxed);
+    }
+
+    /// The count so far for `isa`.
+    pub(crate) fn get(&self, isa: Isa) -> usize {
+        self.slot(isa).load(std::sync::atomic::Ordering::Relaxed)
     }
 }
 
@@ -445,8 +489,10 @@ pub(crate) mod x86 {
         pub(crate) fn sqrt(a: V) -> V {
             _mm512_sqrt_pd(a)
         }
-        /// `maxpd`: `a` where `a > b`, else `b` (so `b` for a NaN or two zeros), as `f64::max`
-        /// is compiled.
+        /// `maxpd`: `a` where `a > b`, else `b` (so `b` for a NaN or two zeros). The scalar law's
+        /// `f64::max` agrees wherever it is used: against the constant 0 (compiled as `maxsd`),
+        /// and against x_m, where the two could differ only for a NaN or zero second operand,
+        /// and x_m is positive and finite.
         #[target_feature(enable = "avx512f")]
         pub(crate) fn max(a: V, b: V) -> V {
             _mm512_max_pd(a, b)

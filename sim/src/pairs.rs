@@ -1089,7 +1089,7 @@ fn lanes_body(
         if np == LANES {
             let p = bpair.expect("a full batch has its pair");
             #[cfg(test)]
-            tests::BATCHES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            tests::BATCHES.add(isa, 1);
             // SAFETY: `lanes_cover` found `isa` on this CPU.
             unsafe {
                 match isa {
@@ -1363,7 +1363,7 @@ mod tests {
     /// eight lanes (all give the same bits, so other tests see no difference).
     pub(super) static CHOICE: crate::lanes::TestChoice = crate::lanes::TestChoice::new();
     /// Batches the eight-lane law has evaluated.
-    pub(super) static BATCHES: AtomicUsize = AtomicUsize::new(0);
+    pub(super) static BATCHES: crate::lanes::PerIsa = crate::lanes::PerIsa::new();
     /// Forces one-level pair lists (same bits).
     pub(super) static ONE_LEVEL: AtomicBool = AtomicBool::new(false);
     /// Fills of evaluated lists (from the outer list or after a grid search).
@@ -1454,7 +1454,7 @@ mod tests {
         ];
         let models = models.iter().map(|&(a, b, c, d)| (a, b, c, d, 0.0)).chain(jkr);
         let isas = crate::lanes::supported();
-        let before = BATCHES.load(Ordering::Relaxed);
+        let mut batches = vec![0; isas.len()];
         for (sliding, history, mu_s, sjkr, gamma) in models {
             let contact = ContactOptions {
                 sliding,
@@ -1462,22 +1462,25 @@ mod tests {
                 ..ContactOptions::default()
             };
             for threads in [1, 2] {
-                CHOICE.set(None);
-                let scalar = cluster(contact, mu_s, sjkr, gamma, threads, JOSTLE);
-                for &isa in &isas {
-                    CHOICE.set(Some(isa));
+                let scalar = {
+                    let _scalar = CHOICE.set(None);
+                    cluster(contact, mu_s, sjkr, gamma, threads, JOSTLE)
+                };
+                for (&isa, n) in isas.iter().zip(&mut batches) {
+                    let _forced = CHOICE.set(Some(isa));
+                    let before = BATCHES.get(isa);
                     let lanes = cluster(contact, mu_s, sjkr, gamma, threads, JOSTLE);
+                    *n += BATCHES.get(isa) - before;
                     assert!(
                         scalar == lanes,
                         "{sliding:?} {history:?} μs {mu_s} sjkr {sjkr} γ {gamma}, {threads} threads, {isa:?}: the laws differ"
                     );
                 }
-                CHOICE.reset();
             }
         }
-        let batches = BATCHES.load(Ordering::Relaxed) - before;
-        eprintln!("eight-lane batches evaluated: {batches} (instruction sets: {isas:?})");
-        assert!(batches > 0 || isas.is_empty());
+        eprintln!("eight-lane batches evaluated, by instruction set {isas:?}: {batches:?}");
+        // Another test may add to the CPU's widest set's count, never to a narrower one's.
+        assert!(batches.iter().all(|&n| n > 0));
     }
 
     /// The two-level list (refills from the outer list between grid searches) evaluates the
