@@ -4,8 +4,8 @@
 //! Why not rayon here: a step runs eight short parallel loops (a few hundred µs each on a soil
 //! bin). rayon's idle workers sleep after a few µs, and waking a sleeping vCPU costs 100 µs or
 //! more on a virtual machine, so the soil bin gained only 5 % from a second core. The team's
-//! workers spin for `SPIN` (2 ms) after each loop (long enough to span the step's serial parts), then
-//! park, so a team that is not used costs nothing. [`Team::run`] and [`Team::map`] cut work into
+//! workers spin for `SPIN` (2 ms) after each loop (long enough to span the step's serial parts),
+//! yielding their core between checks after `YIELD_AFTER`, then park, so a team that is not used costs nothing. [`Team::run`] and [`Team::map`] cut work into
 //! the same contiguous ranges for a given thread count; [`Team::grains`] lets a thread that is done
 //! take grains of another's range, so which thread runs an item depends on timing, and its callers
 //! compute each item independently of where it runs. Either way results do not depend on timing.
@@ -18,6 +18,15 @@ use std::time::{Duration, Instant};
 
 /// How long an idle worker spins for the next loop before it parks.
 const SPIN: Duration = Duration::from_millis(2);
+
+/// How long a waiting thread spins before it starts yielding its core between checks. On a free
+/// core a yield returns at once, so waiting stays as quick; on a shared one (two simulations, a
+/// parallel test run) the other process gets the core while we wait instead of while we work.
+/// With yields only after `SPIN`, the lane-law test (two-thread runs of a small cluster) took
+/// 45.8 s beside two busy threads of another process, 0.27 s beside the same threads at nice 19,
+/// and 0.39 s with yields after this. Balanced parallel loops end within it, so a free machine
+/// rarely yields.
+const YIELD_AFTER: Duration = Duration::from_micros(200);
 
 /// The job of one loop: called with each range index.
 type Job<'a> = &'a (dyn Fn(usize) + Sync);
@@ -123,7 +132,7 @@ impl Team {
         while s.done.load(Ordering::Acquire) < self.threads - 1 {
             spins = spins.wrapping_add(1);
             // A worker that lost its core gets it back sooner if we yield ours.
-            if spins.is_multiple_of(256) && start.elapsed() > SPIN {
+            if spins.is_multiple_of(256) && start.elapsed() > YIELD_AFTER {
                 std::thread::yield_now();
             } else {
                 std::hint::spin_loop();
@@ -335,8 +344,15 @@ fn worker(s: &Shared, r: usize) {
                 return;
             }
             spins = spins.wrapping_add(1);
-            if !spins.is_multiple_of(256) || start.elapsed() < SPIN {
+            if !spins.is_multiple_of(256) {
                 std::hint::spin_loop();
+                continue;
+            }
+            let waited = start.elapsed();
+            if waited < SPIN {
+                if waited > YIELD_AFTER {
+                    std::thread::yield_now();
+                }
                 continue;
             }
             let g = s.lock.lock().unwrap_or_else(|e| e.into_inner());
