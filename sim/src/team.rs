@@ -5,8 +5,9 @@
 //! bin). rayon's idle workers sleep after a few µs, and waking a sleeping vCPU costs 100 µs or
 //! more on a virtual machine, so the soil bin gained only 5 % from a second core. The team's
 //! workers spin for `SPIN` (2 ms) after each loop (long enough to span the step's serial parts),
-//! yielding their core between checks after `YIELD_AFTER`, then park, so a team that is not used costs nothing. [`Team::run`] and [`Team::map`] cut work into
-//! the same contiguous ranges for a given thread count; [`Team::grains`] lets a thread that is done
+//! yielding their core between checks after `YIELD_AFTER`, then park, so a team that is not used
+//! costs nothing. [`Team::run`] and [`Team::map`] cut work into the same contiguous ranges for a
+//! given thread count; [`Team::grains`] lets a thread that is done
 //! take grains of another's range, so which thread runs an item depends on timing, and its callers
 //! compute each item independently of where it runs. Either way results do not depend on timing.
 
