@@ -554,9 +554,10 @@ pub(crate) mod x86 {
             };
         }
 
-        /// Lane bits of a comparison's halves.
+        /// Lane bits of the comparison `P` on both halves.
         #[target_feature(enable = "avx2")]
-        fn bits(lo: __m256d, hi: __m256d) -> M {
+        fn cmp<const P: i32>(a: V, b: V) -> M {
+            let (lo, hi) = (_mm256_cmp_pd::<P>(a.0, b.0), _mm256_cmp_pd::<P>(a.1, b.1));
             (_mm256_movemask_pd(lo) | (_mm256_movemask_pd(hi) << 4)) as M
         }
         /// The all-ones lanes of four lane bits.
@@ -625,46 +626,28 @@ pub(crate) mod x86 {
         }
         #[target_feature(enable = "avx2")]
         pub(crate) fn lt(a: V, b: V) -> M {
-            bits(
-                _mm256_cmp_pd::<_CMP_LT_OQ>(a.0, b.0),
-                _mm256_cmp_pd::<_CMP_LT_OQ>(a.1, b.1),
-            )
+            cmp::<_CMP_LT_OQ>(a, b)
         }
         #[target_feature(enable = "avx2")]
         pub(crate) fn le(a: V, b: V) -> M {
-            bits(
-                _mm256_cmp_pd::<_CMP_LE_OQ>(a.0, b.0),
-                _mm256_cmp_pd::<_CMP_LE_OQ>(a.1, b.1),
-            )
+            cmp::<_CMP_LE_OQ>(a, b)
         }
         #[target_feature(enable = "avx2")]
         pub(crate) fn gt(a: V, b: V) -> M {
-            bits(
-                _mm256_cmp_pd::<_CMP_GT_OQ>(a.0, b.0),
-                _mm256_cmp_pd::<_CMP_GT_OQ>(a.1, b.1),
-            )
+            cmp::<_CMP_GT_OQ>(a, b)
         }
         #[target_feature(enable = "avx2")]
         pub(crate) fn ge(a: V, b: V) -> M {
-            bits(
-                _mm256_cmp_pd::<_CMP_GE_OQ>(a.0, b.0),
-                _mm256_cmp_pd::<_CMP_GE_OQ>(a.1, b.1),
-            )
+            cmp::<_CMP_GE_OQ>(a, b)
         }
         #[target_feature(enable = "avx2")]
         pub(crate) fn eq(a: V, b: V) -> M {
-            bits(
-                _mm256_cmp_pd::<_CMP_EQ_OQ>(a.0, b.0),
-                _mm256_cmp_pd::<_CMP_EQ_OQ>(a.1, b.1),
-            )
+            cmp::<_CMP_EQ_OQ>(a, b)
         }
         /// Not equal, or unordered (a NaN).
         #[target_feature(enable = "avx2")]
         pub(crate) fn ne(a: V, b: V) -> M {
-            bits(
-                _mm256_cmp_pd::<_CMP_NEQ_UQ>(a.0, b.0),
-                _mm256_cmp_pd::<_CMP_NEQ_UQ>(a.1, b.1),
-            )
+            cmp::<_CMP_NEQ_UQ>(a, b)
         }
 
         eight_lane_code!("avx2");
