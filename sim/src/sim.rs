@@ -152,6 +152,29 @@ fn active_team(team: &Option<Arc<Team>>, n: usize, par_min: usize) -> Option<&Te
     team.as_deref().filter(|_| n >= par_min)
 }
 
+/// What a force evaluation starts each body's loads from: its weight (none for a kinematic body)
+/// plus its external force, its external torque, and no rolling resistance.
+#[derive(Clone, Copy)]
+struct BodyLoads<'a> {
+    gravity: Vec3,
+    /// External forces and torques, when any is set.
+    ext: Option<(&'a [Vec3], &'a [Vec3])>,
+}
+
+impl BodyLoads<'_> {
+    /// Sets body `k`'s starting loads in the force, torque and rolling slices.
+    #[inline(always)]
+    fn start(&self, k: usize, f: &mut [Vec3], t: &mut [Vec3], r: &mut [f64], im: &[f64]) {
+        f[k] = if im[k] > 0.0 { self.gravity / im[k] } else { Vec3::ZERO };
+        t[k] = Vec3::ZERO;
+        if let Some((ef, et)) = self.ext {
+            f[k] += ef[k];
+            t[k] = et[k];
+        }
+        r[k] = 0.0;
+    }
+}
+
 /// With `threads = 0`, scenes smaller than this stay on one thread (a parallel region costs a few
 /// microseconds; a particle-step a fraction of one).
 const AUTO_PARALLEL_MIN: usize = 4000;
@@ -695,7 +718,7 @@ impl Simulation {
         self.roll.resize(self.particles.len(), 0.0);
         self.external = self.particles.has_external_loads();
         // Initial forces: no history increment (dt = 0) since no time has passed.
-        self.compute_forces(0.0, None);
+        self.compute_forces(0.0, None, false);
         // Positions were checked when added; only the rolling guard is wanted here.
         let _ = self.finish_step(None);
         self.record_bond_counts();
@@ -722,7 +745,7 @@ impl Simulation {
         }
         self.time += dt;
         self.steps += 1;
-        self.compute_forces(dt, moved);
+        self.compute_forces(dt, moved, true);
         self.record_bond_counts();
         self.finish_step(Some(0.5 * dt))
     }
@@ -809,13 +832,16 @@ impl Simulation {
         removed
     }
 
-    /// First half kick and drift, fused: v += F·h/m, ω += T·h/I, x += v·dt. Returns whether any
+    /// First half kick and drift, fused: v += F·h/m, ω += T·h/I, x += v·dt; then each body's
+    /// starting loads for the evaluation that follows ([`BodyLoads`]). Returns whether any
     /// particle moved more than half the Verlet skin from the list's reference positions (`None`
     /// when the list has none to compare with).
     fn kick_drift(&mut self, h: f64, dt: f64) -> Option<bool> {
         let par = active_team(&self.team, self.particles.len(), self.par_min);
         let per = self.options.periodic;
+        let (gravity, external) = (self.options.gravity, self.external);
         let p = &mut self.particles;
+        let roll = &mut self.roll;
         let (refs, hot) = self.pp_contacts.drift_views(p.layout, p.len());
         let fresh = hot.is_some();
         let hot = hot.unwrap_or_default();
@@ -827,10 +853,12 @@ impl Simulation {
             x: &mut [Vec3],
             v: &mut [Vec3],
             w: &mut [Vec3],
-            f: &[Vec3],
-            t: &[Vec3],
+            f: &mut [Vec3],
+            t: &mut [Vec3],
+            r: &mut [f64],
             im: &[f64],
             ii: &[f64],
+            loads: BodyLoads<'_>,
             hot: &mut [Hot],
             refs: Option<(&[Vec3], f64)>,
             h: f64,
@@ -838,11 +866,15 @@ impl Simulation {
             per: &Periodic,
         ) -> bool {
             let n = x.len();
-            let (v, w, f, t, im, ii) = (&mut v[..n], &mut w[..n], &f[..n], &t[..n], &im[..n], &ii[..n]);
+            let (v, w, f, t, r) = (&mut v[..n], &mut w[..n], &mut f[..n], &mut t[..n], &mut r[..n]);
+            let (im, ii) = (&im[..n], &ii[..n]);
             let hot = if HOT { &mut hot[..n] } else { hot };
             for k in 0..n {
                 v[k] += f[k] * (h * im[k]);
                 w[k] += t[k] * (h * ii[k]);
+                // The coming evaluation's starting loads, while these lines are at hand: it
+                // saves that evaluation a pass over every particle (and a team sync).
+                loads.start(k, f, t, r, im);
                 x[k] += v[k] * dt;
                 if PER {
                     // Centres stay in the period (at fixed steps, so a restart wraps the same way).
@@ -868,10 +900,12 @@ impl Simulation {
                 x: &mut [Vec3],
                 v: &mut [Vec3],
                 w: &mut [Vec3],
-                f: &[Vec3],
-                t: &[Vec3],
+                f: &mut [Vec3],
+                t: &mut [Vec3],
+                r: &mut [f64],
                 im: &[f64],
                 ii: &[f64],
+                loads: BodyLoads<'_>,
                 hot: &mut [Hot],
                 refs: Option<(&[Vec3], f64)>,
                 h: f64,
@@ -879,25 +913,28 @@ impl Simulation {
                 per: &Periodic,
             ) -> bool {
                 match (per.any(), !hot.is_empty()) {
-                    (true, true) => drift::<true, true>(x, v, w, f, t, im, ii, hot, refs, h, dt, per),
-                    (true, false) => drift::<true, false>(x, v, w, f, t, im, ii, hot, refs, h, dt, per),
-                    (false, true) => drift::<false, true>(x, v, w, f, t, im, ii, hot, refs, h, dt, per),
-                    (false, false) => drift::<false, false>(x, v, w, f, t, im, ii, hot, refs, h, dt, per),
+                    (true, true) => drift::<true, true>(x, v, w, f, t, r, im, ii, loads, hot, refs, h, dt, per),
+                    (true, false) => drift::<true, false>(x, v, w, f, t, r, im, ii, loads, hot, refs, h, dt, per),
+                    (false, true) => drift::<false, true>(x, v, w, f, t, r, im, ii, loads, hot, refs, h, dt, per),
+                    (false, false) => drift::<false, false>(x, v, w, f, t, r, im, ii, loads, hot, refs, h, dt, per),
                 }
             }
         }
         let n = p.len();
         let refs = refs.filter(|r| r.0.len() == n);
         let has_refs = refs.is_some();
+        let ext = external.then_some((&p.ext_force[..], &p.ext_torque[..]));
         let moved = match par {
             None => kernel(
                 &mut p.position,
                 &mut p.velocity,
                 &mut p.angular_velocity,
-                &p.force,
-                &p.torque,
+                &mut p.force,
+                &mut p.torque,
+                roll,
                 &p.inv_mass,
                 &p.inv_inertia,
+                BodyLoads { gravity, ext },
                 hot,
                 refs,
                 h,
@@ -912,14 +949,21 @@ impl Simulation {
                     // Empty without the packed copy: its pieces are empty too.
                     Parts::new(hot),
                 );
-                let (f, t, im, ii) = (&p.force, &p.torque, &p.inv_mass, &p.inv_inertia);
+                let (f, t, r) = (Parts::new(&mut p.force), Parts::new(&mut p.torque), Parts::new(roll));
+                let (im, ii) = (&p.inv_mass, &p.inv_inertia);
                 let moved = AtomicBool::new(false);
                 team.each_grain(n, &|_, lo, hi| {
                     let refs = refs.map(|(q, lim)| (&q[lo..hi], lim));
                     // SAFETY: one piece per grain, and the grains are disjoint.
                     let (x, v, w, hot) = unsafe { (x.get(lo, hi), v.get(lo, hi), w.get(lo, hi), hot.get(lo, hi)) };
-                    let (f, t, im, ii) = (&f[lo..hi], &t[lo..hi], &im[lo..hi], &ii[lo..hi]);
-                    if kernel(x, v, w, f, t, im, ii, hot, refs, h, dt, &per) {
+                    // SAFETY: likewise.
+                    let (f, t, r) = unsafe { (f.get(lo, hi), t.get(lo, hi), r.get(lo, hi)) };
+                    let (im, ii) = (&im[lo..hi], &ii[lo..hi]);
+                    let loads = BodyLoads {
+                        gravity,
+                        ext: ext.map(|(ef, et)| (&ef[lo..hi], &et[lo..hi])),
+                    };
+                    if kernel(x, v, w, f, t, r, im, ii, loads, hot, refs, h, dt, &per) {
                         moved.store(true, Ordering::Relaxed);
                     }
                 });
@@ -1076,10 +1120,11 @@ impl Simulation {
     }
 
     /// Evaluates all forces and torques at the current positions and velocities; `dt` is the
-    /// tangential-history increment time.
+    /// tangential-history increment time. `started`: the loads already hold each body's starting
+    /// loads ([`BodyLoads`]; the step's kick sets them), else this sets them first.
     // Index loops: several struct-of-arrays fields are read and written per particle.
     #[allow(clippy::needless_range_loop)]
-    fn compute_forces(&mut self, dt: f64, moved: Option<bool>) {
+    fn compute_forces(&mut self, dt: f64, moved: Option<bool>, started: bool) {
         let rmax = self.particles.max_radius();
         let cell = self.interaction_cell(rmax);
         // The rolling guard always uses the integration step (also when `dt` = 0 on re-preparation).
@@ -1110,35 +1155,33 @@ impl Simulation {
         let g = options.gravity;
         // External loads are read only when some are set (a memory pass saved per step).
         let external = *external;
-        let init = |f: &mut [Vec3], t: &mut [Vec3], r: &mut [f64], im: &[f64], ef: &[Vec3], et: &[Vec3]| {
+        let ext = external.then_some((&p.ext_force[..], &p.ext_torque[..]));
+        let init = |f: &mut [Vec3], t: &mut [Vec3], r: &mut [f64], im: &[f64], loads: BodyLoads<'_>| {
             for k in 0..f.len() {
-                f[k] = if im[k] > 0.0 { g / im[k] } else { Vec3::ZERO };
-                if external {
-                    f[k] += ef[k];
-                    t[k] = et[k];
-                } else {
-                    t[k] = Vec3::ZERO;
-                }
-                r[k] = 0.0;
+                loads.start(k, f, t, r, im);
             }
         };
         match par {
+            _ if started => {}
             None => init(
                 &mut p.force,
                 &mut p.torque,
                 roll,
                 &p.inv_mass,
-                &p.ext_force,
-                &p.ext_torque,
+                BodyLoads { gravity: g, ext },
             ),
             Some(team) => {
                 let n = p.len();
                 let (f, t, r) = (Parts::new(&mut p.force), Parts::new(&mut p.torque), Parts::new(roll));
-                let (im, ef, et) = (&p.inv_mass, &p.ext_force, &p.ext_torque);
+                let im = &p.inv_mass;
                 team.each_grain(n, &|_, lo, hi| {
                     // SAFETY: one piece per grain, and the grains are disjoint.
                     let (f, t, r) = unsafe { (f.get(lo, hi), t.get(lo, hi), r.get(lo, hi)) };
-                    init(f, t, r, &im[lo..hi], &ef[lo..hi], &et[lo..hi]);
+                    let loads = BodyLoads {
+                        gravity: g,
+                        ext: ext.map(|(ef, et)| (&ef[lo..hi], &et[lo..hi])),
+                    };
+                    init(f, t, r, &im[lo..hi], loads);
                 });
             }
         }
