@@ -11,8 +11,9 @@
 //! measured paired (the steps, and so the final state, are the same as in one go).
 //!
 //! One line per thread count: `ours label=… cohesion=… threads=… particles=… steps=… wall_s=…
-//! particle_steps_per_s=… contacts_per_particle=… list_per_particle=…
-//! bytes_per_particle=…`.
+//! particle_steps_per_s=… best_round_particle_steps_per_s=… contacts_per_particle=…
+//! list_per_particle=… bytes_per_particle=…` (the best round's rate is the fastest of the K
+//! rounds: on a host that takes time from its guests' cores, it is the rate when it took none).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -143,18 +144,21 @@ fn run() -> Result<(), String> {
         b.threads = threads;
         let mut sim = b.build_from(&start).map_err(|e| e.to_string())?;
         sim.run(a.warm).map_err(|e| e.to_string())?;
-        sims.push((threads, sim, 0.0));
+        sims.push((threads, sim, 0.0, 0.0_f64));
     }
     for round in 0..a.rounds {
         // Round r runs steps (r+1)·S/K − r·S/K, so the rounds add up to S.
         let n = (round + 1) * a.steps / a.rounds - round * a.steps / a.rounds;
-        for (_, sim, wall) in &mut sims {
+        for (_, sim, wall, best) in &mut sims {
             let t = Instant::now();
             sim.run(n).map_err(|e| e.to_string())?;
-            *wall += t.elapsed().as_secs_f64();
+            let dt = t.elapsed().as_secs_f64();
+            *wall += dt;
+            // The fastest round: the rate when the host took nothing from this run's cores.
+            *best = best.max((sim.particles().len() as u64 * n) as f64 / dt);
         }
     }
-    for (threads, sim, wall) in &sims {
+    for (threads, sim, wall, best) in &sims {
         let n = sim.particles().len();
         // FNV-1a over the final state's bits: two builds that must agree bit for bit print the same.
         let p = sim.particles();
@@ -166,7 +170,7 @@ fn run() -> Result<(), String> {
         }
         println!(
             "ours label={} cohesion={} threads={threads} particles={n} steps={} rounds={} wall_s={wall:.3} \
-             particle_steps_per_s={:.4e} contacts_per_particle={:.3} list_per_particle={:.3} bytes_per_particle={:.0} state={state:016x}",
+             particle_steps_per_s={:.4e} best_round_particle_steps_per_s={best:.4e} contacts_per_particle={:.3} list_per_particle={:.3} bytes_per_particle={:.0} state={state:016x}",
             a.label,
             a.cohesion,
             a.steps,

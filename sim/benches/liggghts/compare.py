@@ -13,8 +13,13 @@ fully at rest: a smoke run, not the figures). Our thread counts run in one proce
 in --rounds alternating rounds, so that a busy neighbour on a shared host slows both alike and the
 speed-up is paired (LIGGGHTS' ranks are separate runs). Output lines:
 
-    ratio case=A threads=1 model=sjkr ours=5.1e6 liggghts=2.4e6 ratio=2.12
-    speedup case=A engine=ours model=sjkr threads=2 speedup=1.9
+    ratio case=A threads=1 model=sjkr ours=5.1e6 liggghts=2.4e6 ratio=2.12 best_round_ratio=2.15
+    speedup case=A engine=ours model=sjkr threads=2 speedup=1.9 best_round_speedup=1.95
+
+The speed-up is given over all timed steps and, as best_round_speedup, between each thread count's
+fastest round (LIGGGHTS times its steps in as many runs as we have rounds): a host that takes time
+from its guests' cores slows a two-thread round whenever it takes either core, so whole-run figures
+swing from run to run; the fastest rounds are the rates when it took none.
 """
 import argparse
 import os
@@ -50,12 +55,13 @@ def sh(cmd, cwd, log):
 
 
 def liggghts_rate(log):
-    """particle-steps/s of the last (timed) run in a LIGGGHTS log."""
+    """particle-steps/s of the timed runs in a LIGGGHTS log (every run after the warm-up): over
+    all of them, and of the fastest."""
     m = re.findall(r"Loop time of ([0-9.eE+-]+) on (\d+) procs for (\d+) steps with (\d+) atoms", Path(log).read_text())
-    if not m:
-        sys.exit(f"compare.py: no 'Loop time' line in {log}")
-    t, _, steps, atoms = m[-1]
-    return int(atoms) * int(steps) / float(t)
+    if len(m) < 2:
+        sys.exit(f"compare.py: no timed 'Loop time' line after the warm-up in {log}")
+    runs = [(float(t), int(steps) * int(atoms)) for t, _, steps, atoms in m[1:]]
+    return sum(w for _, w in runs) / sum(t for t, _ in runs), max(w / t for t, w in runs)
 
 
 def mpirun(np_):
@@ -69,7 +75,8 @@ def main():
     ap.add_argument("--threads", default="1,2")
     ap.add_argument("--models", default="sjkr,jkr")
     ap.add_argument("--rounds", type=int, default=10,
-                    help="rounds our thread counts' timed steps alternate in (paired speed-up)")
+                    help="rounds our thread counts' timed steps alternate in (paired speed-up); "
+                         "LIGGGHTS runs its timed steps in as many runs")
     a = ap.parse_args()
     table = QUICK if a.quick else FULL
     threads = [int(t) for t in a.threads.split(",")]
@@ -81,7 +88,7 @@ def main():
             sys.exit("compare.py: needs LIGGGHTS 3.8 (Debian: apt-get install liggghts)")
     subprocess.run(["cargo", "bench", "-p", "shovel-sim", "--bench", "bed", "--no-run"], cwd=ROOT, check=True)
     work = ROOT / "target" / "liggghts-bench"
-    rates = {}
+    rates, best = {}, {}
     for case in a.cases.split(","):
         counts, nsettle, frictionless, warm, steps = table[case]
         d = work / f"{case}-{nsettle}"
@@ -98,9 +105,11 @@ def main():
             sh(mpirun(2) + v + ["-log", "log.settle", "-in", "settle.in"], d, d / "screen.settle")
         for t in threads:
             log = d / f"log.bench_np{t}"
+            # The same rounds as ours, each a LIGGGHTS run of its own (its fastest is its best round).
             sh(mpirun(t) + ["-var", "NAME", case, "-var", "NWARM", str(warm), "-var", "NBENCH", str(steps),
+                            "-var", "NROUNDS", str(a.rounds), "-var", "NROUND", str(steps // a.rounds),
                             "-log", log.name, "-in", "bench.in"], d, d / f"screen.bench_np{t}")
-            rates[(case, "liggghts", "sjkr", t)] = liggghts_rate(log)
+            rates[(case, "liggghts", "sjkr", t)], best[(case, "liggghts", "sjkr", t)] = liggghts_rate(log)
         for model in a.models.split(","):
             # All thread counts in one process, their timed steps in alternating rounds (paired).
             out = subprocess.run(
@@ -115,19 +124,22 @@ def main():
                 print(line, flush=True)
                 kv = dict(x.split("=", 1) for x in line.split()[1:])
                 rates[(case, "ours", model, int(kv["threads"]))] = float(kv["particle_steps_per_s"])
+                best[(case, "ours", model, int(kv["threads"]))] = float(kv["best_round_particle_steps_per_s"])
         for t in threads:
-            lg = rates[(case, "liggghts", "sjkr", t)]
-            print(f"liggghts label={case} ranks={t} particle_steps_per_s={lg:.4e}", flush=True)
+            lg, lgb = rates[(case, "liggghts", "sjkr", t)], best[(case, "liggghts", "sjkr", t)]
+            print(f"liggghts label={case} ranks={t} particle_steps_per_s={lg:.4e} "
+                  f"best_round_particle_steps_per_s={lgb:.4e}", flush=True)
             for model in a.models.split(","):
-                o = rates[(case, "ours", model, t)]
-                print(f"ratio case={case} threads={t} model={model} ours={o:.3e} liggghts={lg:.3e} ratio={o / lg:.2f}",
-                      flush=True)
+                o, ob = rates[(case, "ours", model, t)], best[(case, "ours", model, t)]
+                print(f"ratio case={case} threads={t} model={model} ours={o:.3e} liggghts={lg:.3e} ratio={o / lg:.2f} "
+                      f"best_round_ratio={ob / lgb:.2f}", flush=True)
         if len(threads) > 1:
             t0, t1 = threads[0], threads[-1]
             for eng, models in (("ours", a.models.split(",")), ("liggghts", ["sjkr"])):
                 for model in models:
-                    s = rates[(case, eng, model, t1)] / rates[(case, eng, model, t0)]
-                    print(f"speedup case={case} engine={eng} model={model} threads={t1} speedup={s:.2f}", flush=True)
+                    k0, k1 = (case, eng, model, t0), (case, eng, model, t1)
+                    print(f"speedup case={case} engine={eng} model={model} threads={t1} "
+                          f"speedup={rates[k1] / rates[k0]:.2f} best_round_speedup={best[k1] / best[k0]:.2f}", flush=True)
 
 
 if __name__ == "__main__":
