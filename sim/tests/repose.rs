@@ -138,6 +138,30 @@ fn more_planes_average_the_slope_over_azimuth_and_keep_the_study_planes_bit_for_
     }
 }
 
+#[test]
+fn particles_absurdly_far_out_neither_panic_nor_move_the_angle() {
+    let opts = MeasureOptions::for_diameter(D);
+    let t = 35f64.to_radians().tan();
+    let (mut pos, mut radii) = heap(|rho| (20.0 * D - rho) * t, 20.0 * D, 3);
+    // Measured about an axis beside the heap too, so all its bins lie on one side and a stray's
+    // extreme bin is the next one along (bin differences must not overflow).
+    let axes = [(0.0, 0.0), (-25.0 * D, 0.0)];
+    let before: Vec<_> = axes
+        .map(|a| measure_heap(&pos, &radii, a, 0.0, &opts).map(|m| m.angle_deg))
+        .into();
+    // Stray spheres at the ends of f64's range on both sides of the axis, in both planes' slabs.
+    for x in [f64::MAX, -f64::MAX, 1e300, -1e300] {
+        pos.push(Vec3::new(x, 0.0, 0.5 * D));
+        pos.push(Vec3::new(0.0, x, 0.5 * D));
+        radii.extend([0.5 * D, 0.5 * D]);
+    }
+    let after: Vec<_> = axes
+        .map(|a| measure_heap(&pos, &radii, a, 0.0, &opts).map(|m| m.angle_deg))
+        .into();
+    assert!(before[0].is_ok(), "{before:?}");
+    assert_eq!(format!("{before:?}"), format!("{after:?}"));
+}
+
 fn non_conical(m: &HeapMeasurement) -> usize {
     m.warnings
         .iter()

@@ -740,8 +740,10 @@ pub fn surface_profile(
                 continue;
             }
             let top = p.z + r - base_z;
-            // Saturating cast: absurdly far particles land in an extreme bin, harmlessly.
-            let k = (s / bin_width).floor() as i64;
+            // Absurdly far particles land in an extreme bin, harmlessly: clamped well inside i64,
+            // so differences of bin numbers cannot overflow.
+            const FAR: f64 = (1u64 << 40) as f64;
+            let k = (s / bin_width).floor().clamp(-FAR, FAR) as i64;
             let e = bins.entry(k).or_insert(f64::NEG_INFINITY);
             *e = e.max(top);
         }
