@@ -89,6 +89,32 @@ fn nan_stops_with_particle_and_step() {
     assert!(err.to_string().contains("particle id 1"), "{err}");
 }
 
+/// A velocity that overflows mid-run is named as a velocity at the step it overflowed, whether the
+/// steps run one call each or in one `run`.
+#[test]
+fn an_overflow_mid_run_is_named_alike_by_run_and_by_single_steps() {
+    let overflow = |stepwise: bool| {
+        let (t, p, _) = soil_table();
+        let mut sim = Simulation::new(t, SimOptions::default()).unwrap();
+        for k in 0..3 {
+            sim.add_particle(ParticleSpec::new(Vec3::new(0.01 * k as f64, 0.0, 0.0), 1e-3, p))
+                .unwrap();
+        }
+        sim.particles_mut().external_forces_mut()[2] = Vec3::new(1e305, 0.0, 0.0);
+        if stepwise {
+            (0..10_000).find_map(|_| sim.step().err())
+        } else {
+            sim.run(10_000).err()
+        }
+    };
+    let (one, all) = (overflow(true), overflow(false));
+    assert!(
+        matches!(one, Some(SimError::NonFinite { particle_id: 2, quantity: "velocity", step, .. }) if step > 2),
+        "{one:?}"
+    );
+    assert_eq!(one, all);
+}
+
 #[test]
 fn invalid_particles_and_missing_interactions() {
     let (t, p, _) = soil_table();
