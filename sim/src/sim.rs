@@ -1153,36 +1153,13 @@ impl Simulation {
         } = self;
         let opts = options.contact;
         let g = options.gravity;
-        // External loads are read only when some are set (a memory pass saved per step).
-        let external = *external;
-        let ext = external.then_some((&p.ext_force[..], &p.ext_torque[..]));
-        let init = |f: &mut [Vec3], t: &mut [Vec3], r: &mut [f64], im: &[f64], loads: BodyLoads<'_>| {
-            for k in 0..f.len() {
-                loads.start(k, f, t, r, im);
-            }
-        };
-        match par {
-            _ if started => {}
-            None => init(
-                &mut p.force,
-                &mut p.torque,
-                roll,
-                &p.inv_mass,
-                BodyLoads { gravity: g, ext },
-            ),
-            Some(team) => {
-                let n = p.len();
-                let (f, t, r) = (Parts::new(&mut p.force), Parts::new(&mut p.torque), Parts::new(roll));
-                let im = &p.inv_mass;
-                team.each_grain(n, &|_, lo, hi| {
-                    // SAFETY: one piece per grain, and the grains are disjoint.
-                    let (f, t, r) = unsafe { (f.get(lo, hi), t.get(lo, hi), r.get(lo, hi)) };
-                    let loads = BodyLoads {
-                        gravity: g,
-                        ext: ext.map(|(ef, et)| (&ef[lo..hi], &et[lo..hi])),
-                    };
-                    init(f, t, r, &im[lo..hi], loads);
-                });
+        if !started {
+            // Only on preparation (each step's kick sets them otherwise): one serial pass.
+            // External loads are read only when some are set.
+            let ext = external.then_some((&p.ext_force[..], &p.ext_torque[..]));
+            let loads = BodyLoads { gravity: g, ext };
+            for k in 0..p.force.len() {
+                loads.start(k, &mut p.force, &mut p.torque, roll, &p.inv_mass);
             }
         }
 
