@@ -475,6 +475,7 @@ pub async fn generate(s: &Surrogate, opts: &Options, dir: &Path) -> Result<Gener
             max_frames: None,
             until_run_end: true,
             live: false,
+            force: true,
         };
         let logger = tokio::spawn(async move { logger::run(&log_opts).await });
         tokio::time::sleep(Duration::from_millis(30)).await;

@@ -136,7 +136,10 @@ pub fn parse_line(line: &str) -> Result<Line<'_>, LineError> {
         return Err(LineError::Timestamp);
     }
     let frac = parse_dec(frac_s).ok_or(LineError::Timestamp)? * POW10[frac_s.len()];
-    let t_ns = sec.checked_mul(1_000_000_000).ok_or(LineError::Timestamp)? + frac;
+    let t_ns = sec
+        .checked_mul(1_000_000_000)
+        .and_then(|ns| ns.checked_add(frac))
+        .ok_or(LineError::Timestamp)?;
 
     let rest = &b[close + 1..];
     if rest.first() != Some(&b' ') {
@@ -360,6 +363,11 @@ mod tests {
     #[test]
     fn rejects_malformed_lines_with_the_reason() {
         assert_eq!(parse_line("(1.5 can0 123#00"), Err(LineError::Timestamp));
+        // Seconds that fit in ns but not with their fraction added.
+        assert_eq!(
+            parse_line("(9223372036.999999999) can0 123#"),
+            Err(LineError::Timestamp)
+        );
         assert_eq!(parse_line("(1.5) can0 1234#00"), Err(LineError::Id));
         assert_eq!(parse_line("(1.5) can0 800#00"), Err(LineError::Id));
         assert_eq!(parse_line("(1.5) can0 123#0"), Err(LineError::Data));

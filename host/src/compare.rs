@@ -11,10 +11,11 @@
 //! Procedure for one run ([`compare`]):
 //! 1. the steady window is [`steady_window`] of the *measured* trace with [`SteadyRule::default`]
 //!    (the prediction's when the measurement has none, else the whole run, with a warning);
-//! 2. outliers are flagged by a [`hampel`] filter over the whole run (window 1 s, k = 3), each trace on
-//!    its own, and removed inside the window; a residual sample needs both traces kept;
+//! 2. outliers are flagged by a [`hampel`] filter over the whole run (window 1 s, k = 8: impact spikes
+//!    only, since a tighter rule clips the clods' upper tail and biases the measured mean low), each
+//!    trace on its own, and removed inside the window; a residual sample needs both traces kept;
 //! 3. means and their intervals are [`mean_ci_autocorr`]: 200 Hz samples are strongly correlated, so the
-//!    interval uses `n_eff = n (1 − ρ₁)/(1 + ρ₁)` instead of `n`;
+//!    interval uses `n_eff = n / τ` instead of `n`, τ the integrated autocorrelation time;
 //! 4. spectra are [`welch_psd`] of the window with flagged and missing samples replaced by the rolling
 //!    median (the Hampel replacement), so a spike does not whiten the spectrum;
 //! 5. residual-versus-covariate slopes are [`linear_fit_autocorr`] (standard error corrected for
@@ -962,7 +963,8 @@ pub fn report_html(comparisons: &[Comparison], title: &str) -> String {
         "<p>Measured draft force against the simulated prediction of the same run. Residual = measured − \
          predicted; relative error = (predicted − measured) / measured. Statistics use each run's steady window \
          with outliers removed; intervals are 95 % Student t intervals whose sample size is corrected for \
-         the correlation of neighbouring samples, n_eff = n (1 − ρ₁)/(1 + ρ₁).</p>",
+         the samples' autocorrelation, n_eff = n / τ with τ = 1 + 2 Σ ρ<sub>k</sub> summed over every lag \
+         (Geyer's initial monotone sequence).</p>",
     );
     if let Some(c) = comparisons.first() {
         let _ = write!(
@@ -1118,6 +1120,47 @@ mod tests {
         assert!(temp.slope_lo <= 0.0 && 0.0 <= temp.slope_hi, "{temp:?}");
         let json = serde_json::to_string(&c).expect("serialises");
         assert!(json.contains("\"relative_error_pct\"") && !json.contains("scatter"));
+    }
+
+    #[test]
+    fn clods_do_not_bias_the_measured_mean() {
+        // A correct model at 1000 N; the measurement adds clods (3 per second, exponential sizes of
+        // mean 80 N, decaying over 40 ms) and 20 N of sensor noise. The clods' mean is added to the
+        // prediction, so the relative error should scatter about zero. Measured over these 50 runs:
+        // +0.44 % with the textbook k = 3 (it clips the clods' tail), +0.10 % with k = 8, +0.03 %
+        // with k = 12.
+        let (fs, n, seeds) = (200.0, 6000, 50);
+        let mut rng = Rng::new(31);
+        let mut errors = Vec::new();
+        for _ in 0..seeds {
+            let t: Vec<f64> = (0..n).map(|i| i as f64 / fs).collect();
+            let mut clod = 0.0;
+            let decay = (-1.0 / (fs * 0.04)).exp();
+            let measured: Vec<f64> = (0..n)
+                .map(|_| {
+                    clod *= decay;
+                    if rng.uniform() < 3.0 / fs {
+                        clod += -80.0 * (1.0 - rng.uniform()).ln();
+                    }
+                    1000.0 + clod + 20.0 * rng.normal()
+                })
+                .collect();
+            // The clods' mean contribution: rate × size × decay time (a geometric sum).
+            let level = 1000.0 + 3.0 / fs * 80.0 / (1.0 - decay);
+            let predicted = vec![level; n];
+            let c = compare(&CompareInput {
+                run_id: "clods",
+                time: &t,
+                measured: &measured,
+                predicted: &predicted,
+                covariates: Vec::new(),
+            });
+            errors.push(c.relative_error_pct);
+        }
+        let mean = errors.iter().sum::<f64>() / seeds as f64;
+        let sd = (errors.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / (seeds - 1) as f64).sqrt();
+        eprintln!("clods: mean relative error {mean:.3} % (sd {sd:.3} % over {seeds} runs)");
+        assert!(mean.abs() < 0.15, "mean relative error {mean} %");
     }
 
     #[test]

@@ -151,10 +151,36 @@ impl UnitMeta {
     }
 }
 
-/// A frame the decoder could not accept: a frame from our unit that breaks the protocol.
+/// A frame the decoder cannot accept into this run.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
-#[error("{0}")]
-pub struct ProtocolViolation(pub protocol::DecodeError);
+pub enum RunError {
+    /// A frame from our unit that breaks the protocol.
+    #[error("{0}")]
+    Protocol(protocol::DecodeError),
+    /// The unit reports a run other than the one being decoded: the capture spans two runs, whose
+    /// sample indices both start at 0 and would land on each other.
+    #[error(
+        "the unit reports run {new} here, after samples of run {old}: a log holds one run \
+         (log each run with `--until-run-end`, or cut the log before this line)"
+    )]
+    NewRun {
+        /// The run being decoded.
+        old: u16,
+        /// The run the unit now reports.
+        new: u16,
+    },
+    /// A sample index too far from the run's others to be real (a corrupt or crafted index); the
+    /// limit keeps a bad record from claiming gigabytes of blank samples.
+    #[error("sample index {index} lies more than {MAX_SPAN} samples from the run's other samples ({first}..={last})")]
+    Span {
+        /// The index.
+        index: u64,
+        /// The run's first index so far.
+        first: u64,
+        /// The run's last index so far.
+        last: u64,
+    },
+}
 
 /// Incremental run decoder.
 #[derive(Default)]
@@ -163,7 +189,13 @@ pub struct RunDecoder {
     first: Option<u64>,
     /// Highest unwrapped index seen.
     last: u64,
+    /// Receive time of the frame that brought the highest index, ns.
+    last_t: i64,
+    /// Receive time of the first sample's first frame, ns.
+    first_t: i64,
     samples: Vec<Sample>,
+    /// The run the unit reports (run pages, status frames while logging).
+    run: Option<u16>,
     seq_a: Option<u8>,
     seq_b: Option<u8>,
     /// Unit metadata.
@@ -174,8 +206,13 @@ pub struct RunDecoder {
     pub last_status: Option<protocol::Status>,
 }
 
-/// Largest forward jump of the 16-bit index taken as forward; larger ones are read as late frames.
+/// Largest forward jump of the 16-bit index taken as forward when the receive times cannot say;
+/// larger ones are read as late frames.
 const HALF: u64 = 1 << 15;
+
+/// Most samples a run may span, first index to last: 2^25, 46 h at 200 Hz (48 B per sample in
+/// memory, 1.6 GB).
+pub const MAX_SPAN: u64 = 1 << 25;
 
 impl RunDecoder {
     /// A decoder for a new run.
@@ -183,20 +220,46 @@ impl RunDecoder {
         Self::default()
     }
 
-    fn unwrap_index(&self, idx16: u16) -> u64 {
+    /// Output samples per nanosecond: the unit's announced rate, else the rate seen so far.
+    fn samples_per_ns(&self) -> Option<f64> {
+        if let Some(hz) = self.meta.output_rate_hz.filter(|&hz| hz > 0) {
+            return Some(f64::from(hz) * 1e-9);
+        }
+        let n = self.last - self.first?;
+        let dt = self.last_t.checked_sub(self.first_t)?;
+        (n >= 64 && dt > 0).then(|| n as f64 / dt as f64)
+    }
+
+    /// The full index of a 16-bit one: the reading nearest the newest index, unless the receive
+    /// time says more than half a wrap has gone by unseen (an outage), when it picks the wrap.
+    fn unwrap_index(&self, idx16: u16, t_ns: i64) -> u64 {
         let Some(_) = self.first else { return u64::from(idx16) };
         let last16 = (self.last & 0xFFFF) as u16;
         let fwd = u64::from(idx16.wrapping_sub(last16));
-        if fwd < HALF {
-            self.last + fwd
+        // Steps from the newest index: ahead, or behind for a late (reordered) or duplicated frame.
+        let step = if fwd < HALF { fwd as i64 } else { fwd as i64 - 65_536 };
+        let nearest = self.last.saturating_add_signed(step);
+        let Some(rate) = self.samples_per_ns() else {
+            return nearest;
+        };
+        let elapsed = t_ns.saturating_sub(self.last_t) as f64 * rate;
+        if elapsed < (HALF / 2) as f64 {
+            return nearest;
+        }
+        let wraps = ((elapsed - step as f64) / 65_536.0).round();
+        if wraps >= 1.0 && wraps <= (MAX_SPAN >> 16) as f64 {
+            self.last.saturating_add_signed(step + wraps as i64 * 65_536)
         } else {
-            // Behind the newest index: a late (reordered) or duplicated frame.
-            self.last.saturating_sub(u64::from(last16.wrapping_sub(idx16)))
+            nearest
         }
     }
 
-    fn slot(&mut self, index: u64) -> Option<&mut Sample> {
+    fn slot(&mut self, index: u64) -> Result<&mut Sample, RunError> {
         let first = *self.first.get_or_insert(index);
+        let last = self.last.max(first);
+        if index.max(last) - index.min(first) >= MAX_SPAN {
+            return Err(RunError::Span { index, first, last });
+        }
         if index < first {
             // Before the first sample ever seen: a late frame of a sample at the run's very start.
             let shift = (first - index) as usize;
@@ -206,14 +269,21 @@ impl RunDecoder {
         let first = self.first.unwrap_or(index);
         let pos = (index - first) as usize;
         if pos >= self.samples.len() {
-            // A jump of more than 2^15 samples cannot come from loss on a live link; cap memory.
-            if pos - self.samples.len() > 1 << 24 {
-                return None;
-            }
             self.samples.resize(pos + 1, EMPTY);
         }
-        self.last = self.last.max(index);
-        self.samples.get_mut(pos)
+        self.last = last.max(index);
+        Ok(&mut self.samples[pos])
+    }
+
+    /// Takes the run number the unit reports; an error once samples of another run are in.
+    fn check_run(&mut self, run: u16) -> Result<(), RunError> {
+        match self.run {
+            Some(old) if old != run && self.first.is_some() => Err(RunError::NewRun { old, new: run }),
+            _ => {
+                self.run = Some(run);
+                Ok(())
+            }
+        }
     }
 
     fn check_seq(prev: &mut Option<u8>, seq: u8, breaks: &mut u64) {
@@ -226,7 +296,7 @@ impl RunDecoder {
     }
 
     /// Feeds one frame received at `t_ns`.
-    pub fn push(&mut self, t_ns: i64, frame: &CanFrame) -> Result<(), ProtocolViolation> {
+    pub fn push(&mut self, t_ns: i64, frame: &CanFrame) -> Result<(), RunError> {
         self.stats.frames_total += 1;
         let Some(pf) = frame.to_protocol() else {
             self.stats.frames_foreign += 1;
@@ -237,7 +307,7 @@ impl RunDecoder {
             self.stats.frames_foreign += 1;
             return Ok(());
         }
-        let (msg, _) = Message::decode(&pf).map_err(ProtocolViolation)?;
+        let (msg, _) = Message::decode(&pf).map_err(RunError::Protocol)?;
         self.stats.frames_unit += 1;
         match msg {
             Message::SampleA(a) => {
@@ -245,7 +315,7 @@ impl RunDecoder {
                 self.put(a.index, t_ns, 1, |s| {
                     s.draft = f64::from(a.draft_raw) * FORCE_SCALE_N;
                     s.vertical = f64::from(a.vertical_raw) * FORCE_SCALE_N;
-                });
+                })?;
             }
             Message::SampleB(b) => {
                 Self::check_seq(&mut self.seq_b, b.seq, &mut self.stats.seq_breaks);
@@ -253,10 +323,19 @@ impl RunDecoder {
                     s.lateral = f64::from(b.lateral_raw) * FORCE_SCALE_N;
                     s.temp = f64::from(b.temp_raw) * TEMP_SCALE_C;
                     s.flags = b.flags;
-                });
+                })?;
             }
-            Message::RunMeta(m) => self.meta.apply(m),
+            Message::RunMeta(m) => {
+                if let RunMeta::Ident { run, .. } = m {
+                    self.check_run(run)?;
+                }
+                self.meta.apply(m);
+            }
             Message::Status(s) => {
+                // Idle or armed, a unit reports its last run, which may precede this one.
+                if s.state == protocol::NodeState::Logging || self.first.is_some() {
+                    self.check_run(s.run)?;
+                }
                 self.stats.unit_dropped = self.stats.unit_dropped.max(u64::from(s.dropped));
                 self.last_status = Some(s);
             }
@@ -265,13 +344,19 @@ impl RunDecoder {
         Ok(())
     }
 
-    fn put(&mut self, idx16: u16, t_ns: i64, bit: u8, fill: impl FnOnce(&mut Sample)) {
-        let index = self.unwrap_index(idx16);
+    fn put(&mut self, idx16: u16, t_ns: i64, bit: u8, fill: impl FnOnce(&mut Sample)) -> Result<(), RunError> {
+        let index = self.unwrap_index(idx16, t_ns);
         let newest = self.first.map(|_| self.last);
-        let Some(s) = self.slot(index) else { return };
+        if self.first.is_none() {
+            self.first_t = t_ns;
+        }
+        if newest.is_none_or(|n| index > n) {
+            self.last_t = t_ns;
+        }
+        let s = self.slot(index)?;
         if s.have & bit != 0 {
             self.stats.duplicated += 1;
-            return;
+            return Ok(());
         }
         if s.rx_ns == 0 {
             s.rx_ns = t_ns;
@@ -281,14 +366,15 @@ impl RunDecoder {
         if newest.is_some_and(|n| index < n) {
             self.stats.reordered += 1;
         }
+        Ok(())
     }
 
     /// Feeds a stored sample (from an uploaded journal) with its full index.
-    pub fn push_stored(&mut self, index: u64, s: &shovel_firmware::journal::StoredSample) {
-        let Some(slot) = self.slot(index) else { return };
+    pub fn push_stored(&mut self, index: u64, s: &shovel_firmware::journal::StoredSample) -> Result<(), RunError> {
+        let slot = self.slot(index)?;
         if slot.have != 0 {
             self.stats.duplicated += 1;
-            return;
+            return Ok(());
         }
         *slot = Sample {
             draft: f64::from(s.draft_raw) * FORCE_SCALE_N,
@@ -299,6 +385,7 @@ impl RunDecoder {
             rx_ns: 0,
             have: 3,
         };
+        Ok(())
     }
 
     /// Samples so far (live view), first index and counts.
@@ -432,6 +519,109 @@ mod tests {
         );
         assert_eq!(r.samples.len(), 99);
         assert!(r.samples[10].lateral.is_nan() && !r.samples[10].draft.is_nan());
+    }
+
+    /// Frames A and B of samples `indices` (16-bit on the wire), sample i received at `i · dt_ns`.
+    fn timed(indices: std::ops::Range<u64>, dt_ns: i64) -> Vec<(i64, CanFrame)> {
+        let all = frames(1 << 16);
+        indices
+            .flat_map(|i| {
+                let k = (i % (1 << 16)) as usize;
+                let t = i as i64 * dt_ns;
+                [(t, all[2 * k]), (t + 1, all[2 * k + 1])]
+            })
+            .collect()
+    }
+
+    fn ident(run: u16) -> CanFrame {
+        Message::RunMeta(RunMeta::Ident {
+            session: 1,
+            run,
+            output_rate_hz: 200,
+            filter_kind: 0,
+        })
+        .encode(UNIT_SA)
+        .into()
+    }
+
+    fn status(state: protocol::NodeState, run: u16) -> CanFrame {
+        Message::Status(protocol::Status {
+            seq: 0,
+            state,
+            errors: 0,
+            buffer_fill_half_pct: 0,
+            dropped: 0,
+            run,
+        })
+        .encode(UNIT_SA)
+        .into()
+    }
+
+    #[test]
+    fn an_outage_longer_than_half_a_wrap_is_placed_by_the_receive_time() {
+        // 200 s without a frame at 200 Hz: 40 000 samples, more than half the 16-bit index's wrap.
+        let dt = 5_000_000;
+        for announced in [true, false] {
+            let mut d = RunDecoder::new();
+            if announced {
+                d.push(0, &ident(4)).unwrap();
+            }
+            for (t, f) in timed(0..1000, dt).into_iter().chain(timed(41_000..42_000, dt)) {
+                d.push(t, &f).unwrap();
+            }
+            let r = d.finish();
+            assert_eq!(r.index.last(), Some(&41_999), "rate announced: {announced}");
+            assert_eq!(r.stats.samples_missing, 40_000);
+            assert_eq!((r.stats.duplicated, r.stats.reordered), (0, 0));
+            assert_eq!(r.samples.len(), 2000);
+            assert_eq!(
+                r.gaps,
+                vec![Gap {
+                    start_index: 1000,
+                    missing: 40_000
+                }]
+            );
+        }
+    }
+
+    #[test]
+    fn a_second_run_in_one_capture_is_an_error_naming_both_runs() {
+        let mut d = RunDecoder::new();
+        // Before the run: the idle unit reports its last run, then the new run's page.
+        d.push(0, &status(protocol::NodeState::Idle, 3)).unwrap();
+        d.push(1, &ident(4)).unwrap();
+        for (t, f) in timed(0..100, 5_000_000) {
+            d.push(t + 10, &f).unwrap();
+        }
+        d.push(600_000_000, &status(protocol::NodeState::Logging, 4)).unwrap();
+        d.push(700_000_000, &status(protocol::NodeState::Idle, 4)).unwrap();
+        d.push(800_000_000, &ident(4)).unwrap();
+        assert_eq!(d.push(900_000_000, &ident(5)), Err(RunError::NewRun { old: 4, new: 5 }));
+        assert_eq!(
+            d.push(900_000_001, &status(protocol::NodeState::Logging, 5)),
+            Err(RunError::NewRun { old: 4, new: 5 })
+        );
+        let msg = RunError::NewRun { old: 4, new: 5 }.to_string();
+        assert!(
+            msg.contains("run 5") && msg.contains("run 4") && msg.contains("--until-run-end"),
+            "{msg}"
+        );
+    }
+
+    #[test]
+    fn an_index_beyond_the_span_limit_is_an_error_not_gigabytes() {
+        let s = shovel_firmware::journal::StoredSample::default();
+        let mut d = RunDecoder::new();
+        d.push_stored(0xFFFF_FFFE, &s).unwrap();
+        assert!(matches!(d.push_stored(0, &s), Err(RunError::Span { index: 0, .. })));
+        // Checked before anything is allocated (MAX_SPAN blank samples would be 1.6 GB).
+        let mut d = RunDecoder::new();
+        d.push_stored(7, &s).unwrap();
+        assert!(matches!(
+            d.push_stored(7 + MAX_SPAN, &s),
+            Err(RunError::Span { first: 7, .. })
+        ));
+        assert_eq!(d.samples().0.len(), 1);
     }
 
     #[test]

@@ -150,6 +150,7 @@ pub async fn run(out: &Path, speed: f64, progress: bool) -> Result<DemoSummary> 
         max_frames: None,
         until_run_end: true,
         live: progress,
+        force: true,
     };
     let logger = tokio::spawn(async move { logger::run(&log_opts).await });
     // Let the logger join the bus before the unit starts.

@@ -81,9 +81,6 @@ const TIE_AIC: f64 = 10.0;
 /// Largest neighbouring-segment correlation credited when widening the tie band (at most 9×).
 const MAX_SEGMENT_RHO: f64 = 0.8;
 
-/// Hampel threshold for impact spikes, robust standard deviations.
-const OUTLIER_K: f64 = 8.0;
-
 /// Lags tried for the time offset, s (± this, in steps of `LAG_STEP_S`).
 const MAX_LAG_S: f64 = 1.5;
 const LAG_STEP_S: f64 = 0.01;
@@ -222,7 +219,8 @@ pub struct Trend {
 /// What the simulation gets wrong, before any effect.
 #[derive(Clone, Debug, Serialize)]
 pub struct Shortfall {
-    /// Mean residual (measured − predicted) over segments, N, with its 95 % CI.
+    /// Mean residual (measured − predicted) over segments, N, with its 95 % CI (over the runs'
+    /// means with two runs or more: segments of a run are not independent).
     pub bias_n: Interval,
     /// Relative bias, % of the measured mean.
     pub bias_pct: f64,
@@ -318,16 +316,9 @@ fn prepare(c: &RunConditions, s: &Surrogate, m_set: f64, segment_s: f64) -> Resu
     let Some((a, b)) = stats::steady_window(&c.time, &c.draft, &stats::SteadyRule::default()) else {
         return Ok(None);
     };
-    // Only impact spikes are outliers here (k = 8): a tighter rule clips the clods' upper tail and
-    // biases segment means low in proportion to the draft, which reads as a gain error.
-    let out = stats::hampel(
-        &c.draft[a..b],
-        &stats::HampelRule {
-            k: OUTLIER_K,
-            ..Default::default()
-        },
-    )
-    .flags;
+    // Only impact spikes are outliers (the default k = 8): a tighter rule clips the clods' upper
+    // tail and biases segment means low in proportion to the draft, which reads as a gain error.
+    let out = stats::hampel(&c.draft[a..b], &stats::HampelRule::default()).flags;
     let mut ok = vec![false; n];
     for i in a..b {
         ok[i] = c.draft[i].is_finite() && !out[i - a] && p0[i].is_finite();
@@ -1128,9 +1119,36 @@ fn structure_ratio(segs: &[Seg], resid: &[f64]) -> f64 {
     ms / mean_of(diffs)
 }
 
+/// The mean residual with its 95 % interval. Segments of one run correlate and runs differ by
+/// offsets (moisture, say), so with two runs or more the interval is over the runs' mean residuals
+/// (t with runs − 1 degrees of freedom); with one, over its segments corrected for autocorrelation.
+fn bias_interval(segs: &[Seg]) -> Interval {
+    let r: Vec<f64> = segs.iter().map(|s| s.r).collect();
+    let mut run_means = Vec::new();
+    let mut a = 0;
+    while a < segs.len() {
+        let b = (a..segs.len())
+            .find(|&i| segs[i].run != segs[a].run)
+            .unwrap_or(segs.len());
+        run_means.push(mean_of(r[a..b].iter().copied()));
+        a = b;
+    }
+    let ci = if run_means.len() >= 2 {
+        stats::mean_ci(&run_means, 0.95)
+    } else {
+        stats::mean_ci_autocorr(&r, 0.95)
+    };
+    Interval {
+        // The mean over every segment, as the bias in % is.
+        value: mean_of(r.iter().copied()),
+        lo: ci.lo,
+        hi: ci.hi,
+    }
+}
+
 fn shortfall(runs: &[Prepared], segs: &[Seg], peak: f64, peak_hz: f64) -> Shortfall {
     let r: Vec<f64> = segs.iter().map(|s| s.r).collect();
-    let ci = stats::mean_ci(&r, 0.95);
+    let bias = bias_interval(segs);
     let mut meas = Vec::new();
     let mut pred = Vec::new();
     let mut cov: Vec<Vec<f64>> = vec![Vec::new(); runs.first().map_or(0, |p| p.covariates.len())];
@@ -1151,7 +1169,9 @@ fn shortfall(runs: &[Prepared], segs: &[Seg], peak: f64, peak_hz: f64) -> Shortf
                 .iter()
                 .enumerate()
                 .map(|(k, c)| {
-                    let f = stats::linear_fit(&cov[k], &r);
+                    // Segments in run order: neighbours and runs correlate, so the slope's
+                    // standard error counts the autocorrelation of both sequences.
+                    let f = stats::linear_fit_autocorr(&cov[k], &r);
                     Trend {
                         covariate: c.0.into(),
                         unit: c.1.into(),
@@ -1166,12 +1186,8 @@ fn shortfall(runs: &[Prepared], segs: &[Seg], peak: f64, peak_hz: f64) -> Shortf
     let spread = |v: &[f64]| stats::mean_ci(v, 0.95).std;
     let mm = mean_of(meas.iter().copied());
     Shortfall {
-        bias_n: Interval {
-            value: ci.mean,
-            lo: ci.lo,
-            hi: ci.hi,
-        },
-        bias_pct: 100.0 * ci.mean / mm,
+        bias_pct: 100.0 * bias.value / mm,
+        bias_n: bias,
         trends,
         measured_spread_n: spread(&meas),
         predicted_spread_n: spread(&pred),
@@ -1183,6 +1199,48 @@ fn shortfall(runs: &[Prepared], segs: &[Seg], peak: f64, peak_hz: f64) -> Shortf
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_bias_interval_holds_with_correlated_segments_and_run_offsets() {
+        // 6 runs × 25 segments, AR(1) ρ = 0.55 between neighbours, run offsets as large as the
+        // segments' spread: the segments are worth about as many samples as there are runs.
+        let mut rng = shovel_sim::generate::Rng::new(5);
+        let (reps, mut covered, mut naive) = (300, 0, 0);
+        for _ in 0..reps {
+            let mut segs = Vec::new();
+            for run in 0..6 {
+                let offset = rng.normal();
+                let mut e = rng.normal();
+                for _ in 0..25 {
+                    e = 0.55 * e + (1.0 - 0.55f64 * 0.55).sqrt() * rng.normal();
+                    segs.push(Seg {
+                        run,
+                        r: offset + e,
+                        z: [0.0; 6],
+                    });
+                }
+            }
+            let b = bias_interval(&segs);
+            covered += usize::from(b.lo <= 0.0 && 0.0 <= b.hi);
+            let r: Vec<f64> = segs.iter().map(|s| s.r).collect();
+            let n = stats::mean_ci(&r, 0.95);
+            naive += usize::from(n.lo <= 0.0 && 0.0 <= n.hi);
+        }
+        let (covered, naive) = (covered as f64 / reps as f64, naive as f64 / reps as f64);
+        eprintln!("bias interval coverage {covered} (segments as independent: {naive})");
+        assert!(covered >= 0.9, "coverage {covered}");
+        assert!(naive < 0.6, "naive coverage {naive}");
+        // One run: its segments, corrected for their autocorrelation.
+        let one: Vec<Seg> = (0..40)
+            .map(|i| Seg {
+                run: 0,
+                r: f64::from(i % 2),
+                z: [0.0; 6],
+            })
+            .collect();
+        let b = bias_interval(&one);
+        assert!((b.value - 0.5).abs() < 1e-12 && b.lo < 0.5 && b.hi > 0.5, "{b:?}");
+    }
 
     #[test]
     fn notch_removes_its_frequency_and_keeps_others() {

@@ -646,4 +646,35 @@ mod tests {
         let e = parse_candump(bad_dlc, "f.log").err().unwrap();
         assert!(e.to_string().contains("f.log:1: PGN FF10: DLC 4, expected 8"), "{e}");
     }
+
+    #[test]
+    fn a_log_holding_two_runs_is_refused_at_the_second_runs_first_page() {
+        use shovel_firmware::protocol::{Message, RunMeta, SampleA, UNIT_SA};
+        let mut text = String::new();
+        let mut line = |t_ns: i64, m: Message| {
+            let f: crate::frame::CanFrame = m.encode(UNIT_SA).into();
+            crate::candump::write_line(&mut text, t_ns, "can0", &f, None);
+        };
+        let ident = |run| {
+            Message::RunMeta(RunMeta::Ident {
+                session: 1,
+                run,
+                output_rate_hz: 200,
+                filter_kind: 0,
+            })
+        };
+        line(1_000_000_000, ident(7));
+        for i in 0..10u16 {
+            let a = SampleA {
+                seq: i as u8,
+                index: i,
+                draft_raw: 0,
+                vertical_raw: 0,
+            };
+            line(1_000_000_000 + i64::from(i) * 5_000_000, Message::SampleA(a));
+        }
+        line(3_000_000_000, ident(8));
+        let e = parse_candump(&text, "two.log").err().unwrap().to_string();
+        assert!(e.starts_with("two.log:12: the unit reports run 8"), "{e}");
+    }
 }

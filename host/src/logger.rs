@@ -5,8 +5,8 @@
 
 use crate::bus::{AnyBus, BusSpec, CanBus};
 use crate::candump;
-use crate::decode::RunDecoder;
-use anyhow::{Context, Result};
+use crate::decode::{RunDecoder, RunError};
+use anyhow::{bail, Context, Result};
 use serde::Serialize;
 use shovel_firmware::protocol::NodeState;
 use std::io::Write;
@@ -38,6 +38,9 @@ pub struct LogOptions {
     pub until_run_end: bool,
     /// Print a live status line on stderr.
     pub live: bool,
+    /// Overwrite an existing log and run sheet (otherwise an existing log is an error, and an
+    /// existing sheet, perhaps completed by the operator, is kept).
+    pub force: bool,
 }
 
 /// What a capture recorded.
@@ -76,11 +79,19 @@ impl Writer {
 
 /// Runs a capture until a stop condition or Ctrl-C.
 pub async fn run(opts: &LogOptions) -> Result<LogSummary> {
+    if !opts.force && opts.out.exists() {
+        bail!("{}: exists; pass --force to overwrite it", opts.out.display());
+    }
     let mut bus = AnyBus::open(&opts.bus).await?;
-    let file = std::fs::OpenOptions::new()
-        .create(true)
-        .truncate(true)
-        .write(true)
+    let mut open = std::fs::OpenOptions::new();
+    open.write(true);
+    if opts.force {
+        open.create(true).truncate(true);
+    } else {
+        // Also refuses a file that appeared while the bus was opening.
+        open.create_new(true);
+    }
+    let file = open
         .open(&opts.out)
         .with_context(|| format!("{}: cannot create", opts.out.display()))?;
     let mut w = Writer {
@@ -111,7 +122,13 @@ pub async fn run(opts: &LogOptions) -> Result<LogSummary> {
                 candump::write_line(&mut w.buf, r.t_ns, &opts.iface, &r.frame, None);
                 frames += 1;
                 // A frame of ours that breaks the protocol is kept in the log; ingest reports it.
-                let _ = dec.push(r.t_ns, &r.frame);
+                if let Err(e @ RunError::NewRun { .. }) = dec.push(r.t_ns, &r.frame) {
+                    // The live line follows the new run; ingest will refuse the log as it stands.
+                    eprintln!("\nwarning: {}: frame {frames}: {e}", opts.out.display());
+                    dec = RunDecoder::new();
+                    seen_logging = false;
+                    let _ = dec.push(r.t_ns, &r.frame);
+                }
                 if let Some(s) = dec.last_status {
                     if s.state == NodeState::Logging { seen_logging = true; }
                     if opts.until_run_end && seen_logging && s.state != NodeState::Logging { break; }
@@ -180,6 +197,10 @@ fn write_sheet(opts: &LogOptions, meta: &crate::decode::UnitMeta) -> Result<Opti
         _ => None,
     });
     let path = sheet_path(&opts.out);
+    if !opts.force && path.exists() {
+        eprintln!("{}: exists, kept (pass --force to replace it)", path.display());
+        return Ok(Some(path));
+    }
     let text = match &opts.sheet_template {
         Some(tpl) => {
             let text = std::fs::read_to_string(tpl).with_context(|| format!("{}: cannot read", tpl.display()))?;

@@ -68,6 +68,9 @@ enum Cmd {
         /// Stop when the unit ends its run.
         #[arg(long)]
         until_run_end: bool,
+        /// Overwrite an existing log and its run sheet.
+        #[arg(long)]
+        force: bool,
         /// No live status line.
         #[arg(long, short)]
         quiet: bool,
@@ -382,6 +385,7 @@ async fn run(cli: Cli) -> Result<()> {
             duration,
             frames,
             until_run_end,
+            force,
             quiet,
             json,
         } => {
@@ -395,6 +399,7 @@ async fn run(cli: Cli) -> Result<()> {
                 max_frames: frames,
                 until_run_end,
                 live: !quiet && !json,
+                force,
             };
             let s = shovel::logger::run(&opts).await?;
             print(json, &s, |s| {

@@ -494,12 +494,13 @@ mod tests {
     }
 
     #[test]
-    fn block_failures_widen_the_mean_drafts_interval_by_the_ar1_count_and_are_warned() {
-        // ρ = 0.8: 4 000 samples are worth n (1 − ρ)/(1 + ρ) = 444 independent ones.
+    fn block_failures_widen_the_mean_drafts_interval_by_the_correlation_time_and_are_warned() {
+        // AR(1), ρ = 0.8: τ = (1 + ρ)/(1 − ρ) = 9, so 4 000 samples are worth 444 independent ones.
+        // The truncated sum of autocorrelations scatters by about ±17 % (1 sd) on 4 000 samples.
         let mut r = result(4000, 150.0, 90.0, 0.8);
         let ci = draft_ci(&mut r).unwrap();
         assert_eq!(ci.n, 4000, "only the steady part");
-        assert!((ci.n_eff / 444.4 - 1.0).abs() < 0.15, "n_eff {}", ci.n_eff);
+        assert!((ci.n_eff / 444.4 - 1.0).abs() < 0.3, "n_eff {}", ci.n_eff);
         // ±1.96 · 90/√444 = ±8.4 N, 5.6 % of the mean: no warning.
         assert!((ci.half_width() / 8.37 - 1.0).abs() < 0.15, "{}", ci.half_width());
         assert!(r.warnings.is_empty(), "{:?}", r.warnings);

@@ -125,33 +125,82 @@ pub fn lag1_autocorr(x: &[f64]) -> f64 {
     num / m as f64 / den
 }
 
-/// Effective sample size of `n` samples of an AR(1)-like series with lag-1 autocorrelation `rho`:
-/// `n (1 − ρ) / (1 + ρ)` — the number of independent samples whose mean has the same variance.
-///
-/// `ρ` is clamped to `[0, 1)`: negative correlation would *raise* `n_eff` above `n`, which we never
-/// claim (conservative), and NaN (no estimate) counts as 0. The result is at most `n` and at least
-/// `min(n, 2)`, so a t interval with at least one degree of freedom always exists.
-pub fn effective_n(n: usize, rho: f64) -> f64 {
-    let rho = if rho.is_finite() {
-        rho.clamp(0.0, 1.0 - 1e-12)
-    } else {
-        0.0
-    };
+/// The series centred on its finite mean, with non-finite samples set to 0 so that they drop out of
+/// every lagged product; and the number of finite samples.
+fn centred(x: &[f64]) -> (Vec<f64>, usize) {
+    let v = finite(x);
+    let (mean, _) = mean_std(&v);
+    let c = x.iter().map(|a| if a.is_finite() { a - mean } else { 0.0 }).collect();
+    (c, v.len())
+}
+
+/// Sample autocorrelation at lag `k` of a [`centred`] series (the biased `1/n` estimator, whose
+/// sequence is positive definite; pairs across a gap drop out).
+fn autocorr_at(c: &[f64], k: usize, var_sum: f64) -> f64 {
+    if k >= c.len() || var_sum <= 0.0 {
+        return 0.0;
+    }
+    c.iter().zip(&c[k..]).map(|(a, b)| a * b).sum::<f64>() / var_sum
+}
+
+/// Integrated autocorrelation time `τ = 1 + 2 Σ_{k≥1} ρ_k` of a correlation sequence `rho(k)`
+/// (`rho(0)` = 1), truncated by Geyer's initial monotone sequence (Statistical Science 7:473, 1992):
+/// the sums of neighbouring pairs `ρ_2m + ρ_2m+1` are added while positive and never allowed to
+/// grow, up to lag `max_lag`. At least 1. For AR(1) with coefficient ρ it is `(1 + ρ)/(1 − ρ)`.
+fn integrated_time(mut rho: impl FnMut(usize) -> f64, max_lag: usize) -> f64 {
+    let (mut tau, mut prev) = (-1.0, f64::INFINITY);
+    let mut k = 0;
+    while k < max_lag {
+        let pair = if k == 0 { 1.0 + rho(1) } else { rho(k) + rho(k + 1) };
+        // NaN pairs stop the sum too.
+        if pair.is_nan() || pair <= 0.0 {
+            break;
+        }
+        prev = pair.min(prev);
+        tau += 2.0 * prev;
+        k += 2;
+    }
+    tau.max(1.0)
+}
+
+/// Largest lag the autocorrelation sums look at: a third of the series (beyond, too few pairs).
+fn max_lag(n: usize) -> usize {
+    n / 3
+}
+
+/// Effective sample size of `n` samples with integrated autocorrelation time `tau`: `n / τ`, the
+/// number of independent samples whose mean has the same variance, kept within `[min(n, 2), n]`
+/// so a t interval with at least one degree of freedom always exists and `n` is never exceeded.
+pub fn effective_n(n: usize, tau: f64) -> f64 {
     let n = n as f64;
-    (n * (1.0 - rho) / (1.0 + rho)).clamp(n.min(2.0), n)
+    let tau = if tau.is_finite() { tau.max(1.0) } else { 1.0 };
+    (n / tau).clamp(n.min(2.0), n)
+}
+
+/// Integrated autocorrelation time of the finite samples of `x` ([`effective_n`] of `n` is `n / τ`),
+/// by Geyer's initial monotone sequence; 1 with fewer than three finite samples or zero variance.
+pub fn autocorr_time(x: &[f64]) -> f64 {
+    let (c, n) = centred(x);
+    let var_sum: f64 = c.iter().map(|a| a * a).sum();
+    if n < 3 || var_sum <= 0.0 {
+        return 1.0;
+    }
+    integrated_time(|k| autocorr_at(&c, k, var_sum), max_lag(x.len()))
 }
 
 /// Mean with a t confidence interval at `level` for an autocorrelated series, such as 200 Hz force
 /// samples, whose neighbours are far from independent.
 ///
 /// The standard error is `std / √n_eff` and the t quantile has `n_eff − 1` degrees of freedom, with
-/// `n_eff` from [`effective_n`] and the lag-1 autocorrelation from [`lag1_autocorr`]. This is exact for
-/// an AR(1) process in the large-sample limit and a reasonable first correction for smoother signals;
-/// treating 200 Hz samples as independent would make the interval several times too narrow.
+/// `n_eff = n / τ` ([`effective_n`], [`autocorr_time`]). The whole autocorrelation sequence counts,
+/// not only lag 1: a draft trace is white noise plus slow variation (soil over a second or more),
+/// for which `n(1 − ρ₁)/(1 + ρ₁)` comes out several times too large. The lag-1 correlation is
+/// reported beside it.
 pub fn mean_ci_autocorr(x: &[f64], level: f64) -> MeanCi {
     let rho = lag1_autocorr(x);
+    let tau = autocorr_time(x);
     mean_ci_from(x, level, if rho.is_finite() { rho } else { 0.0 }, |n| {
-        effective_n(n, rho)
+        effective_n(n, tau)
     })
 }
 
@@ -333,11 +382,13 @@ pub struct HampelRule {
 }
 
 impl Default for HampelRule {
-    /// ±100 samples (1 s at 200 Hz), k = 3.
+    /// ±100 samples (1 s at 200 Hz), k = 8: impact spikes only. A draft trace is skewed by its
+    /// clods, and the textbook k = 3 clips their upper tail, biasing the mean low in proportion to
+    /// the draft (about 0.4 % of it with the campaign generator's clods).
     fn default() -> Self {
         HampelRule {
             half_width: 100,
-            k: 3.0,
+            k: 8.0,
         }
     }
 }
@@ -874,10 +925,10 @@ pub fn linear_fit(x: &[f64], y: &[f64]) -> LineFit {
 /// As [`linear_fit`], with the slope's standard error and p-value corrected for autocorrelated
 /// samples (a residual trace against a smooth covariate at 200 Hz).
 ///
-/// The correction (Bretherton et al. 1999, J. Climate 12:1990) uses the lag-1 autocorrelations of `x`
-/// and of the fit's residuals: `ρ = max(ρₓ · ρₑ, 0)`, `n_eff = n (1 − ρ)/(1 + ρ)` clamped to `[3, n]`,
-/// `Var(slope)` multiplied by `n / n_eff`, and `n_eff − 2` degrees of freedom. Slope and intercept are the
-/// OLS ones.
+/// The correction (Bretherton et al. 1999, J. Climate 12:1990) uses the autocorrelations of `x` and of
+/// the fit's residuals at every lag: `n_eff = n / (1 + 2 Σ_k ρₓ(k) ρₑ(k))`, the sum truncated as in
+/// [`autocorr_time`], clamped to `[3, n]`; `Var(slope)` is multiplied by `n / n_eff`, with `n_eff − 2`
+/// degrees of freedom. Slope and intercept are the OLS ones.
 pub fn linear_fit_autocorr(x: &[f64], y: &[f64]) -> LineFit {
     let (p, masked_x, skipped) = pairs(x, y);
     let mut fit = fit_pairs(&p, skipped);
@@ -891,9 +942,15 @@ pub fn linear_fit_autocorr(x: &[f64], y: &[f64]) -> LineFit {
         .zip(y)
         .map(|(a, b)| b - fit.intercept - fit.slope * a)
         .collect();
-    let rho = lag1_autocorr(&masked_x) * lag1_autocorr(&resid);
+    let (cx, _) = centred(&masked_x);
+    let (ce, _) = centred(&resid);
+    let (vx, ve): (f64, f64) = (cx.iter().map(|a| a * a).sum(), ce.iter().map(|a| a * a).sum());
+    let tau = integrated_time(
+        |k| autocorr_at(&cx, k, vx) * autocorr_at(&ce, k, ve),
+        max_lag(masked_x.len()),
+    );
     let n = fit.n as f64;
-    let n_eff = effective_n(fit.n, if rho.is_finite() { rho } else { 0.0 }).max(3.0);
+    let n_eff = effective_n(fit.n, tau).max(3.0);
     fit.n_eff = n_eff;
     fit.df = n_eff - 2.0;
     fit.slope_se *= (n / n_eff).sqrt();
@@ -958,14 +1015,57 @@ mod tests {
     }
 
     #[test]
-    fn effective_n_follows_the_ar1_formula_and_never_exceeds_n() {
-        assert!((effective_n(1000, 0.5) - 1000.0 / 3.0).abs() < 1e-9);
-        assert_eq!(effective_n(1000, -0.4), 1000.0);
+    fn effective_n_divides_by_the_autocorrelation_time_and_never_exceeds_n() {
+        assert!((effective_n(1000, 3.0) - 1000.0 / 3.0).abs() < 1e-9);
+        assert_eq!(effective_n(1000, 0.4), 1000.0);
         assert_eq!(effective_n(1000, f64::NAN), 1000.0);
-        assert_eq!(effective_n(1000, 1.0), 2.0);
+        assert_eq!(effective_n(1000, 1e9), 2.0);
+        // AR(1) with φ = 0.9: τ = (1 + φ)/(1 − φ) = 19.
         let mut rng = Rng::new(7);
         let x = ar1(&mut rng, 20_000, 0.0, 0.9);
         assert!((lag1_autocorr(&x) - 0.9).abs() < 0.02, "{}", lag1_autocorr(&x));
+        let tau = autocorr_time(&x);
+        assert!((tau / 19.0 - 1.0).abs() < 0.2, "τ {tau}");
+        // White noise: τ near 1; constants and tiny series: 1.
+        let w: Vec<f64> = (0..20_000).map(|_| rng.normal()).collect();
+        assert!((autocorr_time(&w) - 1.0).abs() < 0.1, "{}", autocorr_time(&w));
+        assert_eq!(autocorr_time(&[2.0; 50]), 1.0);
+        assert_eq!(autocorr_time(&[1.0, f64::NAN]), 1.0);
+    }
+
+    /// White noise (sd `white`) plus an Ornstein–Uhlenbeck part (sd `slow`, correlation time `tc`
+    /// samples): a draft trace's sensor noise and clods on top of the soil's slow variation.
+    fn white_plus_slow(rng: &mut Rng, n: usize, white: f64, slow: f64, tc: f64) -> Vec<f64> {
+        let phi = (-1.0 / tc).exp();
+        let mut e = slow * rng.normal();
+        (0..n)
+            .map(|_| {
+                e = phi * e + slow * (1.0 - phi * phi).sqrt() * rng.normal();
+                e + white * rng.normal()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_interval_holds_for_white_noise_on_slow_variation_where_lag_one_fails() {
+        // 20 N of noise over 15 N of variation correlated over 50 samples: ρ₁ ≈ 0.35, so the lag-1
+        // formula takes 2000 samples for ~960 independent ones; the truth is near 55. Measured: 0.89
+        // coverage (the estimate of τ runs a little low on 2000 samples), 0.355 with the lag-1 formula.
+        let mut rng = Rng::new(23);
+        let reps = 200;
+        let (mut covered, mut lag1_covered) = (0, 0);
+        for _ in 0..reps {
+            let x = white_plus_slow(&mut rng, 2000, 20.0, 15.0, 50.0);
+            let ci = mean_ci_autocorr(&x, 0.95);
+            covered += usize::from(ci.lo <= 0.0 && 0.0 <= ci.hi);
+            let rho = ci.lag1.clamp(0.0, 0.999);
+            let half_lag1 = 1.96 * ci.std / (2000.0 * (1.0 - rho) / (1.0 + rho)).sqrt();
+            lag1_covered += usize::from(ci.mean.abs() <= half_lag1);
+        }
+        let (covered, lag1_covered) = (covered as f64 / reps as f64, lag1_covered as f64 / reps as f64);
+        eprintln!("white on slow: coverage {covered} (lag-1 formula {lag1_covered})");
+        assert!(covered >= 0.85, "coverage {covered}");
+        assert!(lag1_covered < 0.6, "lag-1 coverage {lag1_covered}");
     }
 
     #[test]
@@ -1306,6 +1406,19 @@ mod tests {
         let (naive, corrected) = (naive as f64 / reps as f64, corrected as f64 / reps as f64);
         assert!(corrected <= 0.12, "corrected false-positive rate {corrected}");
         assert!(naive >= 0.3, "naive false-positive rate {naive}");
+        // The same with white noise on slow variation, against a slow sine (ρₓ · ρₑ ≈ 0.35 at lag 1).
+        let cov: Vec<f64> = (0..2000).map(|i| (i as f64 / 300.0).sin()).collect();
+        let mut corrected = 0;
+        for _ in 0..reps {
+            let e = white_plus_slow(&mut rng, 2000, 20.0, 15.0, 50.0);
+            corrected += usize::from(linear_fit_autocorr(&cov, &e).p_slope < 0.05);
+        }
+        let corrected = corrected as f64 / reps as f64;
+        eprintln!("white on slow: slope false-positive rate {corrected}");
+        assert!(
+            corrected <= 0.12,
+            "corrected false-positive rate, white on slow {corrected}"
+        );
     }
 
     #[test]

@@ -79,7 +79,8 @@ pub fn decode_run_bytes(bytes: &[u8]) -> Result<DecodedRun> {
             RecordKind::Samples => {
                 let s = Samples::parse(payload).map_err(|e| anyhow::anyhow!("record at byte {at}: {e}"))?;
                 for (index, sample) in s {
-                    dec.push_stored(u64::from(index), &sample);
+                    dec.push_stored(u64::from(index), &sample)
+                        .map_err(|e| anyhow::anyhow!("record at byte {at}: {e}"))?;
                 }
             }
             RecordKind::RunEnd => {
@@ -234,4 +235,35 @@ pub async fn fetch(
         retries,
         resumed_from_block: resume_block,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shovel_firmware::journal::{encode_record, encode_samples, StoredSample};
+
+    fn samples_record(first_index: u32, seq: u32) -> Vec<u8> {
+        let mut payload = [0u8; 64];
+        let n = encode_samples(first_index, &[StoredSample::default()], &mut payload).unwrap();
+        let mut out = [0u8; 128];
+        let len = encode_record(RecordKind::Samples, 1, 2, seq, &payload[..n], &mut out).unwrap();
+        out[..len].to_vec()
+    }
+
+    #[test]
+    fn a_crafted_index_far_from_the_others_is_an_error_naming_the_record() {
+        // Two valid records whose indices lie four billion samples apart used to ask for ~200 GB.
+        let mut bytes = samples_record(0xFFFF_FFFE, 0);
+        let second_at = bytes.len();
+        bytes.extend(samples_record(0, 1));
+        let e = format!("{:#}", decode_run_bytes(&bytes).unwrap_err());
+        assert!(
+            e.contains(&format!("record at byte {second_at}")) && e.contains("samples from the run"),
+            "{e}"
+        );
+        // The same records close together decode.
+        let mut bytes = samples_record(0, 0);
+        bytes.extend(samples_record(1, 1));
+        assert_eq!(decode_run_bytes(&bytes).unwrap().samples.len(), 2);
+    }
 }

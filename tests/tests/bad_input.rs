@@ -202,6 +202,32 @@ fn bad_bus_and_unknown_trace_kinds_are_clear() {
 }
 
 #[test]
+fn log_refuses_to_overwrite_an_existing_log_and_keeps_it() {
+    let dir = tempdir();
+    let log = dir.path().join("field.log");
+    std::fs::write(&log, "(1.000000) can0 123#00\n").unwrap();
+    // Checked before the bus is opened: nothing listens on port 1.
+    let err = fails(
+        shovel()
+            .args([
+                "log",
+                "--quiet",
+                "--bus",
+                "vbus://127.0.0.1:1/can0",
+                "--duration",
+                "1",
+                "--out",
+            ])
+            .arg(&log),
+    );
+    assert!(
+        err.contains("field.log") && err.contains("exists") && err.contains("--force"),
+        "{err}"
+    );
+    assert_eq!(std::fs::read_to_string(&log).unwrap(), "(1.000000) can0 123#00\n");
+}
+
+#[test]
 fn soil_commands_compute_the_mass_balance_and_refuse_impossible_input() {
     let out = ok(shovel().args(["soil", "water", "--mass-g", "1000", "--from-pct", "5", "--to-pct", "12"]));
     let text = String::from_utf8_lossy(&out.stdout);

@@ -38,6 +38,9 @@ fn replayed_trace_logs_to_the_same_hdf5_and_upload_matches_live() {
 
     // 2. The replayer puts the original trace back on the bus; a second logger records it.
     let replayed = d.join("replayed.log");
+    // A sheet the operator already completed is kept, not replaced by an empty template.
+    let sheet2 = d.join("replayed.toml");
+    std::fs::write(&sheet2, "# completed by the operator\n").unwrap();
     let logger = shovel()
         .args(["log", "--quiet", "--json", "--bus", &hub.bus("can0"), "--out"])
         .arg(&replayed)
@@ -51,7 +54,10 @@ fn replayed_trace_logs_to_the_same_hdf5_and_upload_matches_live() {
         .arg(&original)
         .args(["--bus", &hub.bus("can0"), "--speed", "4"]));
     assert!(logger.wait_with_output().unwrap().status.success());
-    let sheet2 = d.join("replayed.toml");
+    assert_eq!(
+        std::fs::read_to_string(&sheet2).unwrap(),
+        "# completed by the operator\n"
+    );
     with_run_id(&sheet, &sheet2, "replayed");
     let s1 = ingest(&replayed, &sheet2, &campaign);
     assert_eq!(s1["samples"], s0["samples"]);

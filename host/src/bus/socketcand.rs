@@ -49,13 +49,21 @@ pub enum ParseError {
     },
 }
 
+/// A hex number of ASCII hex digits only (`from_str_radix` alone takes a leading `+`).
+fn hex(tok: &str) -> Option<u32> {
+    if tok.is_empty() || tok.len() > 8 || !tok.bytes().all(|b| b.is_ascii_hexdigit()) {
+        return None;
+    }
+    u32::from_str_radix(tok, 16).ok()
+}
+
 fn parse_id(tok: &str) -> Option<(u32, bool)> {
     let ext = match tok.len() {
         1..=3 => false,
         8 => true,
         _ => return None,
     };
-    let id = u32::from_str_radix(tok, 16).ok()?;
+    let id = hex(tok)?;
     if (ext && id > 0x1FFF_FFFF) || (!ext && id > 0x7FF) {
         return None;
     }
@@ -85,15 +93,17 @@ pub fn parse(msg: &str) -> Result<Msg, ParseError> {
             let (id, ext) = toks.next().and_then(parse_id).ok_or_else(|| field("bad id"))?;
             let len = toks
                 .next()
-                .and_then(|t| u8::from_str_radix(t, 16).ok())
+                .and_then(hex)
                 .filter(|&l| l <= 8)
+                .map(|l| l as u8)
                 .ok_or_else(|| field("bad length"))?;
             let mut data = [0u8; 8];
             for slot in data.iter_mut().take(usize::from(len)) {
                 *slot = toks
                     .next()
                     .filter(|t| t.len() <= 2)
-                    .and_then(|t| u8::from_str_radix(t, 16).ok())
+                    .and_then(hex)
+                    .map(|b| b as u8)
                     .ok_or_else(|| field("bad or missing data byte"))?;
             }
             if toks.next().is_some() {
@@ -104,17 +114,22 @@ pub fn parse(msg: &str) -> Result<Msg, ParseError> {
         "frame" => {
             let (id, ext) = toks.next().and_then(parse_id).ok_or_else(|| field("bad id"))?;
             let t_ns = toks.next().and_then(parse_time).ok_or_else(|| field("bad time"))?;
-            let hex = toks.next().unwrap_or("");
-            if hex.len() % 2 != 0 || hex.len() > 16 || toks.next().is_some() {
+            let digits = toks.next().unwrap_or("");
+            // ASCII only, so the byte slicing below stays on character boundaries.
+            if digits.len() % 2 != 0
+                || digits.len() > 16
+                || !digits.bytes().all(|b| b.is_ascii_hexdigit())
+                || toks.next().is_some()
+            {
                 return Err(field("bad data"));
             }
             let mut data = [0u8; 8];
-            for (i, slot) in data.iter_mut().enumerate().take(hex.len() / 2) {
-                *slot = u8::from_str_radix(&hex[2 * i..2 * i + 2], 16).map_err(|_| field("bad data"))?;
+            for (i, slot) in data.iter_mut().enumerate().take(digits.len() / 2) {
+                *slot = hex(&digits[2 * i..2 * i + 2]).ok_or_else(|| field("bad data"))? as u8;
             }
             Msg::Frame {
                 t_ns,
-                frame: CanFrame::data_frame(id, ext, &data[..hex.len() / 2]),
+                frame: CanFrame::data_frame(id, ext, &data[..digits.len() / 2]),
             }
         }
         "error" => Msg::Error(inner.trim().to_string()),
@@ -256,6 +271,12 @@ mod tests {
         assert!(parse("< send 123 2 1 >").is_err());
         assert!(parse("send 123 0").is_err());
         assert!(parse("< frame 123 x.5 00 >").is_err());
+        // Multi-byte characters of even byte length used to panic on slicing.
+        assert!(parse("< frame 123 1.0 €0 >").is_err());
+        assert!(parse("< frame 123 1.0 é >").is_err());
+        assert!(parse("< send +FF 1 0 >").is_err());
+        assert!(parse("< send 123 1 +f >").is_err());
+        assert!(parse("< send 123 +1 0 >").is_err());
     }
 
     #[test]
@@ -272,6 +293,12 @@ mod tests {
         fn never_panics(bytes in proptest::collection::vec(any::<u8>(), 0..300)) {
             let mut sp = Splitter::default();
             sp.feed(&bytes, |m| { if let Ok(s) = m { let _ = parse(s); } });
+        }
+
+        #[test]
+        fn never_panics_on_frame_like_text(data in "\\PC{0,20}") {
+            let _ = parse(&format!("< frame 123 1.0 {data} >"));
+            let _ = parse(&format!("< send 123 2 {data} >"));
         }
 
         #[test]
