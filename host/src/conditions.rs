@@ -208,10 +208,14 @@ pub fn read_csv(path: &Path, defaults: [Option<f64>; 3]) -> Result<RunConditions
         }
         let mut row = Vec::with_capacity(vals.len());
         for (j, v) in vals.iter().enumerate() {
-            let x: f64 = v
-                .trim()
-                .parse()
-                .map_err(|_| anyhow::anyhow!("{name}:{}: column `{}`: not a number: `{}`", i + 1, cols[j], v.trim()))?;
+            let x: f64 = v.trim().parse().ok().filter(|x: &f64| x.is_finite()).ok_or_else(|| {
+                anyhow::anyhow!(
+                    "{name}:{}: column `{}`: not a finite number: `{}`",
+                    i + 1,
+                    cols[j],
+                    v.trim()
+                )
+            })?;
             row.push(x);
         }
         if let Some(prev) = rows.last() {
@@ -279,6 +283,12 @@ mod tests {
         assert!(e.contains("c.csv:3") && e.contains("speed_m_per_s"), "{e}");
         let e = read_csv(&p, [None, None, None]).unwrap_err().to_string();
         assert!(e.contains("moisture_pct_wet"), "{e}");
+        // `nan` and `inf` parse as floats; they are not conditions.
+        for bad in ["nan", "inf", "-infinity"] {
+            std::fs::write(&p, format!("time,speed_m_per_s,depth_m\n0,0.2,0.15\n{bad},0.2,0.15\n")).unwrap();
+            let e = read_csv(&p, [None, None, Some(8.0)]).unwrap_err().to_string();
+            assert!(e.contains("c.csv:3") && e.contains("column `time`"), "{e}");
+        }
     }
 
     #[test]

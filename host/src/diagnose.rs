@@ -306,6 +306,31 @@ fn mean_of(v: impl Iterator<Item = f64>) -> f64 {
     }
 }
 
+/// Bulk density at the surface from the run's cores `(position, depth, value)`: the straight line
+/// through them extrapolated to zero depth when they span two depths or more (a gradient's cores
+/// all lie below the surface), the shallowest core's value otherwise, nominal without cores.
+fn surface_density(cores: &[(f64, f64, f64)]) -> f64 {
+    let ok: Vec<(f64, f64)> = cores
+        .iter()
+        .filter(|c| c.1.is_finite() && c.2.is_finite())
+        .map(|c| (c.1, c.2))
+        .collect();
+    let n = ok.len() as f64;
+    let (zm, vm) = (
+        ok.iter().map(|c| c.0).sum::<f64>() / n,
+        ok.iter().map(|c| c.1).sum::<f64>() / n,
+    );
+    let sxx: f64 = ok.iter().map(|c| (c.0 - zm).powi(2)).sum();
+    let sxy: f64 = ok.iter().map(|c| (c.0 - zm) * (c.1 - vm)).sum();
+    // Depths a millimetre apart or less are one depth.
+    if sxx > 1e-6 * n {
+        return vm - sxy / sxx * zm;
+    }
+    ok.iter()
+        .min_by(|x, y| x.0.total_cmp(&y.0))
+        .map_or(NOMINAL_DENSITY, |c| c.1)
+}
+
 /// Prepares one run: baseline, regressors, window, outliers, segments.
 fn prepare(c: &RunConditions, s: &Surrogate, m_set: f64, segment_s: f64) -> Result<Option<Prepared>> {
     let n = c.time.len();
@@ -319,11 +344,8 @@ fn prepare(c: &RunConditions, s: &Surrogate, m_set: f64, segment_s: f64) -> Resu
     // Only impact spikes are outliers (the default k = 8): a tighter rule clips the clods' upper
     // tail and biases segment means low in proportion to the draft, which reads as a gain error.
     let out = stats::hampel(&c.draft[a..b], &stats::HampelRule::default()).flags;
-    let mut ok = vec![false; n];
-    for i in a..b {
-        ok[i] = c.draft[i].is_finite() && !out[i - a] && p0[i].is_finite();
-    }
-    // Tare at the run's start: the temperature the firmware zeroed at.
+    // Tare at the run's start: the temperature the firmware zeroed at (the first reading if the
+    // first half second has none; a run without any gives the thermal term nothing to fit).
     let t0 = c.time[0];
     let tare_t = stats::median(
         &c.time
@@ -333,11 +355,21 @@ fn prepare(c: &RunConditions, s: &Surrogate, m_set: f64, segment_s: f64) -> Resu
             .map(|(_, v)| *v)
             .collect::<Vec<f64>>(),
     );
-    let rho0 = c
-        .bulk_density
-        .iter()
-        .min_by(|x, y| x.1.total_cmp(&y.1))
-        .map_or(NOMINAL_DENSITY, |d| d.2);
+    let tare_t = if tare_t.is_finite() {
+        tare_t
+    } else {
+        c.bridge_temp
+            .iter()
+            .copied()
+            .find(|v| v.is_finite())
+            .unwrap_or(f64::NAN)
+    };
+    let thermal: Vec<f64> = if tare_t.is_finite() {
+        c.bridge_temp.iter().map(|t| t - tare_t).collect()
+    } else {
+        vec![0.0; n]
+    };
+    let rho0 = surface_density(&c.bulk_density);
     let has_m = c.moisture_pct_wet.iter().any(|m| m.is_finite());
     let z_m: Vec<f64> = (0..n)
         .map(|i| {
@@ -353,22 +385,28 @@ fn prepare(c: &RunConditions, s: &Surrogate, m_set: f64, segment_s: f64) -> Resu
         (0..n).map(|i| s.d_depth(c.speed[i], c.depth[i], m_set)).collect(),
         z_m,
         (0..n).map(|i| p0[i] * c.depth[i] / (2.0 * rho0)).collect(),
-        c.bridge_temp.iter().map(|t| t - tare_t).collect(),
+        thermal,
         p0.clone(),
     ];
+    // A sample is usable with its draft, baseline and every regressor: a lost frame B (NaN
+    // temperature) costs its sample, not its segment.
+    let mut ok = vec![false; n];
+    for i in a..b {
+        ok[i] = c.draft[i].is_finite() && !out[i - a] && p0[i].is_finite() && z.iter().all(|zj| zj[i].is_finite());
+    }
     let rate = if c.rate_hz.is_finite() && c.rate_hz > 0.0 {
         c.rate_hz
     } else {
         1.0 / stats::sample_interval(&c.time).unwrap_or(1.0)
     };
-    // Segments with at least half their samples usable and finite regressors; every later pass
-    // (fits, lags, folds, trends, figures) walks this one list.
+    // Segments with at least half their samples usable; every later pass (fits, lags, folds,
+    // trends, figures) walks this one list.
     let mut segments = Vec::new();
     let len = (segment_s * rate).round().max(2.0) as usize;
     let mut i = a;
     while i + len <= b {
         let idx: Vec<usize> = (i..i + len).filter(|&k| ok[k]).collect();
-        if idx.len() * 2 >= len && z.iter().all(|zj| idx.iter().all(|&k| zj[k].is_finite())) {
+        if idx.len() * 2 >= len {
             segments.push(Segment { a: i, b: i + len, idx });
         }
         i += len;
@@ -1199,6 +1237,59 @@ fn shortfall(runs: &[Prepared], segs: &[Seg], peak: f64, peak_hz: f64) -> Shortf
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn lost_temperature_readings_cost_their_samples_not_their_segments() {
+        let s = crate::fieldcli::bundled_surrogate().unwrap();
+        let n = 6000;
+        let (speed, depth) = (vec![0.3; n], vec![0.07; n]);
+        let draft: Vec<f64> = (0..n).map(|i| s.predict(0.3, 0.07, 9.56) + (i % 7) as f64).collect();
+        let run = |bridge_temp: Vec<f64>| RunConditions {
+            run_id: "r".into(),
+            time: (0..n).map(|i| i as f64 / 200.0).collect(),
+            draft: draft.clone(),
+            bridge_temp,
+            speed: speed.clone(),
+            position: (0..n).map(|i| 0.3 * i as f64 / 200.0).collect(),
+            depth: depth.clone(),
+            moisture_pct_wet: vec![9.56; n],
+            sources: [crate::conditions::Source::Setpoint; 3],
+            rate_hz: 200.0,
+            bulk_density: Vec::new(),
+        };
+        let whole = prepare(&run(vec![20.0; n]), &s, 9.56, 1.0).unwrap().unwrap();
+        // 1 % of frames B lost.
+        let lossy: Vec<f64> = (0..n).map(|i| if i % 100 == 0 { f64::NAN } else { 20.0 }).collect();
+        let p = prepare(&run(lossy), &s, 9.56, 1.0).unwrap().unwrap();
+        assert!(whole.segments.len() >= 20, "{}", whole.segments.len());
+        assert_eq!(p.segments.len(), whole.segments.len());
+        // None in the first half second: the tare is the first reading after it (the first
+        // segment, more than half without temperature, goes).
+        let late: Vec<f64> = (0..n).map(|i| if i < 100 { f64::NAN } else { 20.0 }).collect();
+        let p = prepare(&run(late), &s, 9.56, 1.0).unwrap().unwrap();
+        assert!(p.segments.len() + 1 >= whole.segments.len(), "{}", p.segments.len());
+        assert!(p.z[4].iter().all(|v| v.is_nan() || *v == 0.0));
+        // No temperature at all: the thermal term is empty, the rest goes on.
+        let p = prepare(&run(vec![f64::NAN; n]), &s, 9.56, 1.0).unwrap().unwrap();
+        assert_eq!(p.segments.len(), whole.segments.len());
+        assert!(p.z[4].iter().all(|v| *v == 0.0));
+    }
+
+    #[test]
+    fn the_surface_density_is_the_cores_line_at_zero_depth() {
+        // Cores of a gradient of 2000 kg/m⁴ below a 1450 kg/m³ surface, at 0.05 and 0.2 m.
+        let cores = [
+            (1.0, 0.05, 1550.0),
+            (1.0, 0.2, 1850.0),
+            (2.0, 0.05, 1550.0),
+            (2.0, 0.2, 1850.0),
+        ];
+        assert!((surface_density(&cores) - 1450.0).abs() < 1e-9);
+        assert!((surface_density(&cores[..2]) - 1450.0).abs() < 1e-9);
+        assert_eq!(surface_density(&[(0.0, 0.1, 1500.0), (3.0, 0.1, 1520.0)]), 1500.0);
+        assert_eq!(surface_density(&[]), NOMINAL_DENSITY);
+        assert_eq!(surface_density(&[(0.0, f64::NAN, 1500.0)]), NOMINAL_DENSITY);
+    }
 
     #[test]
     fn the_bias_interval_holds_with_correlated_segments_and_run_offsets() {

@@ -318,7 +318,7 @@ pub async fn run(cmd: FieldCmd) -> Result<()> {
                 }
                 write_prediction(c, &s, &points, &pred, &path)?;
                 let mut outside: Vec<String> = Vec::new();
-                for p in points.iter().step_by(50) {
+                for p in &points {
                     for f in s.outside(*p) {
                         if !outside.iter().any(|o| o == f) {
                             outside.push(f.to_string());

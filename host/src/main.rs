@@ -494,8 +494,15 @@ async fn run(cli: Cli) -> Result<()> {
             let r = shovel::replay::replay_file(&file, run.as_deref(), &bus, &opts).await?;
             print(json, &r, |r| {
                 println!(
-                    "replayed {} frames in {:.2} s; pacing error p50 {:.0} µs, p99 {:.0} µs",
-                    r.frames, r.seconds, r.pacing_us[0], r.pacing_us[1]
+                    "replayed {} frames in {:.2} s; pacing error p50 {:.0} µs, p99 {:.0} µs{}",
+                    r.frames,
+                    r.seconds,
+                    r.pacing_us[0],
+                    r.pacing_us[1],
+                    match r.skipped_error_frames {
+                        0 => String::new(),
+                        n => format!("; {n} error frames in the log not sent"),
+                    }
                 )
             })?;
         }

@@ -64,6 +64,9 @@ pub struct ReplayReport {
     pub seconds: f64,
     /// Pacing error (actual − due send time) percentiles, µs: p50, p99, max.
     pub pacing_us: [f64; 3],
+    /// Error frames in the log, not sent: they report the bus's condition when it was logged, no
+    /// node sent them (python-can's player skips them too).
+    pub skipped_error_frames: u64,
 }
 
 /// Reads the frames of a candump log (lines not starting with `(` are skipped, as canplayer does).
@@ -133,14 +136,10 @@ async fn wait_until(due: Instant) {
 
 /// Replays `items` onto `bus`.
 pub async fn replay(bus: &mut impl CanBus, items: &[Item], opts: &ReplayOptions) -> Result<ReplayReport> {
-    let selected: Vec<&Item> = if opts.map.is_empty() {
-        items.iter().collect()
-    } else {
-        items
-            .iter()
-            .filter(|it| opts.map.iter().any(|(_, i)| *i == it.iface))
-            .collect()
-    };
+    let mapped = |it: &&Item| opts.map.is_empty() || opts.map.iter().any(|(_, i)| *i == it.iface);
+    let is_error = |it: &&Item| it.frame.flags & crate::frame::ERR != 0;
+    let skipped_error_frames = items.iter().filter(mapped).filter(is_error).count() as u64;
+    let selected: Vec<&Item> = items.iter().filter(mapped).filter(|it| !is_error(it)).collect();
     let start = Instant::now();
     let mut errors = Vec::with_capacity(selected.len().min(1 << 20));
     let mut sent = 0u64;
@@ -182,6 +181,7 @@ pub async fn replay(bus: &mut impl CanBus, items: &[Item], opts: &ReplayOptions)
             percentile(&errors, 0.99),
             errors.last().copied().unwrap_or(0.0),
         ],
+        skipped_error_frames,
     })
 }
 
@@ -271,8 +271,14 @@ mod tests {
             ..Default::default()
         };
         let t0 = Instant::now();
+        // An error frame in the log (as candump writes bus errors) is skipped, not an abort.
+        let mut items = items;
+        let mut err = item(15_000, "can0", 0x20000080);
+        err.frame.flags = crate::frame::ERR;
+        items.insert(2, err);
         let rep = replay(&mut tx, &items, &opts).await.unwrap();
         assert_eq!(rep.frames, 7);
+        assert_eq!(rep.skipped_error_frames, 1);
         assert_eq!(
             collect(&mut rx, 7).await.iter().map(|g| g.1).collect::<Vec<_>>(),
             [1, 2, 3, 4, 5, 6, 7]

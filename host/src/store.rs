@@ -397,17 +397,31 @@ pub fn read_run(path: &Path, run_id: &str) -> Result<RunView> {
     let g = f
         .group(&format!("runs/{run_id}"))
         .with_context(|| format!("{}: no run `{run_id}`", path.display()))?;
-    let rd = |n: &str| -> Result<Vec<f64>> {
-        Ok(g.dataset(n)
-            .with_context(|| format!("dataset `{n}`"))?
-            .read_raw::<f64>()?)
-    };
-    Ok(RunView {
+    let at = |n: &str| format!("{}: run `{run_id}`: dataset `{n}`", path.display());
+    let rd = |n: &str| -> Result<Vec<f64>> { g.dataset(n).and_then(|d| d.read_raw::<f64>()).with_context(|| at(n)) };
+    let v = RunView {
         time: rd("time")?,
-        sample_index: g.dataset("sample_index")?.read_raw::<u64>()?,
+        sample_index: g
+            .dataset("sample_index")
+            .and_then(|d| d.read_raw::<u64>())
+            .with_context(|| at("sample_index"))?,
         draft_force: rd("draft_force")?,
         vertical_force: rd("vertical_force")?,
         lateral_force: rd("lateral_force")?,
         bridge_temp: rd("bridge_temp")?,
-    })
+    };
+    // Every channel has one value per sample; a file edited by hand may not.
+    let n = v.time.len();
+    for (name, len) in [
+        ("sample_index", v.sample_index.len()),
+        ("draft_force", v.draft_force.len()),
+        ("vertical_force", v.vertical_force.len()),
+        ("lateral_force", v.lateral_force.len()),
+        ("bridge_temp", v.bridge_temp.len()),
+    ] {
+        if len != n {
+            bail!("{}: {len} values, but `time` has {n}", at(name));
+        }
+    }
+    Ok(v)
 }

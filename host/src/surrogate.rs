@@ -133,6 +133,23 @@ impl Surrogate {
                 self.coefficients.len()
             );
         }
+        if let Some(i) = self.coefficients.iter().position(|c| !c.is_finite()) {
+            bail!(
+                "coefficient of `{}` is {}, not a number",
+                self.terms[i],
+                self.coefficients[i]
+            );
+        }
+        let m = &self.factors[2];
+        let cal = self.calibrated_moisture_pct_wet;
+        // A fraction (0.08) for a percentage (8) lands outside the range too.
+        if !(cal.is_finite() && (m.low..=m.high).contains(&cal)) {
+            bail!(
+                "calibrated_moisture_pct_wet = {cal} lies outside the moisture range {}–{} % w.b.",
+                m.low,
+                m.high
+            );
+        }
         self.parsed = self
             .terms
             .iter()
@@ -842,5 +859,24 @@ mod tests {
         std::fs::write(&p, "format = \"x\"").unwrap();
         let e = format!("{:#}", Surrogate::load(&p).unwrap_err());
         assert!(e.contains("bad.toml"), "{e}");
+        // A NaN coefficient, and a moisture given as a fraction, are refused (with stored runs
+        // and without).
+        let good = crate::fieldcli::BUNDLED_SURROGATE;
+        let mut s = Surrogate::parse(good, "bundled").unwrap();
+        for with_runs in [true, false] {
+            if !with_runs {
+                s.runs.clear();
+            }
+            let mut nan = s.clone();
+            nan.coefficients[2] = f64::NAN;
+            let text = toml::to_string(&nan).unwrap();
+            let e = format!("{:#}", Surrogate::parse(&text, "nan.toml").unwrap_err());
+            assert!(e.contains("nan.toml") && e.contains("not a number"), "{e}");
+            let mut frac = s.clone();
+            frac.calibrated_moisture_pct_wet = 0.08;
+            let text = toml::to_string(&frac).unwrap();
+            let e = format!("{:#}", Surrogate::parse(&text, "frac.toml").unwrap_err());
+            assert!(e.contains("calibrated_moisture_pct_wet"), "{e}");
+        }
     }
 }

@@ -180,6 +180,31 @@ fn bad_input_is_named_and_fails() {
     std::fs::write(&not_h5, "not hdf5").unwrap();
     assert!(fails(shovel().arg("diagnose").arg(&not_h5).arg("--json")).contains("x.h5"));
 
+    // One row of thirty outside the fitted speeds is reported (all rows are checked).
+    let fast = dir.path().join("fast.csv");
+    let rows: String = (0..30)
+        .map(|i| format!("{i},{},0.15\n", if i == 17 { 0.9 } else { 0.3 }))
+        .collect();
+    std::fs::write(&fast, format!("time,speed_m_per_s,depth_m\n{rows}")).unwrap();
+    let out = ok(shovel()
+        .arg("predict")
+        .arg(&fast)
+        .args(["--moisture", "9", "--json", "--out"])
+        .arg(dir.path().join("fast-pred.csv")));
+    let j = json(&out);
+    assert!(j.to_string().contains("\"outside_ranges\":[\"speed_m_per_s\"]"), "{j}");
+
+    // A channel shorter than `time` (a hand-edited file) is named, not a panic.
+    let short = generate(&dir.path().join("short"), "none", &[]);
+    ok(python()
+        .args(["-c", "import h5py,sys\nf=h5py.File(sys.argv[1],'r+')\ng=f['runs/run-01']\nt=g['bridge_temp'][:]\ndel g['bridge_temp']\ng['bridge_temp']=t[:-5]"])
+        .arg(&short));
+    let e = fails(shovel().arg("diagnose").arg(&short).arg("--json"));
+    assert!(
+        e.contains("run-01") && e.contains("bridge_temp") && e.contains("values, but `time` has"),
+        "{e}"
+    );
+
     let csv = dir.path().join("cond.csv");
     std::fs::write(&csv, "time,speed_m_per_s,depth_m\n0,0.2,0.15\n0.1,0.2,oops\n").unwrap();
     let e = fails(
