@@ -421,6 +421,9 @@ fn store_name(store: &RunStore) -> String {
     store.path().map_or("memory".into(), |p| p.display().to_string())
 }
 
+/// Most beds per design point (each is a soil-bin run of minutes).
+const MAX_REPLICATES: usize = 1000;
+
 /// Fewest steady samples a soil-bin run of the surrogate's design must record.
 const MIN_STEADY_SAMPLES: usize = 10;
 
@@ -439,8 +442,11 @@ impl SoilbinSource {
     pub fn drafts(&self, dir: &Path, points: &[[f64; 3]], store: &mut RunStore) -> Result<Vec<f64>> {
         let bin = dir.join(&self.bin);
         let cal = dir.join(&self.calibration);
-        if self.replicates == 0 {
-            bail!("source.replicates: 0; at least 1 bed per design point");
+        if !(1..=MAX_REPLICATES).contains(&self.replicates) {
+            bail!(
+                "source.replicates: {}; 1 to {MAX_REPLICATES} beds per design point",
+                self.replicates
+            );
         }
         let reps = self.replicates;
         let mut bins = Vec::with_capacity(points.len() * reps);

@@ -38,7 +38,9 @@ impl CellGrid {
             lo = Vec3::new(lo.x.min(p.x), lo.y.min(p.y), lo.z.min(p.z));
             hi = Vec3::new(hi.x.max(p.x), hi.y.max(p.y), hi.z.max(p.z));
         }
-        if n == 0 || !lo.is_finite() || !hi.is_finite() {
+        // An extent that overflows (particles near ±1e308) is treated as none: the cell doubling
+        // below must reach a finite size.
+        if n == 0 || !lo.is_finite() || !hi.is_finite() || !(hi - lo).is_finite() {
             lo = Vec3::ZERO;
             hi = Vec3::ZERO;
         }
@@ -176,6 +178,29 @@ impl CellGrid {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn positions_whose_extent_overflows_are_gridded_not_looped_on() {
+        // hi − lo overflows to infinity; the cell doubling used to chase it for ever.
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let pos = [
+                Vec3::new(-1e308, 0.0, 0.0),
+                Vec3::new(1e308, 0.0, 0.0),
+                Vec3::new(1e308, 1e-3, 0.0),
+            ];
+            let mut g = CellGrid::default();
+            g.build(&pos, 1e-3, &Periodic::NONE);
+            let mut pairs = Vec::new();
+            g.for_each_candidate_pair(|i, j| pairs.push((i.min(j), i.max(j))));
+            let _ = tx.send(pairs);
+        });
+        let pairs = rx
+            .recv_timeout(std::time::Duration::from_secs(10))
+            .expect("build returns");
+        // Every particle lands in a cell; the close pair is still a candidate.
+        assert!(pairs.contains(&(1, 2)), "{pairs:?}");
+    }
 
     #[test]
     fn finds_every_close_pair_once() {

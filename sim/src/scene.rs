@@ -351,6 +351,12 @@ struct OutputDef {
 }
 
 /// Box face names of `[[wall]] box.open`, in [`BoxFace`] order.
+/// Most steps a run may take.
+const MAX_STEPS: u64 = 1 << 53;
+
+/// Most layers a generated fill is built in (each is a fill and a settle: far more than any bed).
+const MAX_LAYERS: usize = 10_000;
+
 const BOX_FACES: [(&str, BoxFace); 6] = [
     ("x_min", BoxFace::XMin),
     ("x_max", BoxFace::XMax),
@@ -506,8 +512,18 @@ impl Scene {
         Ok((sim, report))
     }
 
-    /// Checks the `[time]` and `[output]` values that the engine does not check itself.
+    /// Checks the `[time]` and `[output]` values, and the domain, that the engine does not check
+    /// itself.
     fn check_time_and_output(&self) -> Result<(), SceneError> {
+        if let Some(d) = &self.def.domain {
+            // A NaN or inverted bound would silently remove every particle.
+            if d.min.iter().chain(&d.max).any(|v| !v.is_finite()) || (0..3).any(|k| d.max[k] <= d.min[k]) {
+                return Err(self.err_at(Section::Top, "domain", None)(format!(
+                    "invalid box min {:?}, max {:?}: expected finite bounds with max above min on every axis",
+                    d.min, d.max
+                )));
+            }
+        }
         let t = &self.def.time;
         let positive = |sec: Section, key: &str, v: f64, expected: &str| -> Result<(), SceneError> {
             if v.is_finite() && v > 0.0 {
@@ -931,12 +947,18 @@ impl Scene {
         fill.validate("generate")
             .map_err(|e| self.sim_err(Section::Particles, Some(k), e))?;
         let layers = g.layers.unwrap_or(1);
-        if layers == 0 {
-            return Err(err("layers", "invalid value 0: expected >= 1"));
+        if !(1..=MAX_LAYERS).contains(&layers) {
+            return Err(err(
+                "generate.layers",
+                &format!("invalid value {layers}: expected 1 to {MAX_LAYERS}"),
+            ));
         }
         let settle = g.settle_time.unwrap_or(0.0);
         if !(settle.is_finite() && settle >= 0.0) {
-            return Err(err("settle_time", &format!("invalid value {settle}: expected >= 0 s")));
+            return Err(err(
+                "generate.settle_time",
+                &format!("invalid value {settle}: expected >= 0 s"),
+            ));
         }
         Ok((fill, layers, settle))
     }
@@ -1296,7 +1318,16 @@ impl Scene {
             source,
         })?;
         // The tolerance keeps an end time that is a multiple of dt from costing an extra step.
-        let remaining = ((self.end_time() - sim.time()) / dt - 1e-9).ceil().max(0.0) as u64;
+        let steps = ((self.end_time() - sim.time()) / dt - 1e-9).ceil().max(0.0);
+        // 2^53 steps is beyond any run (and where step counts stop being exact in f64).
+        if steps.is_nan() || steps > MAX_STEPS as f64 || sim.step_count().checked_add(steps as u64).is_none() {
+            return Err(self.err_at(Section::Time, "end_time", None)(format!(
+                "invalid value {}: {steps:e} steps of {dt:e} s, more than the {MAX_STEPS} a run may take",
+                self.end_time()
+            ))
+            .into());
+        }
+        let remaining = steps as u64;
         let steps_of = |interval: f64| ((interval / dt).round() as u64).max(1);
         let output_every = self.output_interval().map(steps_of);
         let out = self.def.output.as_ref();

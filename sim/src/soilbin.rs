@@ -444,7 +444,19 @@ impl SoilBin {
             self.rayleigh_fraction > 0.0 && self.rayleigh_fraction <= 1.0,
             "in (0, 1]",
         )?;
-        check(f("layers"), self.layers as f64, self.layers >= 1, ">= 1")?;
+        check(
+            f("layers"),
+            self.layers as f64,
+            (1..=10_000).contains(&self.layers),
+            "in 1..=10000",
+        )?;
+        // The trace is kept in memory: 10^7 samples is about 700 MB.
+        check(
+            f("travel_time"),
+            self.travel_time,
+            self.travel_time / self.record_interval <= 1e7,
+            "at most 1e7 record intervals",
+        )?;
         check(
             f("tool.rake_angle_deg"),
             self.tool.rake_angle_deg,
@@ -904,7 +916,14 @@ pub fn cut_with(
     let dt = sim.time_step()?;
     let steps_before = sim.step_count();
     let per_sample = ((bin.record_interval / dt).round() as u64).max(1);
-    let total = (bin.travel_time / dt).ceil() as u64;
+    let total = (bin.travel_time / dt).ceil();
+    check(
+        || "soilbin.travel_time".into(),
+        bin.travel_time,
+        total <= (1u64 << 53) as f64,
+        "at most 2^53 time steps",
+    )?;
+    let total = total as u64;
     let mut samples = Vec::with_capacity((total / per_sample) as usize + 1);
     let mut acc = Vec3::ZERO;
     let mut n_acc = 0u64;

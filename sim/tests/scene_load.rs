@@ -255,6 +255,30 @@ fn errors_name_file_line_and_field() {
     // Cohesion.
     let (f, _, m) = err_with("cohesion_energy_density = 100.0", "cohesion_energy_density = -100.0");
     assert_eq!(f, "interaction[1].cohesion_energy_density", "{m}");
+    // Absurd sizes are refused before anything is allocated or looped on.
+    let (f, _, m) = err_with("seed = 3", "layers = 1000000000000000000\nseed = 3");
+    assert_eq!(f, "particles[1].generate.layers", "{m}");
+    // A NaN or inverted domain would remove every particle without a word.
+    for bad in ["[nan, 1.0, 1.0]", "[-1.0, 1.0, 1.0]"] {
+        let (f, _, m) = err_with(
+            "gravity = [0.0, 0.0, -9.0]",
+            &format!("domain = {{ min = [0.0, 0.0, 0.0], max = {bad} }}\ngravity = [0.0, 0.0, -9.0]"),
+        );
+        assert_eq!(f, "domain", "{m}");
+    }
+}
+
+#[test]
+fn an_end_time_beyond_any_step_count_is_named_not_overflowed() {
+    let s = Scene::parse(&SCENE.replace("end_time = 0.001", "end_time = 1e300"), "far.toml").unwrap();
+    let e = match s.runner(&shovel_sim::scene::RunOptions::default()) {
+        Err(e) => e.to_string(),
+        Ok(_) => panic!("a run of 1e306 steps should be refused"),
+    };
+    assert!(
+        e.contains("far.toml") && e.contains("time.end_time") && e.contains("steps"),
+        "{e}"
+    );
 }
 
 #[test]

@@ -166,6 +166,13 @@ fn bad_soil_bins_are_refused_by_name() {
     study.validate().unwrap();
     let n = study.particle_count() as f64;
     assert!((n / 460_000.0 - 1.0).abs() < 0.05, "{n}");
+    // A trace too long to keep, and absurd layer counts, are refused before the bed is built.
+    let mut b = tiny();
+    b.travel_time = 1e300;
+    assert!(b.validate().unwrap_err().to_string().contains("soilbin.travel_time"));
+    let mut b = tiny();
+    b.layers = usize::MAX;
+    assert!(b.validate().unwrap_err().to_string().contains("soilbin.layers"));
     // A TOML with a misspelt field.
     let e = toml::from_str::<SoilBin>("working_dept = 0.1").unwrap_err().to_string();
     assert!(e.contains("working_dept"), "{e}");

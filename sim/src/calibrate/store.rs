@@ -116,8 +116,14 @@ impl RunStore {
                     format!("/{name}: {} run indices for {} responses", run.len(), response.len()),
                 ));
             }
-            let k = names.len().max(1);
-            if inputs.len() != response.len() * names.len() {
+            let k = names.len();
+            if k == 0 && !response.is_empty() {
+                return Err(err(
+                    path,
+                    format!("/{name}/@factors: no factor names for {} runs", response.len()),
+                ));
+            }
+            if inputs.len() != response.len() * k {
                 return Err(err(
                     path,
                     format!(
@@ -288,5 +294,18 @@ mod tests {
         // A new store takes its description without a word.
         let mut fresh = RunStore::in_memory();
         assert_eq!(fresh.bind_experiment("kind = \"ucs\"\n").unwrap(), None);
+    }
+
+    #[test]
+    fn a_stage_with_runs_but_no_factor_names_is_refused_on_open() {
+        let dir = std::env::temp_dir().join(format!("shovel-store-no-factors-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("runs.h5");
+        let _ = std::fs::remove_file(&p);
+        let mut s = RunStore::open(&p).unwrap();
+        s.put("ccd", 0, &[], &[], 1.0).unwrap();
+        let e = RunStore::open(&p).unwrap_err().to_string();
+        let _ = std::fs::remove_dir_all(&dir);
+        assert!(e.contains("runs.h5") && e.contains("/ccd/@factors"), "{e}");
     }
 }
