@@ -126,17 +126,26 @@ fn a_reduced_bin_at_the_field_moisture_writes_a_consistent_trace_and_summary() {
     assert!(rows.iter().all(|r| r[3] == 0.2 && r[2] == 0.05));
     let per_m = r["draft_per_width"].as_f64().unwrap();
     assert!((per_m * 0.30 - r["draft_scaled"].as_f64().unwrap()).abs() < 1e-9 * per_m.abs());
-    // The mean's 95 % interval: its effective sample count from the trace's own lag-1
-    // autocorrelation, n (1 − ρ)/(1 + ρ), and a half-width of at least 1.96 sd/√n_eff.
+    // The mean's 95 % interval: its effective sample count n / τ, τ = 1 + 2 Σ ρ_k summed in pairs
+    // (ρ_2m + ρ_2m+1) while they stay positive and do not grow, up to lag n/3 (Geyer's initial
+    // monotone sequence), and a half-width of at least 1.96 sd/√n_eff.
     let ci = &j["draft_ci95"];
     let (n, dev) = (steady.len() as f64, steady.iter().map(|x| x - mean).collect::<Vec<_>>());
-    let var = dev.iter().map(|d| d * d).sum::<f64>() / n;
-    let rho = dev.windows(2).map(|w| w[0] * w[1]).sum::<f64>() / (n - 1.0) / var;
+    let var: f64 = dev.iter().map(|d| d * d).sum();
+    let rho = |k: usize| dev.iter().zip(&dev[k..]).map(|(a, b)| a * b).sum::<f64>() / var;
+    let (mut tau, mut prev, mut k) = (-1.0, f64::INFINITY, 0);
+    while k < steady.len() / 3 {
+        let pair = rho(k) + rho(k + 1);
+        if pair <= 0.0 {
+            break;
+        }
+        prev = pair.min(prev);
+        tau += 2.0 * prev;
+        k += 2;
+    }
     let n_eff = ci["n_eff"].as_f64().unwrap();
-    assert!(
-        (n_eff - n * (1.0 - rho.max(0.0)) / (1.0 + rho.max(0.0))).abs() < 0.05 * n_eff,
-        "n_eff {n_eff} for ρ = {rho} over {n}"
-    );
+    let want = (n / tau.max(1.0)).clamp(2.0, n);
+    assert!((n_eff - want).abs() < 1e-6 * n_eff, "n_eff {n_eff}, τ = {tau} over {n}");
     let (lo, hi) = (ci["lo"].as_f64().unwrap(), ci["hi"].as_f64().unwrap());
     let sd = r["draft_std"].as_f64().unwrap();
     assert!(
