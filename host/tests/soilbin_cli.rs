@@ -145,7 +145,11 @@ fn a_reduced_bin_at_the_field_moisture_writes_a_consistent_trace_and_summary() {
     }
     let n_eff = ci["n_eff"].as_f64().unwrap();
     let want = (n / tau.max(1.0)).clamp(2.0, n);
-    assert!((n_eff - want).abs() < 1e-6 * n_eff, "n_eff {n_eff}, τ = {tau} over {n}");
+    // The CSV's rounding moves the autocorrelations in their sixth digit.
+    assert!(
+        (n_eff - want).abs() < 1e-4 * n_eff,
+        "n_eff {n_eff}, want {want}, τ = {tau} over {n}"
+    );
     let (lo, hi) = (ci["lo"].as_f64().unwrap(), ci["hi"].as_f64().unwrap());
     let sd = r["draft_std"].as_f64().unwrap();
     assert!(
