@@ -1120,18 +1120,29 @@ pub fn diagnose(campaign: &Path, surrogate: &Surrogate, opts: &Options) -> Resul
     })
 }
 
+/// The index range of each run's segments (segments come in run order).
+fn run_spans(segs: &[Seg]) -> impl Iterator<Item = (usize, usize)> + '_ {
+    let mut a = 0;
+    std::iter::from_fn(move || {
+        if a >= segs.len() {
+            return None;
+        }
+        let b = (a..segs.len())
+            .find(|&i| segs[i].run != segs[a].run)
+            .unwrap_or(segs.len());
+        let span = (a, b);
+        a = b;
+        Some(span)
+    })
+}
+
 /// Lag-1 correlation of `resid` between neighbouring segments of the same run, each run's residual
 /// centred on its own mean (so offsets between runs do not count as correlation); 0 when undefined.
 fn within_run_lag1(segs: &[Seg], resid: &[f64]) -> f64 {
     let mut centred = resid.to_vec();
-    let mut a = 0;
-    while a < segs.len() {
-        let b = (a..segs.len())
-            .find(|&i| segs[i].run != segs[a].run)
-            .unwrap_or(segs.len());
+    for (a, b) in run_spans(segs) {
         let m = mean_of(resid[a..b].iter().copied());
         centred[a..b].iter_mut().for_each(|r| *r -= m);
-        a = b;
     }
     let num: f64 = (1..segs.len())
         .filter(|&i| segs[i].run == segs[i - 1].run)
@@ -1162,15 +1173,7 @@ fn structure_ratio(segs: &[Seg], resid: &[f64]) -> f64 {
 /// (t with runs − 1 degrees of freedom); with one, over its segments corrected for autocorrelation.
 fn bias_interval(segs: &[Seg]) -> Interval {
     let r: Vec<f64> = segs.iter().map(|s| s.r).collect();
-    let mut run_means = Vec::new();
-    let mut a = 0;
-    while a < segs.len() {
-        let b = (a..segs.len())
-            .find(|&i| segs[i].run != segs[a].run)
-            .unwrap_or(segs.len());
-        run_means.push(mean_of(r[a..b].iter().copied()));
-        a = b;
-    }
+    let run_means: Vec<f64> = run_spans(segs).map(|(a, b)| mean_of(r[a..b].iter().copied())).collect();
     let ci = if run_means.len() >= 2 {
         stats::mean_ci(&run_means, 0.95)
     } else {
