@@ -494,7 +494,7 @@ async fn run(cli: Cli) -> Result<()> {
             let r = shovel::replay::replay_file(&file, run.as_deref(), &bus, &opts).await?;
             print(json, &r, |r| {
                 println!(
-                    "replayed {} frames in {:.2} s; pacing error p50 {:.0} µs, p99 {:.0} µs{}",
+                    "replayed {} frames in {:.2} s; pacing error p50 {:.0} µs, p99 {:.0} µs{}{}",
                     r.frames,
                     r.seconds,
                     r.pacing_us[0],
@@ -502,6 +502,10 @@ async fn run(cli: Cli) -> Result<()> {
                     match r.skipped_error_frames {
                         0 => String::new(),
                         n => format!("; {n} error frames in the log not sent"),
+                    },
+                    match (r.skipped_unsendable_frames, &r.unsendable_reason) {
+                        (0, _) | (_, None) => String::new(),
+                        (n, Some(why)) => format!("; {n} frames this bus cannot carry not sent (first: {why})"),
                     }
                 )
             })?;

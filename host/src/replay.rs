@@ -67,6 +67,11 @@ pub struct ReplayReport {
     /// Error frames in the log, not sent: they report the bus's condition when it was logged, no
     /// node sent them (python-can's player skips them too).
     pub skipped_error_frames: u64,
+    /// Frames in the log the bus cannot carry (CAN FD or remote frames on the virtual bus, say),
+    /// not sent; the rest of the log is.
+    pub skipped_unsendable_frames: u64,
+    /// Why the first of them could not be sent.
+    pub unsendable_reason: Option<String>,
 }
 
 /// Reads the frames of a candump log (lines not starting with `(` are skipped, as canplayer does).
@@ -139,7 +144,21 @@ pub async fn replay(bus: &mut impl CanBus, items: &[Item], opts: &ReplayOptions)
     let mapped = |it: &&Item| opts.map.is_empty() || opts.map.iter().any(|(_, i)| *i == it.iface);
     let is_error = |it: &&Item| it.frame.flags & crate::frame::ERR != 0;
     let skipped_error_frames = items.iter().filter(mapped).filter(is_error).count() as u64;
-    let selected: Vec<&Item> = items.iter().filter(mapped).filter(|it| !is_error(it)).collect();
+    let mut unsendable_reason = None;
+    let mut skipped_unsendable_frames = 0;
+    let selected: Vec<&Item> = items
+        .iter()
+        .filter(mapped)
+        .filter(|it| !is_error(it))
+        .filter(|it| match bus.check(&it.frame) {
+            Ok(()) => true,
+            Err(e) => {
+                skipped_unsendable_frames += 1;
+                unsendable_reason.get_or_insert_with(|| format!("{e:#}"));
+                false
+            }
+        })
+        .collect();
     let start = Instant::now();
     let mut errors = Vec::with_capacity(selected.len().min(1 << 20));
     let mut sent = 0u64;
@@ -182,6 +201,8 @@ pub async fn replay(bus: &mut impl CanBus, items: &[Item], opts: &ReplayOptions)
             errors.last().copied().unwrap_or(0.0),
         ],
         skipped_error_frames,
+        skipped_unsendable_frames,
+        unsendable_reason,
     })
 }
 
@@ -271,14 +292,27 @@ mod tests {
             ..Default::default()
         };
         let t0 = Instant::now();
-        // An error frame in the log (as candump writes bus errors) is skipped, not an abort.
+        // An error frame in the log (as candump writes bus errors) is skipped, not an abort; so
+        // are an FD and a remote frame, which the virtual bus cannot carry.
         let mut items = items;
         let mut err = item(15_000, "can0", 0x20000080);
         err.frame.flags = crate::frame::ERR;
         items.insert(2, err);
+        let mut fd = item(25_000, "can0", 0x123);
+        fd.frame.flags |= crate::frame::FD;
+        items.insert(4, fd);
+        let mut rtr = item(35_000, "can0", 0x124);
+        rtr.frame.flags |= crate::frame::RTR;
+        items.insert(6, rtr);
         let rep = replay(&mut tx, &items, &opts).await.unwrap();
         assert_eq!(rep.frames, 7);
         assert_eq!(rep.skipped_error_frames, 1);
+        assert_eq!(rep.skipped_unsendable_frames, 2);
+        assert!(rep
+            .unsendable_reason
+            .as_deref()
+            .unwrap()
+            .contains("only classic data frames"));
         assert_eq!(
             collect(&mut rx, 7).await.iter().map(|g| g.1).collect::<Vec<_>>(),
             [1, 2, 3, 4, 5, 6, 7]

@@ -1472,7 +1472,7 @@ impl SceneRunner {
             self.write_checkpoint()?;
         }
         if let Some(h) = self.hdf5.take() {
-            h.flush()?;
+            h.finish()?;
         }
         Ok((self.sim, self.report))
     }

@@ -33,7 +33,7 @@ fn series_reads_back_with_h5py() {
         ));
     }
     assert_eq!(out.rows(), 300);
-    drop(out);
+    assert_eq!(out.finish().unwrap(), path);
     // Something happened: the floor carried load and bonds broke during the run.
     assert!(rows.iter().any(|r| r.5[0][0].z < 0.0));
     assert!(rows.last().unwrap().4 > 0);
@@ -146,6 +146,35 @@ fn geometry_count_change_is_an_error() {
 }
 
 #[test]
+fn an_unfinished_series_leaves_the_previous_file_whole() {
+    let (mut sim, _) = scene(RollingModel::ConstantTorque);
+    let dir = temp_dir("series-part");
+    let path = dir.join("run.h5");
+    let mut first = OutputWriter::create(&path, &sim).unwrap();
+    for _ in 0..3 {
+        sim.run(5).unwrap();
+        first.record(&sim).unwrap();
+    }
+    first.finish().unwrap();
+    let good = std::fs::read(&path).unwrap();
+    let part = dir.join("run.h5.part");
+    assert!(!part.exists(), "finish renames the .part file");
+
+    // A second run that stops (an error, a crash) before finish: the first run's file is whole.
+    let mut second = OutputWriter::create(&path, &sim).unwrap();
+    second.record(&sim).unwrap();
+    second.flush().unwrap();
+    drop(second);
+    assert_eq!(std::fs::read(&path).unwrap(), good, "the earlier series was touched");
+    let text = run_python(
+        "import sys, h5py\nfor p in sys.argv[1:]:\n    print(h5py.File(p, 'r')['time'].shape[0])\n",
+        &[&path, &part],
+    );
+    assert_eq!(text.split_whitespace().collect::<Vec<_>>(), ["3", "1"]);
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
 fn unwritable_path_names_the_file() {
     let (sim, _) = scene(RollingModel::ConstantTorque);
     let e = OutputWriter::create("/nonexistent-dir/x/run.h5", &sim).unwrap_err();
@@ -170,7 +199,7 @@ fn wall_series_with_facet_forces() {
             o.x, o.y, o.z, f[0].x, f[0].y, f[0].z, f[1].x, f[1].y, f[1].z, t.x, t.y, t.z,
         ]);
     }
-    drop(out);
+    out.finish().unwrap();
     assert!(
         want.iter().any(|r| r[3..9].iter().any(|&x| x != 0.0)),
         "the blade never carried load"

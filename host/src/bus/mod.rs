@@ -21,6 +21,9 @@ pub struct Received {
 
 /// A CAN bus the host can send to and receive from.
 pub trait CanBus: Send {
+    /// Whether this bus can carry `frame` (a classic-only bus cannot carry FD frames, say);
+    /// the error says why not. [`send`](Self::send) fails on such a frame.
+    fn check(&self, frame: &CanFrame) -> Result<()>;
     /// Sends one frame.
     fn send(&mut self, frame: &CanFrame) -> impl Future<Output = Result<()>> + Send;
     /// Waits for the next frame from another node.
@@ -138,6 +141,13 @@ impl AnyBus {
 }
 
 impl CanBus for AnyBus {
+    fn check(&self, frame: &CanFrame) -> Result<()> {
+        match self {
+            AnyBus::Vbus(b) => b.check(frame),
+            AnyBus::Slcan(b) => b.check(frame),
+            AnyBus::SocketCan(b) => b.check(frame),
+        }
+    }
     async fn send(&mut self, frame: &CanFrame) -> Result<()> {
         match self {
             AnyBus::Vbus(b) => b.send(frame).await,

@@ -602,6 +602,12 @@ impl SlcanBus {
 }
 
 impl CanBus for SlcanBus {
+    fn check(&self, frame: &CanFrame) -> Result<()> {
+        encode_frame(frame)
+            .map(drop)
+            .with_context(|| format!("SLCAN adapter on {}", self.path))
+    }
+
     async fn send(&mut self, frame: &CanFrame) -> Result<()> {
         let line =
             encode_frame(frame).with_context(|| format!("sending {frame:?} to SLCAN adapter on {}", self.path))?;

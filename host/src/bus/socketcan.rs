@@ -154,6 +154,12 @@ impl SocketCanBus {
 }
 
 impl CanBus for SocketCanBus {
+    fn check(&self, frame: &CanFrame) -> Result<()> {
+        to_raw(frame)
+            .map(drop)
+            .with_context(|| format!("SocketCAN interface `{}`", self.iface))
+    }
+
     async fn send(&mut self, frame: &CanFrame) -> Result<()> {
         let f = to_socketcan(frame).with_context(|| format!("sending on SocketCAN interface `{}`", self.iface))?;
         self.sock

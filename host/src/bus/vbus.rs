@@ -303,10 +303,15 @@ impl VbusClient {
 }
 
 impl CanBus for VbusClient {
-    async fn send(&mut self, frame: &CanFrame) -> Result<()> {
+    fn check(&self, frame: &CanFrame) -> Result<()> {
         if frame.flags & (crate::frame::RTR | crate::frame::ERR | crate::frame::FD) != 0 {
             bail!("vbus: only classic data frames can be sent (socketcand raw mode), got {frame:?}");
         }
+        Ok(())
+    }
+
+    async fn send(&mut self, frame: &CanFrame) -> Result<()> {
+        self.check(frame)?;
         self.send_many(std::slice::from_ref(frame)).await
     }
 

@@ -34,6 +34,10 @@
 //! Root attributes: `format` = `shovel-sim series`, `format_version` = 1. Each geometry group has
 //! `kind` (`plane`, `inside_box`, `cylinder`, `mesh`) and `material` (its material id). The number
 //! of planes and walls is fixed when the file is created.
+//!
+//! The rows go to `<path>.part` while the run goes on; [`OutputWriter::finish`] closes it and
+//! renames it over `path`, so a run that stops early (an error, a crash, a writer dropped without
+//! `finish`) leaves any earlier file at `path` whole and its own rows in the `.part` file.
 
 use std::path::{Path, PathBuf};
 
@@ -50,6 +54,7 @@ const CHUNK: usize = 256;
 /// Writes the HDF5 time series of one run (layout in the [module docs](self)).
 pub struct OutputWriter {
     path: PathBuf,
+    part: PathBuf,
     file: File,
     rows: usize,
     time: Dataset,
@@ -75,14 +80,26 @@ impl std::fmt::Debug for OutputWriter {
 }
 
 impl OutputWriter {
-    /// Creates (truncating) the series file at `path` with one geometry group per plane of `sim`.
+    /// Creates the series for `path` with one geometry group per plane and wall of `sim`. It is
+    /// written to `<path>.part` (truncating one left by an earlier run) until [`finish`](Self::finish).
     pub fn create(path: impl AsRef<Path>, sim: &Simulation) -> Result<Self, OutputError> {
         let path = path.as_ref().to_path_buf();
+        let mut part = path.clone().into_os_string();
+        part.push(".part");
+        let part = PathBuf::from(part);
+        let made = Self::create_part(path.clone(), part.clone(), sim);
+        if made.is_err() {
+            let _ = std::fs::remove_file(&part);
+        }
+        made
+    }
+
+    fn create_part(path: PathBuf, part: PathBuf, sim: &Simulation) -> Result<Self, OutputError> {
         let h = |e: hdf5::Error| OutputError::Hdf5 {
-            path: path.clone(),
+            path: part.clone(),
             message: e.to_string(),
         };
-        let file = File::create(&path).map_err(h)?;
+        let file = File::create(&part).map_err(h)?;
         str_attr(&file, "format", "shovel-sim series").map_err(h)?;
         file.new_attr::<u32>()
             .create("format_version")
@@ -149,6 +166,7 @@ impl OutputWriter {
         }
         Ok(OutputWriter {
             path,
+            part,
             file,
             rows: 0,
             time,
@@ -166,7 +184,7 @@ impl OutputWriter {
     pub fn record(&mut self, sim: &Simulation) -> Result<(), OutputError> {
         if sim.planes().len() != self.planes.len() || sim.walls().len() != self.walls.len() {
             return Err(OutputError::GeometryCountChanged {
-                path: self.path.clone(),
+                path: self.part.clone(),
                 expected: self.planes.len() + self.walls.len(),
                 found: sim.planes().len() + sim.walls().len(),
             });
@@ -206,7 +224,7 @@ impl OutputWriter {
             Ok(())
         })();
         res.map_err(|e| OutputError::Hdf5 {
-            path: self.path.clone(),
+            path: self.part.clone(),
             message: e.to_string(),
         })?;
         self.rows += 1;
@@ -218,12 +236,25 @@ impl OutputWriter {
         self.rows
     }
 
-    /// Flushes the file to disk (it is also flushed and closed on drop).
+    /// Flushes the `.part` file so a reader can follow the run (it is also flushed and closed on
+    /// drop, and left as `.part`).
     pub fn flush(&self) -> Result<(), OutputError> {
         self.file.flush().map_err(|e| OutputError::Hdf5 {
-            path: self.path.clone(),
+            path: self.part.clone(),
             message: e.to_string(),
-        })
+        })?;
+        std::fs::File::open(&self.part)
+            .and_then(|f| f.sync_all())
+            .map_err(super::io_err(&self.part))
+    }
+
+    /// Flushes and closes the series and renames it from `<path>.part` over `path`; returns `path`.
+    pub fn finish(self) -> Result<PathBuf, OutputError> {
+        self.flush()?;
+        let (part, path) = (self.part.clone(), self.path.clone());
+        drop(self); // closes every handle before the rename
+        std::fs::rename(&part, &path).map_err(super::io_err(&path))?;
+        Ok(path)
     }
 }
 
