@@ -76,8 +76,11 @@ pub enum SimError {
         /// `position`, `velocity` or `angular velocity`.
         quantity: &'static str,
     },
-    /// Too many particles for the 32-bit id space.
-    #[error("too many particles (the id space is 32 bits)")]
+    /// More than [`crate::MAX_PARTICLE_IDS`] particles added in one simulation.
+    #[error(
+        "too many particles added in one simulation (at most {} ids: bonds look particles up by id)",
+        crate::MAX_PARTICLE_IDS
+    )]
     TooManyParticles,
 }
 

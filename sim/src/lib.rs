@@ -99,6 +99,6 @@ pub use material::{Interaction, Material, MaterialId, MaterialTable, PairParams}
 pub use mesh::Mesh;
 pub use particles::{ParticleSpec, Particles};
 pub use periodic::Periodic;
-pub use sim::{hertz_contact_time, rayleigh_time, SimOptions, Simulation, TimeStep, TimeStepReport};
+pub use sim::{hertz_contact_time, rayleigh_time, SimOptions, Simulation, TimeStep, TimeStepReport, MAX_PARTICLE_IDS};
 pub use stl::StlError;
 pub use vec3::{Rotation, Vec3};

@@ -179,6 +179,11 @@ impl BodyLoads<'_> {
 /// microseconds; a particle-step a fraction of one).
 const AUTO_PARALLEL_MIN: usize = 4000;
 
+/// Particle ids one simulation may hand out (2²⁸): the bond step's id → storage-slot table is as
+/// long as the largest id (4 bytes each, so at most 1 GiB), and a checkpoint announcing more is
+/// refused rather than allocated.
+pub const MAX_PARTICLE_IDS: u32 = 1 << 28;
+
 /// Bonds and their bookkeeping.
 #[derive(Debug, Clone, Default)]
 struct BondState {
@@ -262,7 +267,8 @@ impl Simulation {
         })
     }
 
-    /// Adds a particle and returns its stable id. Rejects non-positive radii, non-finite state and
+    /// Adds a particle and returns its stable id (ids count up from 0 and are never reused; at most
+    /// [`MAX_PARTICLE_IDS`] in one simulation). Rejects non-positive radii, non-finite state and
     /// unknown materials, naming the field.
     pub fn add_particle(&mut self, s: ParticleSpec) -> Result<u32> {
         let id = self.next_id;
@@ -289,7 +295,10 @@ impl Simulation {
         } else {
             (1.0 / mass, 1.0 / (0.4 * mass * s.radius * s.radius))
         };
-        self.next_id = id.checked_add(1).ok_or(SimError::TooManyParticles)?;
+        if id >= MAX_PARTICLE_IDS {
+            return Err(SimError::TooManyParticles);
+        }
+        self.next_id = id + 1;
         self.particles.push(id, &s, im, ii);
         self.prepared = false;
         Ok(id)

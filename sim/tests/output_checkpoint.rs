@@ -186,6 +186,13 @@ fn damaged_checkpoints_are_errors_and_leave_the_simulation_unchanged() {
             supported: checkpoint::VERSION
         })
     );
+    // A next id beyond the engine's (a crafted file; its bond table would take 16 GiB), CRC valid.
+    let mut huge = good[..n - 4].to_vec();
+    huge[28..32].copy_from_slice(&u32::MAX.to_le_bytes());
+    let crc = checkpoint::crc32(&huge);
+    huge.extend_from_slice(&crc.to_le_bytes());
+    let e = restore_bytes(&mut b, &huge).unwrap_err();
+    assert!(e.to_string().contains("next particle id 4294967295"), "{e}");
     // Nothing of that touched b.
     assert_eq!(checkpoint_bytes(&b), before);
     // The error message names the problem.

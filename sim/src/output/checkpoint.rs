@@ -339,6 +339,13 @@ fn decode_state(r: &mut Dec<'_>, sim: &Simulation) -> Result<SimState, Checkpoin
     let bad = |m: String| CheckpointError::Malformed(m);
     let n_mat = sim.materials().len();
     let next_id = r.u32()?;
+    if next_id > crate::MAX_PARTICLE_IDS {
+        // The bond step's id → slot table is as long as the largest id.
+        return Err(bad(format!(
+            "next particle id {next_id} above the engine's {} ids",
+            crate::MAX_PARTICLE_IDS
+        )));
+    }
     let dt = r.f64()?;
     let time = r.f64()?;
     let steps = r.u64()?;
