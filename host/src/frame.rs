@@ -64,6 +64,26 @@ impl CanFrame {
         }
     }
 
+    /// Why this frame is not a valid classic data frame (CAN FD, remote or error frame, more than
+    /// 8 bytes, an identifier beyond its 11 or 29 bits), or `None` if it is one.
+    pub fn classic_data_problem(&self) -> Option<&'static str> {
+        Some(if self.flags & FD != 0 {
+            "a CAN FD frame"
+        } else if self.flags & RTR != 0 {
+            "a remote frame"
+        } else if self.flags & ERR != 0 {
+            "an error frame"
+        } else if self.len > 8 {
+            "more than 8 data bytes"
+        } else if self.is_extended() && self.id > 0x1FFF_FFFF {
+            "a 29-bit identifier above 0x1FFFFFFF"
+        } else if !self.is_extended() && self.id > 0x7FF {
+            "an 11-bit identifier above 0x7FF"
+        } else {
+            return None;
+        })
+    }
+
     /// True for a 29-bit identifier.
     pub fn is_extended(&self) -> bool {
         self.flags & EXT != 0

@@ -159,6 +159,15 @@ pub async fn replay(bus: &mut impl CanBus, items: &[Item], opts: &ReplayOptions)
             }
         })
         .collect();
+    if selected.is_empty() && !items.is_empty() {
+        bail!(
+            "nothing to replay: of {} frames, {} unmapped, {skipped_error_frames} error frames, \
+             {skipped_unsendable_frames} the bus cannot carry{}",
+            items.len(),
+            items.len() as u64 - skipped_error_frames - skipped_unsendable_frames,
+            unsendable_reason.map(|r| format!(" ({r})")).unwrap_or_default()
+        );
+    }
     let start = Instant::now();
     let mut errors = Vec::with_capacity(selected.len().min(1 << 20));
     let mut sent = 0u64;
@@ -308,14 +317,21 @@ mod tests {
         assert_eq!(rep.frames, 7);
         assert_eq!(rep.skipped_error_frames, 1);
         assert_eq!(rep.skipped_unsendable_frames, 2);
-        assert!(rep
-            .unsendable_reason
-            .as_deref()
-            .unwrap()
-            .contains("only classic data frames"));
+        assert!(rep.unsendable_reason.as_deref().unwrap().contains("not a CAN FD frame"));
         assert_eq!(
             collect(&mut rx, 7).await.iter().map(|g| g.1).collect::<Vec<_>>(),
             [1, 2, 3, 4, 5, 6, 7]
+        );
+        // A log with nothing the bus can carry is an error, not an endless loop over no frames.
+        let only_fd = vec![items[4].clone()];
+        let looping = ReplayOptions {
+            loops: None,
+            ..opts.clone()
+        };
+        let e = replay(&mut tx, &only_fd, &looping).await.unwrap_err().to_string();
+        assert!(
+            e.contains("nothing to replay") && e.contains("1 the bus cannot carry"),
+            "{e}"
         );
         assert!(
             t0.elapsed() < Duration::from_secs(1),

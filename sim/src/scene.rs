@@ -1300,7 +1300,8 @@ impl Scene {
     /// writes its first output step (the initial state) here.
     ///
     /// On restart the HDF5 series goes to `<stem>-from-step-<N>.h5` beside the configured file
-    /// (N = the checkpoint's step), so the series of the first part is kept; the `.pvd` keeps its
+    /// (N = the checkpoint's step), so the series of the first part is kept (in `.h5.part` if that
+    /// run stopped before finishing); the `.pvd` keeps its
     /// entries up to the checkpoint's time and continues.
     pub fn runner(&self, opts: &RunOptions) -> Result<SceneRunner, RunError> {
         let (mut sim, build) = match &opts.restart {

@@ -304,10 +304,12 @@ impl VbusClient {
 
 impl CanBus for VbusClient {
     fn check(&self, frame: &CanFrame) -> Result<()> {
-        if frame.flags & (crate::frame::RTR | crate::frame::ERR | crate::frame::FD) != 0 {
-            bail!("vbus: only classic data frames can be sent (socketcand raw mode), got {frame:?}");
+        match frame.classic_data_problem() {
+            Some(why) => {
+                bail!("vbus: only classic data frames can be sent (socketcand raw mode), not {why}: {frame:?}")
+            }
+            None => Ok(()),
         }
-        Ok(())
     }
 
     async fn send(&mut self, frame: &CanFrame) -> Result<()> {

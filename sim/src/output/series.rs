@@ -8,6 +8,7 @@
 //!     sim.run(1000)?;
 //!     out.record(&sim)?;
 //! }
+//! out.finish()?; // run.h5.part becomes run.h5
 //! # Ok(()) }
 //! ```
 //!
@@ -87,19 +88,23 @@ impl OutputWriter {
         let mut part = path.clone().into_os_string();
         part.push(".part");
         let part = PathBuf::from(part);
-        let made = Self::create_part(path.clone(), part.clone(), sim);
+        let file = File::create(&part).map_err(|e| OutputError::Hdf5 {
+            path: part.clone(),
+            message: e.to_string(),
+        })?;
+        // Only a .part this call created is removed on error (not another run's, locked by it).
+        let made = Self::layout(path, part.clone(), file, sim);
         if made.is_err() {
             let _ = std::fs::remove_file(&part);
         }
         made
     }
 
-    fn create_part(path: PathBuf, part: PathBuf, sim: &Simulation) -> Result<Self, OutputError> {
+    fn layout(path: PathBuf, part: PathBuf, file: File, sim: &Simulation) -> Result<Self, OutputError> {
         let h = |e: hdf5::Error| OutputError::Hdf5 {
             path: part.clone(),
             message: e.to_string(),
         };
-        let file = File::create(&part).map_err(h)?;
         str_attr(&file, "format", "shovel-sim series").map_err(h)?;
         file.new_attr::<u32>()
             .create("format_version")
