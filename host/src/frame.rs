@@ -64,21 +64,20 @@ impl CanFrame {
         }
     }
 
-    /// Why this frame is not a valid classic data frame (CAN FD, remote or error frame, more than
-    /// 8 bytes, an identifier beyond its 11 or 29 bits), or `None` if it is one.
-    pub fn classic_data_problem(&self) -> Option<&'static str> {
+    /// Why a classic bus cannot send this frame (a CAN FD or error frame, more than 8 bytes, an
+    /// identifier beyond its 11 or 29 bits), or `None` if it can; remote frames are classic. The
+    /// one check of the SLCAN, SocketCAN and virtual-bus backends.
+    pub fn classic_problem(&self) -> Option<&'static str> {
         Some(if self.flags & FD != 0 {
             "a CAN FD frame"
-        } else if self.flags & RTR != 0 {
-            "a remote frame"
         } else if self.flags & ERR != 0 {
-            "an error frame"
+            "an error frame (only a controller produces them)"
         } else if self.len > 8 {
             "more than 8 data bytes"
         } else if self.is_extended() && self.id > 0x1FFF_FFFF {
             "a 29-bit identifier above 0x1FFFFFFF"
         } else if !self.is_extended() && self.id > 0x7FF {
-            "an 11-bit identifier above 0x7FF"
+            "an 11-bit identifier above 0x7FF (set the extended flag?)"
         } else {
             return None;
         })

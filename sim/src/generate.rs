@@ -615,6 +615,10 @@ pub fn fill(sim: &mut Simulation, fill: &Fill) -> Result<FillReport> {
     Ok(report)
 }
 
+/// Most layers a fill is built in (each is a fill and a settle: far more than any bed); the scene
+/// and soil-bin files refuse more.
+pub const MAX_FILL_LAYERS: usize = 10_000;
+
 /// Fills `fill.region` in `layers` horizontal slabs from the bottom, each to the target solid
 /// fraction of its slab (seed + layer index), running `sim` for `settle_time` (s) under its gravity
 /// after each layer so it settles before the next is inserted. Each layer avoids every particle in

@@ -99,13 +99,13 @@ use serde::Deserialize;
 use crate::bond::{BondContactRadius, BondDiskRadius, BondParams};
 use crate::contact::{ContactOptions, HistoryUpdate, RollingModel, SlidingConvention};
 use crate::error::SimError;
-use crate::generate::{self, Fill, FillReport, RadiusDistribution, Region};
+use crate::generate::{self, Fill, FillReport, RadiusDistribution, Region, MAX_FILL_LAYERS};
 use crate::geometry::{BoxFace, CylinderSide, Plane, Shape, Wall};
 use crate::material::{Interaction, Material, MaterialId, MaterialTable};
 use crate::mesh::Mesh;
 use crate::output::{OutputError, PvdSeries};
 use crate::particles::ParticleSpec;
-use crate::sim::{SimOptions, Simulation, TimeStep};
+use crate::sim::{SimOptions, Simulation, TimeStep, MAX_STEPS};
 use crate::vec3::Vec3;
 
 /// A scene error: file, line (1-based, when known), the field in scene terms and the message.
@@ -351,12 +351,6 @@ struct OutputDef {
 }
 
 /// Box face names of `[[wall]] box.open`, in [`BoxFace`] order.
-/// Most steps a run may take.
-const MAX_STEPS: u64 = 1 << 53;
-
-/// Most layers a generated fill is built in (each is a fill and a settle: far more than any bed).
-const MAX_LAYERS: usize = 10_000;
-
 const BOX_FACES: [(&str, BoxFace); 6] = [
     ("x_min", BoxFace::XMin),
     ("x_max", BoxFace::XMax),
@@ -947,10 +941,10 @@ impl Scene {
         fill.validate("generate")
             .map_err(|e| self.sim_err(Section::Particles, Some(k), e))?;
         let layers = g.layers.unwrap_or(1);
-        if !(1..=MAX_LAYERS).contains(&layers) {
+        if !(1..=MAX_FILL_LAYERS).contains(&layers) {
             return Err(err(
                 "generate.layers",
-                &format!("invalid value {layers}: expected 1 to {MAX_LAYERS}"),
+                &format!("invalid value {layers}: expected 1 to {MAX_FILL_LAYERS}"),
             ));
         }
         let settle = g.settle_time.unwrap_or(0.0);

@@ -179,6 +179,10 @@ impl BodyLoads<'_> {
 /// microseconds; a particle-step a fraction of one).
 const AUTO_PARALLEL_MIN: usize = 4000;
 
+/// Most time steps a run may take: beyond any real run, and where step counts stop being exact
+/// in f64 (the scene and soil-bin files refuse more).
+pub const MAX_STEPS: u64 = 1 << 53;
+
 /// Particle ids one simulation may hand out (2²⁸): the bond step's id → storage-slot table is as
 /// long as the largest id (4 bytes each, so at most 1 GiB), and a checkpoint announcing more is
 /// refused rather than allocated.

@@ -447,7 +447,7 @@ impl SoilBin {
         check(
             f("layers"),
             self.layers as f64,
-            (1..=10_000).contains(&self.layers),
+            (1..=crate::generate::MAX_FILL_LAYERS).contains(&self.layers),
             "in 1..=10000",
         )?;
         // The trace is kept in memory: 10^7 samples is about 700 MB.
@@ -920,7 +920,7 @@ pub fn cut_with(
     check(
         || "soilbin.travel_time".into(),
         bin.travel_time,
-        total <= (1u64 << 53) as f64,
+        total <= crate::sim::MAX_STEPS as f64,
         "at most 2^53 time steps",
     )?;
     let total = total as u64;

@@ -146,27 +146,11 @@ fn parse_hex(s: &[u8]) -> Option<u32> {
 /// Fails for FD and error frames, more than 8 bytes, and identifiers that do not fit 11 bits
 /// (standard) or 29 bits (extended).
 pub fn encode_frame(f: &CanFrame) -> Result<Vec<u8>, SlcanError> {
-    if f.flags & frame::FD != 0 {
-        return Err(SlcanError::Unencodable(
-            "CAN FD frames (t/T/r/R carry classic frames only)",
-        ));
-    }
-    if f.flags & frame::ERR != 0 {
-        return Err(SlcanError::Unencodable("error frames cannot be transmitted"));
-    }
-    if f.len > 8 {
-        return Err(SlcanError::Unencodable("classic frames carry at most 8 bytes"));
+    if let Some(why) = f.classic_problem() {
+        return Err(SlcanError::Unencodable(why));
     }
     let ext = f.flags & frame::EXT != 0;
     let rtr = f.flags & frame::RTR != 0;
-    if ext && f.id > 0x1FFF_FFFF {
-        return Err(SlcanError::Unencodable("29-bit identifier above 0x1FFFFFFF"));
-    }
-    if !ext && f.id > 0x7FF {
-        return Err(SlcanError::Unencodable(
-            "11-bit identifier above 0x7FF (set the extended flag?)",
-        ));
-    }
     let mut out = Vec::with_capacity(1 + 8 + 1 + 16 + 1);
     out.push(match (ext, rtr) {
         (false, false) => b't',

@@ -22,28 +22,12 @@ pub type RawFrame = libc::can_frame;
 /// produces them), more than 8 bytes, and identifiers over 11 bits (standard) or 29 bits
 /// (extended).
 pub fn to_raw(f: &CanFrame) -> Result<RawFrame> {
-    if f.flags & frame::FD != 0 {
-        bail!("SocketCAN backend sends classic frames only, not CAN FD: {f:?}");
-    }
-    if f.flags & frame::ERR != 0 {
-        bail!("error frames cannot be sent: {f:?}");
-    }
-    if f.len > 8 {
-        bail!("classic CAN frames carry at most 8 bytes: {f:?}");
+    if let Some(why) = f.classic_problem() {
+        bail!("the SocketCAN backend sends classic frames only, not {why}: {f:?}");
     }
     let ext = f.flags & frame::EXT != 0;
     let mut raw = can_frame_default();
-    raw.can_id = if ext {
-        if f.id > CAN_EFF_MASK {
-            bail!("29-bit identifier above 0x1FFFFFFF: {f:?}");
-        }
-        f.id | CAN_EFF_FLAG
-    } else {
-        if f.id > CAN_SFF_MASK {
-            bail!("11-bit identifier above 0x7FF (set the extended flag?): {f:?}");
-        }
-        f.id
-    };
+    raw.can_id = if ext { f.id | CAN_EFF_FLAG } else { f.id };
     raw.can_dlc = f.len;
     if f.flags & frame::RTR != 0 {
         raw.can_id |= CAN_RTR_FLAG;

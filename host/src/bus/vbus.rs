@@ -304,7 +304,12 @@ impl VbusClient {
 
 impl CanBus for VbusClient {
     fn check(&self, frame: &CanFrame) -> Result<()> {
-        match frame.classic_data_problem() {
+        let why = if frame.flags & crate::frame::RTR != 0 {
+            Some("a remote frame")
+        } else {
+            frame.classic_problem()
+        };
+        match why {
             Some(why) => {
                 bail!("vbus: only classic data frames can be sent (socketcand raw mode), not {why}: {frame:?}")
             }
