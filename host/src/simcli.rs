@@ -63,6 +63,10 @@ pub enum SimCmd {
         /// Directory for trace.csv and summary.json.
         #[arg(long, value_name = "DIR")]
         out: Option<PathBuf>,
+        /// Also write ParaView frames of the cut every SECONDS of simulated time into OUT/vtk/
+        /// (soilbin.pvd: the particles with their intact bond counts, and the tool).
+        #[arg(long, value_name = "SECONDS")]
+        vtk: Option<f64>,
         /// Print the summary as JSON (and no progress bar).
         #[arg(long)]
         json: bool,
@@ -219,6 +223,7 @@ pub fn run(cmd: SimCmd) -> Result<()> {
             depth,
             threads,
             out,
+            vtk,
             json,
         } => {
             // Without a file, --moisture takes the repository's calibrations when they are here.
@@ -251,7 +256,7 @@ pub fn run(cmd: SimCmd) -> Result<()> {
                 res.bin.threads = t;
             }
             res.bin.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
-            let s = crate::soilbincli::run(&res, out.as_deref(), !json)?;
+            let s = crate::soilbincli::run(&res, out.as_deref(), vtk, !json)?;
             if json {
                 let mut lean = s.clone();
                 lean.result.samples.clear();

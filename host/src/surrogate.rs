@@ -628,7 +628,8 @@ impl AnalyticSource {
 /// Runs a plan: evaluates the source on the design and fits the surrogate (the plan file's
 /// digest goes into the provenance). A DEM source keeps its finished runs in the run store at
 /// `store` (if given), so an interrupted fit resumes; the store is refused if it holds runs of
-/// another bin file, calibration, bond calibration, STL tool, steady length or shovel version.
+/// another bin (its file, or the bin it resolves to), calibration, bond calibration, STL tool,
+/// steady length or shovel version.
 pub fn run_plan(plan_path: &Path, command: &str, store: Option<&Path>) -> Result<Surrogate> {
     use sha2::{Digest, Sha256};
     let text = std::fs::read_to_string(plan_path).with_context(|| format!("{}: cannot read", plan_path.display()))?;
@@ -674,7 +675,10 @@ pub fn run_plan(plan_path: &Path, command: &str, store: Option<&Path>) -> Result
                 let b = src.bin.parent().unwrap_or(Path::new("")).join(b);
                 notes.push_str(&format!(", bonds from {} sha256:{}", b.display(), digest_of(&b)?));
             }
-            // A tool from STL: its mesh is an input too.
+            // A tool from STL: its mesh is an input too. The store is also bound to the whole bin
+            // as resolved at the first point, so a preset default changed between shovel builds
+            // (the bin file unchanged) cannot mix runs of two beds.
+            let mut resolved_bin = String::new();
             if let Some(p) = points.first() {
                 let r = crate::soilbincli::resolve(
                     Some(&dir.join(&src.bin)),
@@ -683,6 +687,7 @@ pub fn run_plan(plan_path: &Path, command: &str, store: Option<&Path>) -> Result
                     Some(&dir.join(&src.calibration)),
                     None,
                 )?;
+                resolved_bin = hex(&Sha256::digest(serde_json::to_string(&r.bin)?.as_bytes()));
                 if let Some(stl) = &r.bin.tool.stl {
                     // Already joined to the plan's directory; recorded relative to it, as the rest.
                     let b = std::fs::read(stl).with_context(|| format!("{}: cannot read", stl.display()))?;
@@ -699,7 +704,7 @@ pub fn run_plan(plan_path: &Path, command: &str, store: Option<&Path>) -> Result
                 None => RunStore::in_memory(),
             };
             let description = format!(
-                "{notes}\nsteady_length_m = {}\nshovel {}",
+                "{notes}\nresolved bin sha256:{resolved_bin}\nsteady_length_m = {}\nshovel {}",
                 src.steady_length_m,
                 env!("CARGO_PKG_VERSION")
             );

@@ -227,6 +227,18 @@ impl Particles {
         &self.inv_inertia
     }
 
+    /// Makes particle `i` kinematic and at rest from now on (the [`ParticleSpec::fixed`] state,
+    /// set after creation): it keeps its place while its contacts and bonds still act on the
+    /// others.
+    pub fn fix(&mut self, i: usize) {
+        self.inv_mass[i] = 0.0;
+        self.inv_inertia[i] = 0.0;
+        self.velocity[i] = Vec3::ZERO;
+        self.angular_velocity[i] = Vec3::ZERO;
+        // The masses by storage index changed.
+        self.layout = new_layout();
+    }
+
     /// Material ids.
     pub fn materials(&self) -> &[MaterialId] {
         &self.material

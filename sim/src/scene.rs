@@ -100,10 +100,10 @@ use crate::bond::{BondContactRadius, BondDiskRadius, BondParams};
 use crate::contact::{ContactOptions, HistoryUpdate, RollingModel, SlidingConvention};
 use crate::error::SimError;
 use crate::generate::{self, Fill, FillReport, RadiusDistribution, Region, MAX_FILL_LAYERS};
-use crate::geometry::{BoxFace, CylinderSide, Plane, Shape, Wall};
+use crate::geometry::{BoxFace, CylinderSide, Plane, Wall};
 use crate::material::{Interaction, Material, MaterialId, MaterialTable};
 use crate::mesh::Mesh;
-use crate::output::{OutputError, PvdSeries};
+use crate::output::{OutputError, VtkFrames};
 use crate::particles::ParticleSpec;
 use crate::sim::{SimOptions, Simulation, TimeStep, MAX_STEPS};
 use crate::vec3::Vec3;
@@ -1258,7 +1258,7 @@ pub struct SceneRunner {
     checkpoint_every: Option<u64>,
     check_every: u64,
     domain: Option<(Vec3, Vec3)>,
-    vtk: Option<VtkOutput>,
+    vtk: Option<VtkFrames>,
     hdf5: Option<crate::output::OutputWriter>,
     hdf5_path: Option<PathBuf>,
     checkpoint: Option<PathBuf>,
@@ -1266,14 +1266,6 @@ pub struct SceneRunner {
     last_checkpoint: Option<u64>,
     report: RunReport,
     seen: std::collections::HashSet<PathBuf>,
-}
-
-/// The VTK part of the outputs: a directory of `.vtp` files and their `.pvd` collection.
-#[derive(Debug)]
-struct VtkOutput {
-    dir: PathBuf,
-    pvd_path: PathBuf,
-    pvd: PvdSeries,
 }
 
 impl Scene {
@@ -1335,16 +1327,11 @@ impl Scene {
                 let stem = Path::new(&self.file)
                     .file_stem()
                     .map_or_else(|| "scene".to_string(), |s| s.to_string_lossy().into_owned());
-                let pvd_path = dir.join(format!("{stem}.pvd"));
-                let mut pvd = PvdSeries::new(&pvd_path);
+                let mut frames = VtkFrames::create(dir, &stem)?;
                 if opts.restart.is_some() {
-                    for (t, part, f) in read_pvd_entries(&pvd_path) {
-                        if t <= sim.time() {
-                            pvd.add(t, part, &f)?;
-                        }
-                    }
+                    frames.keep_until(sim.time())?;
                 }
-                Some(VtkOutput { dir, pvd_path, pvd })
+                Some(frames)
             }
             None => None,
         };
@@ -1491,21 +1478,7 @@ impl SceneRunner {
         }
         let mut written = Vec::new();
         if let Some(v) = &mut self.vtk {
-            let t = self.sim.time();
-            let name = format!("particles_{s:09}.vtp");
-            let path = v.dir.join(&name);
-            crate::output::write_particles_vtp(&self.sim, &path)?;
-            v.pvd.add(t, 0, &name)?;
-            written.push(path);
-            for (k, w) in self.sim.walls().iter().enumerate() {
-                let name = format!("wall{k}_{s:09}.vtp");
-                let path = v.dir.join(&name);
-                if write_wall_surface(&path, w, t)? {
-                    v.pvd.add(t, k as u32 + 1, &name)?;
-                    written.push(path);
-                }
-            }
-            written.push(v.pvd_path.clone());
+            written = v.write(&self.sim)?;
             self.report.vtk_frames += 1;
         }
         for p in written {
@@ -1525,67 +1498,11 @@ impl SceneRunner {
     }
 }
 
-/// Writes a wall's surface at its current pose: meshes with their facet forces (`force`), boxes
-/// as their closed faces' triangles with the force on the whole face (`face_force`) when
-/// recorded. Cylinders are not written (`Ok(false)`).
-fn write_wall_surface(path: &Path, w: &Wall, time: f64) -> Result<bool, OutputError> {
-    match w.shape() {
-        Shape::Mesh(_) => crate::output::write_wall_vtp(path, w, Some(time)),
-        Shape::InsideBox { half, open } => {
-            // box_triangles' faces in order z_min, z_max, y_min, y_max, x_min, x_max, two each.
-            const FACE_OF_QUAD: [usize; 6] = [4, 5, 2, 3, 0, 1];
-            let mut vertices = Vec::new();
-            let mut faces = Vec::new();
-            for (t, tri) in crate::mesh::box_triangles(-*half, *half).iter().enumerate() {
-                let face = FACE_OF_QUAD[t / 2];
-                if !open[face] {
-                    vertices.extend(tri.iter().map(|&v| w.to_world(v)));
-                    faces.push(face);
-                }
-            }
-            let triangles: Vec<[u32; 3]> = (0..faces.len() as u32).map(|t| [3 * t, 3 * t + 1, 3 * t + 2]).collect();
-            let forces: Option<Vec<Vec3>> = w
-                .facet_forces()
-                .map(|f| faces.iter().map(|&k| f.get(k).copied().unwrap_or_default()).collect());
-            let cells: Vec<(&str, &[Vec3])> = match &forces {
-                Some(f) => vec![("face_force", &f[..])],
-                None => Vec::new(),
-            };
-            crate::output::write_mesh_vtp(path, &vertices, &triangles, &cells, Some(time))?;
-            Ok(true)
-        }
-        Shape::Cylinder { .. } => Ok(false),
-    }
-}
-
 fn create_parent(path: &Path) -> Result<(), OutputError> {
     match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => std::fs::create_dir_all(d).map_err(crate::output::io_err(d)),
         _ => Ok(()),
     }
-}
-
-/// The (time, part, file) entries of a `.pvd` written by [`PvdSeries`] (none if it cannot be
-/// read): one `<DataSet .../>` per line, attributes as that writer puts them (file names are the
-/// runner's own, with nothing to unescape).
-fn read_pvd_entries(path: &Path) -> Vec<(f64, u32, String)> {
-    let Ok(text) = std::fs::read_to_string(path) else {
-        return Vec::new();
-    };
-    let attr = |line: &str, name: &str| -> Option<String> {
-        let key = format!(" {name}=\"");
-        let start = line.find(&key)? + key.len();
-        let end = line[start..].find('"')? + start;
-        Some(line[start..end].to_string())
-    };
-    text.lines()
-        .filter(|l| l.trim_start().starts_with("<DataSet "))
-        .filter_map(|l| {
-            let t = attr(l, "timestep")?.parse().ok()?;
-            let part = attr(l, "part")?.parse().ok()?;
-            Some((t, part, attr(l, "file")?))
-        })
-        .collect()
 }
 
 /// Path of a scene relative to this crate's `scenes/` folder (for tests and examples).

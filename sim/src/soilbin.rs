@@ -40,6 +40,7 @@ use crate::generate::{self, Fill, RadiusDistribution, Region};
 use crate::geometry::{Plane, Wall};
 use crate::material::{MaterialId, MaterialTable};
 use crate::mesh::Mesh;
+use crate::output::OutputError;
 use crate::periodic::Periodic;
 use crate::sim::{SimOptions, Simulation, TimeStep};
 use crate::vec3::Vec3;
@@ -73,6 +74,12 @@ pub struct SoilBin {
     pub bond: Option<UcsBond>,
     /// Bond formation time (s); the bed preparation must be over by then.
     pub bond_time: f64,
+    /// Thickness of the bed's base held fixed once the bonds have formed (m), ≥ 0: the
+    /// particles whose centres lie this close to the floor stand for the subsoil a field's soil
+    /// is continuous with, so a strongly bonded bed cannot be lifted or tilted as one block by
+    /// the tool; 0 leaves the bed free on the floor. It must stay a particle diameter below the
+    /// deepest cut.
+    pub fixed_base: f64,
     /// Target bulk density (kg/m³): of the whole bed, or at its surface with `bulk_density_bottom`.
     pub bulk_density: f64,
     /// Target bulk density at the floor (kg/m³), linear in depth from `bulk_density` at the
@@ -260,6 +267,8 @@ pub enum SoilBinError {
     Sim(SimError),
     /// The STL tool could not be loaded.
     Stl(String),
+    /// An output (a frame) could not be written.
+    Output(OutputError),
     /// The bed was not ready when the bonds formed.
     PreparationTooLong {
         /// Time the preparation ended (s).
@@ -274,6 +283,7 @@ impl fmt::Display for SoilBinError {
         match self {
             SoilBinError::Sim(e) => write!(f, "{e}"),
             SoilBinError::Stl(e) => write!(f, "soilbin.tool.stl: {e}"),
+            SoilBinError::Output(e) => write!(f, "{e}"),
             SoilBinError::PreparationTooLong { ended, bond_time } => write!(
                 f,
                 "soilbin.bond_time = {bond_time} s: the bed preparation ended at {ended:.3} s; raise bond_time \
@@ -330,7 +340,9 @@ impl SoilBin {
     /// the calibration's defaults (G = 1e7 Pa as the angle-of-repose calibration, ν = 0.3,
     /// ρ = 2500 kg/m³; e = 0.5, μs = 0.5, μr = 0.1, γ = 0.06 J/m²) until a calibrated set is
     /// applied; bonds Sn = St = 1e9 N/m³, σc = τc = 2e4 Pa, RB = 2.5 mm (representative of the
-    /// ranges in the reference §4.2, not calibrated: the study's UCF data are lost).
+    /// ranges in the reference §4.2, not calibrated: the study's UCF data are lost). The bottom
+    /// 10 mm of the bed (one diameter) is held fixed as the subsoil (`fixed_base`; before
+    /// 2026-12-23 the bed was free, and deep cuts in strong bonds lifted it whole).
     pub fn coarse() -> Self {
         SoilBin {
             length: 0.5,
@@ -370,6 +382,7 @@ impl SoilBin {
                 contact_radius_scale: 1.05,
             }),
             bond_time: 1.0,
+            fixed_base: 0.01,
             bulk_density: 1450.0,
             bulk_density_bottom: None,
             layers: 2,
@@ -420,11 +433,12 @@ impl SoilBin {
             check(f(name), v, v > 0.0, expected)?;
         }
         let nonneg = [
-            ("layer_settle_time", self.layer_settle_time),
-            ("compaction_hold", self.compaction_hold),
+            ("layer_settle_time", self.layer_settle_time, ">= 0 s"),
+            ("compaction_hold", self.compaction_hold, ">= 0 s"),
+            ("fixed_base", self.fixed_base, ">= 0 m"),
         ];
-        for (name, v) in nonneg {
-            check(f(name), v, v >= 0.0, ">= 0 s")?;
+        for (name, v, expected) in nonneg {
+            check(f(name), v, v >= 0.0, expected)?;
         }
         check(
             f("radius_spread"),
@@ -480,6 +494,13 @@ impl SoilBin {
             self.working_depth,
             self.working_depth < self.depth - dmax,
             "< depth - one particle diameter",
+        )?;
+        let deepest = self.profile.iter().map(|p| p.depth).fold(self.working_depth, f64::max);
+        check(
+            f("fixed_base"),
+            self.fixed_base,
+            self.fixed_base <= self.depth - deepest - dmax,
+            "<= depth - the deepest cut - one particle diameter",
         )?;
         for (k, p) in self.profile.iter().enumerate() {
             check(|| format!("soilbin.profile[{k}].time"), p.time, p.time >= 0.0, ">= 0 s")?;
@@ -743,13 +764,18 @@ impl PreparedBed {
 
 /// Runs the soil bin.
 pub fn run_soil_bin(bin: &SoilBin) -> Result<SoilBinResult, SoilBinError> {
-    run_soil_bin_with(bin, |_, _| {})
+    run_soil_bin_with(bin, |_, _| {}, |_| Ok(()))
 }
 
-/// [`run_soil_bin`] calling `progress(simulated time, end time)` every recorded interval.
-pub fn run_soil_bin_with(bin: &SoilBin, progress: impl FnMut(f64, f64)) -> Result<SoilBinResult, SoilBinError> {
+/// [`run_soil_bin`] calling `progress(simulated time, end time)` and `sample(simulation)` (to
+/// write frames, say) every recorded interval of the cut; an error from `sample` stops the run.
+pub fn run_soil_bin_with(
+    bin: &SoilBin,
+    progress: impl FnMut(f64, f64),
+    sample: impl FnMut(&Simulation) -> Result<(), OutputError>,
+) -> Result<SoilBinResult, SoilBinError> {
     let bed = prepare_bed(bin)?;
-    cut_with(&bed, bin, progress)
+    cut_with(&bed, bin, progress, sample)
 }
 
 /// Steps between the soil bin's spatial re-sorts (see `SimOptions::sort_every`).
@@ -861,6 +887,15 @@ pub fn prepare_bed(bin: &SoilBin) -> Result<PreparedBed, SoilBinError> {
     }
     // 2. Bonds form at bond_time; a short rest after them.
     run_for(&mut sim, bin.bond_time - prepared + 0.02)?;
+    if bin.fixed_base > 0.0 {
+        let base: Vec<usize> = (0..sim.particles().len())
+            .filter(|&i| sim.particles().positions()[i].z < bin.fixed_base)
+            .collect();
+        let p = sim.particles_mut();
+        for i in base {
+            p.fix(i);
+        }
+    }
     let bonds_formed = sim.bonds_intact();
     // The engine's time-step warnings (none with the bond-period cap) belong in the result.
     warnings.extend(sim.time_step_report()?.warnings.iter().cloned());
@@ -881,14 +916,16 @@ pub fn prepare_bed(bin: &SoilBin) -> Result<PreparedBed, SoilBinError> {
 
 /// Step 3 on a copy of `bed`: the cut of `bin` (which must [fit](PreparedBed::fits) the bed).
 pub fn cut(bed: &PreparedBed, bin: &SoilBin) -> Result<SoilBinResult, SoilBinError> {
-    cut_with(bed, bin, |_, _| {})
+    cut_with(bed, bin, |_, _| {}, |_| Ok(()))
 }
 
-/// [`cut`] calling `progress(simulated time, end time)` every recorded interval.
+/// [`cut`] calling `progress(simulated time, end time)` and `sample(simulation)` every recorded
+/// interval, as [`run_soil_bin_with`].
 pub fn cut_with(
     bed: &PreparedBed,
     bin: &SoilBin,
     mut progress: impl FnMut(f64, f64),
+    mut sample: impl FnMut(&Simulation) -> Result<(), OutputError>,
 ) -> Result<SoilBinResult, SoilBinError> {
     bin.validate()?;
     if !bed.fits(bin) {
@@ -954,6 +991,7 @@ pub fn cut_with(
             acc = Vec3::ZERO;
             n_acc = 0;
             progress(sim.time(), t_end);
+            sample(&sim).map_err(SoilBinError::Output)?;
         }
     }
     let cut_steps = sim.step_count() - steps_before;

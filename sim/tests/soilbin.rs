@@ -4,7 +4,7 @@
 //! lateral force, the draft rises with depth, a bonded cut is the same on one and two threads, and
 //! bad input is refused by name.
 
-use shovel_sim::soilbin::{cut, prepare_bed, run_soil_bin, ProfilePoint, SoilBin, SoilBinError};
+use shovel_sim::soilbin::{cut, cut_with, prepare_bed, run_soil_bin, ProfilePoint, SoilBin, SoilBinError};
 
 fn tiny() -> SoilBin {
     let mut b = SoilBin::coarse();
@@ -154,6 +154,13 @@ fn bad_soil_bins_are_refused_by_name() {
         .unwrap_err()
         .to_string()
         .contains("soilbin.steady_after"));
+    // A fixed base reaching into the cut, and a negative one.
+    let mut b = tiny();
+    b.fixed_base = 0.06;
+    let e = run_soil_bin(&b).unwrap_err().to_string();
+    assert!(e.contains("soilbin.fixed_base") && e.contains("deepest cut"), "{e}");
+    b.fixed_base = -0.01;
+    assert!(run_soil_bin(&b).unwrap_err().to_string().contains("soilbin.fixed_base"));
     // A preparation that cannot end before the bonds form.
     let mut b = tiny();
     b.bond_time = 0.05;
@@ -239,4 +246,67 @@ fn a_bonded_cut_is_identical_on_one_and_two_threads() {
         assert_eq!(x.vertical.to_bits(), y.vertical.to_bits());
         assert_eq!(x.bonds_intact, y.bonds_intact);
     }
+}
+
+#[test]
+fn a_fixed_base_stays_put_under_the_cut_while_the_soil_above_it_moves() {
+    let mut bin = tiny();
+    bin.fixed_base = 0.02;
+    bin.travel_time = 0.5;
+    let bed = prepare_bed(&bin).unwrap();
+    // Every sample of the cut: the base (centres below 20 mm) at rest where it first was.
+    let mut base: Option<Vec<(u32, [f64; 3])>> = None;
+    let mut moved_above = 0.0f64;
+    let mut first_above: Vec<(u32, [f64; 3])> = Vec::new();
+    cut_with(
+        &bed,
+        &bin,
+        |_, _| {},
+        |sim| {
+            let p = sim.particles();
+            let at = |i: usize| {
+                let x = p.positions()[i];
+                [x.x, x.y, x.z]
+            };
+            let now: Vec<(u32, [f64; 3])> = (0..p.len())
+                .filter(|&i| p.inv_masses()[i] == 0.0)
+                .map(|i| (p.ids()[i], at(i)))
+                .collect();
+            for &(id, _) in &now {
+                let i = p.index_of(id).unwrap();
+                assert!(at(i)[2] < 0.02 && p.velocities()[i].norm() == 0.0, "particle {id}");
+            }
+            match &base {
+                None => {
+                    // Every particle below 20 mm is held, and only those.
+                    let below = (0..p.len()).filter(|&i| p.positions()[i].z < 0.02).count();
+                    assert_eq!(now.len(), below);
+                    first_above = (0..p.len())
+                        .filter(|&i| p.positions()[i].z > 0.06)
+                        .map(|i| (p.ids()[i], at(i)))
+                        .collect();
+                    base = Some(now);
+                }
+                Some(b) => {
+                    let (mut a, mut c) = (b.clone(), now);
+                    a.sort_by_key(|e| e.0);
+                    c.sort_by_key(|e| e.0);
+                    assert_eq!(a, c, "the base moved");
+                    for (id, x0) in &first_above {
+                        let x = p.positions()[p.index_of(*id).unwrap()];
+                        moved_above = moved_above.max((x.x - x0[0]).hypot(x.z - x0[2]));
+                    }
+                }
+            }
+            Ok(())
+        },
+    )
+    .unwrap();
+    let n = base.unwrap().len();
+    println!("{n} particles fixed; soil above 60 mm moved up to {moved_above:.4} m");
+    assert!(n >= 10, "{n}");
+    assert!(
+        moved_above > 0.01,
+        "the tool moved the soil above the base: {moved_above}"
+    );
 }

@@ -254,3 +254,99 @@ fn scene_errors_name_file_line_and_field() {
         assert!(err.contains(&want), "expected `{want}` in:\n{err}");
     }
 }
+
+/// A few hundred 8 mm spheres, bonded, in a periodic slice cut for 0.5 s (placeholder soil: the
+/// frames, not the physics, are under test).
+const TINY_BIN: &str = r#"
+preset = "coarse"
+[bin]
+particle_radius = 0.008
+length = 0.30
+depth = 0.12
+layers = 1
+layer_settle_time = 0.15
+bond_time = 0.8
+working_depth = 0.05
+travel_time = 0.5
+steady_after = 0.03
+threads = 1
+[bin.tool]
+length = 0.06
+"#;
+
+#[test]
+fn soilbin_vtk_frames_hold_every_particle_the_tool_and_the_bonds_the_trace_counts() {
+    let dir = tempdir();
+    let file = dir.path().join("bin.toml");
+    std::fs::write(&file, TINY_BIN).unwrap();
+    let out = dir.path().join("out");
+    let j = json(&ok(shovel()
+        .args(["sim", "soilbin", "--json", "--vtk", "0.2", "--out"])
+        .arg(&out)
+        .arg(&file)));
+    // numpy reads every particle frame's bond counts; ElementTree the tool's triangles.
+    let script = r#"
+import sys, os, numpy as np, xml.etree.ElementTree as ET
+pvd = sys.argv[1]
+for ds in ET.parse(pvd).getroot().iter("DataSet"):
+    raw = open(os.path.join(os.path.dirname(pvd), ds.get("file")), "rb").read()
+    mark = b'<AppendedData encoding="raw">'
+    at = raw.index(mark)
+    root = ET.fromstring(raw[:at] + b'</VTKFile>')
+    piece = root.find("PolyData/Piece")
+    data = raw[raw.index(b"_", at + len(mark)) + 1:]
+    hdr = {"UInt64": np.dtype("<u8"), "UInt32": np.dtype("<u4")}[root.get("header_type")]
+    bonds = -1
+    for da in root.iter("DataArray"):
+        if da.get("Name") == "bond_count":
+            off = int(da.get("offset"))
+            n = int(np.frombuffer(data, hdr, 1, off)[0]) // 4
+            bonds = int(np.frombuffer(data, "<i4", n, off + hdr.itemsize).sum())
+    print(ds.get("part"), ds.get("timestep"), piece.get("NumberOfPoints"), piece.get("NumberOfPolys") or "0", bonds)
+"#;
+    let o = ok(python().args(["-c", script]).arg(out.join("vtk/soilbin.pvd")));
+    let rows: Vec<Vec<String>> = String::from_utf8(o.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| l.split(' ').map(String::from).collect())
+        .collect();
+    let csv = std::fs::read_to_string(out.join("trace.csv")).unwrap();
+    let trace: Vec<(f64, i64)> = csv
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let c: Vec<&str> = l.split(',').collect();
+            (c[0].parse().unwrap(), c[7].parse().unwrap())
+        })
+        .collect();
+    // 0.5 s of cut, a frame every 0.2 s from its first sample: 3 frames of particles and tool.
+    assert_eq!(rows.len(), 6, "{rows:?}");
+    let particles = j["result"]["particles"].as_u64().unwrap().to_string();
+    let t0: f64 = rows[0][1].parse().unwrap();
+    for (k, pair) in rows.chunks(2).enumerate() {
+        let (p, tool) = (&pair[0], &pair[1]);
+        assert_eq!((p[0].as_str(), tool[0].as_str()), ("0", "1"));
+        assert_eq!(p[2], particles, "frame {k}: every particle");
+        assert!(tool[3].parse::<u32>().unwrap() > 0, "frame {k}: the tool's triangles");
+        // Each bond counts at both its particles: half the sum is the trace's intact count at
+        // the sample the frame was written at.
+        let dt: f64 = p[1].parse::<f64>().unwrap() - t0;
+        assert!((dt - 0.2 * k as f64).abs() < 0.011, "frame {k} at +{dt} s");
+        let (_, want) = trace
+            .iter()
+            .min_by(|a, b| (a.0 - trace[0].0 - dt).abs().total_cmp(&(b.0 - trace[0].0 - dt).abs()))
+            .unwrap();
+        assert!(*want > 0, "frame {k}: the bed is bonded");
+        assert_eq!(p[4].parse::<i64>().unwrap(), 2 * want, "frame {k}");
+    }
+    // Without --out there is nowhere to put the frames.
+    let e = fails(shovel().args(["sim", "soilbin", "--vtk", "0.2"]).arg(&file));
+    assert!(e.contains("--vtk needs --out"), "{e}");
+    let e = fails(
+        shovel()
+            .args(["sim", "soilbin", "--vtk", "0", "--out"])
+            .arg(&out)
+            .arg(&file),
+    );
+    assert!(e.contains("--vtk 0"), "{e}");
+}

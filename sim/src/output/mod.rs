@@ -18,7 +18,9 @@ use thiserror::Error;
 
 pub use checkpoint::{checkpoint_bytes, read_checkpoint, restore_bytes, write_checkpoint, CheckpointError};
 pub use series::OutputWriter;
-pub use vtk::{particles_vtp_bytes, write_mesh_vtp, write_particles_vtp, write_wall_vtp, PvdSeries, VtpHeader};
+pub use vtk::{
+    particles_vtp_bytes, write_mesh_vtp, write_particles_vtp, write_wall_vtp, PvdSeries, VtkFrames, VtpHeader,
+};
 
 /// Everything that can go wrong writing or reading an output file. Every variant names the file.
 #[derive(Debug, Error)]

@@ -321,6 +321,118 @@ pub fn write_wall_vtp(path: impl AsRef<Path>, wall: &Wall, time: Option<f64>) ->
     Ok(true)
 }
 
+/// A ParaView time series of a simulation: per frame one particle `.vtp` and one `.vtp` per wall
+/// surface (meshes, and boxes as their closed faces; cylinders are not written), every file
+/// listed in a `.pvd` collection as part 0 (particles) or 1 + the wall's index.
+#[derive(Debug, Clone)]
+pub struct VtkFrames {
+    dir: PathBuf,
+    pvd: PvdSeries,
+}
+
+impl VtkFrames {
+    /// Frames written into `dir` (created if missing), collected in `dir/<stem>.pvd`.
+    pub fn create(dir: impl Into<PathBuf>, stem: &str) -> Result<Self, OutputError> {
+        let dir = dir.into();
+        std::fs::create_dir_all(&dir).map_err(super::io_err(&dir))?;
+        let pvd = PvdSeries::new(dir.join(format!("{stem}.pvd")));
+        Ok(VtkFrames { dir, pvd })
+    }
+
+    /// For a restart: keeps the entries the collection on disk holds up to simulated time `time`
+    /// (s) and rewrites it (an unreadable collection starts afresh).
+    pub fn keep_until(&mut self, time: f64) -> Result<(), OutputError> {
+        for (t, part, f) in read_pvd_entries(&self.pvd.path) {
+            if t <= time {
+                self.pvd.add(t, part, &f)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// The `.pvd` collection's path.
+    pub fn pvd_path(&self) -> &Path {
+        &self.pvd.path
+    }
+
+    /// Writes one frame of `sim` (files named by its step count) and returns the files written,
+    /// the collection last.
+    pub fn write(&mut self, sim: &Simulation) -> Result<Vec<PathBuf>, OutputError> {
+        let (s, t) = (sim.step_count(), sim.time());
+        let name = format!("particles_{s:09}.vtp");
+        let path = self.dir.join(&name);
+        write_particles_vtp(sim, &path)?;
+        self.pvd.add(t, 0, &name)?;
+        let mut written = vec![path];
+        for (k, w) in sim.walls().iter().enumerate() {
+            let name = format!("wall{k}_{s:09}.vtp");
+            let path = self.dir.join(&name);
+            if write_wall_surface(&path, w, t)? {
+                self.pvd.add(t, k as u32 + 1, &name)?;
+                written.push(path);
+            }
+        }
+        written.push(self.pvd.path.clone());
+        Ok(written)
+    }
+}
+
+/// Writes a wall's surface at its current pose: meshes with their facet forces (`force`), boxes
+/// as their closed faces' triangles with the force on the whole face (`face_force`) when
+/// recorded. Cylinders are not written (`Ok(false)`).
+fn write_wall_surface(path: &Path, w: &Wall, time: f64) -> Result<bool, OutputError> {
+    match w.shape() {
+        Shape::Mesh(_) => write_wall_vtp(path, w, Some(time)),
+        Shape::InsideBox { half, open } => {
+            // box_triangles' faces in order z_min, z_max, y_min, y_max, x_min, x_max, two each.
+            const FACE_OF_QUAD: [usize; 6] = [4, 5, 2, 3, 0, 1];
+            let mut vertices = Vec::new();
+            let mut faces = Vec::new();
+            for (t, tri) in crate::mesh::box_triangles(-*half, *half).iter().enumerate() {
+                let face = FACE_OF_QUAD[t / 2];
+                if !open[face] {
+                    vertices.extend(tri.iter().map(|&v| w.to_world(v)));
+                    faces.push(face);
+                }
+            }
+            let triangles: Vec<[u32; 3]> = (0..faces.len() as u32).map(|t| [3 * t, 3 * t + 1, 3 * t + 2]).collect();
+            let forces: Option<Vec<Vec3>> = w
+                .facet_forces()
+                .map(|f| faces.iter().map(|&k| f.get(k).copied().unwrap_or_default()).collect());
+            let cells: Vec<(&str, &[Vec3])> = match &forces {
+                Some(f) => vec![("face_force", &f[..])],
+                None => Vec::new(),
+            };
+            write_mesh_vtp(path, &vertices, &triangles, &cells, Some(time))?;
+            Ok(true)
+        }
+        Shape::Cylinder { .. } => Ok(false),
+    }
+}
+
+/// The (time, part, file) entries of a `.pvd` written by [`PvdSeries`] (none if it cannot be
+/// read): one `<DataSet .../>` per line, attributes as that writer puts them (file names are the
+/// runner's own, with nothing to unescape).
+fn read_pvd_entries(path: &Path) -> Vec<(f64, u32, String)> {
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return Vec::new();
+    };
+    let attr = |line: &str, name: &str| -> Option<String> {
+        let key = format!(" {name}=\"");
+        let start = line.find(&key)? + key.len();
+        let end = line[start..].find('"')? + start;
+        Some(line[start..end].to_string())
+    };
+    text.lines()
+        .filter(|l| l.trim_start().starts_with("<DataSet "))
+        .filter_map(|l| {
+            let t = attr(l, "timestep")?.parse().ok()?;
+            let part = attr(l, "part")?.parse().ok()?;
+            Some((t, part, attr(l, "file")?))
+        })
+        .collect()
+}
+
 /// A `.pvd` collection (ParaView's time series of datasets). Every [`PvdSeries::add`] rewrites
 /// the file, so an interrupted run still leaves a readable series of the steps written so far.
 #[derive(Debug, Clone)]
