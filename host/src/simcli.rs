@@ -63,8 +63,9 @@ pub enum SimCmd {
         /// Directory for trace.csv and summary.json.
         #[arg(long, value_name = "DIR")]
         out: Option<PathBuf>,
-        /// Also write ParaView frames of the cut every SECONDS of simulated time into OUT/vtk/
-        /// (soilbin.pvd: the particles with their intact bond counts, and the tool).
+        /// Also write ParaView frames of the cut every SECONDS of simulated time (rounded to whole
+        /// record intervals) into OUT/vtk/ (soilbin.pvd: the particles with their intact bond
+        /// counts, and the tool).
         #[arg(long, value_name = "SECONDS")]
         vtk: Option<f64>,
         /// Print the summary as JSON (and no progress bar).

@@ -329,17 +329,20 @@ pub fn trace_csv(r: &SoilBinResult) -> String {
 
 /// Runs a resolved bin with a progress bar (when `progress`), writes `trace.csv` and
 /// `summary.json` into `out` (when given) and, every `vtk_interval` seconds of the cut (when
-/// given), a ParaView frame into `out/vtk/` (`soilbin.pvd`: particles with their bond counts, and
+/// given; rounded to whole record intervals), a ParaView frame into `out/vtk/` (`soilbin.pvd`: particles with their bond counts, and
 /// the tool); returns the summary.
 pub fn run(res: &Resolved, out: Option<&Path>, vtk_interval: Option<f64>, progress: bool) -> Result<Summary> {
     let mut frames = match (vtk_interval, out) {
         (None, _) => None,
         (Some(dt), _) if !(dt.is_finite() && dt > 0.0) => bail!("--vtk {dt}: expected a positive interval in seconds"),
         (Some(_), None) => bail!("--vtk needs --out (the frames go into OUT/vtk/)"),
-        (Some(dt), Some(dir)) => Some((shovel_sim::output::VtkFrames::create(dir.join("vtk"), "soilbin")?, dt)),
+        // Frames go with the recorded samples: every `every`-th, from the cut's first.
+        (Some(dt), Some(dir)) => Some((
+            shovel_sim::output::VtkFrames::create(dir.join("vtk"), "soilbin")?,
+            ((dt / res.bin.record_interval).round() as u64).max(1),
+        )),
     };
-    // The first frame at the cut's first recorded sample, then one each interval.
-    let mut next_frame = f64::NEG_INFINITY;
+    let mut sample = 0u64;
     let bar = if progress {
         indicatif::ProgressBar::with_draw_target(Some(1000), indicatif::ProgressDrawTarget::stderr())
     } else {
@@ -357,13 +360,12 @@ pub fn run(res: &Resolved, out: Option<&Path>, vtk_interval: Option<f64>, progre
             bar2.set_message(format!("cutting, {t:.2} of {end:.2} s"));
             bar2.set_position((1000.0 * t / end) as u64);
         },
-        |sim| match &mut frames {
-            // A nanosecond of slack keeps a grid of recorded samples from slipping one.
-            Some((f, dt)) if sim.time() + 1e-9 >= next_frame => {
-                next_frame = if next_frame.is_finite() { next_frame } else { sim.time() } + *dt;
-                f.write(sim).map(drop)
+        |sim| {
+            sample += 1;
+            match &mut frames {
+                Some((f, every)) if (sample - 1) % *every == 0 => f.write(sim).map(drop),
+                _ => Ok(()),
             }
-            _ => Ok(()),
         },
     )
     .map_err(|e| anyhow!("soil bin: {e}"))?;
@@ -503,6 +505,7 @@ mod tests {
             report_width: 0.3,
             particles: 0,
             bonds_formed: 0,
+            fixed_particles: 0,
             bonds_intact_end: 0,
             surface_z: 0.1,
             bulk_density_profile: Vec::new(),

@@ -687,7 +687,15 @@ pub fn run_plan(plan_path: &Path, command: &str, store: Option<&Path>) -> Result
                     Some(&dir.join(&src.calibration)),
                     None,
                 )?;
-                resolved_bin = hex(&Sha256::digest(serde_json::to_string(&r.bin)?.as_bytes()));
+                // The mesh's path depends on how the plan was named; its bytes are digested below.
+                let bin = shovel_sim::soilbin::SoilBin {
+                    tool: shovel_sim::soilbin::Tool {
+                        stl: None,
+                        ..r.bin.tool.clone()
+                    },
+                    ..r.bin.clone()
+                };
+                resolved_bin = hex(&Sha256::digest(serde_json::to_string(&bin)?.as_bytes()));
                 if let Some(stl) = &r.bin.tool.stl {
                     // Already joined to the plan's directory; recorded relative to it, as the rest.
                     let b = std::fs::read(stl).with_context(|| format!("{}: cannot read", stl.display()))?;

@@ -225,6 +225,8 @@ pub struct SoilBinResult {
     pub particles: usize,
     /// Bonds formed.
     pub bonds_formed: usize,
+    /// Particles of the fixed base (`fixed_base`).
+    pub fixed_particles: usize,
     /// Bonds intact at the end.
     pub bonds_intact_end: usize,
     /// Bed surface height before the cut (m): of a uniform bed at the interior's solid fraction.
@@ -495,13 +497,6 @@ impl SoilBin {
             self.working_depth < self.depth - dmax,
             "< depth - one particle diameter",
         )?;
-        let deepest = self.profile.iter().map(|p| p.depth).fold(self.working_depth, f64::max);
-        check(
-            f("fixed_base"),
-            self.fixed_base,
-            self.fixed_base <= self.depth - deepest - dmax,
-            "<= depth - the deepest cut - one particle diameter",
-        )?;
         for (k, p) in self.profile.iter().enumerate() {
             check(|| format!("soilbin.profile[{k}].time"), p.time, p.time >= 0.0, ">= 0 s")?;
             check(
@@ -524,6 +519,12 @@ impl SoilBin {
                 });
             }
         }
+        check(
+            f("fixed_base"),
+            self.fixed_base,
+            self.fixed_base <= self.depth - self.deepest_cut() - dmax,
+            "<= depth - the deepest cut - one particle diameter",
+        )?;
         for (name, v, ok, expected) in [
             (
                 "start_x",
@@ -606,6 +607,16 @@ impl SoilBin {
     /// The rake angle (rad).
     fn rake(&self) -> f64 {
         self.tool.rake_angle_deg.to_radians()
+    }
+
+    /// The deepest the cutting edge goes (m): of the profile when it is given, else the working
+    /// depth.
+    pub fn deepest_cut(&self) -> f64 {
+        if self.profile.is_empty() {
+            self.working_depth
+        } else {
+            self.profile.iter().map(|p| p.depth).fold(0.0, f64::max)
+        }
     }
 
     /// Horizontal length of the blade behind its edge (m).
@@ -732,6 +743,7 @@ pub struct PreparedBed {
     surface_z: f64,
     profile: Vec<f64>,
     bonds_formed: usize,
+    fixed_particles: usize,
     warnings: Vec<String>,
     wall_time_s: f64,
 }
@@ -887,19 +899,34 @@ pub fn prepare_bed(bin: &SoilBin) -> Result<PreparedBed, SoilBinError> {
     }
     // 2. Bonds form at bond_time; a short rest after them.
     run_for(&mut sim, bin.bond_time - prepared + 0.02)?;
-    if bin.fixed_base > 0.0 {
-        let base: Vec<usize> = (0..sim.particles().len())
-            .filter(|&i| sim.particles().positions()[i].z < bin.fixed_base)
-            .collect();
-        let p = sim.particles_mut();
-        for i in base {
-            p.fix(i);
-        }
+    let base: Vec<usize> = (0..sim.particles().len())
+        .filter(|&i| sim.particles().positions()[i].z < bin.fixed_base)
+        .collect();
+    let fixed_particles = base.len();
+    if bin.fixed_base > 0.0 && base.is_empty() {
+        warnings.push(format!(
+            "fixed_base = {} m holds no particle (no centre that low): the bed is free on the floor",
+            bin.fixed_base
+        ));
+    }
+    let base_top = base
+        .iter()
+        .map(|&i| sim.particles().positions()[i].z + sim.particles().radii()[i])
+        .fold(0.0, f64::max);
+    let p = sim.particles_mut();
+    for i in base {
+        p.fix(i);
     }
     let bonds_formed = sim.bonds_intact();
     // The engine's time-step warnings (none with the bond-period cap) belong in the result.
     warnings.extend(sim.time_step_report()?.warnings.iter().cloned());
     let surface_z = surface(&sim, bin, top);
+    if base_top > surface_z - bin.deepest_cut() {
+        warnings.push(format!(
+            "the fixed base reaches {base_top:.4} m, above the deepest cut's edge at {:.4} m: the tool will hit it (lower fixed_base)",
+            surface_z - bin.deepest_cut()
+        ));
+    }
     let profile = density_profile(&sim, bin, surface_z);
     Ok(PreparedBed {
         bin: bin.clone(),
@@ -909,6 +936,7 @@ pub fn prepare_bed(bin: &SoilBin) -> Result<PreparedBed, SoilBinError> {
         surface_z,
         profile,
         bonds_formed,
+        fixed_particles,
         warnings,
         wall_time_s: started.elapsed().as_secs_f64(),
     })
@@ -1035,6 +1063,7 @@ pub fn cut_with(
         report_width,
         particles: sim.particles().len(),
         bonds_formed: bed.bonds_formed,
+        fixed_particles: bed.fixed_particles,
         bonds_intact_end: sim.bonds_intact(),
         surface_z,
         bulk_density_profile: bed.profile.clone(),

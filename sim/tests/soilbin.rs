@@ -161,6 +161,19 @@ fn bad_soil_bins_are_refused_by_name() {
     assert!(e.contains("soilbin.fixed_base") && e.contains("deepest cut"), "{e}");
     b.fixed_base = -0.01;
     assert!(run_soil_bin(&b).unwrap_err().to_string().contains("soilbin.fixed_base"));
+    // A profile replaces the working depth: a shallow one leaves room for the same base, and a
+    // profile too deep is named as itself.
+    b.fixed_base = 0.06;
+    b.profile = vec![ProfilePoint {
+        time: 0.0,
+        speed: 0.2,
+        depth: 0.03,
+    }];
+    assert!(b.validate().is_ok(), "{:?}", b.validate());
+    b.fixed_base = 0.0;
+    b.profile[0].depth = 0.11;
+    let e = b.validate().unwrap_err().to_string();
+    assert!(e.contains("soilbin.profile[0].depth"), "{e}");
     // A preparation that cannot end before the bonds form.
     let mut b = tiny();
     b.bond_time = 0.05;
@@ -258,7 +271,7 @@ fn a_fixed_base_stays_put_under_the_cut_while_the_soil_above_it_moves() {
     let mut base: Option<Vec<(u32, [f64; 3])>> = None;
     let mut moved_above = 0.0f64;
     let mut first_above: Vec<(u32, [f64; 3])> = Vec::new();
-    cut_with(
+    let r = cut_with(
         &bed,
         &bin,
         |_, _| {},
@@ -304,9 +317,24 @@ fn a_fixed_base_stays_put_under_the_cut_while_the_soil_above_it_moves() {
     .unwrap();
     let n = base.unwrap().len();
     println!("{n} particles fixed; soil above 60 mm moved up to {moved_above:.4} m");
+    assert_eq!(r.fixed_particles, n);
     assert!(n >= 10, "{n}");
     assert!(
         moved_above > 0.01,
         "the tool moved the soil above the base: {moved_above}"
+    );
+}
+
+#[test]
+fn a_fixed_base_too_thin_to_hold_a_particle_is_warned_about() {
+    let mut bin = tiny();
+    bin.fixed_base = 0.001;
+    bin.travel_time = 0.05;
+    let r = run_soil_bin(&bin).unwrap();
+    assert_eq!(r.fixed_particles, 0);
+    assert!(
+        r.warnings.iter().any(|w| w.contains("holds no particle")),
+        "{:?}",
+        r.warnings
     );
 }

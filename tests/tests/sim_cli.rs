@@ -319,7 +319,8 @@ for ds in ET.parse(pvd).getroot().iter("DataSet"):
             (c[0].parse().unwrap(), c[7].parse().unwrap())
         })
         .collect();
-    // 0.5 s of cut, a frame every 0.2 s from its first sample: 3 frames of particles and tool.
+    // 0.5 s of cut (50 samples), a frame every 20 samples from the first: 3 frames of particles
+    // and tool.
     assert_eq!(rows.len(), 6, "{rows:?}");
     let particles = j["result"]["particles"].as_u64().unwrap().to_string();
     let t0: f64 = rows[0][1].parse().unwrap();
@@ -328,15 +329,15 @@ for ds in ET.parse(pvd).getroot().iter("DataSet"):
         assert_eq!((p[0].as_str(), tool[0].as_str()), ("0", "1"));
         assert_eq!(p[2], particles, "frame {k}: every particle");
         assert!(tool[3].parse::<u32>().unwrap() > 0, "frame {k}: the tool's triangles");
-        // Each bond counts at both its particles: half the sum is the trace's intact count at
-        // the sample the frame was written at.
+        // Frame k is written at recorded sample 20 k (0.2 s of 10 ms samples), and each bond
+        // counts at both its particles: half the sum is that sample's intact count.
+        let (t, want) = trace[20 * k];
         let dt: f64 = p[1].parse::<f64>().unwrap() - t0;
-        assert!((dt - 0.2 * k as f64).abs() < 0.011, "frame {k} at +{dt} s");
-        let (_, want) = trace
-            .iter()
-            .min_by(|a, b| (a.0 - trace[0].0 - dt).abs().total_cmp(&(b.0 - trace[0].0 - dt).abs()))
-            .unwrap();
-        assert!(*want > 0, "frame {k}: the bed is bonded");
+        assert!(
+            (dt - (t - trace[0].0)).abs() < 2e-6,
+            "frame {k} at +{dt} s, sample at {t} s"
+        );
+        assert!(want > 0, "frame {k}: the bed is bonded");
         assert_eq!(p[4].parse::<i64>().unwrap(), 2 * want, "frame {k}");
     }
     // Without --out there is nowhere to put the frames.
