@@ -363,7 +363,7 @@ pub fn run(res: &Resolved, out: Option<&Path>, vtk_interval: Option<f64>, progre
         |sim| {
             sample += 1;
             match &mut frames {
-                Some((f, every)) if (sample - 1) % *every == 0 => f.write(sim).map(drop),
+                Some((f, every)) if (sample - 1).is_multiple_of(*every) => f.write(sim).map(drop),
                 _ => Ok(()),
             }
         },
