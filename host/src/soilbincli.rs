@@ -329,8 +329,8 @@ pub fn trace_csv(r: &SoilBinResult) -> String {
 
 /// Runs a resolved bin with a progress bar (when `progress`), writes `trace.csv` and
 /// `summary.json` into `out` (when given) and, every `vtk_interval` seconds of the cut (when
-/// given; rounded to whole record intervals), a ParaView frame into `out/vtk/` (`soilbin.pvd`: particles with their bond counts, and
-/// the tool); returns the summary.
+/// given; rounded to whole record intervals), a ParaView frame into `out/vtk/` (`soilbin.pvd`:
+/// the particles with their bond counts, and the tool); returns the summary.
 pub fn run(res: &Resolved, out: Option<&Path>, vtk_interval: Option<f64>, progress: bool) -> Result<Summary> {
     let mut frames = match (vtk_interval, out) {
         (None, _) => None,

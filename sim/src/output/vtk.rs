@@ -340,7 +340,8 @@ impl VtkFrames {
     }
 
     /// For a restart: keeps the entries the collection on disk holds up to simulated time `time`
-    /// (s) and rewrites it (an unreadable collection starts afresh).
+    /// (s), rewriting it with them (an unreadable collection, or one with none to keep, starts
+    /// afresh at the next frame).
     pub fn keep_until(&mut self, time: f64) -> Result<(), OutputError> {
         for (t, part, f) in read_pvd_entries(&self.pvd.path) {
             if t <= time {
