@@ -675,10 +675,9 @@ pub fn run_plan(plan_path: &Path, command: &str, store: Option<&Path>) -> Result
                 let b = src.bin.parent().unwrap_or(Path::new("")).join(b);
                 notes.push_str(&format!(", bonds from {} sha256:{}", b.display(), digest_of(&b)?));
             }
-            // A tool from STL: its mesh is an input too. The store is also bound to the whole bin
-            // as resolved at the first point, so a preset default changed between shovel builds
-            // (the bin file unchanged) cannot mix runs of two beds.
-            let mut resolved_bin = String::new();
+            // A tool from STL: its mesh is an input too. The whole bin as resolved at the first
+            // point is recorded (and binds the store), so a preset default changed between
+            // shovel builds (the bin file unchanged) shows, and cannot mix runs of two beds.
             if let Some(p) = points.first() {
                 let r = crate::soilbincli::resolve(
                     Some(&dir.join(&src.bin)),
@@ -695,7 +694,7 @@ pub fn run_plan(plan_path: &Path, command: &str, store: Option<&Path>) -> Result
                     },
                     ..r.bin.clone()
                 };
-                resolved_bin = hex(&Sha256::digest(serde_json::to_string(&bin)?.as_bytes()));
+                let resolved = hex(&Sha256::digest(serde_json::to_string(&bin)?.as_bytes()));
                 if let Some(stl) = &r.bin.tool.stl {
                     // Already joined to the plan's directory; recorded relative to it, as the rest.
                     let b = std::fs::read(stl).with_context(|| format!("{}: cannot read", stl.display()))?;
@@ -706,13 +705,14 @@ pub fn run_plan(plan_path: &Path, command: &str, store: Option<&Path>) -> Result
                         hex(&Sha256::digest(&b))
                     ));
                 }
+                notes.push_str(&format!(", bin as resolved sha256:{resolved}"));
             }
             let mut runs = match store {
                 Some(p) => RunStore::open(p)?,
                 None => RunStore::in_memory(),
             };
             let description = format!(
-                "{notes}\nresolved bin sha256:{resolved_bin}\nsteady_length_m = {}\nshovel {}",
+                "{notes}\nsteady_length_m = {}\nshovel {}",
                 src.steady_length_m,
                 env!("CARGO_PKG_VERSION")
             );
