@@ -351,11 +351,6 @@ impl VtkFrames {
         Ok(())
     }
 
-    /// The `.pvd` collection's path.
-    pub fn pvd_path(&self) -> &Path {
-        &self.pvd.path
-    }
-
     /// Writes one frame of `sim` (files named by its step count) and returns the files written,
     /// the collection last.
     pub fn write(&mut self, sim: &Simulation) -> Result<Vec<PathBuf>, OutputError> {
