@@ -181,6 +181,9 @@ pub async fn replay(rate: u64, seconds: f64) -> Result<()> {
     let (addr, _) = vbus::spawn_hub("127.0.0.1:0").await?;
     let mut rx = vbus::VbusClient::connect(&addr.to_string(), "can0").await?;
     let n = (rate as f64 * seconds) as u64;
+    if n == 0 || rate == 0 {
+        bail!("--rate {rate} for --seconds {seconds} is no frame to replay");
+    }
     let sink = tokio::spawn(async move {
         let mut stamps = Vec::with_capacity(n as usize);
         while (stamps.len() as u64) < n {

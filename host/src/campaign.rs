@@ -87,6 +87,10 @@ pub struct Generated {
 }
 
 const TRACE_RATE_HZ: f64 = 500.0;
+/// Most runs in one generated campaign.
+const MAX_RUNS: usize = 100;
+/// Longest generated run, s (an hour of field logging).
+const MAX_RUN_S: f64 = 3600.0;
 
 /// A realistic magnitude range for each effect (the sign is drawn separately where both occur).
 fn magnitude_range(e: Effect) -> (f64, f64, bool) {
@@ -393,10 +397,26 @@ fn shank_for(effect: Option<Effect>, mag: f64) -> Option<ShankModel> {
 /// Generates a campaign in `dir` (created; an existing campaign there is replaced), sized to the
 /// surrogate's ranges and draft (`Scale`).
 pub async fn generate(s: &Surrogate, opts: &Options, dir: &Path) -> Result<Generated> {
-    if opts.runs == 0 || opts.duration_s.is_nan() || opts.duration_s < 8.0 {
-        bail!("a campaign needs at least one run of at least 8 s");
+    if !(1..=MAX_RUNS).contains(&opts.runs) || !(8.0..=MAX_RUN_S).contains(&opts.duration_s) {
+        bail!(
+            "{} runs of {} s: a campaign holds 1–{MAX_RUNS} runs of 8–{MAX_RUN_S} s",
+            opts.runs,
+            opts.duration_s
+        );
+    }
+    if !(opts.speed.is_finite() && opts.speed > 0.0) {
+        bail!("replay speed {}: expected a finite factor above 0", opts.speed);
+    }
+    if opts.magnitude.is_some_and(|m| !m.is_finite()) {
+        bail!("effect magnitude {:?}: expected a finite number", opts.magnitude);
     }
     std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+    // The answer key goes first, so a generation that fails part way leaves none beside a
+    // campaign it does not describe.
+    let key = dir.join("hidden.json");
+    if key.exists() {
+        std::fs::remove_file(&key).with_context(|| format!("{}: cannot remove", key.display()))?;
+    }
     let mut rng = Rng::new(opts.seed ^ 0x5348_4f56_454c);
     let scale = Scale::of(s, &crate::fieldcli::bundled_surrogate()?)?;
     let (mag, freq) = match opts.effect {
@@ -462,8 +482,8 @@ pub async fn generate(s: &Surrogate, opts: &Options, dir: &Path) -> Result<Gener
         dep_sum += text.moisture_dep;
         let trace = dir.join(format!("{run_id}.csv"));
         let template = dir.join(format!("{run_id}-sheet.toml"));
-        std::fs::write(&trace, &text.csv)?;
-        std::fs::write(&template, &text.sheet)?;
+        crate::fsutil::write_atomic(&trace, text.csv.as_bytes())?;
+        crate::fsutil::write_atomic(&template, text.sheet.as_bytes())?;
         let log = dir.join(format!("{run_id}.log"));
         let log_opts = LogOptions {
             bus: bus.clone(),
@@ -490,8 +510,12 @@ pub async fn generate(s: &Surrogate, opts: &Options, dir: &Path) -> Result<Gener
             shank_truth: shank_for(opts.effect, mag),
         };
         let unit = tokio::spawn(async move { simulate::run(&sim_opts).await });
-        let logged = logger.await.context("logger task")??;
-        unit.await.context("unit task")??;
+        let (logged, unit) = logger::beside_unit(logger, unit)
+            .await
+            .with_context(|| format!("logging {run_id}"))?;
+        if let Some(unit) = unit {
+            unit.await.context("unit task")??;
+        }
         let sheet: PathBuf = logged.sheet.context("the logger wrote no run sheet")?.into();
         crate::ingest::ingest(&log, &sheet, &campaign, true).with_context(|| format!("ingesting {run_id}"))?;
         ids.push(run_id);
@@ -506,7 +530,7 @@ pub async fn generate(s: &Surrogate, opts: &Options, dir: &Path) -> Result<Gener
         frequency_hz: (opts.effect == Some(Effect::Vibration)).then_some(freq),
         seed: opts.seed,
     };
-    std::fs::write(dir.join("hidden.json"), serde_json::to_string_pretty(&hidden)?)?;
+    crate::fsutil::write_atomic(&key, serde_json::to_string_pretty(&hidden)?.as_bytes())?;
     Ok(Generated {
         campaign: campaign.display().to_string(),
         hidden,

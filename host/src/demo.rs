@@ -166,7 +166,7 @@ pub async fn run(out: &Path, speed: f64, progress: bool) -> Result<DemoSummary> 
         shank_truth: None,
     };
     let unit = tokio::spawn(async move { simulate::run(&sim_opts).await });
-    let logged = logger.await.context("logger task")??;
+    let (logged, unit) = logger::beside_unit(logger, unit).await?;
 
     let runs = crate::upload::list(&bus, Duration::from_millis(500)).await?;
     let last = runs
@@ -178,7 +178,9 @@ pub async fn run(out: &Path, speed: f64, progress: bool) -> Result<DemoSummary> 
         eprintln!("uploading run {last} from the unit's journal");
     }
     let up = crate::upload::fetch(&bus, last, &upload_file, Duration::from_millis(500), None).await?;
-    unit.abort();
+    if let Some(unit) = unit {
+        unit.abort();
+    }
 
     let live_sheet = logged.sheet.clone().context("logger wrote no run sheet")?;
     let live = ingest::ingest(&log, Path::new(&live_sheet), &campaign, false)?;

@@ -404,7 +404,7 @@ fn prepare(c: &RunConditions, s: &Surrogate, m_set: f64, segment_s: f64) -> Resu
     let mut segments = Vec::new();
     let len = (segment_s * rate).round().max(2.0) as usize;
     let mut i = a;
-    while i + len <= b {
+    while b.saturating_sub(i) >= len {
         let idx: Vec<usize> = (i..i + len).filter(|&k| ok[k]).collect();
         if idx.len() * 2 >= len {
             segments.push(Segment { a: i, b: i + len, idx });

@@ -258,13 +258,9 @@ pub async fn run(cmd: FieldCmd) -> Result<()> {
             let store = out.with_extension("runs.h5");
             let s = crate::surrogate::run_plan(&plan, &command, Some(&store))?;
             s.save(&out)?;
-            if s.provenance.source.starts_with("dem:") {
-                for f in [store.clone(), store.with_extension("h5.tmp")] {
-                    if f.exists() {
-                        if let Err(e) = std::fs::remove_file(&f) {
-                            eprintln!("warning: {}: cannot remove the run store: {e}", f.display());
-                        }
-                    }
+            if s.provenance.source.starts_with("dem:") && store.exists() {
+                if let Err(e) = std::fs::remove_file(&store) {
+                    eprintln!("warning: {}: cannot remove the run store: {e}", store.display());
                 }
             }
             if json {

@@ -96,6 +96,20 @@ pub fn read_upload(path: &Path) -> Result<Trace> {
     })
 }
 
+/// Names a run group holds besides the CSV's own columns (the channels a CSV does not supply and
+/// the tables written for every run): an extra CSV column may not take one.
+const RUN_TABLES: [&str; 9] = [
+    "sample_index",
+    "sample_flags",
+    "rx_time",
+    "frames",
+    "gaps",
+    "moisture",
+    "bulk_density",
+    "depth",
+    "ground_speed",
+];
+
 /// Reads a CSV time series from another DAQ: a header row, a `time` column in seconds, and any of
 /// `draft_force`, `vertical_force`, `lateral_force` (N), `bridge_temp` (°C); other numeric columns
 /// are kept as extra channels. Errors name the file, line and column.
@@ -105,6 +119,17 @@ pub fn read_csv(path: &Path) -> Result<Trace> {
     let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
     let (_, header) = lines.next().with_context(|| format!("{name}: empty file"))?;
     let cols: Vec<String> = header.split(',').map(|c| c.trim().to_string()).collect();
+    for (k, c) in cols.iter().enumerate() {
+        if c.is_empty() || c.contains('/') {
+            bail!(
+                "{name}:1: column {}: `{c}` is not a channel name (empty, or holds `/`)",
+                k + 1
+            );
+        }
+        if cols[..k].contains(c) {
+            bail!("{name}:1: column `{c}` appears twice");
+        }
+    }
     let tcol = cols
         .iter()
         .position(|c| c == "time")
@@ -257,6 +282,10 @@ pub fn ingest(trace_path: &Path, sheet_path: &Path, campaign: &Path, replace: bo
 
 /// Writes a read trace with its run sheet.
 pub fn write_trace(trace: Trace, sheet: &RunSheet, digest: String, campaign: &Path, replace: bool) -> Result<Summary> {
+    if let Some((c, _)) = trace.extra.iter().find(|(c, _)| RUN_TABLES.contains(&c.as_str())) {
+        let file = trace.source.split_once(':').map_or(trace.source.as_str(), |(_, f)| f);
+        bail!("{file}:1: column `{c}`: the name of one of the run's own tables (rename the column)");
+    }
     let run = &trace.run;
     let rate = match (trace.rate_hz, run.meta.output_rate_hz) {
         (Some(r), _) => r,

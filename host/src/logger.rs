@@ -224,3 +224,57 @@ fn write_sheet(opts: &LogOptions, meta: &crate::decode::UnitMeta) -> Result<Opti
     crate::fsutil::write_atomic(&path, text.as_bytes())?;
     Ok(Some(path))
 }
+
+/// Awaits a logger spawned beside a unit on the same bus, failing at once with the unit's error
+/// when the unit fails first (the logger would otherwise wait for a run end that never comes,
+/// up to its duration). Returns the logger's result and, when the logger finished first, the
+/// still-running unit (it may linger to serve uploads).
+pub async fn beside_unit<U>(
+    mut logger: tokio::task::JoinHandle<Result<LogSummary>>,
+    mut unit: tokio::task::JoinHandle<Result<U>>,
+) -> Result<(LogSummary, Option<tokio::task::JoinHandle<Result<U>>>)> {
+    tokio::select! {
+        l = &mut logger => Ok((l.context("logger task")??, Some(unit))),
+        u = &mut unit => match u.context("unit task")? {
+            Err(e) => {
+                logger.abort();
+                Err(e.context("the simulated unit failed"))
+            }
+            Ok(_) => Ok((logger.await.context("logger task")??, None)),
+        },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A real logger on a real hub (TCP on 127.0.0.1) waiting for a run end, beside a unit that
+    /// fails at once: the unit's error comes back without waiting out the logger's minute.
+    #[tokio::test]
+    async fn a_failing_unit_ends_the_wait_for_its_run_with_its_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let (addr, _) = crate::bus::vbus::spawn_hub("127.0.0.1:0").await.unwrap();
+        let opts = LogOptions {
+            bus: BusSpec::Vbus {
+                addr: addr.to_string(),
+                channel: "can0".into(),
+            },
+            out: dir.path().join("x.log"),
+            iface: "can0".into(),
+            sheet_template: None,
+            run_id: Some("r".into()),
+            duration: Some(Duration::from_secs(60)),
+            max_frames: None,
+            until_run_end: true,
+            live: false,
+            force: true,
+        };
+        let logger = tokio::spawn(async move { run(&opts).await });
+        let unit = tokio::spawn(async { Err::<(), _>(anyhow::anyhow!("trace.csv:1: no `time` column")) });
+        let started = Instant::now();
+        let e = beside_unit(logger, unit).await.unwrap_err();
+        assert!(format!("{e:#}").contains("no `time` column"), "{e:#}");
+        assert!(started.elapsed() < Duration::from_secs(30));
+    }
+}

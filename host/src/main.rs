@@ -26,7 +26,7 @@ enum Cmd {
         #[arg(long, default_value = "demo-out")]
         out: PathBuf,
         /// Replay speed of the bundled trace (1 = real time).
-        #[arg(long, default_value_t = 4.0)]
+        #[arg(long, default_value_t = 4.0, value_parser = positive)]
         speed: f64,
         /// Print the summary as JSON.
         #[arg(long)]
@@ -60,7 +60,7 @@ enum Cmd {
         #[arg(long)]
         run_id: Option<String>,
         /// Stop after this many seconds.
-        #[arg(long)]
+        #[arg(long, value_parser = seconds)]
         duration: Option<f64>,
         /// Stop after this many frames.
         #[arg(long)]
@@ -93,7 +93,7 @@ enum Cmd {
         #[arg(long, short)]
         out: Option<PathBuf>,
         /// Seconds without progress before a resume request.
-        #[arg(long, default_value_t = 0.5)]
+        #[arg(long, default_value_t = 0.5, value_parser = seconds)]
         timeout: f64,
         /// Stop after this many blocks, as a link drop would (the next upload resumes).
         #[arg(long)]
@@ -130,16 +130,16 @@ enum Cmd {
         #[arg(long)]
         run: Option<String>,
         /// Speed factor (2 = twice as fast).
-        #[arg(long, default_value_t = 1.0)]
+        #[arg(long, default_value_t = 1.0, value_parser = positive)]
         speed: f64,
         /// Ignore timestamps (canplayer -t).
         #[arg(long, short = 't')]
         no_timing: bool,
         /// Gap between frames in ms with --no-timing (canplayer -g).
-        #[arg(long, short = 'g', default_value_t = 0.0)]
+        #[arg(long, short = 'g', default_value_t = 0.0, value_parser = seconds)]
         gap_ms: f64,
         /// Skip gaps longer than this many seconds (canplayer -s).
-        #[arg(long, short = 's')]
+        #[arg(long, short = 's', value_parser = seconds)]
         skip: Option<f64>,
         /// Loops: a number or `i` for forever (canplayer -l).
         #[arg(long, short = 'l', default_value = "1")]
@@ -205,13 +205,13 @@ enum DaqCmd {
         #[arg(long)]
         trace: PathBuf,
         /// Replay speed of the trace (1 = real time).
-        #[arg(long, default_value_t = 1.0)]
+        #[arg(long, default_value_t = 1.0, value_parser = positive)]
         speed: f64,
         /// Start a run at once instead of waiting for a Start command.
         #[arg(long)]
         autostart: bool,
         /// Keep serving uploads for this many seconds after the run (0 = exit at once).
-        #[arg(long, default_value_t = 0.0)]
+        #[arg(long, default_value_t = 0.0, value_parser = seconds)]
         linger: f64,
         /// Journal image file (kept across invocations, like the unit's flash).
         #[arg(long)]
@@ -282,19 +282,19 @@ enum BenchCmd {
     /// Live logging through vbus of a saturated 1 Mbit/s bus equivalent.
     Vbus {
         /// Frames per second offered.
-        #[arg(long, default_value_t = 9000)]
+        #[arg(long, default_value_t = 9000, value_parser = clap::value_parser!(u64).range(1..))]
         rate: u64,
         /// Seconds.
-        #[arg(long, default_value_t = 60.0)]
+        #[arg(long, default_value_t = 60.0, value_parser = positive)]
         seconds: f64,
     },
     /// Replay pacing error at a given frame rate.
     Replay {
         /// Frames per second.
-        #[arg(long, default_value_t = 1000)]
+        #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..))]
         rate: u64,
         /// Seconds.
-        #[arg(long, default_value_t = 10.0)]
+        #[arg(long, default_value_t = 10.0, value_parser = positive)]
         seconds: f64,
     },
 }
@@ -306,6 +306,22 @@ fn print<T: serde::Serialize + std::fmt::Debug>(json: bool, v: &T, human: impl F
         human(v);
     }
     Ok(())
+}
+
+/// A finite factor or duration above zero (speeds, benchmark lengths).
+fn positive(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(x) if x.is_finite() && x > 0.0 => Ok(x),
+        _ => Err(format!("`{s}`: expected a finite number above 0")),
+    }
+}
+
+/// A time span (s, or ms for --gap): finite, not negative, and within what a `Duration` holds.
+fn seconds(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(x) if x >= 0.0 && Duration::try_from_secs_f64(x).is_ok() => Ok(x),
+        _ => Err(format!("`{s}`: expected a finite number of seconds, 0 or more")),
+    }
 }
 
 fn parse_loops(s: &str) -> Result<Option<u64>> {

@@ -253,6 +253,8 @@ fn quantile_sorted(v: &[f64], p: f64) -> f64 {
 /// Cost is `O(n · half_width)`; fine for runs of minutes at 200 Hz.
 pub fn rolling_median(x: &[f64], half_width: usize) -> Vec<f64> {
     let n = x.len();
+    // A window wider than the slice is the slice (a huge width must not size the buffer).
+    let half_width = half_width.min(n);
     let mut buf = Vec::with_capacity(2 * half_width + 1);
     (0..n)
         .map(|i| {

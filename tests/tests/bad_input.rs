@@ -247,3 +247,107 @@ fn soil_commands_compute_the_mass_balance_and_refuse_impossible_input() {
     let err = fails(shovel().args(["soil", "water", "--mass-g", "-1", "--from-pct", "5", "--to-pct", "12"]));
     assert!(err.contains("mass"), "{err}");
 }
+
+#[test]
+fn negative_infinite_and_zero_numbers_on_time_and_speed_flags_are_refused_by_name() {
+    let dir = tempdir();
+    let log = dir.path().join("x.log");
+    std::fs::write(&log, "(1.000000) can0 123#00\n").unwrap();
+    let log_s = log.to_str().unwrap();
+    // Each is refused by the argument parser, before any bus is opened (nothing listens on port 1).
+    // A negative value needs `--flag=-1`: as a separate word clap takes it for a flag and refuses that.
+    let cases: [(&[&str], &str); 7] = [
+        (
+            &[
+                "log",
+                "--bus",
+                "vbus://127.0.0.1:1/can0",
+                "--out",
+                "/tmp/never.log",
+                "--duration=-1",
+            ],
+            "--duration",
+        ),
+        (
+            &[
+                "log",
+                "--bus",
+                "vbus://127.0.0.1:1/can0",
+                "--out",
+                "/tmp/never.log",
+                "--duration",
+                "inf",
+            ],
+            "--duration",
+        ),
+        (
+            &[
+                "upload",
+                "--bus",
+                "vbus://127.0.0.1:1/can0",
+                "--list",
+                "--timeout",
+                "nan",
+            ],
+            "--timeout",
+        ),
+        (
+            &["replay", log_s, "--bus", "vbus://127.0.0.1:1/can0", "--speed", "0"],
+            "--speed",
+        ),
+        (
+            &["replay", log_s, "--bus", "vbus://127.0.0.1:1/can0", "-t", "--gap-ms=-5"],
+            "--gap-ms",
+        ),
+        (
+            &[
+                "daq",
+                "simulate",
+                "--bus",
+                "vbus://127.0.0.1:1/can0",
+                "--trace",
+                log_s,
+                "--linger=-1",
+            ],
+            "--linger",
+        ),
+        (&["bench", "replay", "--rate", "0"], "--rate"),
+    ];
+    for (args, flag) in cases {
+        let err = fails(shovel().args(args));
+        assert!(err.contains(flag) && !err.contains("panicked"), "{args:?}: {err}");
+    }
+    let err = fails(shovel().args(["bench", "replay", "--rate", "10", "--seconds", "0.01"]));
+    assert!(err.contains("no frame to replay") && !err.contains("panicked"), "{err}");
+}
+
+#[test]
+fn a_csv_column_named_like_a_run_table_or_repeated_is_refused_by_name_and_the_campaign_kept() {
+    let dir = tempdir();
+    let sheet = dir.path().join("run.toml");
+    std::fs::copy(root().join("data/field-run.toml"), &sheet).unwrap();
+    let campaign = dir.path().join("c.h5");
+    std::fs::write(&campaign, b"not touched").unwrap();
+    for (header, want) in [
+        (
+            "time,draft_force,depth",
+            "column `depth`: the name of one of the run's own tables",
+        ),
+        ("time,draft_force,draft_force", "column `draft_force` appears twice"),
+        ("time,draft_force,", "column 3: `` is not a channel name"),
+        ("time,a/b", "column 2: `a/b` is not a channel name"),
+    ] {
+        let csv = dir.path().join("run.csv");
+        let cols = header.split(',').count();
+        let row = |t: f64| {
+            std::iter::once(t.to_string())
+                .chain((1..cols).map(|_| "1".into()))
+                .collect::<Vec<_>>()
+                .join(",")
+        };
+        std::fs::write(&csv, format!("{header}\n{}\n{}\n", row(0.0), row(0.005))).unwrap();
+        let err = ingest_err(&csv, &sheet, &campaign);
+        assert!(err.contains("run.csv:1:") && err.contains(want), "{header}: {err}");
+        assert_eq!(std::fs::read(&campaign).unwrap(), b"not touched");
+    }
+}

@@ -135,12 +135,10 @@ async fn hidden_effects_are_named_measured_and_improved_and_none_is_none() {
 }
 
 /// The same on the DEM surrogate, whose campaigns the generator sizes to its ranges and draft.
-/// Re-measured 2026-12-14 (evening) after the tie band was widened: detection 92 %, false alarms 0 % — the
-/// four misses are time offsets called `none`: ΔAIC 30–39 but a held-out t of 2.4–2.7 (< 3), and
-/// the lag off by 10–30 % — a small trace on this surrogate's flat speed response and 2–4 mm depth
-/// undulations. Below the goal, so not part of the suite (README).
+/// Measured 2026-12-24 on the surrogate refitted that day: detection 98 %, false alarms 0 % (the
+/// miss: a 0.30 s time offset called `none`). On the fit before it, flatter in speed (its linear
+/// speed term 0.9 N per half range, now 4.1 N), it was 92 %, and this test was left out of the suite.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
-#[ignore = "a second 100-campaign sweep, below its goal today (92 %); cargo test -p shovel-tests --test diagnose_hidden -- --ignored"]
 async fn hidden_effects_are_found_on_the_dem_surrogate_too() {
     let path = shovel_tests::root().join("data/surrogate/soilbin.toml");
     sweep(Surrogate::load(&path).unwrap()).await;

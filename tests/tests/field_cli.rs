@@ -254,6 +254,25 @@ fn bad_input_is_named_and_fails() {
             .arg(dir.path().join("g")),
     );
     assert!(e.contains("thermal-drift"));
+
+    // Run counts and lengths outside a campaign's limits are refused before anything is written,
+    // and a regeneration clears the old answer key first.
+    let g = dir.path().join("g");
+    std::fs::create_dir_all(&g).unwrap();
+    std::fs::write(g.join("hidden.json"), b"{}").unwrap();
+    for (flag, value) in [
+        ("--duration", "inf"),
+        ("--duration", "1e9"),
+        ("--runs", "0"),
+        ("--runs", "100000"),
+    ] {
+        let e = fails(shovel().args(["campaign", "generate", flag, value, "--out"]).arg(&g));
+        assert!(
+            e.contains("a campaign holds 1–100 runs of 8–3600 s"),
+            "{flag} {value}: {e}"
+        );
+        assert!(g.join("hidden.json").exists(), "refused before anything is touched");
+    }
 }
 
 #[test]

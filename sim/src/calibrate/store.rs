@@ -235,7 +235,9 @@ impl RunStore {
         let Some(path) = &self.path else {
             return Ok(());
         };
-        let tmp = path.with_extension("h5.tmp");
+        // One temporary name per process, synced before it replaces the store: a crash leaves the
+        // old store whole, and two processes on one directory do not write into each other's copy.
+        let tmp = path.with_extension(format!("h5.tmp-{}", std::process::id()));
         let write = || -> hdf5::Result<()> {
             let f = File::create(&tmp)?;
             if let Some(d) = &self.experiment {
@@ -268,8 +270,18 @@ impl RunStore {
             }
             f.flush()
         };
-        write().map_err(|e| err(&tmp, e))?;
-        std::fs::rename(&tmp, path).map_err(|e| err(path, e))
+        let res = write()
+            .map_err(|e| err(&tmp, e))
+            .and_then(|()| {
+                std::fs::File::open(&tmp)
+                    .and_then(|f| f.sync_all())
+                    .map_err(|e| err(&tmp, e))
+            })
+            .and_then(|()| std::fs::rename(&tmp, path).map_err(|e| err(path, e)));
+        if res.is_err() {
+            let _ = std::fs::remove_file(&tmp);
+        }
+        res
     }
 }
 
