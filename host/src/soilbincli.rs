@@ -134,7 +134,21 @@ pub fn apply_bond_calibration(bin: &mut SoilBin, calibration: &Path, moisture: f
 }
 
 /// Resolves a soil-bin file (or, with `None`, the preset alone) with the command line's choices.
+/// Its errors name the file.
 pub fn resolve(
+    file: Option<&Path>,
+    preset_name: Option<&str>,
+    moisture: Option<f64>,
+    calibration: Option<&Path>,
+    bond_calibration: Option<&Path>,
+) -> Result<Resolved> {
+    resolve_file(file, preset_name, moisture, calibration, bond_calibration).map_err(|e| match file {
+        Some(p) if !format!("{e:#}").contains(&p.display().to_string()) => e.context(p.display().to_string()),
+        _ => e,
+    })
+}
+
+fn resolve_file(
     file: Option<&Path>,
     preset_name: Option<&str>,
     moisture: Option<f64>,
@@ -166,7 +180,9 @@ pub fn resolve(
     let moisture = moisture.or(f.moisture_pct_wet);
     let applied = match (&calibration, moisture) {
         (Some(c), Some(m)) => apply_moisture(&mut bin, c, m)?,
-        (None, Some(_)) => bail!("a moisture needs a calibration (parameters.toml) to take the soil parameters from"),
+        (None, Some(_)) => {
+            bail!("a moisture needs a calibration (parameters.toml) to take the soil parameters from")
+        }
         (Some(c), None) => bail!(
             "calibration {}: give the moisture (moisture_pct_wet or --moisture) to take its parameters at",
             c.display()
