@@ -19,7 +19,7 @@ use anyhow::{anyhow, bail, Context, Result};
 use serde::{Deserialize, Serialize};
 use shovel_sim::calibrate::moisture::MoistureModel;
 use shovel_sim::earthmoving::{narrow_tine, wide_blade, Soil, Tool};
-use shovel_sim::soilbin::{run_soil_bin_with, SoilBin, SoilBinResult};
+use shovel_sim::soilbin::{run_soil_bin_with, SoilBin, SoilBinResult, Stage};
 
 /// The bundled soil-strength assumptions of the analytic estimate (the analytic surrogate's plan).
 const ANALYTIC_PLAN: &str = include_str!("../../examples/surrogate/analytic.toml");
@@ -369,11 +369,15 @@ pub fn run(res: &Resolved, out: Option<&Path>, vtk_interval: Option<f64>, progre
             .context("progress bar template")?,
     );
     let bar2 = bar.clone();
-    bar.set_message(format!("{} particles: building the bed", res.bin.particle_count()));
+    let particles = res.bin.particle_count();
+    bar.set_message(format!("{particles} particles: filling the bed"));
     let mut r = run_soil_bin_with(
         &res.bin,
-        move |t, end| {
-            bar2.set_message(format!("cutting, {t:.2} of {end:.2} s"));
+        move |stage, t, end| {
+            bar2.set_message(match stage {
+                Stage::Bed => format!("{particles} particles: building the bed, {t:.2} of {end:.2} s"),
+                Stage::Cut => format!("cutting, {t:.2} of {end:.2} s"),
+            });
             bar2.set_position((1000.0 * t / end) as u64);
         },
         |sim| {

@@ -34,7 +34,9 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use crate::calibrate::ucs::{bonded_time_step, column_top, move_plane, run_for, UcsBond, UcsInteraction, UcsMaterial};
+use crate::calibrate::ucs::{
+    bonded_time_step, column_top, move_plane_ticking, run_for_ticking, UcsBond, UcsInteraction, UcsMaterial,
+};
 use crate::error::{check, SimError};
 use crate::generate::{self, Fill, RadiusDistribution, Region};
 use crate::geometry::{Plane, Wall};
@@ -776,25 +778,47 @@ impl PreparedBed {
 
 /// Runs the soil bin.
 pub fn run_soil_bin(bin: &SoilBin) -> Result<SoilBinResult, SoilBinError> {
-    run_soil_bin_with(bin, |_, _| {}, |_| Ok(()))
+    run_soil_bin_with(bin, |_, _, _| {}, |_| Ok(()))
 }
 
-/// [`run_soil_bin`] calling `progress(simulated time, end time)` and `sample(simulation)` (to
-/// write frames, say) every recorded interval of the cut; an error from `sample` stops the run.
+/// What a soil-bin run is doing when it reports its progress.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stage {
+    /// Filling, compacting and bonding the bed.
+    Bed,
+    /// Cutting.
+    Cut,
+}
+
+/// [`run_soil_bin`] calling `progress(stage, simulated time, end time of the run)` as it goes
+/// (every few hundred steps while the bed is built, every recorded interval of the cut) and
+/// `sample(simulation)` (to write frames, say) every recorded interval of the cut; an error from
+/// `sample` stops the run.
 pub fn run_soil_bin_with(
     bin: &SoilBin,
-    progress: impl FnMut(f64, f64),
+    mut progress: impl FnMut(Stage, f64, f64),
     sample: impl FnMut(&Simulation) -> Result<(), OutputError>,
 ) -> Result<SoilBinResult, SoilBinError> {
-    let bed = prepare_bed(bin)?;
-    cut_with(&bed, bin, progress, sample)
+    let end = bin.bond_time + BOND_REST + bin.travel_time;
+    let bed = prepare_bed_with(bin, |t| progress(Stage::Bed, t, end))?;
+    cut_with(&bed, bin, |t, e| progress(Stage::Cut, t, e), sample)
 }
 
 /// Steps between the soil bin's spatial re-sorts (see `SimOptions::sort_every`).
 const SORT_EVERY: u64 = 1000;
 
+/// Rest after the bonds form, before the cut, s.
+const BOND_REST: f64 = 0.02;
+
 /// Steps 1 and 2 of the procedure: the bed, compacted and bonded.
 pub fn prepare_bed(bin: &SoilBin) -> Result<PreparedBed, SoilBinError> {
+    prepare_bed_with(bin, |_| {})
+}
+
+/// [`prepare_bed`] calling `progress(simulated time)` every few hundred steps (a study-sized bed
+/// takes hours).
+pub fn prepare_bed_with(bin: &SoilBin, mut progress: impl FnMut(f64)) -> Result<PreparedBed, SoilBinError> {
+    let tick = &mut |sim: &Simulation| progress(sim.time());
     bin.validate()?;
     let started = Instant::now();
     let mut warnings = Vec::new();
@@ -872,16 +896,16 @@ pub fn prepare_bed(bin: &SoilBin) -> Result<PreparedBed, SoilBinError> {
         // The lid waits above the loose layer, then presses it to the layer's height.
         let lid_z = top + slab + 2.0 * rmax + rmax;
         sim.plane_mut(lid).expect("lid").set_point(Vec3::new(0.0, 0.0, lid_z));
-        run_for(&mut sim, bin.layer_settle_time)?;
+        run_for_ticking(&mut sim, bin.layer_settle_time, tick)?;
         let goal = top + h;
         let highest = column_top(&sim);
         let start = highest.min(lid_z);
         sim.plane_mut(lid).expect("lid").set_point(Vec3::new(0.0, 0.0, start));
         if goal < start {
-            move_plane(&mut sim, lid, goal - start, bin.compaction_speed)?;
-            run_for(&mut sim, bin.compaction_hold)?;
+            move_plane_ticking(&mut sim, lid, goal - start, bin.compaction_speed, tick)?;
+            run_for_ticking(&mut sim, bin.compaction_hold, tick)?;
             // Backs off slowly by one radius (a sudden release would throw grains), then goes.
-            move_plane(&mut sim, lid, rmax, bin.compaction_speed)?;
+            move_plane_ticking(&mut sim, lid, rmax, bin.compaction_speed, tick)?;
         } else {
             warnings.push(format!(
                 "layer {k}: settled below its target height ({highest:.4} m ≤ {goal:.4} m): denser than {target} kg/m^3"
@@ -898,7 +922,7 @@ pub fn prepare_bed(bin: &SoilBin) -> Result<PreparedBed, SoilBinError> {
         });
     }
     // 2. Bonds form at bond_time; a short rest after them.
-    run_for(&mut sim, bin.bond_time - prepared + 0.02)?;
+    run_for_ticking(&mut sim, bin.bond_time - prepared + BOND_REST, tick)?;
     let base: Vec<usize> = (0..sim.particles().len())
         .filter(|&i| sim.particles().positions()[i].z < bin.fixed_base)
         .collect();

@@ -4,7 +4,9 @@
 //! lateral force, the draft rises with depth, a bonded cut is the same on one and two threads, and
 //! bad input is refused by name.
 
-use shovel_sim::soilbin::{cut, cut_with, prepare_bed, run_soil_bin, ProfilePoint, SoilBin, SoilBinError};
+use shovel_sim::soilbin::{
+    cut, cut_with, prepare_bed, run_soil_bin, run_soil_bin_with, ProfilePoint, SoilBin, SoilBinError, Stage,
+};
 
 fn tiny() -> SoilBin {
     let mut b = SoilBin::coarse();
@@ -40,7 +42,20 @@ fn a_reduced_bed_is_compacted_bonded_and_cut() {
         },
     ];
     bin.steady_after = Some(0.03);
-    let r = run_soil_bin(&bin).unwrap();
+    let mut reports: Vec<(Stage, f64, f64)> = Vec::new();
+    let r = run_soil_bin_with(&bin, |stage, t, end| reports.push((stage, t, end)), |_| Ok(())).unwrap();
+    // Progress comes while the bed is built too, then through the cut, in simulated time, towards
+    // one end time (the bonds' time, a 0.02 s rest, the travel).
+    let bed = reports.iter().filter(|r| r.0 == Stage::Bed).count();
+    assert!(
+        bed >= 3 && reports[..bed].iter().all(|r| r.0 == Stage::Bed),
+        "{reports:?}"
+    );
+    assert!(reports.windows(2).all(|w| w[1].1 >= w[0].1), "times go forward");
+    let end = bin.bond_time + 0.02 + bin.travel_time;
+    assert!(reports.iter().all(|r| (r.2 - end).abs() < 1e-3), "one end time {end}");
+    assert!((reports[bed - 1].1 - (bin.bond_time + 0.02)).abs() < 1e-3);
+    assert!((reports.last().unwrap().1 - end).abs() < 1e-3);
     println!(
         "{} particles (planned {}), surface {:.4} m, density profile {:?}, bonds {} -> {}, dt {:e}, {} steps, {:.1} s wall",
         r.particles,

@@ -774,21 +774,56 @@ fn total_mass(sim: &Simulation) -> f64 {
 }
 
 pub(crate) fn run_for(sim: &mut Simulation, seconds: f64) -> Result<u64, SimError> {
+    run_for_ticking(sim, seconds, &mut |_| {})
+}
+
+/// Steps between the calls of a `tick` (the same steps as one `run`: stepping is stepping).
+const TICK_STEPS: u64 = 500;
+
+/// `sim.run(n)`, calling `tick` every [`TICK_STEPS`] steps and at the end.
+fn run_ticking(sim: &mut Simulation, n: u64, tick: &mut dyn FnMut(&Simulation)) -> Result<(), SimError> {
+    let mut left = n;
+    while left > 0 {
+        let k = left.min(TICK_STEPS);
+        sim.run(k)?;
+        left -= k;
+        tick(sim);
+    }
+    Ok(())
+}
+
+/// [`run_for`] calling `tick` (progress, say) as it goes.
+pub(crate) fn run_for_ticking(
+    sim: &mut Simulation,
+    seconds: f64,
+    tick: &mut dyn FnMut(&Simulation),
+) -> Result<u64, SimError> {
     let dt = sim.time_step()?;
     let n = (seconds / dt).ceil() as u64;
-    sim.run(n)?;
+    run_ticking(sim, n, tick)?;
     Ok(n)
 }
 
 /// Moves plane `k` by `dz` along z at about `speed`, stepping the simulation; the travel is exact.
 pub(crate) fn move_plane(sim: &mut Simulation, k: usize, dz: f64, speed: f64) -> Result<u64, SimError> {
+    move_plane_ticking(sim, k, dz, speed, &mut |_| {})
+}
+
+/// [`move_plane`] calling `tick` as it goes.
+pub(crate) fn move_plane_ticking(
+    sim: &mut Simulation,
+    k: usize,
+    dz: f64,
+    speed: f64,
+    tick: &mut dyn FnMut(&Simulation),
+) -> Result<u64, SimError> {
     let dt = sim.time_step()?;
     let n = (dz.abs() / (speed * dt)).ceil() as u64;
     if n == 0 {
         return Ok(0);
     }
     set_plane_velocity(sim, k, Vec3::new(0.0, 0.0, dz / (n as f64 * dt)));
-    sim.run(n)?;
+    run_ticking(sim, n, tick)?;
     set_plane_velocity(sim, k, Vec3::ZERO);
     Ok(n)
 }
