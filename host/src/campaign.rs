@@ -404,9 +404,7 @@ pub async fn generate(s: &Surrogate, opts: &Options, dir: &Path) -> Result<Gener
             opts.duration_s
         );
     }
-    if !(opts.speed.is_finite() && opts.speed > 0.0) {
-        bail!("replay speed {}: expected a finite factor above 0", opts.speed);
-    }
+    crate::replay::check_speed(opts.speed)?;
     if opts.magnitude.is_some_and(|m| !m.is_finite()) {
         bail!("effect magnitude {:?}: expected a finite number", opts.magnitude);
     }

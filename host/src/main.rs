@@ -26,7 +26,7 @@ enum Cmd {
         #[arg(long, default_value = "demo-out")]
         out: PathBuf,
         /// Replay speed of the bundled trace (1 = real time).
-        #[arg(long, default_value_t = 4.0, value_parser = positive)]
+        #[arg(long, default_value_t = 4.0, value_parser = speed)]
         speed: f64,
         /// Print the summary as JSON.
         #[arg(long)]
@@ -130,7 +130,7 @@ enum Cmd {
         #[arg(long)]
         run: Option<String>,
         /// Speed factor (2 = twice as fast).
-        #[arg(long, default_value_t = 1.0, value_parser = positive)]
+        #[arg(long, default_value_t = 1.0, value_parser = speed)]
         speed: f64,
         /// Ignore timestamps (canplayer -t).
         #[arg(long, short = 't')]
@@ -205,7 +205,7 @@ enum DaqCmd {
         #[arg(long)]
         trace: PathBuf,
         /// Replay speed of the trace (1 = real time).
-        #[arg(long, default_value_t = 1.0, value_parser = positive)]
+        #[arg(long, default_value_t = 1.0, value_parser = speed)]
         speed: f64,
         /// Start a run at once instead of waiting for a Start command.
         #[arg(long)]
@@ -308,12 +308,19 @@ fn print<T: serde::Serialize + std::fmt::Debug>(json: bool, v: &T, human: impl F
     Ok(())
 }
 
-/// A finite factor or duration above zero (speeds, benchmark lengths).
+/// A finite number above zero (benchmark lengths).
 fn positive(s: &str) -> Result<f64, String> {
     match s.parse::<f64>() {
         Ok(x) if x.is_finite() && x > 0.0 => Ok(x),
         _ => Err(format!("`{s}`: expected a finite number above 0")),
     }
+}
+
+/// A replay speed within [`shovel::replay::SPEED_RANGE`].
+fn speed(s: &str) -> Result<f64, String> {
+    let x = s.parse::<f64>().map_err(|_| format!("`{s}`: expected a number"))?;
+    shovel::replay::check_speed(x).map_err(|e| e.to_string())?;
+    Ok(x)
 }
 
 /// A time span (s, or ms for --gap): finite, not negative, and within what a `Duration` holds.

@@ -139,8 +139,25 @@ async fn wait_until(due: Instant) {
     }
 }
 
+/// Replay speeds accepted (times real time): slow enough to watch, fast enough to be a
+/// saturated bus; outside it the pacing's durations would overflow or vanish.
+pub const SPEED_RANGE: std::ops::RangeInclusive<f64> = 1e-3..=1e6;
+
+/// Refuses a replay speed outside [`SPEED_RANGE`].
+pub fn check_speed(speed: f64) -> Result<()> {
+    if !SPEED_RANGE.contains(&speed) {
+        bail!(
+            "replay speed {speed}: expected a factor from {} to {} (1 = real time)",
+            SPEED_RANGE.start(),
+            SPEED_RANGE.end()
+        );
+    }
+    Ok(())
+}
+
 /// Replays `items` onto `bus`.
 pub async fn replay(bus: &mut impl CanBus, items: &[Item], opts: &ReplayOptions) -> Result<ReplayReport> {
+    check_speed(opts.speed)?;
     let mapped = |it: &&Item| opts.map.is_empty() || opts.map.iter().any(|(_, i)| *i == it.iface);
     let is_error = |it: &&Item| it.frame.flags & crate::frame::ERR != 0;
     let skipped_error_frames = items.iter().filter(mapped).filter(is_error).count() as u64;
@@ -188,7 +205,7 @@ pub async fn replay(bus: &mut impl CanBus, items: &[Item], opts: &ReplayOptions)
                 // Backwards (concatenated logs) or a long pause: re-anchor instead of stalling.
                 let skipped = dt < 0 || opts.skip.is_some_and(|s| dt as u128 > s.as_nanos());
                 virt += if skipped { 0 } else { dt };
-                let due = anchor + Duration::from_nanos(virt as u64).div_f64(opts.speed.max(1e-9));
+                let due = anchor + Duration::from_nanos(virt as u64).div_f64(opts.speed);
                 wait_until(due).await;
                 errors.push(Instant::now().duration_since(due).as_secs_f64() * 1e6);
             }

@@ -128,6 +128,7 @@ impl Trace {
 
 /// Runs a simulated unit until its run is over and the linger time has passed.
 pub async fn run(opts: &SimOptions) -> Result<SimReport> {
+    crate::replay::check_speed(opts.speed)?;
     let trace = Trace::load(&opts.trace)?;
     let mut bus = AnyBus::open(&opts.bus).await?;
     let (out_tx, mut out_rx) = mpsc::unbounded_channel::<Vec<CanFrame>>();
@@ -264,7 +265,7 @@ fn node_loop(
         let speed = if rig.node.state() == NodeState::Uploading {
             50.0
         } else {
-            opts.speed.max(1e-3)
+            opts.speed
         };
         wall_due += Duration::from_secs_f64(tick_s / speed);
         let due = wall0 + wall_due;

@@ -317,6 +317,12 @@ fn negative_infinite_and_zero_numbers_on_time_and_speed_flags_are_refused_by_nam
         let err = fails(shovel().args(args));
         assert!(err.contains(flag) && !err.contains("panicked"), "{args:?}: {err}");
     }
+    // Positive but so slow that the pacing's durations would overflow.
+    let err = fails(shovel().args(["replay", log_s, "--bus", "vbus://127.0.0.1:1/can0", "--speed", "1e-300"]));
+    assert!(
+        err.contains("expected a factor from 0.001 to 1000000") && !err.contains("panicked"),
+        "{err}"
+    );
     let err = fails(shovel().args(["bench", "replay", "--rate", "10", "--seconds", "0.01"]));
     assert!(err.contains("no frame to replay") && !err.contains("panicked"), "{err}");
 }
