@@ -118,8 +118,8 @@ pub async fn run(out: &Path, speed: f64, progress: bool) -> Result<DemoSummary> 
     std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
     let trace = out.join("field-run.csv");
     let sheet = out.join("field-run-template.toml");
-    std::fs::write(&trace, FIELD_TRACE)?;
-    std::fs::write(&sheet, FIELD_SHEET)?;
+    crate::fsutil::write_atomic(&trace, FIELD_TRACE.as_bytes())?;
+    crate::fsutil::write_atomic(&sheet, FIELD_SHEET.as_bytes())?;
     let log = out.join("field-run.log");
     let upload_file = out.join("field-run.shr");
     let campaign = out.join("campaign.h5");
@@ -186,7 +186,7 @@ pub async fn run(out: &Path, speed: f64, progress: bool) -> Result<DemoSummary> 
     let live = ingest::ingest(&log, Path::new(&live_sheet), &campaign, false)?;
     let up_sheet = out.join("field-run-upload.toml");
     let text = std::fs::read_to_string(&live_sheet)?.replace("run_id = \"demo-live\"", "run_id = \"demo-upload\"");
-    std::fs::write(&up_sheet, text)?;
+    crate::fsutil::write_atomic(&up_sheet, text.as_bytes())?;
     let uploaded = ingest::ingest(Path::new(&up.file), &up_sheet, &campaign, false)?;
 
     let a = store::read_run(&campaign, "demo-live")?;
