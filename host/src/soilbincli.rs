@@ -320,8 +320,8 @@ pub(crate) fn draft_ci(r: &mut SoilBinResult) -> Option<MeanCi> {
     if rel > MEAN_DRAFT_PRECISION && rel.is_finite() {
         r.warnings.push(format!(
             "the mean draft is known to ±{:.0} % only (95 %): the {} steady samples are worth {:.1} \
-             independent ones (lag-1 autocorrelation {:.2}); a longer cut (travel_time) or a wider \
-             slice narrows it as the square root",
+             independent ones (lag-1 autocorrelation {:.2}); a longer cut (travel_time) narrows it as \
+             the square root (a wider slice need not: bonded soil fails in slabs across the width)",
             100.0 * rel,
             ci.n,
             ci.n_eff,
