@@ -183,6 +183,16 @@ fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
     p
 }
 
+/// Bundled file `rel`, its relative paths made absolute, broken by `breaks`, written as `name` in
+/// a temporary directory (kept alive by the first element).
+fn broken_copy(rel: &str, breaks: &[Break], name: &str) -> (tempfile::TempDir, PathBuf) {
+    let src = root().join(rel);
+    let text = apply(&absolute_paths(&bundled(rel), src.parent().unwrap()), breaks);
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(dir.path(), name, &text);
+    (dir, p)
+}
+
 proptest! {
     #![proptest_config(ProptestConfig { cases: 200, ..ProptestConfig::default() })]
 
@@ -230,8 +240,7 @@ proptest! {
         breaks in proptest::collection::vec(arb_break(), 1..4),
     ) {
         let file = ["sim/scenes/drop.toml", "sim/scenes/bed.toml", "sim/scenes/blade.toml"][which];
-        let dir = root().join("sim/scenes");
-        let text = apply(&absolute_paths(&bundled(file), &dir), &breaks);
+        let text = apply(&absolute_paths(&bundled(file), &root().join("sim/scenes")), &breaks);
         names(shovel_sim::scene::Scene::parse(&text, "scene.toml"), "scene.toml")?;
     }
 
@@ -241,10 +250,7 @@ proptest! {
         breaks in proptest::collection::vec(arb_break(), 1..4),
     ) {
         let file = ["examples/soilbin/coarse.toml", "examples/soilbin/surrogate-run.toml", "examples/soilbin/surrogate-run-bonded.toml"][which];
-        let src = root().join("examples/soilbin");
-        let dir = tempfile::tempdir().unwrap();
-        let text = apply(&absolute_paths(&bundled(file), &src), &breaks);
-        let p = write(dir.path(), "bin.toml", &text);
+        let (_dir, p) = broken_copy(file, &breaks, "bin.toml");
         names(shovel::soilbincli::resolve(Some(&p), None, None, None, None), "bin.toml")?;
     }
 
@@ -254,10 +260,7 @@ proptest! {
         breaks in proptest::collection::vec(arb_break(), 1..4),
     ) {
         let file = ["examples/calibrate/analytic.toml", "examples/calibrate/repose.toml", "examples/calibrate/ucs.toml", "examples/calibrate/ucs-demo.toml"][which];
-        let src = root().join("examples/calibrate");
-        let dir = tempfile::tempdir().unwrap();
-        let text = apply(&absolute_paths(&bundled(file), &src), &breaks);
-        let p = write(dir.path(), "plan.toml", &text);
+        let (_dir, p) = broken_copy(file, &breaks, "plan.toml");
         names(shovel::calibrate::Plan::load(&p), "plan.toml")?;
     }
 }
