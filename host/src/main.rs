@@ -323,13 +323,7 @@ fn speed(s: &str) -> Result<f64, String> {
     Ok(x)
 }
 
-/// A time span (s, or ms for --gap): finite, not negative, and within what a `Duration` holds.
-fn seconds(s: &str) -> Result<f64, String> {
-    match s.parse::<f64>() {
-        Ok(x) if x >= 0.0 && Duration::try_from_secs_f64(x).is_ok() => Ok(x),
-        _ => Err(format!("`{s}`: expected a finite number of seconds, 0 or more")),
-    }
-}
+use shovel::simcli::seconds;
 
 fn parse_loops(s: &str) -> Result<Option<u64>> {
     if s == "i" {

@@ -3,7 +3,7 @@
 //! checkpoint, and prints a summary.
 
 use std::path::{Path, PathBuf};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
@@ -68,6 +68,15 @@ pub enum SimCmd {
         /// counts, and the tool).
         #[arg(long, value_name = "SECONDS")]
         vtk: Option<f64>,
+        /// With --out: checkpoint the run into OUT/soilbin.ckpt after each layer of the bed, at
+        /// the cut's start and every SECONDS of wall time during the cut; a rerun with the same
+        /// bin and --out resumes from it.
+        #[arg(long, value_name = "SECONDS", default_value_t = 600.0, value_parser = seconds)]
+        checkpoint_every: f64,
+        /// With --out: checkpoint and stop at the first checkpoint after SECONDS of wall time
+        /// (a layer boundary while the bed is built), to go on later with the same command.
+        #[arg(long, value_name = "SECONDS", value_parser = seconds)]
+        stop_after: Option<f64>,
         /// Print the summary as JSON (and no progress bar).
         #[arg(long)]
         json: bool,
@@ -225,6 +234,8 @@ pub fn run(cmd: SimCmd) -> Result<()> {
             threads,
             out,
             vtk,
+            checkpoint_every,
+            stop_after,
             json,
         } => {
             // Without a file, --moisture takes the repository's calibrations when they are here.
@@ -257,7 +268,21 @@ pub fn run(cmd: SimCmd) -> Result<()> {
                 res.bin.threads = t;
             }
             res.bin.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
-            let s = crate::soilbincli::run(&res, out.as_deref(), vtk, !json)?;
+            let parts = crate::soilbincli::Parts {
+                every: Duration::from_secs_f64(checkpoint_every),
+                stop_after: stop_after.map(Duration::from_secs_f64),
+            };
+            let s = match crate::soilbincli::run(&res, out.as_deref(), vtk, parts, !json)? {
+                crate::soilbincli::Ran::Finished(s) => *s,
+                crate::soilbincli::Ran::Stopped(stop) => {
+                    if json {
+                        println!("{}", serde_json::to_string_pretty(&stop)?);
+                    } else {
+                        stop.print();
+                    }
+                    return Ok(());
+                }
+            };
             if json {
                 let mut lean = s.clone();
                 lean.result.samples.clear();
@@ -371,4 +396,13 @@ pub fn run_scene(path: &Path, force: bool, opts: &RunOptions, progress: bool) ->
         checkpoints: report.checkpoints,
         warnings,
     })
+}
+
+/// A time span argument (s, or ms for --gap): finite, not negative, and within what a `Duration`
+/// holds.
+pub fn seconds(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(x) if x >= 0.0 && Duration::try_from_secs_f64(x).is_ok() => Ok(x),
+        _ => Err(format!("`{s}`: expected a finite number of seconds, 0 or more")),
+    }
 }

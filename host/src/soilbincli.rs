@@ -13,13 +13,16 @@
 //! ```
 
 use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
 
 use crate::stats::{self, MeanCi};
 use anyhow::{anyhow, bail, Context, Result};
 use serde::{Deserialize, Serialize};
 use shovel_sim::calibrate::moisture::MoistureModel;
 use shovel_sim::earthmoving::{narrow_tine, wide_blade, Soil, Tool};
-use shovel_sim::soilbin::{run_soil_bin_with, SoilBin, SoilBinResult, Stage};
+use shovel_sim::soilbin::{
+    run_soil_bin_with, Checkpointing, ResumableRun, RunEnd, RunPoint, SoilBin, SoilBinResult, Stage,
+};
 
 /// The bundled soil-strength assumptions of the analytic estimate (the analytic surrogate's plan).
 const ANALYTIC_PLAN: &str = include_str!("../../examples/surrogate/analytic.toml");
@@ -343,11 +346,90 @@ pub fn trace_csv(r: &SoilBinResult) -> String {
     s
 }
 
+/// The checkpoint file of a run with `--out DIR`: `DIR/soilbin.ckpt`.
+pub const CHECKPOINT: &str = "soilbin.ckpt";
+
+/// How a long run is split into parts (with `--out`): a checkpoint every `every` of wall time
+/// during the cut (and after each layer of the bed and at the cut's start), and a stop at the
+/// first checkpoint after `stop_after`.
+#[derive(Debug, Clone, Copy)]
+pub struct Parts {
+    /// Wall time between checkpoints during the cut.
+    pub every: Duration,
+    /// Stop at the first checkpoint after this wall time.
+    pub stop_after: Option<Duration>,
+}
+
+/// A run stopped at its checkpoint, to go on with the same command.
+#[derive(Debug, Clone, Serialize)]
+pub struct Stopped {
+    /// The checkpoint to resume from.
+    pub checkpoint: PathBuf,
+    /// `bed` or `cut`.
+    pub stage: &'static str,
+    /// Simulated time reached (s).
+    pub time_s: f64,
+    /// Simulated time the run ends at (s).
+    pub end_time_s: f64,
+    /// Layers of the bed built, of `layers`.
+    pub layers_done: usize,
+    /// Layers of the bed.
+    pub layers: usize,
+    /// Samples of the cut recorded.
+    pub samples: usize,
+}
+
+impl Stopped {
+    fn new(checkpoint: PathBuf, p: &RunPoint, layers: usize) -> Self {
+        Stopped {
+            checkpoint,
+            stage: match p.stage {
+                Stage::Bed => "bed",
+                Stage::Cut => "cut",
+            },
+            time_s: p.time,
+            end_time_s: p.end_time,
+            layers_done: p.layers_done,
+            layers,
+            samples: p.samples,
+        }
+    }
+
+    /// Where the run stands, in words.
+    pub fn describe(&self) -> String {
+        let at = if self.stage == "bed" {
+            format!("the bed, {} of {} layers built", self.layers_done, self.layers)
+        } else {
+            format!("the cut, {} samples recorded", self.samples)
+        };
+        format!("{at}, {:.3} of {:.3} s simulated", self.time_s, self.end_time_s)
+    }
+
+    /// Prints where the run stopped and how to go on.
+    pub fn print(&self) {
+        println!(
+            "stopped at {}; checkpoint {} (run the same command again to go on)",
+            self.describe(),
+            self.checkpoint.display()
+        );
+    }
+}
+
+/// How [`run`] ended.
+#[derive(Debug)]
+pub enum Ran {
+    /// The run finished.
+    Finished(Box<Summary>),
+    /// It stopped at a checkpoint (`Parts::stop_after`).
+    Stopped(Stopped),
+}
+
 /// Runs a resolved bin with a progress bar (when `progress`), writes `trace.csv` and
 /// `summary.json` into `out` (when given) and, every `vtk_interval` seconds of the cut (when
 /// given; rounded to whole record intervals), a ParaView frame into `out/vtk/` (`soilbin.pvd`:
-/// the particles with their bond counts, and the tool); returns the summary.
-pub fn run(res: &Resolved, out: Option<&Path>, vtk_interval: Option<f64>, progress: bool) -> Result<Summary> {
+/// the particles with their bond counts, and the tool); returns the summary. With `out` the run
+/// checkpoints into `out/soilbin.ckpt` as `parts` says and resumes from a checkpoint found there.
+pub fn run(res: &Resolved, out: Option<&Path>, vtk_interval: Option<f64>, parts: Parts, progress: bool) -> Result<Ran> {
     let mut frames = match (vtk_interval, out) {
         (None, _) => None,
         (Some(dt), _) if !(dt.is_finite() && dt > 0.0) => bail!("--vtk {dt}: expected a positive interval in seconds"),
@@ -358,7 +440,32 @@ pub fn run(res: &Resolved, out: Option<&Path>, vtk_interval: Option<f64>, progre
             ((dt / res.bin.record_interval).round() as u64).max(1),
         )),
     };
+    if parts.stop_after.is_some() && out.is_none() {
+        bail!("--stop-after needs --out (the checkpoint goes into OUT/{CHECKPOINT})");
+    }
+    let resumable = match out {
+        None => None,
+        Some(dir) => {
+            std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+            let plan = Checkpointing {
+                path: dir.join(CHECKPOINT),
+                every: parts.every,
+                stop_at: parts.stop_after.map(|d| Instant::now() + d),
+            };
+            let path = plan.path.clone();
+            let run = ResumableRun::open(&res.bin, plan).map_err(|e| anyhow!("soil bin: {e}"))?;
+            Some((run, path))
+        }
+    };
     let mut sample = 0u64;
+    if let Some((at, path)) = resumable.as_ref().and_then(|(r, p)| Some((r.resumed_at()?, p))) {
+        let s = Stopped::new(path.clone(), &at, res.bin.layers);
+        eprintln!("resuming from {}: {}", path.display(), s.describe());
+        if let Some((f, _)) = &mut frames {
+            f.keep_until(at.time)?;
+        }
+        sample = at.samples as u64;
+    }
     let bar = if progress {
         indicatif::ProgressBar::with_draw_target(Some(1000), indicatif::ProgressDrawTarget::stderr())
     } else {
@@ -371,24 +478,31 @@ pub fn run(res: &Resolved, out: Option<&Path>, vtk_interval: Option<f64>, progre
     let bar2 = bar.clone();
     let particles = res.bin.particle_count();
     bar.set_message(format!("{particles} particles: filling the bed"));
-    let mut r = run_soil_bin_with(
-        &res.bin,
-        move |stage, t, end| {
-            bar2.set_message(match stage {
-                Stage::Bed => format!("{particles} particles: building the bed, {t:.2} of {end:.2} s"),
-                Stage::Cut => format!("cutting, {t:.2} of {end:.2} s"),
-            });
-            bar2.set_position((1000.0 * t / end) as u64);
-        },
-        |sim| {
-            sample += 1;
-            match &mut frames {
-                Some((f, every)) if (sample - 1).is_multiple_of(*every) => f.write(sim).map(drop),
-                _ => Ok(()),
+    let report = move |stage, t: f64, end: f64| {
+        bar2.set_message(match stage {
+            Stage::Bed => format!("{particles} particles: building the bed, {t:.2} of {end:.2} s"),
+            Stage::Cut => format!("cutting, {t:.2} of {end:.2} s"),
+        });
+        bar2.set_position((1000.0 * t / end) as u64);
+    };
+    let frame = |sim: &shovel_sim::Simulation| {
+        sample += 1;
+        match &mut frames {
+            Some((f, every)) if (sample - 1).is_multiple_of(*every) => f.write(sim).map(drop),
+            _ => Ok(()),
+        }
+    };
+    let failed = |e: shovel_sim::soilbin::SoilBinError| anyhow!("soil bin: {e}");
+    let mut r = match resumable {
+        None => run_soil_bin_with(&res.bin, report, frame).map_err(failed)?,
+        Some((run, path)) => match run.run(report, frame, |_| {}).map_err(failed)? {
+            RunEnd::Finished(r) => r,
+            RunEnd::Stopped(p) => {
+                bar.finish_and_clear();
+                return Ok(Ran::Stopped(Stopped::new(path, &p, res.bin.layers)));
             }
         },
-    )
-    .map_err(|e| anyhow!("soil bin: {e}"))?;
+    };
     bar.finish_and_clear();
     let ci = draft_ci(&mut r);
     let moisture = res.moisture_pct_wet.unwrap_or(UNSTATED_MOISTURE_PCT_WET);
@@ -419,7 +533,7 @@ pub fn run(res: &Resolved, out: Option<&Path>, vtk_interval: Option<f64>, progre
             serde_json::to_string_pretty(&lean)?.as_bytes(),
         )?;
     }
-    Ok(summary)
+    Ok(Ran::Finished(Box::new(summary)))
 }
 
 /// Prints the human-readable summary.

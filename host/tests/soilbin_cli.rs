@@ -361,3 +361,94 @@ fn the_dem_surrogate_source_runs_its_design_points_on_one_bed_per_moisture() {
         .unwrap_err();
     assert!(format!("{e:#}").contains("outside the calibrated range"), "{e:#}");
 }
+
+#[test]
+fn a_run_split_by_stop_after_resumes_to_the_same_trace_and_frames() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = write_tiny(dir.path(), ("layers = 1", "layers = 2"));
+    let text = std::fs::read_to_string(&file)
+        .unwrap()
+        .replace("travel_time = 0.7", "travel_time = 0.3")
+        .replace("layer_settle_time = 0.15", "layer_settle_time = 0.1")
+        .replace("steady_after = 0.03", "steady_after = 0.01\nstart_x = -0.01");
+    std::fs::write(&file, text).unwrap();
+    let run = |out: &Path, extra: &[&str]| {
+        let o = Command::new(env!("CARGO_BIN_EXE_shovel"))
+            .args(["sim", "soilbin"])
+            .arg(&file)
+            .arg("--out")
+            .arg(out)
+            .args(["--vtk", "0.05", "--json"])
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        (
+            serde_json::from_slice::<serde_json::Value>(&o.stdout).unwrap(),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
+    };
+    let whole = dir.path().join("whole");
+    run(&whole, &[]);
+
+    // Four parts that stop at their first checkpoint, then the rest.
+    let parts = dir.path().join("parts");
+    let mut stops = Vec::new();
+    for k in 0..4 {
+        let (j, stderr) = run(&parts, &["--stop-after", "0"]);
+        assert_eq!(stderr.contains("resuming from"), k > 0, "{stderr}");
+        assert!(parts.join("soilbin.ckpt").exists());
+        stops.push((
+            j["stage"].as_str().unwrap().to_string(),
+            j["layers_done"].as_u64().unwrap(),
+            j["samples"].as_u64().unwrap(),
+        ));
+    }
+    let s = |x: &str| x.to_string();
+    assert_eq!(
+        stops,
+        vec![(s("bed"), 1, 0), (s("bed"), 2, 0), (s("cut"), 2, 0), (s("cut"), 2, 1)]
+    );
+    let (j, stderr) = run(&parts, &[]);
+    assert!(
+        stderr.contains("resuming from") && stderr.contains("the cut, 1 samples recorded"),
+        "{stderr}"
+    );
+    assert!(j["result"]["mean_draft"].as_f64().unwrap() > 0.0, "{j}");
+    assert!(
+        !parts.join("soilbin.ckpt").exists(),
+        "the finished run removes its checkpoint"
+    );
+
+    // The same trace byte for byte, and the same frames, listed once each in the collection.
+    let read = |d: &Path, f: &str| std::fs::read(d.join(f)).unwrap();
+    assert_eq!(read(&whole, "trace.csv"), read(&parts, "trace.csv"));
+    let frames = |d: &Path| {
+        let mut v: Vec<_> = std::fs::read_dir(d.join("vtk"))
+            .unwrap()
+            .map(|e| e.unwrap().file_name().into_string().unwrap())
+            .collect();
+        v.sort();
+        v
+    };
+    assert_eq!(frames(&whole), frames(&parts));
+    assert!(frames(&whole).len() > 4, "{:?}", frames(&whole));
+    assert_eq!(read(&whole, "vtk/soilbin.pvd"), read(&parts, "vtk/soilbin.pvd"));
+    for f in frames(&whole).iter().filter(|f| f.starts_with("particles_")) {
+        assert_eq!(
+            read(&whole, &format!("vtk/{f}")),
+            read(&parts, &format!("vtk/{f}")),
+            "{f}"
+        );
+    }
+
+    // Without --out there is nowhere to keep a checkpoint.
+    let o = Command::new(env!("CARGO_BIN_EXE_shovel"))
+        .args(["sim", "soilbin"])
+        .arg(&file)
+        .args(["--stop-after", "10"])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--stop-after needs --out"));
+}

@@ -47,6 +47,9 @@ use crate::periodic::Periodic;
 use crate::sim::{SimOptions, Simulation, TimeStep};
 use crate::vec3::Vec3;
 
+mod checkpoint;
+pub use checkpoint::{Checkpointing, ResumableRun, RunEnd, RunPoint};
+
 /// The soil bin: bed, soil, tool and motion. Every field has a default (those of
 /// [`SoilBin::coarse`]), so a TOML file names only what it changes.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -273,6 +276,13 @@ pub enum SoilBinError {
     Stl(String),
     /// An output (a frame) could not be written.
     Output(OutputError),
+    /// A soil-bin checkpoint could not be used.
+    Checkpoint {
+        /// The checkpoint file.
+        path: PathBuf,
+        /// Why.
+        reason: String,
+    },
     /// The bed was not ready when the bonds formed.
     PreparationTooLong {
         /// Time the preparation ended (s).
@@ -288,6 +298,7 @@ impl fmt::Display for SoilBinError {
             SoilBinError::Sim(e) => write!(f, "{e}"),
             SoilBinError::Stl(e) => write!(f, "soilbin.tool.stl: {e}"),
             SoilBinError::Output(e) => write!(f, "{e}"),
+            SoilBinError::Checkpoint { path, reason } => write!(f, "{}: {reason}", path.display()),
             SoilBinError::PreparationTooLong { ended, bond_time } => write!(
                 f,
                 "soilbin.bond_time = {bond_time} s: the bed preparation ended at {ended:.3} s; raise bond_time \
@@ -737,9 +748,15 @@ impl SoilBin {
 /// of the same bed (a design's runs at one moisture differ only in the tool's motion).
 #[derive(Debug, Clone)]
 pub struct PreparedBed {
+    meta: BedMeta,
+    sim: Simulation,
+}
+
+/// What a prepared bed is besides its simulation (kept in a soil-bin checkpoint).
+#[derive(Debug, Clone, PartialEq)]
+struct BedMeta {
     /// The bin it was prepared for.
     bin: SoilBin,
-    sim: Simulation,
     gate: usize,
     steel: MaterialId,
     surface_z: f64,
@@ -753,26 +770,30 @@ pub struct PreparedBed {
 impl PreparedBed {
     /// Bed surface height (m).
     pub fn surface_z(&self) -> f64 {
-        self.surface_z
+        self.meta.surface_z
     }
 
     /// Whether `bin` describes this bed (every field but the tool, its motion and the
     /// recording), so [`cut`] can run it here.
     pub fn fits(&self, bin: &SoilBin) -> bool {
-        let strip = |b: &SoilBin| SoilBin {
-            tool: Tool::default(),
-            speed: 1.0,
-            working_depth: 0.0,
-            profile: Vec::new(),
-            travel_time: 1.0,
-            start_x: None,
-            steady_after: None,
-            record_interval: 1.0,
-            report_width: None,
-            threads: 0,
-            ..b.clone()
-        };
-        strip(&self.bin) == strip(bin)
+        bed_fields(&self.meta.bin) == bed_fields(bin)
+    }
+}
+
+/// `bin` without the fields a cut may change (the tool, its motion, the recording, threads).
+fn bed_fields(b: &SoilBin) -> SoilBin {
+    SoilBin {
+        tool: Tool::default(),
+        speed: 1.0,
+        working_depth: 0.0,
+        profile: Vec::new(),
+        travel_time: 1.0,
+        start_x: None,
+        steady_after: None,
+        record_interval: 1.0,
+        report_width: None,
+        threads: 0,
+        ..b.clone()
     }
 }
 
@@ -799,9 +820,14 @@ pub fn run_soil_bin_with(
     mut progress: impl FnMut(Stage, f64, f64),
     sample: impl FnMut(&Simulation) -> Result<(), OutputError>,
 ) -> Result<SoilBinResult, SoilBinError> {
-    let end = bin.bond_time + BOND_REST + bin.travel_time;
+    let end = run_end(bin);
     let bed = prepare_bed_with(bin, |t| progress(Stage::Bed, t, end))?;
     cut_with(&bed, bin, |t, e| progress(Stage::Cut, t, e), sample)
+}
+
+/// Simulated time at which a run of `bin` ends (s).
+fn run_end(bin: &SoilBin) -> f64 {
+    bin.bond_time + BOND_REST + bin.travel_time
 }
 
 /// Steps between the soil bin's spatial re-sorts (see `SimOptions::sort_every`).
@@ -819,9 +845,32 @@ pub fn prepare_bed(bin: &SoilBin) -> Result<PreparedBed, SoilBinError> {
 /// takes hours).
 pub fn prepare_bed_with(bin: &SoilBin, mut progress: impl FnMut(f64)) -> Result<PreparedBed, SoilBinError> {
     let tick = &mut |sim: &Simulation| progress(sim.time());
-    bin.validate()?;
     let started = Instant::now();
-    let mut warnings = Vec::new();
+    let (mut sim, frame) = empty_bed(bin)?;
+    let mut layers = Layers {
+        done: 0,
+        top: 0.0,
+        warnings: Vec::new(),
+        wall_time_s: 0.0,
+    };
+    build_layers(&mut sim, bin, &frame, &mut layers, tick, &mut |_, _| Ok(Flow::Go))?;
+    layers.wall_time_s = started.elapsed().as_secs_f64();
+    let meta = bond_bed(&mut sim, bin, &frame, layers, tick)?;
+    Ok(PreparedBed { meta, sim })
+}
+
+/// The planes and materials of a bed's simulation.
+struct Frame {
+    gate: usize,
+    lid: usize,
+    soil: MaterialId,
+    steel: MaterialId,
+}
+
+/// The bed's simulation before any particle: materials, options and planes (what the bed is
+/// built in, and what a soil-bin checkpoint is restored into).
+fn empty_bed(bin: &SoilBin) -> Result<(Simulation, Frame), SoilBinError> {
+    bin.validate()?;
     let (table, [soil, steel]) = bin.materials()?;
     let periodic = if bin.periodic_sides {
         Periodic::y(0.0, bin.width)?
@@ -859,8 +908,48 @@ pub fn prepare_bed_with(bin: &SoilBin, mut progress: impl FnMut(f64)) -> Result<
     let lid = sim.add_plane(Plane::new(Vec3::new(0.0, 0.0, 10.0), -z_up, steel)?)?;
     // Loaded first so a bad STL fails before the bed is built.
     bin.tool_triangles()?;
+    Ok((sim, Frame { gate, lid, soil, steel }))
+}
 
-    // 1. The bed, layer by layer.
+/// Where the layered preparation of step 1 stands.
+#[derive(Debug, Clone, PartialEq)]
+struct Layers {
+    /// Layers built.
+    done: usize,
+    /// Compaction height of the last one (m).
+    top: f64,
+    warnings: Vec<String>,
+    /// Wall time spent on them (s), over every part of a resumed run.
+    wall_time_s: f64,
+}
+
+/// Whether a run goes on after a checkpoint.
+enum Flow {
+    Go,
+    Stop,
+}
+
+/// A place a run may be checkpointed, handed to the saver.
+enum Point<'a> {
+    /// After a layer of the bed.
+    Layer(&'a Layers),
+    /// During the cut (before its first step too).
+    Cut(&'a BedMeta, &'a CutState),
+}
+
+type Saver<'s> = dyn FnMut(&Simulation, Point<'_>) -> Result<Flow, SoilBinError> + 's;
+
+/// Step 1, from layer `at.done` on, calling `save` after each layer. Returns `false` when `save`
+/// stopped it.
+fn build_layers(
+    sim: &mut Simulation,
+    bin: &SoilBin,
+    frame: &Frame,
+    at: &mut Layers,
+    tick: &mut dyn FnMut(&Simulation),
+    save: &mut Saver<'_>,
+) -> Result<bool, SoilBinError> {
+    let lid = frame.lid;
     let area = bin.length * bin.width;
     let h = bin.depth / bin.layers as f64;
     let radii = if bin.radius_spread > 0.0 {
@@ -872,8 +961,9 @@ pub fn prepare_bed_with(bin: &SoilBin, mut progress: impl FnMut(f64)) -> Result<
         RadiusDistribution::Constant(bin.particle_radius)
     };
     let rmax = bin.particle_radius * (1.0 + bin.radius_spread);
-    let mut top = 0.0;
-    for k in 0..bin.layers {
+    while at.done < bin.layers {
+        let (k, top) = (at.done, at.top);
+        let started = Instant::now();
         let target = bin.target_density((k as f64 + 0.5) * h);
         let solid = target * area * h / bin.soil.density;
         let slab = solid / (area * bin.fill_solid_fraction);
@@ -884,36 +974,55 @@ pub fn prepare_bed_with(bin: &SoilBin, mut progress: impl FnMut(f64)) -> Result<
         let mut fill = Fill::new(
             region,
             radii.clone(),
-            soil,
+            frame.soil,
             solid / region.volume(),
             bin.seed + k as u64,
         );
         fill.max_attempts = 1000;
-        let rep = generate::fill(&mut sim, &fill)?;
+        let rep = generate::fill(sim, &fill)?;
         if rep.not_placed > 0 {
-            warnings.push(format!("layer {k}: {} particles found no place", rep.not_placed));
+            at.warnings
+                .push(format!("layer {k}: {} particles found no place", rep.not_placed));
         }
         // The lid waits above the loose layer, then presses it to the layer's height.
         let lid_z = top + slab + 2.0 * rmax + rmax;
         sim.plane_mut(lid).expect("lid").set_point(Vec3::new(0.0, 0.0, lid_z));
-        run_for_ticking(&mut sim, bin.layer_settle_time, tick)?;
+        run_for_ticking(sim, bin.layer_settle_time, tick)?;
         let goal = top + h;
-        let highest = column_top(&sim);
+        let highest = column_top(sim);
         let start = highest.min(lid_z);
         sim.plane_mut(lid).expect("lid").set_point(Vec3::new(0.0, 0.0, start));
         if goal < start {
-            move_plane_ticking(&mut sim, lid, goal - start, bin.compaction_speed, tick)?;
-            run_for_ticking(&mut sim, bin.compaction_hold, tick)?;
+            move_plane_ticking(sim, lid, goal - start, bin.compaction_speed, tick)?;
+            run_for_ticking(sim, bin.compaction_hold, tick)?;
             // Backs off slowly by one radius (a sudden release would throw grains), then goes.
-            move_plane_ticking(&mut sim, lid, rmax, bin.compaction_speed, tick)?;
+            move_plane_ticking(sim, lid, rmax, bin.compaction_speed, tick)?;
         } else {
-            warnings.push(format!(
+            at.warnings.push(format!(
                 "layer {k}: settled below its target height ({highest:.4} m ≤ {goal:.4} m): denser than {target} kg/m^3"
             ));
         }
         sim.plane_mut(lid).expect("lid").set_point(Vec3::new(0.0, 0.0, 10.0));
-        top = goal;
+        at.top = goal;
+        at.done += 1;
+        at.wall_time_s += started.elapsed().as_secs_f64();
+        if let Flow::Stop = save(sim, Point::Layer(at))? {
+            return Ok(false);
+        }
     }
+    Ok(true)
+}
+
+/// Step 2 on a bed whose layers are built: the bonds form, the base is fixed, the bed measured.
+fn bond_bed(
+    sim: &mut Simulation,
+    bin: &SoilBin,
+    frame: &Frame,
+    layers: Layers,
+    tick: &mut dyn FnMut(&Simulation),
+) -> Result<BedMeta, SoilBinError> {
+    let started = Instant::now();
+    let Layers { top, mut warnings, .. } = layers;
     let prepared = sim.time();
     if prepared > bin.bond_time {
         return Err(SoilBinError::PreparationTooLong {
@@ -922,7 +1031,7 @@ pub fn prepare_bed_with(bin: &SoilBin, mut progress: impl FnMut(f64)) -> Result<
         });
     }
     // 2. Bonds form at bond_time; a short rest after them.
-    run_for_ticking(&mut sim, bin.bond_time - prepared + BOND_REST, tick)?;
+    run_for_ticking(sim, bin.bond_time - prepared + BOND_REST, tick)?;
     let base: Vec<usize> = (0..sim.particles().len())
         .filter(|&i| sim.particles().positions()[i].z < bin.fixed_base)
         .collect();
@@ -944,25 +1053,24 @@ pub fn prepare_bed_with(bin: &SoilBin, mut progress: impl FnMut(f64)) -> Result<
     let bonds_formed = sim.bonds_intact();
     // The engine's time-step warnings (none with the bond-period cap) belong in the result.
     warnings.extend(sim.time_step_report()?.warnings.iter().cloned());
-    let surface_z = surface(&sim, bin, top);
+    let surface_z = surface(sim, bin, top);
     if base_top > surface_z - bin.deepest_cut() {
         warnings.push(format!(
             "the fixed base reaches {base_top:.4} m, above the deepest cut's edge at {:.4} m: the tool will hit it (lower fixed_base)",
             surface_z - bin.deepest_cut()
         ));
     }
-    let profile = density_profile(&sim, bin, surface_z);
-    Ok(PreparedBed {
+    let profile = density_profile(sim, bin, surface_z);
+    Ok(BedMeta {
         bin: bin.clone(),
-        sim,
-        gate,
-        steel,
+        gate: frame.gate,
+        steel: frame.steel,
         surface_z,
         profile,
         bonds_formed,
         fixed_particles,
         warnings,
-        wall_time_s: started.elapsed().as_secs_f64(),
+        wall_time_s: layers.wall_time_s + started.elapsed().as_secs_f64(),
     })
 }
 
@@ -987,23 +1095,77 @@ pub fn cut_with(
             expected: "the bed it was prepared for",
         }));
     }
-    let started = Instant::now();
     let mut sim = bed.sim.clone();
-    let mut warnings = bed.warnings.clone();
-    let (surface_z, steel, gate) = (bed.surface_z, bed.steel, bed.gate);
-    let tool_frame = bin.tool_triangles()?;
-    let rmax = bin.particle_radius * (1.0 + bin.radius_spread);
+    let mut state = start_cut(&bed.meta, &mut sim, bin)?;
+    let done = cut_steps(
+        &bed.meta,
+        &mut sim,
+        bin,
+        &mut state,
+        &mut progress,
+        &mut sample,
+        &mut |_, _| Ok(Flow::Go),
+    )?;
+    Ok(done.expect("a cut without checkpoints does not stop"))
+}
 
-    // 3. The cut: the gate goes, the tool comes in at its depth, outside the bed.
-    sim.plane_mut(gate)
+/// Where the cut stands (kept in a soil-bin checkpoint).
+#[derive(Debug, Clone, PartialEq)]
+struct CutState {
+    /// The tool's wall index.
+    tool: usize,
+    /// Steps of the cut taken.
+    step: u64,
+    /// Cutting-edge position after them (m).
+    edge: Vec3,
+    /// The simulation's step count when the cut began.
+    steps_before: u64,
+    /// Tool force summed over the steps of the sample being recorded, and their count.
+    acc: Vec3,
+    n_acc: u64,
+    samples: Vec<ToolSample>,
+    /// Wall time of the cut so far (s), over every part of a resumed run.
+    wall_time_s: f64,
+}
+
+/// The start of step 3 on `sim` (the bed of `meta`): the gate goes, the tool comes in at its
+/// depth, outside the bed.
+fn start_cut(meta: &BedMeta, sim: &mut Simulation, bin: &SoilBin) -> Result<CutState, SoilBinError> {
+    let tool_frame = bin.tool_triangles()?;
+    sim.plane_mut(meta.gate)
         .expect("gate")
         .set_point(Vec3::new(-100.0, 0.0, 0.0));
     let (_, d0) = bin.motion_at(0.0);
-    let mut edge = Vec3::new(bin.start_x(), 0.5 * bin.width, surface_z - d0);
+    let edge = Vec3::new(bin.start_x(), 0.5 * bin.width, meta.surface_z - d0);
     let world: Vec<[Vec3; 3]> = tool_frame.iter().map(|t| t.map(|v| v + edge)).collect();
-    let tool = sim.add_wall(Wall::mesh(Mesh::new(&world)?, edge, steel)?)?;
+    let tool = sim.add_wall(Wall::mesh(Mesh::new(&world)?, edge, meta.steel)?)?;
+    Ok(CutState {
+        tool,
+        step: 0,
+        edge,
+        steps_before: sim.step_count(),
+        acc: Vec3::ZERO,
+        n_acc: 0,
+        samples: Vec::new(),
+        wall_time_s: 0.0,
+    })
+}
+
+/// The steps of the cut from `st` on, calling `save` at every recorded sample; `None` when
+/// `save` stopped it.
+fn cut_steps(
+    meta: &BedMeta,
+    sim: &mut Simulation,
+    bin: &SoilBin,
+    st: &mut CutState,
+    progress: &mut dyn FnMut(f64, f64),
+    sample: &mut dyn FnMut(&Simulation) -> Result<(), OutputError>,
+    save: &mut Saver<'_>,
+) -> Result<Option<SoilBinResult>, SoilBinError> {
+    let started = Instant::now();
+    let wall_before = st.wall_time_s;
+    let surface_z = meta.surface_z;
     let dt = sim.time_step()?;
-    let steps_before = sim.step_count();
     let per_sample = ((bin.record_interval / dt).round() as u64).max(1);
     let total = (bin.travel_time / dt).ceil();
     check(
@@ -1013,26 +1175,28 @@ pub fn cut_with(
         "at most 2^53 time steps",
     )?;
     let total = total as u64;
-    let mut samples = Vec::with_capacity((total / per_sample) as usize + 1);
-    let mut acc = Vec3::ZERO;
-    let mut n_acc = 0u64;
-    let t_end = sim.time() + bin.travel_time;
-    for s in 0..total {
+    st.samples
+        .reserve(((total / per_sample) as usize + 1).saturating_sub(st.samples.len()));
+    let t_end = sim.time() + (total - st.step) as f64 * dt;
+    let tool = st.tool;
+    while st.step < total {
+        let s = st.step;
         let t = (s + 1) as f64 * dt;
         let (v, d) = bin.motion_at(t);
         // Velocity that puts the edge exactly on the profile at the end of this step.
-        let next = Vec3::new(edge.x + v * dt, edge.y, surface_z - d);
+        let next = Vec3::new(st.edge.x + v * dt, st.edge.y, surface_z - d);
         let w = sim.wall_mut(tool).expect("tool");
         w.velocity = (next - w.origin()) * (1.0 / dt);
         sim.step()?;
-        edge = next;
-        acc += sim.walls()[tool].force();
-        n_acc += 1;
-        if n_acc == per_sample || s + 1 == total {
-            let f = acc * (1.0 / n_acc as f64);
-            samples.push(ToolSample {
+        st.edge = next;
+        st.step += 1;
+        st.acc += sim.walls()[tool].force();
+        st.n_acc += 1;
+        if st.n_acc == per_sample || st.step == total {
+            let f = st.acc * (1.0 / st.n_acc as f64);
+            st.samples.push(ToolSample {
                 time: t,
-                edge_x: edge.x,
+                edge_x: st.edge.x,
                 depth: d,
                 speed: v,
                 draft: -f.x,
@@ -1040,15 +1204,30 @@ pub fn cut_with(
                 lateral: f.y,
                 bonds_intact: sim.bonds_intact(),
             });
-            acc = Vec3::ZERO;
-            n_acc = 0;
+            st.acc = Vec3::ZERO;
+            st.n_acc = 0;
             progress(sim.time(), t_end);
-            sample(&sim).map_err(SoilBinError::Output)?;
+            sample(sim).map_err(SoilBinError::Output)?;
+            st.wall_time_s = wall_before + started.elapsed().as_secs_f64();
+            if st.step < total {
+                if let Flow::Stop = save(sim, Point::Cut(meta, st))? {
+                    return Ok(None);
+                }
+            }
         }
     }
-    let cut_steps = sim.step_count() - steps_before;
+    st.wall_time_s = wall_before + started.elapsed().as_secs_f64();
+    Ok(Some(cut_result(meta, sim, bin, st, dt)))
+}
+
+/// The result of a finished cut.
+fn cut_result(meta: &BedMeta, sim: &Simulation, bin: &SoilBin, st: &CutState, dt: f64) -> SoilBinResult {
+    let rmax = bin.particle_radius * (1.0 + bin.radius_spread);
+    let mut warnings = meta.warnings.clone();
+    let samples = &st.samples;
+    let cut_steps = sim.step_count() - st.steps_before;
     let steady_x = bin.steady_after();
-    let steady: Vec<&ToolSample> = steady_part(&samples, steady_x).collect();
+    let steady: Vec<&ToolSample> = steady_part(samples, steady_x).collect();
     if steady.len() < 10 {
         warnings.push(format!(
             "only {} samples after the edge passed x = {steady_x:.3} m: lengthen travel_time or lower steady_after",
@@ -1071,32 +1250,32 @@ pub fn cut_with(
     let tool_width = bin.tool_width();
     let report_width = bin.report_width.unwrap_or(tool_width);
     let draft_per_width = mean_draft / tool_width;
-    if edge.x + rmax > bin.length {
+    if st.edge.x + rmax > bin.length {
         warnings.push("the tool reached the far wall".into());
     }
-    Ok(SoilBinResult {
+    SoilBinResult {
         mean_draft,
         draft_std,
         mean_vertical: mean(&|s| s.vertical),
         steady_samples: steady.len(),
         steady_after_x: steady_x,
-        samples,
+        samples: samples.clone(),
         tool_width,
         draft_per_width,
         draft_scaled: draft_per_width * report_width,
         report_width,
         particles: sim.particles().len(),
-        bonds_formed: bed.bonds_formed,
-        fixed_particles: bed.fixed_particles,
+        bonds_formed: meta.bonds_formed,
+        fixed_particles: meta.fixed_particles,
         bonds_intact_end: sim.bonds_intact(),
-        surface_z,
-        bulk_density_profile: bed.profile.clone(),
+        surface_z: meta.surface_z,
+        bulk_density_profile: meta.profile.clone(),
         time_step: dt,
         steps: sim.step_count(),
         cut_steps,
-        wall_time_s: bed.wall_time_s + started.elapsed().as_secs_f64(),
+        wall_time_s: meta.wall_time_s + st.wall_time_s,
         warnings,
-    })
+    }
 }
 
 /// Bed surface: the height of a uniform bed with all the particles at the solid fraction of the

@@ -261,24 +261,25 @@ pub fn checkpoint_bytes(sim: &Simulation) -> Vec<u8> {
         w.counts(c);
     }
 
-    let payload = w.0;
+    seal(MAGIC, VERSION, &w.0)
+}
+
+/// `payload` framed as the module docs lay out: magic, version, length, payload, CRC-32 (shared
+/// with the soil bin's checkpoint, which wraps one of these).
+pub(crate) fn seal(magic: [u8; 8], version: u32, payload: &[u8]) -> Vec<u8> {
     let mut out = Vec::with_capacity(HEADER + payload.len() + 4);
-    out.extend_from_slice(&MAGIC);
-    out.extend_from_slice(&VERSION.to_le_bytes());
+    out.extend_from_slice(&magic);
+    out.extend_from_slice(&version.to_le_bytes());
     out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
-    out.extend_from_slice(&payload);
+    out.extend_from_slice(payload);
     let crc = crc32(&out);
     out.extend_from_slice(&crc.to_le_bytes());
     out
 }
 
-/// Replaces the whole state of `sim` by the checkpoint in `bytes`.
-///
-/// `sim` must have been built with the same materials and options as the simulation saved
-/// (a fresh [`Simulation::new`] from the same scene); its particles, planes and history are
-/// replaced. Nothing is changed when an error is returned.
-pub fn restore_bytes(sim: &mut Simulation, bytes: &[u8]) -> Result<(), CheckpointError> {
-    if bytes.len() < 8 || bytes[..8] != MAGIC {
+/// The payload of a [`seal`]ed `bytes`, after checking magic, length, CRC and version.
+pub(crate) fn unseal(magic: [u8; 8], version: u32, bytes: &[u8]) -> Result<&[u8], CheckpointError> {
+    if bytes.len() < 8 || bytes[..8] != magic {
         return Err(CheckpointError::NotACheckpoint);
     }
     if bytes.len() < HEADER + 4 {
@@ -310,15 +311,24 @@ pub fn restore_bytes(sim: &mut Simulation, bytes: &[u8]) -> Result<(), Checkpoin
     if stored != computed {
         return Err(CheckpointError::CrcMismatch { stored, computed });
     }
-    let version = u32::from_le_bytes(bytes[8..12].try_into().unwrap_or([0; 4]));
-    if version != VERSION {
+    let found = u32::from_le_bytes(bytes[8..12].try_into().unwrap_or([0; 4]));
+    if found != version {
         return Err(CheckpointError::UnsupportedVersion {
-            found: version,
-            supported: VERSION,
+            found,
+            supported: version,
         });
     }
+    Ok(&bytes[HEADER..end])
+}
+
+/// Replaces the whole state of `sim` by the checkpoint in `bytes`.
+///
+/// `sim` must have been built with the same materials and options as the simulation saved
+/// (a fresh [`Simulation::new`] from the same scene); its particles, planes and history are
+/// replaced. Nothing is changed when an error is returned.
+pub fn restore_bytes(sim: &mut Simulation, bytes: &[u8]) -> Result<(), CheckpointError> {
     let mut r = Dec {
-        b: &bytes[HEADER..end],
+        b: unseal(MAGIC, VERSION, bytes)?,
         pos: 0,
     };
     if r.u64()? != config_fingerprint(sim) {
@@ -586,13 +596,14 @@ pub fn read_checkpoint(sim: &mut Simulation, path: impl AsRef<Path>) -> Result<(
     })
 }
 
-struct Enc(Vec<u8>);
+/// Little-endian encoder of a checkpoint payload.
+pub(crate) struct Enc(pub(crate) Vec<u8>);
 
 impl Enc {
-    fn u8(&mut self, x: u8) {
+    pub(crate) fn u8(&mut self, x: u8) {
         self.0.push(x);
     }
-    fn bool(&mut self, x: bool) {
+    pub(crate) fn bool(&mut self, x: bool) {
         self.0.push(x as u8);
     }
     fn u16(&mut self, x: u16) {
@@ -601,17 +612,21 @@ impl Enc {
     fn u32(&mut self, x: u32) {
         self.0.extend_from_slice(&x.to_le_bytes());
     }
-    fn u64(&mut self, x: u64) {
+    pub(crate) fn u64(&mut self, x: u64) {
         self.0.extend_from_slice(&x.to_le_bytes());
     }
-    fn f64(&mut self, x: f64) {
+    pub(crate) fn f64(&mut self, x: f64) {
         self.u64(x.to_bits());
     }
     fn opt_f64(&mut self, x: Option<f64>) {
         self.bool(x.is_some());
         self.f64(x.unwrap_or(0.0));
     }
-    fn vec3(&mut self, v: Vec3) {
+    pub(crate) fn str(&mut self, s: &str) {
+        self.u64(s.len() as u64);
+        self.0.extend_from_slice(s.as_bytes());
+    }
+    pub(crate) fn vec3(&mut self, v: Vec3) {
         self.f64(v.x);
         self.f64(v.y);
         self.f64(v.z);
@@ -626,13 +641,14 @@ impl Enc {
     }
 }
 
-struct Dec<'a> {
-    b: &'a [u8],
-    pos: usize,
+/// Decoder of a checkpoint payload; every read checks the length left.
+pub(crate) struct Dec<'a> {
+    pub(crate) b: &'a [u8],
+    pub(crate) pos: usize,
 }
 
 impl<'a> Dec<'a> {
-    fn take(&mut self, n: usize) -> Result<&'a [u8], CheckpointError> {
+    pub(crate) fn take(&mut self, n: usize) -> Result<&'a [u8], CheckpointError> {
         let end = self.pos.checked_add(n).filter(|&e| e <= self.b.len()).ok_or_else(|| {
             CheckpointError::Malformed(format!("payload ends before byte {}", self.pos.saturating_add(n)))
         })?;
@@ -645,10 +661,10 @@ impl<'a> Dec<'a> {
         a.copy_from_slice(self.take(N)?);
         Ok(a)
     }
-    fn u8(&mut self) -> Result<u8, CheckpointError> {
+    pub(crate) fn u8(&mut self) -> Result<u8, CheckpointError> {
         Ok(self.arr::<1>()?[0])
     }
-    fn bool(&mut self) -> Result<bool, CheckpointError> {
+    pub(crate) fn bool(&mut self) -> Result<bool, CheckpointError> {
         match self.u8()? {
             0 => Ok(false),
             1 => Ok(true),
@@ -661,10 +677,10 @@ impl<'a> Dec<'a> {
     fn u32(&mut self) -> Result<u32, CheckpointError> {
         Ok(u32::from_le_bytes(self.arr()?))
     }
-    fn u64(&mut self) -> Result<u64, CheckpointError> {
+    pub(crate) fn u64(&mut self) -> Result<u64, CheckpointError> {
         Ok(u64::from_le_bytes(self.arr()?))
     }
-    fn f64(&mut self) -> Result<f64, CheckpointError> {
+    pub(crate) fn f64(&mut self) -> Result<f64, CheckpointError> {
         Ok(f64::from_bits(self.u64()?))
     }
     fn opt_f64(&mut self) -> Result<Option<f64>, CheckpointError> {
@@ -672,7 +688,11 @@ impl<'a> Dec<'a> {
         let x = self.f64()?;
         Ok(some.then_some(x))
     }
-    fn vec3(&mut self) -> Result<Vec3, CheckpointError> {
+    pub(crate) fn string(&mut self) -> Result<String, CheckpointError> {
+        let n = self.count(1)?;
+        String::from_utf8(self.take(n)?.to_vec()).map_err(|_| CheckpointError::Malformed("text not UTF-8".into()))
+    }
+    pub(crate) fn vec3(&mut self) -> Result<Vec3, CheckpointError> {
         Ok(Vec3::new(self.f64()?, self.f64()?, self.f64()?))
     }
     fn counts(&mut self) -> Result<BondCounts, CheckpointError> {
@@ -688,7 +708,7 @@ impl<'a> Dec<'a> {
     }
     /// A count of items of at least `min_size` bytes each, rejected when the rest of the payload
     /// cannot hold them (so a damaged count cannot trigger a huge allocation).
-    fn count(&mut self, min_size: usize) -> Result<usize, CheckpointError> {
+    pub(crate) fn count(&mut self, min_size: usize) -> Result<usize, CheckpointError> {
         let n = self.u64()?;
         let rest = (self.b.len() - self.pos) as u64;
         if n.saturating_mul(min_size.max(1) as u64) > rest {
