@@ -3,6 +3,7 @@
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use shovel::bus::BusSpec;
+use shovel::simcli::seconds;
 use shovel::soil::{self, MoistureBasis};
 use std::path::PathBuf;
 use std::time::Duration;
@@ -322,8 +323,6 @@ fn speed(s: &str) -> Result<f64, String> {
     shovel::replay::check_speed(x).map_err(|e| e.to_string())?;
     Ok(x)
 }
-
-use shovel::simcli::seconds;
 
 fn parse_loops(s: &str) -> Result<Option<u64>> {
     if s == "i" {

@@ -69,10 +69,10 @@ pub enum SimCmd {
         #[arg(long, value_name = "SECONDS")]
         vtk: Option<f64>,
         /// With --out: checkpoint the run into OUT/soilbin.ckpt after each layer of the bed, at
-        /// the cut's start and every SECONDS of wall time during the cut; a rerun with the same
-        /// bin and --out resumes from it.
-        #[arg(long, value_name = "SECONDS", default_value_t = 600.0, value_parser = seconds)]
-        checkpoint_every: f64,
+        /// the cut's start and every SECONDS of wall time during the cut (default 600); a rerun
+        /// with the same bin and --out resumes from it.
+        #[arg(long, value_name = "SECONDS", value_parser = seconds)]
+        checkpoint_every: Option<f64>,
         /// With --out: checkpoint and stop at the first checkpoint after SECONDS of wall time
         /// (a layer boundary while the bed is built), to go on later with the same command.
         #[arg(long, value_name = "SECONDS", value_parser = seconds)]
@@ -269,7 +269,8 @@ pub fn run(cmd: SimCmd) -> Result<()> {
             }
             res.bin.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
             let parts = crate::soilbincli::Parts {
-                every: Duration::from_secs_f64(checkpoint_every),
+                every: Duration::from_secs_f64(checkpoint_every.unwrap_or(600.0)),
+                every_given: checkpoint_every.is_some(),
                 stop_after: stop_after.map(Duration::from_secs_f64),
             };
             let s = match crate::soilbincli::run(&res, out.as_deref(), vtk, parts, !json)? {

@@ -356,6 +356,8 @@ pub const CHECKPOINT: &str = "soilbin.ckpt";
 pub struct Parts {
     /// Wall time between checkpoints during the cut.
     pub every: Duration,
+    /// Whether `every` was asked for (rather than the default), so it is refused without `--out`.
+    pub every_given: bool,
     /// Stop at the first checkpoint after this wall time.
     pub stop_after: Option<Duration>,
 }
@@ -400,7 +402,8 @@ impl Stopped {
         let at = if self.stage == "bed" {
             format!("the bed, {} of {} layers built", self.layers_done, self.layers)
         } else {
-            format!("the cut, {} samples recorded", self.samples)
+            let n = self.samples;
+            format!("the cut, {n} sample{} recorded", if n == 1 { "" } else { "s" })
         };
         format!("{at}, {:.3} of {:.3} s simulated", self.time_s, self.end_time_s)
     }
@@ -440,8 +443,13 @@ pub fn run(res: &Resolved, out: Option<&Path>, vtk_interval: Option<f64>, parts:
             ((dt / res.bin.record_interval).round() as u64).max(1),
         )),
     };
-    if parts.stop_after.is_some() && out.is_none() {
-        bail!("--stop-after needs --out (the checkpoint goes into OUT/{CHECKPOINT})");
+    if out.is_none() {
+        if parts.stop_after.is_some() {
+            bail!("--stop-after needs --out (the checkpoint goes into OUT/{CHECKPOINT})");
+        }
+        if parts.every_given {
+            bail!("--checkpoint-every needs --out (the checkpoint goes into OUT/{CHECKPOINT})");
+        }
     }
     let resumable = match out {
         None => None,
@@ -524,7 +532,6 @@ pub fn run(res: &Resolved, out: Option<&Path>, vtk_interval: Option<f64>, parts:
         version: env!("CARGO_PKG_VERSION").into(),
     };
     if let Some(dir) = out {
-        std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
         crate::fsutil::write_atomic(&dir.join("trace.csv"), trace_csv(&summary.result).as_bytes())?;
         let mut lean = summary.clone();
         lean.result.samples.clear();
@@ -532,6 +539,16 @@ pub fn run(res: &Resolved, out: Option<&Path>, vtk_interval: Option<f64>, parts:
             &dir.join("summary.json"),
             serde_json::to_string_pretty(&lean)?.as_bytes(),
         )?;
+        // Only now, with the result saved, is the last checkpoint of no more use.
+        let ckpt = dir.join(CHECKPOINT);
+        if let Err(e) = std::fs::remove_file(&ckpt) {
+            if e.kind() != std::io::ErrorKind::NotFound {
+                eprintln!(
+                    "warning: {}: the finished run's checkpoint could not be removed: {e}",
+                    ckpt.display()
+                );
+            }
+        }
     }
     Ok(Ran::Finished(Box::new(summary)))
 }

@@ -411,7 +411,7 @@ fn a_run_split_by_stop_after_resumes_to_the_same_trace_and_frames() {
     );
     let (j, stderr) = run(&parts, &[]);
     assert!(
-        stderr.contains("resuming from") && stderr.contains("the cut, 1 samples recorded"),
+        stderr.contains("resuming from") && stderr.contains("the cut, 1 sample recorded"),
         "{stderr}"
     );
     assert!(j["result"]["mean_draft"].as_f64().unwrap() > 0.0, "{j}");
@@ -443,12 +443,14 @@ fn a_run_split_by_stop_after_resumes_to_the_same_trace_and_frames() {
     }
 
     // Without --out there is nowhere to keep a checkpoint.
-    let o = Command::new(env!("CARGO_BIN_EXE_shovel"))
-        .args(["sim", "soilbin"])
-        .arg(&file)
-        .args(["--stop-after", "10"])
-        .output()
-        .unwrap();
-    assert!(!o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains("--stop-after needs --out"));
+    for flag in ["--stop-after", "--checkpoint-every"] {
+        let o = Command::new(env!("CARGO_BIN_EXE_shovel"))
+            .args(["sim", "soilbin"])
+            .arg(&file)
+            .args([flag, "10"])
+            .output()
+            .unwrap();
+        assert!(!o.status.success());
+        assert!(String::from_utf8_lossy(&o.stderr).contains(&format!("{flag} needs --out")));
+    }
 }

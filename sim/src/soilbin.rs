@@ -818,11 +818,62 @@ pub enum Stage {
 pub fn run_soil_bin_with(
     bin: &SoilBin,
     mut progress: impl FnMut(Stage, f64, f64),
-    sample: impl FnMut(&Simulation) -> Result<(), OutputError>,
+    mut sample: impl FnMut(&Simulation) -> Result<(), OutputError>,
 ) -> Result<SoilBinResult, SoilBinError> {
-    let end = run_end(bin);
-    let bed = prepare_bed_with(bin, |t| progress(Stage::Bed, t, end))?;
-    cut_with(&bed, bin, |t, e| progress(Stage::Cut, t, e), sample)
+    match drive(bin, Start::Fresh, &mut progress, &mut sample, &mut |_, _| Ok(Flow::Go))? {
+        RunEnd::Finished(r) => Ok(r),
+        RunEnd::Stopped(_) => unreachable!("a run without checkpoints does not stop"),
+    }
+}
+
+/// Where a run starts: afresh, or where a checkpoint left it.
+enum Start {
+    Fresh,
+    Layers(Layers, Simulation, Frame),
+    Cut(Box<BedMeta>, CutState, Simulation),
+}
+
+/// Runs `bin` from `start` to the end of the cut, offering `save` every checkpoint.
+fn drive(
+    bin: &SoilBin,
+    start: Start,
+    progress: &mut dyn FnMut(Stage, f64, f64),
+    sample: &mut dyn FnMut(&Simulation) -> Result<(), OutputError>,
+    save: &mut Saver<'_>,
+) -> Result<RunEnd, SoilBinError> {
+    let (meta, mut st, mut sim) = match start {
+        Start::Cut(meta, st, sim) => (*meta, st, sim),
+        start => {
+            let (mut sim, frame, mut layers) = match start {
+                Start::Layers(layers, sim, frame) => (sim, frame, layers),
+                _ => {
+                    let (sim, frame) = empty_bed(bin)?;
+                    (sim, frame, Layers::default())
+                }
+            };
+            let end = run_end(bin);
+            let tick = &mut |s: &Simulation| progress(Stage::Bed, s.time(), end);
+            if let Flow::Stop(p) = build_layers(&mut sim, bin, &frame, &mut layers, tick, save)? {
+                return Ok(RunEnd::Stopped(p));
+            }
+            let meta = bond_bed(&mut sim, bin, &frame, layers, tick)?;
+            let st = start_cut(&meta, &mut sim, bin)?;
+            if let Flow::Stop(p) = save(&sim, Point::Cut(&meta, &st))? {
+                return Ok(RunEnd::Stopped(p));
+            }
+            (meta, st, sim)
+        }
+    };
+    cut_steps(
+        &meta,
+        &mut sim,
+        bin,
+        &mut st,
+        Instant::now(),
+        &mut |t, e| progress(Stage::Cut, t, e),
+        sample,
+        save,
+    )
 }
 
 /// Simulated time at which a run of `bin` ends (s).
@@ -845,16 +896,9 @@ pub fn prepare_bed(bin: &SoilBin) -> Result<PreparedBed, SoilBinError> {
 /// takes hours).
 pub fn prepare_bed_with(bin: &SoilBin, mut progress: impl FnMut(f64)) -> Result<PreparedBed, SoilBinError> {
     let tick = &mut |sim: &Simulation| progress(sim.time());
-    let started = Instant::now();
     let (mut sim, frame) = empty_bed(bin)?;
-    let mut layers = Layers {
-        done: 0,
-        top: 0.0,
-        warnings: Vec::new(),
-        wall_time_s: 0.0,
-    };
+    let mut layers = Layers::default();
     build_layers(&mut sim, bin, &frame, &mut layers, tick, &mut |_, _| Ok(Flow::Go))?;
-    layers.wall_time_s = started.elapsed().as_secs_f64();
     let meta = bond_bed(&mut sim, bin, &frame, layers, tick)?;
     Ok(PreparedBed { meta, sim })
 }
@@ -912,7 +956,7 @@ fn empty_bed(bin: &SoilBin) -> Result<(Simulation, Frame), SoilBinError> {
 }
 
 /// Where the layered preparation of step 1 stands.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Default)]
 struct Layers {
     /// Layers built.
     done: usize,
@@ -926,7 +970,8 @@ struct Layers {
 /// Whether a run goes on after a checkpoint.
 enum Flow {
     Go,
-    Stop,
+    /// Stopped there.
+    Stop(RunPoint),
 }
 
 /// A place a run may be checkpointed, handed to the saver.
@@ -939,8 +984,7 @@ enum Point<'a> {
 
 type Saver<'s> = dyn FnMut(&Simulation, Point<'_>) -> Result<Flow, SoilBinError> + 's;
 
-/// Step 1, from layer `at.done` on, calling `save` after each layer. Returns `false` when `save`
-/// stopped it.
+/// Step 1, from layer `at.done` on, calling `save` after each layer.
 fn build_layers(
     sim: &mut Simulation,
     bin: &SoilBin,
@@ -948,7 +992,7 @@ fn build_layers(
     at: &mut Layers,
     tick: &mut dyn FnMut(&Simulation),
     save: &mut Saver<'_>,
-) -> Result<bool, SoilBinError> {
+) -> Result<Flow, SoilBinError> {
     let lid = frame.lid;
     let area = bin.length * bin.width;
     let h = bin.depth / bin.layers as f64;
@@ -1006,11 +1050,17 @@ fn build_layers(
         at.top = goal;
         at.done += 1;
         at.wall_time_s += started.elapsed().as_secs_f64();
-        if let Flow::Stop = save(sim, Point::Layer(at))? {
-            return Ok(false);
+        if let stop @ Flow::Stop(_) = save(sim, Point::Layer(at))? {
+            return Ok(stop);
         }
     }
-    Ok(true)
+    Ok(Flow::Go)
+}
+
+/// Compaction height of the first `done` layers (m), summed as [`build_layers`] sums it.
+fn layers_top(bin: &SoilBin, done: usize) -> f64 {
+    let h = bin.depth / bin.layers as f64;
+    (0..done).fold(0.0, |top, _| top + h)
 }
 
 /// Step 2 on a bed whose layers are built: the bonds form, the base is fixed, the bed measured.
@@ -1095,18 +1145,23 @@ pub fn cut_with(
             expected: "the bed it was prepared for",
         }));
     }
+    let started = Instant::now();
     let mut sim = bed.sim.clone();
     let mut state = start_cut(&bed.meta, &mut sim, bin)?;
-    let done = cut_steps(
+    let never = &mut |_: &Simulation, _: Point<'_>| Ok(Flow::Go);
+    match cut_steps(
         &bed.meta,
         &mut sim,
         bin,
         &mut state,
+        started,
         &mut progress,
         &mut sample,
-        &mut |_, _| Ok(Flow::Go),
-    )?;
-    Ok(done.expect("a cut without checkpoints does not stop"))
+        never,
+    )? {
+        RunEnd::Finished(r) => Ok(r),
+        RunEnd::Stopped(_) => unreachable!("a cut without checkpoints does not stop"),
+    }
 }
 
 /// Where the cut stands (kept in a soil-bin checkpoint).
@@ -1118,9 +1173,11 @@ struct CutState {
     step: u64,
     /// Cutting-edge position after them (m).
     edge: Vec3,
-    /// The simulation's step count when the cut began.
+    /// The simulation's step count and time when the cut began, and its end time (s).
     steps_before: u64,
-    /// Tool force summed over the steps of the sample being recorded, and their count.
+    end_time: f64,
+    /// Tool force summed over the steps of the sample being recorded, and their count (zero at
+    /// a checkpoint, which comes at a recorded sample).
     acc: Vec3,
     n_acc: u64,
     samples: Vec<ToolSample>,
@@ -1144,6 +1201,7 @@ fn start_cut(meta: &BedMeta, sim: &mut Simulation, bin: &SoilBin) -> Result<CutS
         step: 0,
         edge,
         steps_before: sim.step_count(),
+        end_time: sim.time() + bin.travel_time,
         acc: Vec3::ZERO,
         n_acc: 0,
         samples: Vec::new(),
@@ -1151,21 +1209,8 @@ fn start_cut(meta: &BedMeta, sim: &mut Simulation, bin: &SoilBin) -> Result<CutS
     })
 }
 
-/// The steps of the cut from `st` on, calling `save` at every recorded sample; `None` when
-/// `save` stopped it.
-fn cut_steps(
-    meta: &BedMeta,
-    sim: &mut Simulation,
-    bin: &SoilBin,
-    st: &mut CutState,
-    progress: &mut dyn FnMut(f64, f64),
-    sample: &mut dyn FnMut(&Simulation) -> Result<(), OutputError>,
-    save: &mut Saver<'_>,
-) -> Result<Option<SoilBinResult>, SoilBinError> {
-    let started = Instant::now();
-    let wall_before = st.wall_time_s;
-    let surface_z = meta.surface_z;
-    let dt = sim.time_step()?;
+/// Steps per recorded sample and steps of the whole cut at time step `dt`.
+fn cut_plan(bin: &SoilBin, dt: f64) -> Result<(u64, u64), SoilBinError> {
     let per_sample = ((bin.record_interval / dt).round() as u64).max(1);
     let total = (bin.travel_time / dt).ceil();
     check(
@@ -1174,10 +1219,29 @@ fn cut_steps(
         total <= crate::sim::MAX_STEPS as f64,
         "at most 2^53 time steps",
     )?;
-    let total = total as u64;
+    Ok((per_sample, total as u64))
+}
+
+/// The steps of the cut from `st` on (wall time counted from `started`), offering `save` every
+/// recorded sample.
+#[allow(clippy::too_many_arguments)]
+fn cut_steps(
+    meta: &BedMeta,
+    sim: &mut Simulation,
+    bin: &SoilBin,
+    st: &mut CutState,
+    started: Instant,
+    progress: &mut dyn FnMut(f64, f64),
+    sample: &mut dyn FnMut(&Simulation) -> Result<(), OutputError>,
+    save: &mut Saver<'_>,
+) -> Result<RunEnd, SoilBinError> {
+    let wall_before = st.wall_time_s;
+    let surface_z = meta.surface_z;
+    let dt = sim.time_step()?;
+    let (per_sample, total) = cut_plan(bin, dt)?;
     st.samples
         .reserve(((total / per_sample) as usize + 1).saturating_sub(st.samples.len()));
-    let t_end = sim.time() + (total - st.step) as f64 * dt;
+    let t_end = st.end_time;
     let tool = st.tool;
     while st.step < total {
         let s = st.step;
@@ -1210,14 +1274,14 @@ fn cut_steps(
             sample(sim).map_err(SoilBinError::Output)?;
             st.wall_time_s = wall_before + started.elapsed().as_secs_f64();
             if st.step < total {
-                if let Flow::Stop = save(sim, Point::Cut(meta, st))? {
-                    return Ok(None);
+                if let Flow::Stop(p) = save(sim, Point::Cut(meta, st))? {
+                    return Ok(RunEnd::Stopped(p));
                 }
             }
         }
     }
     st.wall_time_s = wall_before + started.elapsed().as_secs_f64();
-    Ok(Some(cut_result(meta, sim, bin, st, dt)))
+    Ok(RunEnd::Finished(cut_result(meta, sim, bin, st, dt)))
 }
 
 /// The result of a finished cut.

@@ -1,7 +1,7 @@
 //! Checkpoint and restart of a soil-bin run on a reduced two-layer bed: a run stopped after a
 //! layer, at the cut's start, inside the cut, or killed by a failing output resumes to the
 //! uninterrupted run's trace bit for bit; a checkpoint of another bin or a damaged one is refused
-//! by file; a finished run removes its checkpoint.
+//! by file.
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -114,7 +114,8 @@ fn a_run_stopped_at_every_kind_of_checkpoint_resumes_to_the_same_trace() {
         panic!("stopped again")
     };
     assert_same_trace(&reference, &r);
-    assert!(!path.exists(), "a finished run removes its checkpoint");
+    // The caller removes the last checkpoint once it has saved the result.
+    assert!(path.exists());
     let _ = std::fs::remove_dir_all(d);
 }
 

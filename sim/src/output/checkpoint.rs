@@ -131,8 +131,20 @@ fn config_fingerprint(sim: &Simulation) -> u64 {
 
 /// The checkpoint of `sim` as bytes (layout in the [module docs](self)).
 pub fn checkpoint_bytes(sim: &Simulation) -> Vec<u8> {
+    let mut w = Enc(Vec::with_capacity(checkpoint_size_hint(sim)));
+    encode_checkpoint(&mut w, sim);
+    w.0
+}
+
+/// Roughly the bytes of `sim`'s checkpoint (a capacity to reserve).
+pub(crate) fn checkpoint_size_hint(sim: &Simulation) -> usize {
+    HEADER + 4 + 256 + sim.particles().len() * 200 + sim.bonds().len() * 100
+}
+
+/// Appends the checkpoint of `sim` (framed: magic, version, length, payload, CRC) to `w`.
+pub(crate) fn encode_checkpoint(w: &mut Enc, sim: &Simulation) {
     let s = sim.export_state();
-    let mut w = Enc(Vec::with_capacity(256 + s.particles.len() * 200));
+    let start = w.begin_frame();
     w.u64(config_fingerprint(sim));
     w.u32(s.next_id);
     w.f64(s.dt);
@@ -149,11 +161,7 @@ pub fn checkpoint_bytes(sim: &Simulation) -> Vec<u8> {
             w.opt_f64(r.hertz_contact_time);
             w.opt_f64(r.bond_period);
             w.opt_f64(r.bond_stability_limit);
-            w.u64(r.warnings.len() as u64);
-            for m in &r.warnings {
-                w.u64(m.len() as u64);
-                w.0.extend_from_slice(m.as_bytes());
-            }
+            w.strs(&r.warnings);
         }
     }
     let p = &s.particles;
@@ -261,20 +269,18 @@ pub fn checkpoint_bytes(sim: &Simulation) -> Vec<u8> {
         w.counts(c);
     }
 
-    seal(MAGIC, VERSION, &w.0)
+    w.end_frame(start, MAGIC, VERSION);
 }
 
 /// `payload` framed as the module docs lay out: magic, version, length, payload, CRC-32 (shared
-/// with the soil bin's checkpoint, which wraps one of these).
+/// with the soil bin's checkpoint, which wraps one of these; its tests re-frame damaged payloads).
+#[cfg(test)]
 pub(crate) fn seal(magic: [u8; 8], version: u32, payload: &[u8]) -> Vec<u8> {
-    let mut out = Vec::with_capacity(HEADER + payload.len() + 4);
-    out.extend_from_slice(&magic);
-    out.extend_from_slice(&version.to_le_bytes());
-    out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
-    out.extend_from_slice(payload);
-    let crc = crc32(&out);
-    out.extend_from_slice(&crc.to_le_bytes());
-    out
+    let mut w = Enc(Vec::with_capacity(HEADER + payload.len() + 4));
+    let start = w.begin_frame();
+    w.0.extend_from_slice(payload);
+    w.end_frame(start, magic, version);
+    w.0
 }
 
 /// The payload of a [`seal`]ed `bytes`, after checking magic, length, CRC and version.
@@ -367,13 +373,7 @@ fn decode_state(r: &mut Dec<'_>, sim: &Simulation) -> Result<SimState, Checkpoin
         let hertz_contact_time = r.opt_f64()?;
         let bond_period = r.opt_f64()?;
         let bond_stability_limit = r.opt_f64()?;
-        let nw = r.count(8)?;
-        let mut warnings = Vec::with_capacity(nw);
-        for _ in 0..nw {
-            let l = r.count(1)?;
-            let t = r.take(l)?;
-            warnings.push(String::from_utf8(t.to_vec()).map_err(|_| bad("warning text is not UTF-8".into()))?);
-        }
+        let warnings = r.strings()?;
         Some(TimeStepReport {
             dt,
             rayleigh,
@@ -600,6 +600,23 @@ pub fn read_checkpoint(sim: &mut Simulation, path: impl AsRef<Path>) -> Result<(
 pub(crate) struct Enc(pub(crate) Vec<u8>);
 
 impl Enc {
+    /// Starts a frame ([`seal`]'s layout) here: room for its header, returning where it starts.
+    /// The payload is then written in place, so a study-sized state (hundreds of MB) is not copied.
+    pub(crate) fn begin_frame(&mut self) -> usize {
+        let start = self.0.len();
+        self.0.resize(start + HEADER, 0);
+        start
+    }
+    /// Ends the frame begun at `start`: its header filled in, its CRC-32 appended.
+    pub(crate) fn end_frame(&mut self, start: usize, magic: [u8; 8], version: u32) {
+        let len = (self.0.len() - start - HEADER) as u64;
+        let head = &mut self.0[start..start + HEADER];
+        head[..8].copy_from_slice(&magic);
+        head[8..12].copy_from_slice(&version.to_le_bytes());
+        head[12..].copy_from_slice(&len.to_le_bytes());
+        let crc = crc32(&self.0[start..]);
+        self.0.extend_from_slice(&crc.to_le_bytes());
+    }
     pub(crate) fn u8(&mut self, x: u8) {
         self.0.push(x);
     }
@@ -625,6 +642,12 @@ impl Enc {
     pub(crate) fn str(&mut self, s: &str) {
         self.u64(s.len() as u64);
         self.0.extend_from_slice(s.as_bytes());
+    }
+    pub(crate) fn strs(&mut self, v: &[String]) {
+        self.u64(v.len() as u64);
+        for s in v {
+            self.str(s);
+        }
     }
     pub(crate) fn vec3(&mut self, v: Vec3) {
         self.f64(v.x);
@@ -690,7 +713,11 @@ impl<'a> Dec<'a> {
     }
     pub(crate) fn string(&mut self) -> Result<String, CheckpointError> {
         let n = self.count(1)?;
-        String::from_utf8(self.take(n)?.to_vec()).map_err(|_| CheckpointError::Malformed("text not UTF-8".into()))
+        String::from_utf8(self.take(n)?.to_vec()).map_err(|_| CheckpointError::Malformed("text is not UTF-8".into()))
+    }
+    pub(crate) fn strings(&mut self) -> Result<Vec<String>, CheckpointError> {
+        let n = self.count(8)?;
+        (0..n).map(|_| self.string()).collect()
     }
     pub(crate) fn vec3(&mut self) -> Result<Vec3, CheckpointError> {
         Ok(Vec3::new(self.f64()?, self.f64()?, self.f64()?))

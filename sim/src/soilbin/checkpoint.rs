@@ -3,22 +3,24 @@
 //!
 //! A run checkpoints after each layer of the bed, when the cut is about to begin, and during the
 //! cut every [`Checkpointing::every`] of wall time (at a recorded sample). The file holds the
-//! bin it was written for, where the run stands (layers built, or the cut's steps, samples and
-//! the force being averaged) and the engine's own checkpoint of the simulation
-//! ([`crate::output::checkpoint_bytes`]), framed the same way (magic `SHVLSBIN`, version,
-//! length, payload, CRC-32) and written atomically. A resumed run continues bit for bit: its
-//! trace equals the uninterrupted run's (tested). A run stopped inside a layer resumes from the
-//! layer's start, so a stop waits for the next layer boundary while the bed is built.
+//! bin it was written for, where the run stands (layers built; or the bed's surface, density
+//! profile and counts and the cut's steps and samples) and the engine's own checkpoint of the
+//! simulation ([`crate::output::checkpoint_bytes`]), framed the same way (magic `SHVLSBIN`,
+//! version, length, payload, CRC-32) and written atomically. A resumed run continues bit for bit:
+//! its trace equals the uninterrupted run's (tested). While the bed is built the checkpoints come
+//! only at layer ends, so a stop waits for the next one (or for the cut's start, after the
+//! bonding rest); a run killed inside a layer resumes from the layer's start. Resume with the
+//! same build: the file does not record the engine's version.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use super::{
-    bond_bed, build_layers, cut_steps, empty_bed, run_end, start_cut, BedMeta, CutState, Flow, Layers, Point, SoilBin,
-    SoilBinError, SoilBinResult, Stage, ToolSample,
+    cut_plan, drive, empty_bed, layers_top, run_end, start_cut, BedMeta, Flow, Layers, Point, SoilBin, SoilBinError,
+    SoilBinResult, Stage, Start, ToolSample,
 };
-use crate::output::checkpoint::{seal, unseal, Dec, Enc};
-use crate::output::{checkpoint_bytes, restore_bytes, CheckpointError, OutputError};
+use crate::output::checkpoint::{checkpoint_size_hint, encode_checkpoint, unseal, Dec, Enc};
+use crate::output::{restore_bytes, CheckpointError, OutputError};
 use crate::sim::Simulation;
 
 /// File magic of a soil-bin checkpoint.
@@ -29,7 +31,8 @@ pub const VERSION: u32 = 1;
 /// Where a soil-bin run keeps its checkpoint, how often during the cut, and when to stop.
 #[derive(Debug, Clone)]
 pub struct Checkpointing {
-    /// The checkpoint file (replaced at every checkpoint; removed when the run finishes).
+    /// The checkpoint file (replaced at every checkpoint; left in place when the run finishes,
+    /// for the caller to remove once it has saved the result).
     pub path: PathBuf,
     /// Wall time between checkpoints during the cut (zero: at every recorded sample).
     pub every: Duration,
@@ -55,7 +58,7 @@ pub struct RunPoint {
 /// How a checkpointed run ended.
 #[derive(Debug)]
 pub enum RunEnd {
-    /// The cut finished (the checkpoint file is removed).
+    /// The cut finished.
     Finished(SoilBinResult),
     /// Stopped at [`Checkpointing::stop_at`], with a checkpoint to resume from.
     Stopped(RunPoint),
@@ -66,12 +69,8 @@ pub enum RunEnd {
 pub struct ResumableRun {
     bin: SoilBin,
     ckpt: Checkpointing,
-    resumed: Option<(RunPoint, Loaded)>,
-}
-
-enum Loaded {
-    Layers(Layers, Simulation),
-    Cut(Box<BedMeta>, CutState, Simulation),
+    resumed: Option<RunPoint>,
+    start: Start,
 }
 
 impl ResumableRun {
@@ -79,12 +78,12 @@ impl ResumableRun {
     /// checked here (written for a different bin, or damaged: an error naming the file).
     pub fn open(bin: &SoilBin, ckpt: Checkpointing) -> Result<Self, SoilBinError> {
         bin.validate()?;
-        let resumed = match std::fs::read(&ckpt.path) {
-            Ok(bytes) => Some(load(bin, &bytes).map_err(|reason| SoilBinError::Checkpoint {
-                path: ckpt.path.clone(),
-                reason,
-            })?),
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
+        let (resumed, start) = match std::fs::read(&ckpt.path) {
+            Ok(bytes) => {
+                let (p, start) = load(bin, &bytes, &ckpt.path)?;
+                (Some(p), start)
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => (None, Start::Fresh),
             Err(e) => {
                 return Err(SoilBinError::Output(OutputError::Io {
                     path: ckpt.path.clone(),
@@ -96,12 +95,13 @@ impl ResumableRun {
             bin: bin.clone(),
             ckpt,
             resumed,
+            start,
         })
     }
 
     /// Where the run resumes, if it resumes.
     pub fn resumed_at(&self) -> Option<RunPoint> {
-        self.resumed.as_ref().map(|(p, _)| *p)
+        self.resumed
     }
 
     /// Runs (or goes on with) the bin, with `progress` and `sample` as
@@ -112,11 +112,8 @@ impl ResumableRun {
         mut sample: impl FnMut(&Simulation) -> Result<(), OutputError>,
         mut saved: impl FnMut(&RunPoint),
     ) -> Result<RunEnd, SoilBinError> {
-        let ResumableRun { bin, ckpt, resumed } = self;
-        let bin = &bin;
-        let end = run_end(bin);
+        let ResumableRun { bin, ckpt, start, .. } = self;
         let mut last = Instant::now();
-        let mut stopped = None;
         let mut save = |sim: &Simulation, at: Point<'_>| -> Result<Flow, SoilBinError> {
             let stop = ckpt.stop_at.is_some_and(|t| Instant::now() >= t);
             let boundary = match at {
@@ -126,69 +123,17 @@ impl ResumableRun {
             if !(stop || boundary || last.elapsed() >= ckpt.every) {
                 return Ok(Flow::Go);
             }
-            let bytes = encode(bin, sim, &at)?;
+            let bytes = encode(&bin, sim, &at).map_err(|reason| SoilBinError::Checkpoint {
+                path: ckpt.path.clone(),
+                reason,
+            })?;
             crate::output::write_atomic(&ckpt.path, &bytes).map_err(SoilBinError::Output)?;
             last = Instant::now();
-            let p = point(bin, sim, &at);
+            let p = point(&bin, sim, &at);
             saved(&p);
-            if stop {
-                stopped = Some(p);
-                Ok(Flow::Stop)
-            } else {
-                Ok(Flow::Go)
-            }
+            Ok(if stop { Flow::Stop(p) } else { Flow::Go })
         };
-        let (meta, mut st, mut sim) = match resumed {
-            Some((_, Loaded::Cut(meta, st, sim))) => (*meta, st, sim),
-            other => {
-                let (mut sim, frame, mut layers) = match other {
-                    Some((_, Loaded::Layers(layers, sim))) => {
-                        let (_, frame) = empty_bed(bin)?;
-                        (sim, frame, layers)
-                    }
-                    _ => {
-                        let (sim, frame) = empty_bed(bin)?;
-                        let layers = Layers {
-                            done: 0,
-                            top: 0.0,
-                            warnings: Vec::new(),
-                            wall_time_s: 0.0,
-                        };
-                        (sim, frame, layers)
-                    }
-                };
-                let tick = &mut |s: &Simulation| progress(Stage::Bed, s.time(), end);
-                if !build_layers(&mut sim, bin, &frame, &mut layers, tick, &mut save)? {
-                    return Ok(RunEnd::Stopped(stopped.expect("stopped at a checkpoint")));
-                }
-                let meta = bond_bed(&mut sim, bin, &frame, layers, tick)?;
-                let st = start_cut(&meta, &mut sim, bin)?;
-                if let Flow::Stop = save(&sim, Point::Cut(&meta, &st))? {
-                    return Ok(RunEnd::Stopped(stopped.expect("stopped at a checkpoint")));
-                }
-                (meta, st, sim)
-            }
-        };
-        let done = cut_steps(
-            &meta,
-            &mut sim,
-            bin,
-            &mut st,
-            &mut |t, e| progress(Stage::Cut, t, e),
-            &mut sample,
-            &mut save,
-        )?;
-        let Some(mut r) = done else {
-            return Ok(RunEnd::Stopped(stopped.expect("stopped at a checkpoint")));
-        };
-        match std::fs::remove_file(&ckpt.path) {
-            Err(e) if e.kind() != std::io::ErrorKind::NotFound => r.warnings.push(format!(
-                "{}: the finished run's checkpoint could not be removed: {e}",
-                ckpt.path.display()
-            )),
-            _ => {}
-        }
-        Ok(RunEnd::Finished(r))
+        drive(&bin, start, &mut progress, &mut sample, &mut save)
     }
 }
 
@@ -208,39 +153,27 @@ fn point(bin: &SoilBin, sim: &Simulation, at: &Point<'_>) -> RunPoint {
 
 /// The bin as a checkpoint records it: every field but the thread count, which does not change
 /// results.
-fn bin_key(bin: &SoilBin) -> Result<String, SoilBinError> {
+fn bin_key(bin: &SoilBin) -> Result<String, String> {
     toml::to_string(&SoilBin {
         threads: 0,
         ..bin.clone()
     })
-    .map_err(|e| SoilBinError::Checkpoint {
-        path: PathBuf::new(),
-        reason: format!("the bin cannot be recorded: {e}"),
-    })
+    .map_err(|e| format!("the bin cannot be recorded: {e}"))
 }
 
-fn strs(w: &mut Enc, v: &[String]) {
-    w.u64(v.len() as u64);
-    for s in v {
-        w.str(s);
-    }
-}
-
-fn encode(bin: &SoilBin, sim: &Simulation, at: &Point<'_>) -> Result<Vec<u8>, SoilBinError> {
-    let mut w = Enc(Vec::new());
+fn encode(bin: &SoilBin, sim: &Simulation, at: &Point<'_>) -> Result<Vec<u8>, String> {
+    let mut w = Enc(Vec::with_capacity(4096 + checkpoint_size_hint(sim)));
+    let frame = w.begin_frame();
     w.str(&bin_key(bin)?);
     match at {
         Point::Layer(l) => {
             w.u8(0);
             w.u64(l.done as u64);
-            w.f64(l.top);
-            strs(&mut w, &l.warnings);
+            w.strs(&l.warnings);
             w.f64(l.wall_time_s);
         }
         Point::Cut(m, st) => {
             w.u8(1);
-            w.u64(m.gate as u64);
-            w.u64(m.steel as u64);
             w.f64(m.surface_z);
             w.u64(m.profile.len() as u64);
             for &x in &m.profile {
@@ -248,14 +181,12 @@ fn encode(bin: &SoilBin, sim: &Simulation, at: &Point<'_>) -> Result<Vec<u8>, So
             }
             w.u64(m.bonds_formed as u64);
             w.u64(m.fixed_particles as u64);
-            strs(&mut w, &m.warnings);
+            w.strs(&m.warnings);
             w.f64(m.wall_time_s);
-            w.u64(st.tool as u64);
             w.u64(st.step);
             w.vec3(st.edge);
             w.u64(st.steps_before);
-            w.vec3(st.acc);
-            w.u64(st.n_acc);
+            w.f64(st.end_time);
             w.f64(st.wall_time_s);
             w.u64(st.samples.len() as u64);
             for s in &st.samples {
@@ -266,10 +197,14 @@ fn encode(bin: &SoilBin, sim: &Simulation, at: &Point<'_>) -> Result<Vec<u8>, So
             }
         }
     }
-    let engine = checkpoint_bytes(sim);
-    w.u64(engine.len() as u64);
-    w.0.extend_from_slice(&engine);
-    Ok(seal(MAGIC, VERSION, &w.0))
+    // The engine's own framed checkpoint, written in place after its length.
+    let len_at = w.0.len();
+    w.u64(0);
+    encode_checkpoint(&mut w, sim);
+    let len = (w.0.len() - len_at - 8) as u64;
+    w.0[len_at..len_at + 8].copy_from_slice(&len.to_le_bytes());
+    w.end_frame(frame, MAGIC, VERSION);
+    Ok(w.0)
 }
 
 /// Why a checkpoint's bin is not `bin`: the top-level fields that differ.
@@ -292,67 +227,61 @@ fn bin_difference(recorded: &str, bin: &SoilBin) -> String {
     )
 }
 
-fn load(bin: &SoilBin, bytes: &[u8]) -> Result<(RunPoint, Loaded), String> {
-    let payload = unseal(MAGIC, VERSION, bytes).map_err(|e| e.to_string())?;
-    let mut r = Dec { b: payload, pos: 0 };
-    let ck = |e: CheckpointError| e.to_string();
-    let recorded = r.string().map_err(ck)?;
-    if recorded != bin_key(bin).map_err(|e| e.to_string())? {
-        return Err(bin_difference(&recorded, bin));
-    }
-    let usz = |x: u64| usize::try_from(x).map_err(|_| format!("count {x} out of range"));
-    let read_strs = |r: &mut Dec<'_>| -> Result<Vec<String>, String> {
-        let n = r.count(8).map_err(ck)?;
-        (0..n).map(|_| r.string().map_err(ck)).collect()
+/// The run a checkpoint file holds, checked against `bin`: errors of the file name it; errors of
+/// the bin itself (a missing STL, say) come as they are.
+fn load(bin: &SoilBin, bytes: &[u8], path: &Path) -> Result<(RunPoint, Start), SoilBinError> {
+    let bad = |reason: String| SoilBinError::Checkpoint {
+        path: path.to_path_buf(),
+        reason,
     };
-    let (mut sim, frame) = empty_bed(bin).map_err(|e| e.to_string())?;
-    let kind = r.u8().map_err(ck)?;
-    let loaded = match kind {
+    let ck = |e: CheckpointError| bad(e.to_string());
+    let payload = unseal(MAGIC, VERSION, bytes).map_err(ck)?;
+    let mut r = Dec { b: payload, pos: 0 };
+    let recorded = r.string().map_err(ck)?;
+    if recorded != bin_key(bin).map_err(bad)? {
+        return Err(bad(bin_difference(&recorded, bin)));
+    }
+    let usz = |x: u64| usize::try_from(x).map_err(|_| bad(format!("count {x} out of range")));
+    let (mut sim, frame) = empty_bed(bin)?;
+    let start = match r.u8().map_err(ck)? {
         0 => {
             let done = usz(r.u64().map_err(ck)?)?;
             if done == 0 || done > bin.layers {
-                return Err(format!("{done} layers built, of {}", bin.layers));
+                return Err(bad(format!("{done} layers built, of {}", bin.layers)));
             }
-            Loaded::Layers(
-                Layers {
-                    done,
-                    top: r.f64().map_err(ck)?,
-                    warnings: read_strs(&mut r)?,
-                    wall_time_s: r.f64().map_err(ck)?,
-                },
-                sim,
-            )
+            let layers = Layers {
+                done,
+                top: layers_top(bin, done),
+                warnings: r.strings().map_err(ck)?,
+                wall_time_s: r.f64().map_err(ck)?,
+            };
+            read_engine(&mut r, &mut sim).map_err(ck)?;
+            Start::Layers(layers, sim, frame)
         }
         1 => {
-            let gate = usz(r.u64().map_err(ck)?)?;
-            let steel = r.u64().map_err(ck)?;
-            if gate != frame.gate || steel != frame.steel as u64 {
-                return Err("gate plane or steel material differs from the bin's".into());
-            }
             let surface_z = r.f64().map_err(ck)?;
             let n = r.count(8).map_err(ck)?;
-            let profile = (0..n).map(|_| r.f64().map_err(ck)).collect::<Result<Vec<_>, _>>()?;
+            let profile = (0..n).map(|_| r.f64()).collect::<Result<Vec<_>, _>>().map_err(ck)?;
             let meta = BedMeta {
                 bin: bin.clone(),
-                gate,
+                gate: frame.gate,
                 steel: frame.steel,
                 surface_z,
                 profile,
                 bonds_formed: usz(r.u64().map_err(ck)?)?,
                 fixed_particles: usz(r.u64().map_err(ck)?)?,
-                warnings: read_strs(&mut r)?,
+                warnings: r.strings().map_err(ck)?,
                 wall_time_s: r.f64().map_err(ck)?,
             };
-            let tool = usz(r.u64().map_err(ck)?)?;
-            let mut st = start_cut(&meta, &mut sim, bin).map_err(|e| e.to_string())?;
-            if tool != st.tool {
-                return Err(format!("tool wall {tool}, the bin's is {}", st.tool));
+            if !surface_z.is_finite() {
+                return Err(bad(format!("bed surface at {surface_z} m")));
             }
+            // The tool joins the bed as at the cut's start, so the walls match the saved ones.
+            let mut st = start_cut(&meta, &mut sim, bin)?;
             st.step = r.u64().map_err(ck)?;
             st.edge = r.vec3().map_err(ck)?;
             st.steps_before = r.u64().map_err(ck)?;
-            st.acc = r.vec3().map_err(ck)?;
-            st.n_acc = r.u64().map_err(ck)?;
+            st.end_time = r.f64().map_err(ck)?;
             st.wall_time_s = r.f64().map_err(ck)?;
             let n = r.count(64).map_err(ck)?;
             for _ in 0..n {
@@ -371,36 +300,57 @@ fn load(bin: &SoilBin, bytes: &[u8]) -> Result<(RunPoint, Loaded), String> {
                     bonds_intact: usz(r.u64().map_err(ck)?)?,
                 });
             }
-            Loaded::Cut(Box::new(meta), st, sim)
+            read_engine(&mut r, &mut sim).map_err(ck)?;
+            // The cut's counters must agree with the simulation and with each other: checkpoints
+            // come at recorded samples, with nothing being averaged.
+            let (per_sample, total) = cut_plan(bin, sim.time_step()?)?;
+            let consistent = st.step < total
+                && st.step % per_sample == 0
+                && st.samples.len() as u64 == st.step / per_sample
+                && st.steps_before.checked_add(st.step) == Some(sim.step_count())
+                && st.edge.x.is_finite()
+                && st.edge.z.is_finite();
+            if !consistent {
+                return Err(bad(format!(
+                    "cut at step {} of {total} with {} samples does not match the simulation's step {}",
+                    st.step,
+                    st.samples.len(),
+                    sim.step_count()
+                )));
+            }
+            Start::Cut(Box::new(meta), st, sim)
         }
-        k => return Err(format!("unknown stage {k}")),
+        k => return Err(bad(format!("unknown stage {k}"))),
     };
-    let n = r.count(1).map_err(ck)?;
-    let engine = r.take(n).map_err(ck)?;
     if r.pos != r.b.len() {
-        return Err(format!("{} trailing bytes", r.b.len() - r.pos));
+        return Err(bad(format!("{} trailing bytes", r.b.len() - r.pos)));
     }
-    let mut loaded = loaded;
-    let sim = match &mut loaded {
-        Loaded::Layers(_, s) | Loaded::Cut(_, _, s) => s,
+    let at = match &start {
+        Start::Layers(l, s, _) => point(bin, s, &Point::Layer(l)),
+        Start::Cut(m, st, s) => point(bin, s, &Point::Cut(m, st)),
+        Start::Fresh => unreachable!("a checkpoint is not a fresh start"),
     };
-    restore_bytes(sim, engine).map_err(|e| format!("the simulation: {e}"))?;
-    let at = match &loaded {
-        Loaded::Layers(l, s) => point(bin, s, &Point::Layer(l)),
-        Loaded::Cut(m, st, s) => point(bin, s, &Point::Cut(m, st)),
-    };
-    Ok((at, loaded))
+    Ok((at, start))
+}
+
+/// Restores the engine's checkpoint that ends the payload into `sim`.
+fn read_engine(r: &mut Dec<'_>, sim: &mut Simulation) -> Result<(), CheckpointError> {
+    let n = r.count(1)?;
+    let engine = r.take(n)?;
+    restore_bytes(sim, engine)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::output::checkpoint::seal;
     use proptest::prelude::*;
     use std::sync::OnceLock;
 
-    /// A reduced bin (about 200 8 mm spheres) and its checkpoint after the first of two layers.
-    fn saved() -> &'static (SoilBin, Vec<u8>) {
-        static SAVED: OnceLock<(SoilBin, Vec<u8>)> = OnceLock::new();
+    /// A reduced bin (about 200 8 mm spheres) and its checkpoints: after each of two layers, at
+    /// the cut's start and at its first sample.
+    fn saved() -> &'static (SoilBin, Vec<Vec<u8>>) {
+        static SAVED: OnceLock<(SoilBin, Vec<Vec<u8>>)> = OnceLock::new();
         SAVED.get_or_init(|| {
             let mut b = SoilBin::coarse();
             b.particle_radius = 0.008;
@@ -410,47 +360,79 @@ mod tests {
             b.tool.length = 0.04;
             b.layers = 2;
             b.layer_settle_time = 0.02;
+            b.bond_time = 0.8;
             b.bond.as_mut().expect("bonds").disk_radius = 4e-3;
             b.threads = 1;
             let path = std::env::temp_dir().join(format!("shovel-sbin-prop-{}.ckpt", std::process::id()));
             let _ = std::fs::remove_file(&path);
-            let plan = Checkpointing {
-                path: path.clone(),
-                every: Duration::ZERO,
-                stop_at: Some(Instant::now()),
-            };
-            let end = ResumableRun::open(&b, plan)
-                .and_then(|r| r.run(|_, _, _| {}, |_| Ok(()), |_| {}))
-                .expect("first part");
-            assert!(matches!(end, RunEnd::Stopped(_)));
-            let bytes = std::fs::read(&path).expect("checkpoint");
+            let mut files = Vec::new();
+            for _ in 0..4 {
+                let plan = Checkpointing {
+                    path: path.clone(),
+                    every: Duration::ZERO,
+                    stop_at: Some(Instant::now()),
+                };
+                let end = ResumableRun::open(&b, plan)
+                    .and_then(|r| r.run(|_, _, _| {}, |_| Ok(()), |_| {}))
+                    .expect("a part");
+                assert!(matches!(end, RunEnd::Stopped(_)));
+                files.push(std::fs::read(&path).expect("checkpoint"));
+            }
             let _ = std::fs::remove_file(&path);
-            (b, bytes)
+            (b, files)
         })
     }
 
     #[test]
-    fn the_saved_checkpoint_loads() {
-        let (bin, bytes) = saved();
-        let (at, _) = load(bin, bytes).expect("loads");
-        assert_eq!((at.stage, at.layers_done), (Stage::Bed, 1));
+    fn the_saved_checkpoints_load() {
+        let (bin, files) = saved();
+        let at: Vec<_> = files
+            .iter()
+            .map(|f| {
+                let (p, _) = load(bin, f, Path::new("x.ckpt")).expect("loads");
+                (p.stage, p.layers_done, p.samples)
+            })
+            .collect();
+        assert_eq!(
+            at,
+            [
+                (Stage::Bed, 1, 0),
+                (Stage::Bed, 2, 0),
+                (Stage::Cut, 2, 0),
+                (Stage::Cut, 2, 1)
+            ]
+        );
     }
 
     proptest! {
-        #![proptest_config(ProptestConfig::with_cases(200))]
+        #![proptest_config(ProptestConfig::with_cases(300))]
 
         /// A payload damaged behind a valid frame (as a bug, not a disk, would damage it) is an
         /// error or a checkpoint, never a panic; cut short, always an error.
         #[test]
-        fn damaged_payloads_never_panic(pos in 0usize..1 << 20, mask in 1u8..=255, cut in 0usize..1 << 20) {
-            let (bin, bytes) = saved();
-            let payload = unseal(MAGIC, VERSION, bytes).expect("good frame");
+        fn damaged_payloads_never_panic(
+            which in 0usize..4,
+            pos in 0usize..1 << 20,
+            mask in 1u8..=255,
+            cut in 0usize..1 << 20,
+        ) {
+            let (bin, files) = saved();
+            let payload = unseal(MAGIC, VERSION, &files[which]).expect("good frame");
+            // Most of a payload is the bin's text (a flip there is another bin) and the engine's
+            // own checkpoint (guarded by its CRC): aim half of the flips at the run's state
+            // between them.
+            let key_end = 8 + u64::from_le_bytes(payload[..8].try_into().expect("8 bytes")) as usize;
+            let k = if pos % 2 == 0 {
+                (key_end + pos % 512).min(payload.len() - 1)
+            } else {
+                pos % payload.len()
+            };
             let mut bad = payload.to_vec();
-            let k = pos % bad.len();
             bad[k] ^= mask;
-            let _ = load(bin, &seal(MAGIC, VERSION, &bad));
+            let path = Path::new("x.ckpt");
+            let _ = load(bin, &seal(MAGIC, VERSION, &bad), path);
             let short = &payload[..cut % payload.len()];
-            prop_assert!(load(bin, &seal(MAGIC, VERSION, short)).is_err());
+            prop_assert!(load(bin, &seal(MAGIC, VERSION, short), path).is_err());
         }
     }
 }
