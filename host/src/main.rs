@@ -338,6 +338,9 @@ fn parse_loops(s: &str) -> Result<Option<u64>> {
 async fn main() -> std::process::ExitCode {
     match run(Cli::parse()).await {
         Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) if e.is::<shovel::simcli::StoppedAtCheckpoint>() => {
+            std::process::ExitCode::from(shovel::simcli::STOPPED_EXIT_CODE)
+        }
         Err(e) => {
             eprintln!("error: {e:#}");
             std::process::ExitCode::FAILURE

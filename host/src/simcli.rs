@@ -281,7 +281,7 @@ pub fn run(cmd: SimCmd) -> Result<()> {
                     } else {
                         stop.print();
                     }
-                    return Ok(());
+                    return Err(StoppedAtCheckpoint.into());
                 }
             };
             if json {
@@ -407,3 +407,19 @@ pub fn seconds(s: &str) -> Result<f64, String> {
         _ => Err(format!("`{s}`: expected a finite number of seconds, 0 or more")),
     }
 }
+
+/// A soil-bin run stopped at its checkpoint (`--stop-after`): not a failure, but not finished
+/// either, so the process exits with [`STOPPED_EXIT_CODE`] and a script can loop on it.
+#[derive(Debug)]
+pub struct StoppedAtCheckpoint;
+
+impl std::fmt::Display for StoppedAtCheckpoint {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("stopped at a checkpoint (run the same command again to go on)")
+    }
+}
+
+impl std::error::Error for StoppedAtCheckpoint {}
+
+/// Exit status of a run stopped at its checkpoint: sysexits' EX_TEMPFAIL, "try again later".
+pub const STOPPED_EXIT_CODE: u8 = 75;

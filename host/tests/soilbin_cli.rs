@@ -382,7 +382,9 @@ fn a_run_split_by_stop_after_resumes_to_the_same_trace_and_frames() {
             .args(extra)
             .output()
             .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        // A part that stops exits with EX_TEMPFAIL (75, "try again later"), a finished run with 0.
+        let want = if extra.contains(&"--stop-after") { 75 } else { 0 };
+        assert_eq!(o.status.code(), Some(want), "{}", String::from_utf8_lossy(&o.stderr));
         (
             serde_json::from_slice::<serde_json::Value>(&o.stdout).unwrap(),
             String::from_utf8_lossy(&o.stderr).into_owned(),
