@@ -21,7 +21,7 @@ use serde::{Deserialize, Serialize};
 use shovel_sim::calibrate::moisture::MoistureModel;
 use shovel_sim::earthmoving::{narrow_tine, wide_blade, Soil, Tool};
 use shovel_sim::soilbin::{
-    run_soil_bin_with, Checkpointing, ResumableRun, RunEnd, RunPoint, SoilBin, SoilBinResult, Stage,
+    run_soil_bin_with, Checkpointing, ResumableRun, RunEnd, RunPoint, SoilBin, SoilBinResult, Stage, ToolSample,
 };
 
 /// The bundled soil-strength assumptions of the analytic estimate (the analytic surrogate's plan).
@@ -335,9 +335,9 @@ pub(crate) fn draft_ci(r: &mut SoilBinResult) -> Option<MeanCi> {
 }
 
 /// The trace as CSV (SI units, names with units).
-pub fn trace_csv(r: &SoilBinResult) -> String {
+pub fn trace_csv(samples: &[ToolSample]) -> String {
     let mut s = String::from("time_s,edge_x_m,depth_m,speed_m_per_s,draft_n,vertical_n,lateral_n,bonds_intact\n");
-    for x in &r.samples {
+    for x in samples {
         s.push_str(&format!(
             "{:.6},{:.6},{:.6},{:.6},{:.4},{:.4},{:.4},{}\n",
             x.time, x.edge_x, x.depth, x.speed, x.draft, x.vertical, x.lateral, x.bonds_intact
@@ -345,6 +345,10 @@ pub fn trace_csv(r: &SoilBinResult) -> String {
     }
     s
 }
+
+/// The trace so far of a run in parts, rewritten at every checkpoint of the cut and removed
+/// when the run finishes: `DIR/trace.partial.csv`, the format of `trace.csv`.
+pub const PARTIAL_TRACE: &str = "trace.partial.csv";
 
 /// The checkpoint file of a run with `--out DIR`: `DIR/soilbin.ckpt`.
 pub const CHECKPOINT: &str = "soilbin.ckpt";
@@ -503,13 +507,26 @@ pub fn run(res: &Resolved, out: Option<&Path>, vtk_interval: Option<f64>, parts:
     let failed = |e: shovel_sim::soilbin::SoilBinError| anyhow!("soil bin: {e}");
     let mut r = match resumable {
         None => run_soil_bin_with(&res.bin, report, frame).map_err(failed)?,
-        Some((run, path)) => match run.run(report, frame, |_| {}).map_err(failed)? {
-            RunEnd::Finished(r) => r,
-            RunEnd::Stopped(p) => {
-                bar.finish_and_clear();
-                return Ok(Ran::Stopped(Stopped::new(path, &p, res.bin.layers)));
+        Some((run, path)) => {
+            let partial = path.with_file_name(PARTIAL_TRACE);
+            let mut partial_failed = false;
+            let keep = |p: &RunPoint, samples: &[ToolSample]| {
+                // A trace to look at while a long cut runs; failing to write it is not fatal.
+                if p.stage == Stage::Cut && !samples.is_empty() && !partial_failed {
+                    if let Err(e) = crate::fsutil::write_atomic(&partial, trace_csv(samples).as_bytes()) {
+                        eprintln!("warning: {e:#}");
+                        partial_failed = true;
+                    }
+                }
+            };
+            match run.run(report, frame, keep).map_err(failed)? {
+                RunEnd::Finished(r) => r,
+                RunEnd::Stopped(p) => {
+                    bar.finish_and_clear();
+                    return Ok(Ran::Stopped(Stopped::new(path, &p, res.bin.layers)));
+                }
             }
-        },
+        }
     };
     bar.finish_and_clear();
     let ci = draft_ci(&mut r);
@@ -532,21 +549,23 @@ pub fn run(res: &Resolved, out: Option<&Path>, vtk_interval: Option<f64>, parts:
         version: env!("CARGO_PKG_VERSION").into(),
     };
     if let Some(dir) = out {
-        crate::fsutil::write_atomic(&dir.join("trace.csv"), trace_csv(&summary.result).as_bytes())?;
+        crate::fsutil::write_atomic(&dir.join("trace.csv"), trace_csv(&summary.result.samples).as_bytes())?;
         let mut lean = summary.clone();
         lean.result.samples.clear();
         crate::fsutil::write_atomic(
             &dir.join("summary.json"),
             serde_json::to_string_pretty(&lean)?.as_bytes(),
         )?;
-        // Only now, with the result saved, is the last checkpoint of no more use.
-        let ckpt = dir.join(CHECKPOINT);
-        if let Err(e) = std::fs::remove_file(&ckpt) {
-            if e.kind() != std::io::ErrorKind::NotFound {
-                eprintln!(
-                    "warning: {}: the finished run's checkpoint could not be removed: {e}",
-                    ckpt.display()
-                );
+        // Only now, with the result saved, are the last checkpoint and partial trace of no use.
+        for name in [CHECKPOINT, PARTIAL_TRACE] {
+            let f = dir.join(name);
+            if let Err(e) = std::fs::remove_file(&f) {
+                if e.kind() != std::io::ErrorKind::NotFound {
+                    eprintln!(
+                        "warning: {}: the finished run's file could not be removed: {e}",
+                        f.display()
+                    );
+                }
             }
         }
     }

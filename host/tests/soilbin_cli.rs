@@ -411,6 +411,9 @@ fn a_run_split_by_stop_after_resumes_to_the_same_trace_and_frames() {
         stops,
         vec![(s("bed"), 1, 0), (s("bed"), 2, 0), (s("cut"), 2, 0), (s("cut"), 2, 1)]
     );
+    // The trace so far, to look at while a long cut runs: one sample now.
+    let partial = std::fs::read_to_string(parts.join("trace.partial.csv")).unwrap();
+    assert_eq!(partial.lines().count(), 2, "{partial}");
     let (j, stderr) = run(&parts, &[]);
     assert!(
         stderr.contains("resuming from") && stderr.contains("the cut, 1 sample recorded"),
@@ -420,6 +423,12 @@ fn a_run_split_by_stop_after_resumes_to_the_same_trace_and_frames() {
     assert!(
         !parts.join("soilbin.ckpt").exists(),
         "the finished run removes its checkpoint"
+    );
+    assert!(!parts.join("trace.partial.csv").exists(), "and its partial trace");
+    let trace = std::fs::read_to_string(parts.join("trace.csv")).unwrap();
+    assert!(
+        trace.starts_with(&partial),
+        "the partial trace is the start of the whole"
     );
 
     // The same trace byte for byte, and the same frames, listed once each in the collection.

@@ -75,7 +75,7 @@ fn go(bin: &SoilBin, ckpt: Checkpointing) -> (Option<RunPoint>, RunEnd, Vec<RunP
     let run = ResumableRun::open(bin, ckpt).unwrap();
     let from = run.resumed_at();
     let mut saved = Vec::new();
-    let end = run.run(|_, _, _| {}, |_| Ok(()), |p| saved.push(*p)).unwrap();
+    let end = run.run(|_, _, _| {}, |_| Ok(()), |p, _| saved.push(*p)).unwrap();
     (from, end, saved)
 }
 
@@ -144,7 +144,7 @@ fn a_run_killed_inside_the_cut_resumes_from_its_last_sample_bit_for_bit() {
                     Ok(())
                 }
             },
-            |p| last = Some(*p),
+            |p, _| last = Some(*p),
         )
         .unwrap_err();
     assert!(matches!(e, SoilBinError::Output(_)), "{e}");

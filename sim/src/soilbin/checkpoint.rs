@@ -105,12 +105,13 @@ impl ResumableRun {
     }
 
     /// Runs (or goes on with) the bin, with `progress` and `sample` as
-    /// [`super::run_soil_bin_with`]; `saved` hears of every checkpoint written.
+    /// [`super::run_soil_bin_with`]; `saved` hears of every checkpoint written, with the cut's
+    /// samples so far (none while the bed is built).
     pub fn run(
         self,
         mut progress: impl FnMut(Stage, f64, f64),
         mut sample: impl FnMut(&Simulation) -> Result<(), OutputError>,
-        mut saved: impl FnMut(&RunPoint),
+        mut saved: impl FnMut(&RunPoint, &[ToolSample]),
     ) -> Result<RunEnd, SoilBinError> {
         let ResumableRun { bin, ckpt, start, .. } = self;
         let mut last = Instant::now();
@@ -130,7 +131,13 @@ impl ResumableRun {
             crate::output::write_atomic(&ckpt.path, &bytes).map_err(SoilBinError::Output)?;
             last = Instant::now();
             let p = point(&bin, sim, &at);
-            saved(&p);
+            saved(
+                &p,
+                match at {
+                    Point::Cut(_, st) => &st.samples,
+                    Point::Layer(_) => &[],
+                },
+            );
             Ok(if stop { Flow::Stop(p) } else { Flow::Go })
         };
         drive(&bin, start, &mut progress, &mut sample, &mut save)
@@ -373,7 +380,7 @@ mod tests {
                     stop_at: Some(Instant::now()),
                 };
                 let end = ResumableRun::open(&b, plan)
-                    .and_then(|r| r.run(|_, _, _| {}, |_| Ok(()), |_| {}))
+                    .and_then(|r| r.run(|_, _, _| {}, |_| Ok(()), |_, _| {}))
                     .expect("a part");
                 assert!(matches!(end, RunEnd::Stopped(_)));
                 files.push(std::fs::read(&path).expect("checkpoint"));
