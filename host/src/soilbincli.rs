@@ -510,7 +510,15 @@ pub fn run(res: &Resolved, out: Option<&Path>, vtk_interval: Option<f64>, parts:
         Some((run, path)) => {
             let partial = path.with_file_name(PARTIAL_TRACE);
             let mut partial_failed = false;
+            let bar3 = bar.clone();
+            let layers = res.bin.layers;
             let keep = |p: &RunPoint, samples: &[ToolSample]| {
+                // Above the bar (nothing without one): a long run shows that it is saving.
+                bar3.println(format!(
+                    "checkpoint: {} ({})",
+                    Stopped::new(path.clone(), p, layers).describe(),
+                    path.display()
+                ));
                 // A trace to look at while a long cut runs; failing to write it is not fatal.
                 if p.stage == Stage::Cut && !samples.is_empty() && !partial_failed {
                     if let Err(e) = crate::fsutil::write_atomic(&partial, trace_csv(samples).as_bytes()) {
