@@ -269,8 +269,7 @@ pub fn run(cmd: SimCmd) -> Result<()> {
             }
             res.bin.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
             let parts = crate::soilbincli::Parts {
-                every: Duration::from_secs_f64(checkpoint_every.unwrap_or(600.0)),
-                every_given: checkpoint_every.is_some(),
+                every: checkpoint_every.map(Duration::from_secs_f64),
                 stop_after: stop_after.map(Duration::from_secs_f64),
             };
             let s = match crate::soilbincli::run(&res, out.as_deref(), vtk, parts, !json)? {
@@ -399,8 +398,8 @@ pub fn run_scene(path: &Path, force: bool, opts: &RunOptions, progress: bool) ->
     })
 }
 
-/// A time span argument (s, or ms for --gap): finite, not negative, and within what a `Duration`
-/// holds.
+/// A time span argument (seconds, or whatever unit the flag names): finite, not negative, and
+/// within what a `Duration` holds.
 pub fn seconds(s: &str) -> Result<f64, String> {
     match s.parse::<f64>() {
         Ok(x) if x >= 0.0 && Duration::try_from_secs_f64(x).is_ok() => Ok(x),

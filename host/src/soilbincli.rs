@@ -353,15 +353,16 @@ pub const PARTIAL_TRACE: &str = "trace.partial.csv";
 /// The checkpoint file of a run with `--out DIR`: `DIR/soilbin.ckpt`.
 pub const CHECKPOINT: &str = "soilbin.ckpt";
 
+/// Wall time between checkpoints during the cut unless asked otherwise.
+pub const DEFAULT_CHECKPOINT_EVERY: Duration = Duration::from_secs(600);
+
 /// How a long run is split into parts (with `--out`): a checkpoint every `every` of wall time
 /// during the cut (and after each layer of the bed and at the cut's start), and a stop at the
 /// first checkpoint after `stop_after`.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, Default)]
 pub struct Parts {
-    /// Wall time between checkpoints during the cut.
-    pub every: Duration,
-    /// Whether `every` was asked for (rather than the default), so it is refused without `--out`.
-    pub every_given: bool,
+    /// Wall time between checkpoints during the cut ([`DEFAULT_CHECKPOINT_EVERY`] when not given).
+    pub every: Option<Duration>,
     /// Stop at the first checkpoint after this wall time.
     pub stop_after: Option<Duration>,
 }
@@ -422,6 +423,16 @@ impl Stopped {
     }
 }
 
+/// Removes `path` unless it is not there.
+fn remove_if_there(path: &Path) -> Result<()> {
+    match std::fs::remove_file(path) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+            Err(e).with_context(|| format!("{}: cannot remove", path.display()))
+        }
+        _ => Ok(()),
+    }
+}
+
 /// How [`run`] ended.
 #[derive(Debug)]
 pub enum Ran {
@@ -448,11 +459,13 @@ pub fn run(res: &Resolved, out: Option<&Path>, vtk_interval: Option<f64>, parts:
         )),
     };
     if out.is_none() {
-        if parts.stop_after.is_some() {
-            bail!("--stop-after needs --out (the checkpoint goes into OUT/{CHECKPOINT})");
-        }
-        if parts.every_given {
-            bail!("--checkpoint-every needs --out (the checkpoint goes into OUT/{CHECKPOINT})");
+        let flag = match (parts.stop_after, parts.every) {
+            (Some(_), _) => Some("--stop-after"),
+            (None, Some(_)) => Some("--checkpoint-every"),
+            _ => None,
+        };
+        if let Some(flag) = flag {
+            bail!("{flag} needs --out (the checkpoint goes into OUT/{CHECKPOINT})");
         }
     }
     let resumable = match out {
@@ -461,8 +474,9 @@ pub fn run(res: &Resolved, out: Option<&Path>, vtk_interval: Option<f64>, parts:
             std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
             let plan = Checkpointing {
                 path: dir.join(CHECKPOINT),
-                every: parts.every,
-                stop_at: parts.stop_after.map(|d| Instant::now() + d),
+                every: parts.every.unwrap_or(DEFAULT_CHECKPOINT_EVERY),
+                // A stop beyond what the clock can hold is no stop.
+                stop_at: parts.stop_after.and_then(|d| Instant::now().checked_add(d)),
             };
             let path = plan.path.clone();
             let run = ResumableRun::open(&res.bin, plan).map_err(|e| anyhow!("soil bin: {e}"))?;
@@ -470,13 +484,17 @@ pub fn run(res: &Resolved, out: Option<&Path>, vtk_interval: Option<f64>, parts:
         }
     };
     let mut sample = 0u64;
-    if let Some((at, path)) = resumable.as_ref().and_then(|(r, p)| Some((r.resumed_at()?, p))) {
+    let resumed = resumable.as_ref().and_then(|(r, p)| Some((r.resumed_at()?, p)));
+    if let Some((at, path)) = resumed {
         let s = Stopped::new(path.clone(), &at, res.bin.layers);
         eprintln!("resuming from {}: {}", path.display(), s.describe());
         if let Some((f, _)) = &mut frames {
             f.keep_until(at.time)?;
         }
         sample = at.samples as u64;
+    } else if let Some(dir) = out {
+        // A partial trace left by an earlier run would stand for this one until its cut.
+        remove_if_there(&dir.join(PARTIAL_TRACE))?;
     }
     let bar = if progress {
         indicatif::ProgressBar::with_draw_target(Some(1000), indicatif::ProgressDrawTarget::stderr())
@@ -490,6 +508,12 @@ pub fn run(res: &Resolved, out: Option<&Path>, vtk_interval: Option<f64>, parts:
     let bar2 = bar.clone();
     let particles = res.bin.particle_count();
     bar.set_message(format!("{particles} particles: filling the bed"));
+    if let Some((at, _)) = resumed {
+        // Where the resumed run is, so the ETA is measured from here, not from zero.
+        bar.set_message(format!("resumed at {:.2} of {:.2} s", at.time, at.end_time));
+        bar.set_position((1000.0 * at.time / at.end_time) as u64);
+        bar.reset_eta();
+    }
     let report = move |stage, t: f64, end: f64| {
         bar2.set_message(match stage {
             Stage::Bed => format!("{particles} particles: building the bed, {t:.2} of {end:.2} s"),
@@ -513,16 +537,17 @@ pub fn run(res: &Resolved, out: Option<&Path>, vtk_interval: Option<f64>, parts:
             let bar3 = bar.clone();
             let layers = res.bin.layers;
             let keep = |p: &RunPoint, samples: &[ToolSample]| {
-                // Above the bar (nothing without one): a long run shows that it is saving.
-                bar3.println(format!(
-                    "checkpoint: {} ({})",
-                    Stopped::new(path.clone(), p, layers).describe(),
-                    path.display()
-                ));
-                // A trace to look at while a long cut runs; failing to write it is not fatal.
+                // A long run says that it is saving (above the bar; also when stderr is a log).
+                if progress {
+                    let what = Stopped::new(path.clone(), p, layers).describe();
+                    bar3.suspend(|| eprintln!("checkpoint: {what} ({})", path.display()));
+                }
+                // A trace to look at while a long cut runs; failing to write it is not fatal,
+                // but a stale one is removed.
                 if p.stage == Stage::Cut && !samples.is_empty() && !partial_failed {
                     if let Err(e) = crate::fsutil::write_atomic(&partial, trace_csv(samples).as_bytes()) {
-                        eprintln!("warning: {e:#}");
+                        bar3.suspend(|| eprintln!("warning: {e:#}"));
+                        let _ = std::fs::remove_file(&partial);
                         partial_failed = true;
                     }
                 }
@@ -566,14 +591,8 @@ pub fn run(res: &Resolved, out: Option<&Path>, vtk_interval: Option<f64>, parts:
         )?;
         // Only now, with the result saved, are the last checkpoint and partial trace of no use.
         for name in [CHECKPOINT, PARTIAL_TRACE] {
-            let f = dir.join(name);
-            if let Err(e) = std::fs::remove_file(&f) {
-                if e.kind() != std::io::ErrorKind::NotFound {
-                    eprintln!(
-                        "warning: {}: the finished run's file could not be removed: {e}",
-                        f.display()
-                    );
-                }
+            if let Err(e) = remove_if_there(&dir.join(name)) {
+                eprintln!("warning: the finished run's {e:#}");
             }
         }
     }

@@ -431,9 +431,9 @@ fn a_run_split_by_stop_after_resumes_to_the_same_trace_and_frames() {
         "the partial trace is the start of the whole"
     );
 
-    // The same trace byte for byte, and the same frames, listed once each in the collection.
+    // The same trace byte for byte, and the same frames (particles and tool), listed once each
+    // in the collection.
     let read = |d: &Path, f: &str| std::fs::read(d.join(f)).unwrap();
-    assert_eq!(read(&whole, "trace.csv"), read(&parts, "trace.csv"));
     let frames = |d: &Path| {
         let mut v: Vec<_> = std::fs::read_dir(d.join("vtk"))
             .unwrap()
@@ -442,16 +442,54 @@ fn a_run_split_by_stop_after_resumes_to_the_same_trace_and_frames() {
         v.sort();
         v
     };
-    assert_eq!(frames(&whole), frames(&parts));
-    assert!(frames(&whole).len() > 4, "{:?}", frames(&whole));
-    assert_eq!(read(&whole, "vtk/soilbin.pvd"), read(&parts, "vtk/soilbin.pvd"));
-    for f in frames(&whole).iter().filter(|f| f.starts_with("particles_")) {
-        assert_eq!(
-            read(&whole, &format!("vtk/{f}")),
-            read(&parts, &format!("vtk/{f}")),
-            "{f}"
-        );
+    let same_as_whole = |d: &Path| {
+        assert_eq!(read(&whole, "trace.csv"), read(d, "trace.csv"));
+        assert_eq!(frames(&whole), frames(d));
+        for f in frames(&whole) {
+            assert_eq!(read(&whole, &format!("vtk/{f}")), read(d, &format!("vtk/{f}")), "{f}");
+        }
+    };
+    same_as_whole(&parts);
+    let all = frames(&whole);
+    assert!(all.iter().any(|f| f.starts_with("wall0_")) && all.len() > 4, "{all:?}");
+
+    // Killed between checkpoints (only the cut's start is saved), after frames past it were
+    // written: the resumed run drops them from the collection and writes them again.
+    let killed = dir.path().join("killed");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_shovel"))
+        .args(["sim", "soilbin"])
+        .arg(&file)
+        .arg("--out")
+        .arg(&killed)
+        .args(["--vtk", "0.05", "--json", "--checkpoint-every", "3600"])
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let particles = |d: &Path| {
+        std::fs::read_dir(d.join("vtk"))
+            .map(|r| {
+                r.flatten()
+                    .filter(|e| e.file_name().to_string_lossy().starts_with("particles_"))
+                    .count()
+            })
+            .unwrap_or(0)
+    };
+    while particles(&killed) < 3 && child.try_wait().unwrap().is_none() {
+        std::thread::sleep(std::time::Duration::from_millis(5));
     }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(
+        killed.join("soilbin.ckpt").exists(),
+        "the run finished before it could be killed"
+    );
+    assert!(!killed.join("trace.csv").exists());
+    let (_, stderr) = run(&killed, &[]);
+    assert!(
+        stderr.contains("resuming from") && stderr.contains("the cut, 0 samples"),
+        "{stderr}"
+    );
+    same_as_whole(&killed);
 
     // Without --out there is nowhere to keep a checkpoint.
     for flag in ["--stop-after", "--checkpoint-every"] {

@@ -827,6 +827,7 @@ pub fn run_soil_bin_with(
 }
 
 /// Where a run starts: afresh, or where a checkpoint left it.
+#[derive(Debug)]
 enum Start {
     Fresh,
     Layers(Layers, Simulation, Frame),
@@ -904,6 +905,7 @@ pub fn prepare_bed_with(bin: &SoilBin, mut progress: impl FnMut(f64)) -> Result<
 }
 
 /// The planes and materials of a bed's simulation.
+#[derive(Debug)]
 struct Frame {
     gate: usize,
     lid: usize,

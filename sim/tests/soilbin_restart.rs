@@ -48,27 +48,17 @@ fn plan(path: &Path, every: Duration, stop_now: bool) -> Checkpointing {
 fn assert_same_trace(a: &SoilBinResult, b: &SoilBinResult) {
     // The reference cut works the soil: there is something to compare.
     assert!(a.mean_draft > 0.0 && a.bonds_intact_end < a.bonds_formed, "{a:?}");
-    assert_eq!(a.samples.len(), b.samples.len());
-    for (x, y) in a.samples.iter().zip(&b.samples) {
-        for (u, v) in [
-            (x.time, y.time),
-            (x.edge_x, y.edge_x),
-            (x.draft, y.draft),
-            (x.vertical, y.vertical),
-            (x.lateral, y.lateral),
-        ] {
-            assert_eq!(u.to_bits(), v.to_bits(), "at {} s", x.time);
-        }
-        assert_eq!(x.bonds_intact, y.bonds_intact, "at {} s", x.time);
-    }
-    assert_eq!(a.mean_draft.to_bits(), b.mean_draft.to_bits());
-    assert_eq!(
-        (a.particles, a.bonds_formed, a.bonds_intact_end, a.steps, a.cut_steps),
-        (b.particles, b.bonds_formed, b.bonds_intact_end, b.steps, b.cut_steps)
-    );
-    assert_eq!(a.surface_z.to_bits(), b.surface_z.to_bits());
-    assert_eq!(a.bulk_density_profile, b.bulk_density_profile);
-    assert_eq!(a.warnings, b.warnings);
+    // Everything but the wall time, to the last bit (Debug of f64 round-trips).
+    let text = |r: &SoilBinResult| {
+        format!(
+            "{:?}",
+            SoilBinResult {
+                wall_time_s: 0.0,
+                ..r.clone()
+            }
+        )
+    };
+    assert_eq!(text(a), text(b));
 }
 
 fn go(bin: &SoilBin, ckpt: Checkpointing) -> (Option<RunPoint>, RunEnd, Vec<RunPoint>) {
@@ -169,9 +159,8 @@ fn a_checkpoint_of_another_bin_or_a_damaged_one_is_refused_by_file() {
     let mut other = bin.clone();
     other.working_depth = 0.04;
     other.seed = 7;
-    let e = ResumableRun::open(&other, plan(&path, Duration::ZERO, false))
-        .err()
-        .expect("another bin's checkpoint accepted");
+    let e =
+        ResumableRun::open(&other, plan(&path, Duration::ZERO, false)).expect_err("another bin's checkpoint accepted");
     let msg = e.to_string();
     assert!(msg.starts_with(&path.display().to_string()), "{msg}");
     assert!(msg.contains("seed") && msg.contains("working_depth"), "{msg}");
@@ -194,9 +183,7 @@ fn a_checkpoint_of_another_bin_or_a_damaged_one_is_refused_by_file() {
         assert!(e.to_string().contains("soilbin.ckpt"), "{e}");
     }
     std::fs::write(&path, &good[..good.len() / 3]).unwrap();
-    let e = ResumableRun::open(&bin, plan(&path, Duration::ZERO, false))
-        .err()
-        .expect("truncated accepted");
+    let e = ResumableRun::open(&bin, plan(&path, Duration::ZERO, false)).expect_err("truncated accepted");
     assert!(e.to_string().contains("truncated"), "{e}");
     let _ = std::fs::remove_dir_all(d);
 }

@@ -24,9 +24,9 @@ use crate::output::{restore_bytes, CheckpointError, OutputError};
 use crate::sim::Simulation;
 
 /// File magic of a soil-bin checkpoint.
-pub const MAGIC: [u8; 8] = *b"SHVLSBIN";
+pub(crate) const MAGIC: [u8; 8] = *b"SHVLSBIN";
 /// Its format version.
-pub const VERSION: u32 = 1;
+pub(crate) const VERSION: u32 = 1;
 
 /// Where a soil-bin run keeps its checkpoint, how often during the cut, and when to stop.
 #[derive(Debug, Clone)]
@@ -66,6 +66,7 @@ pub enum RunEnd {
 
 /// A soil-bin run that checkpoints as it goes and resumes from its checkpoint file when one is
 /// there (written for the same bin).
+#[derive(Debug)]
 pub struct ResumableRun {
     bin: SoilBin,
     ckpt: Checkpointing,
@@ -78,6 +79,7 @@ impl ResumableRun {
     /// checked here (written for a different bin, or damaged: an error naming the file).
     pub fn open(bin: &SoilBin, ckpt: Checkpointing) -> Result<Self, SoilBinError> {
         bin.validate()?;
+        prepare_dir(&ckpt.path)?;
         let (resumed, start) = match std::fs::read(&ckpt.path) {
             Ok(bytes) => {
                 let (p, start) = load(bin, &bytes, &ckpt.path)?;
@@ -142,6 +144,34 @@ impl ResumableRun {
         };
         drive(&bin, start, &mut progress, &mut sample, &mut save)
     }
+}
+
+/// Before a run that may take hours: the checkpoint's directory must take a file now, not at the
+/// first checkpoint; temporary files a killed run left mid-write (hundreds of MB each at the
+/// study's size) are removed.
+fn prepare_dir(path: &Path) -> Result<(), SoilBinError> {
+    let io = |p: &Path| {
+        let p = p.to_path_buf();
+        move |source| SoilBinError::Output(OutputError::Io { path: p, source })
+    };
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    // `write_atomic`'s temporary names: `.NAME.tmp-PID`.
+    let stale = format!(".{name}.tmp-");
+    for entry in std::fs::read_dir(dir).map_err(io(dir))?.flatten() {
+        if entry.file_name().to_string_lossy().starts_with(&stale) {
+            let _ = std::fs::remove_file(entry.path());
+        }
+    }
+    let probe = dir.join(format!("{stale}{}", std::process::id()));
+    std::fs::write(&probe, b"").map_err(io(&probe))?;
+    std::fs::remove_file(&probe).map_err(io(&probe))
 }
 
 fn point(bin: &SoilBin, sim: &Simulation, at: &Point<'_>) -> RunPoint {
@@ -242,7 +272,10 @@ fn load(bin: &SoilBin, bytes: &[u8], path: &Path) -> Result<(RunPoint, Start), S
         reason,
     };
     let ck = |e: CheckpointError| bad(e.to_string());
-    let payload = unseal(MAGIC, VERSION, bytes).map_err(ck)?;
+    let payload = unseal(MAGIC, VERSION, bytes).map_err(|e| match e {
+        CheckpointError::NotACheckpoint => bad("not a soil-bin checkpoint (bad magic)".into()),
+        e => ck(e),
+    })?;
     let mut r = Dec { b: payload, pos: 0 };
     let recorded = r.string().map_err(ck)?;
     if recorded != bin_key(bin).map_err(bad)? {
@@ -263,6 +296,9 @@ fn load(bin: &SoilBin, bytes: &[u8], path: &Path) -> Result<(RunPoint, Start), S
                 wall_time_s: r.f64().map_err(ck)?,
             };
             read_engine(&mut r, &mut sim).map_err(ck)?;
+            if sim.particles().is_empty() {
+                return Err(bad(format!("{done} layers built, but no particle")));
+            }
             Start::Layers(layers, sim, frame)
         }
         1 => {
@@ -315,8 +351,9 @@ fn load(bin: &SoilBin, bytes: &[u8], path: &Path) -> Result<(RunPoint, Start), S
                 && st.step % per_sample == 0
                 && st.samples.len() as u64 == st.step / per_sample
                 && st.steps_before.checked_add(st.step) == Some(sim.step_count())
-                && st.edge.x.is_finite()
-                && st.edge.z.is_finite();
+                // The edge keeps its y, and the tool's origin follows the edge (to rounding).
+                && st.edge.y == 0.5 * bin.width
+                && (sim.walls()[st.tool].origin() - st.edge).norm() <= 1e-9 * (1.0 + st.edge.norm());
             if !consistent {
                 return Err(bad(format!(
                     "cut at step {} of {total} with {} samples does not match the simulation's step {}",
@@ -417,7 +454,7 @@ mod tests {
         /// A payload damaged behind a valid frame (as a bug, not a disk, would damage it) is an
         /// error or a checkpoint, never a panic; cut short, always an error.
         #[test]
-        fn damaged_payloads_never_panic(
+        fn damaged_payloads_are_refused_or_loaded_never_a_panic(
             which in 0usize..4,
             pos in 0usize..1 << 20,
             mask in 1u8..=255,
