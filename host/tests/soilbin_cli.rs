@@ -484,12 +484,21 @@ fn a_run_split_by_stop_after_resumes_to_the_same_trace_and_frames() {
         "the run finished before it could be killed"
     );
     assert!(!killed.join("trace.csv").exists());
+    // What a kill mid-write leaves (the temporary files of an atomic write) goes on resuming.
+    let leftovers = [
+        killed.join(".soilbin.ckpt.tmp-999999"),
+        killed.join("vtk/.soilbin.pvd.tmp-999999"),
+    ];
+    for f in &leftovers {
+        std::fs::write(f, b"half").unwrap();
+    }
     let (_, stderr) = run(&killed, &[]);
     assert!(
         stderr.contains("resuming from") && stderr.contains("the cut, 0 samples"),
         "{stderr}"
     );
     same_as_whole(&killed);
+    assert!(leftovers.iter().all(|f| !f.exists()));
 
     // Without --out there is nowhere to keep a checkpoint.
     for flag in ["--stop-after", "--checkpoint-every"] {

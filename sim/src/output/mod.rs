@@ -95,6 +95,24 @@ pub(crate) fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> OutputError 
     }
 }
 
+/// Removes from `dir` the temporary files [`write_atomic`] leaves when its process is killed
+/// mid-write (`.NAME.tmp-PID`), of the file `name` only or, with `None`, of any: for a restart,
+/// before it writes the same files again (a study-sized checkpoint's are hundreds of MB).
+pub(crate) fn remove_stale_temporaries(dir: &Path, name: Option<&str>) -> Result<(), OutputError> {
+    let prefix = name.map(|n| format!(".{n}.tmp-"));
+    for entry in std::fs::read_dir(dir).map_err(io_err(dir))?.flatten() {
+        let f = entry.file_name().to_string_lossy().into_owned();
+        let stale = match &prefix {
+            Some(p) => f.starts_with(p.as_str()),
+            None => f.starts_with('.') && f.contains(".tmp-"),
+        };
+        if stale {
+            let _ = std::fs::remove_file(entry.path());
+        }
+    }
+    Ok(())
+}
+
 /// Writes `bytes` to `path` through a temporary file in the same directory, synced to disk, and a
 /// rename, so a reader (ParaView polling a series, a restart after a crash) never sees a
 /// half-written file and a crash or power loss leaves the previous file whole. On error the

@@ -341,8 +341,9 @@ impl VtkFrames {
 
     /// For a restart: keeps the entries the collection on disk holds up to simulated time `time`
     /// (s), rewriting it with them (an unreadable collection, or one with none to keep, starts
-    /// afresh at the next frame).
+    /// afresh at the next frame), and removes the temporary files of a run killed mid-write.
     pub fn keep_until(&mut self, time: f64) -> Result<(), OutputError> {
+        super::remove_stale_temporaries(&self.dir, None)?;
         for (t, part, f) in read_pvd_entries(&self.pvd.path) {
             if t <= time {
                 self.pvd.add(t, part, &f)?;

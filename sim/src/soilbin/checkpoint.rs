@@ -162,14 +162,9 @@ fn prepare_dir(path: &Path) -> Result<(), SoilBinError> {
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
-    // `write_atomic`'s temporary names: `.NAME.tmp-PID`.
-    let stale = format!(".{name}.tmp-");
-    for entry in std::fs::read_dir(dir).map_err(io(dir))?.flatten() {
-        if entry.file_name().to_string_lossy().starts_with(&stale) {
-            let _ = std::fs::remove_file(entry.path());
-        }
-    }
-    let probe = dir.join(format!("{stale}{}", std::process::id()));
+    crate::output::remove_stale_temporaries(dir, Some(&name)).map_err(SoilBinError::Output)?;
+    // The name `write_atomic` will give its temporary file.
+    let probe = dir.join(format!(".{name}.tmp-{}", std::process::id()));
     std::fs::write(&probe, b"").map_err(io(&probe))?;
     std::fs::remove_file(&probe).map_err(io(&probe))
 }
