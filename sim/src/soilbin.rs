@@ -318,7 +318,8 @@ impl From<SimError> for SoilBinError {
 
 impl SoilBin {
     /// The reference study's configuration: a 1000 × 1000 × 400 mm bin of 5 mm spheres (its
-    /// solid fraction ≈ 0.60 at the particle density of 2500 kg/m³: 1500 kg/m³), bonds at 1 s,
+    /// solid fraction ≈ 0.60 at the particle density of 2500 kg/m³: 1500 kg/m³), bonds at 1.2 s
+    /// (the study's 1 s is before our layered compaction of this bed ends, at 1.016 s),
     /// the tool at 0.2 m/s for 6 s. The shovel's geometry is not given by the study: a 0.30 m
     /// blade, 0.15 m long at 20° with a 40 mm shank, 0.15 m deep (the analytic surrogate's).
     /// 0.2 m/s × 6 s = 1.2 m of travel exceeds the 1 m bin (paper-facts.md), so the edge starts
@@ -330,9 +331,11 @@ impl SoilBin {
             width: 1.0,
             periodic_sides: false,
             depth: 0.4,
-            // Two 0.2 m layers: the preparation must end before the bonds form at 1 s.
+            // Two 0.2 m layers. Their preparation ends at 1.016 s (measured 2026-12-24), after the
+            // study's 1 s, so the bonds form at 1.2 s: the bed is at rest by then.
             layers: 2,
             layer_settle_time: 0.3,
+            bond_time: 1.2,
             tool: Tool {
                 width: Some(0.30),
                 length: 0.15,

@@ -138,7 +138,10 @@ pub fn checkpoint_bytes(sim: &Simulation) -> Vec<u8> {
 
 /// Roughly the bytes of `sim`'s checkpoint (a capacity to reserve).
 pub(crate) fn checkpoint_size_hint(sim: &Simulation) -> usize {
-    HEADER + 4 + 256 + sim.particles().len() * 200 + sim.bonds().len() * 100
+    // Per particle 198 bytes, per contact 56 (60 on a wall), per bond 104: reserved once, the
+    // buffer of a study-sized state (hundreds of MB) is never regrown and copied.
+    let contacts = sim.particle_contact_count() + sim.plane_contact_count() + sim.wall_contact_count();
+    HEADER + 4 + 4096 + sim.particles().len() * 200 + contacts * 60 + sim.bonds().len() * 104
 }
 
 /// Appends the checkpoint of `sim` (framed: magic, version, length, payload, CRC) to `w`.
