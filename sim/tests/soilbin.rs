@@ -8,22 +8,9 @@ use shovel_sim::soilbin::{
     cut, cut_with, prepare_bed, run_soil_bin, run_soil_bin_with, ProfilePoint, SoilBin, SoilBinError, Stage,
 };
 
-fn tiny() -> SoilBin {
-    let mut b = SoilBin::coarse();
-    b.particle_radius = 0.008;
-    b.length = 0.30;
-    b.width = 0.06;
-    b.depth = 0.12;
-    b.layers = 1;
-    b.layer_settle_time = 0.15;
-    b.bond_time = 0.8;
-    b.bond.as_mut().unwrap().disk_radius = 4e-3;
-    b.tool.length = 0.06;
-    b.working_depth = 0.05;
-    b.travel_time = 0.9;
-    b.threads = 1;
-    b
-}
+mod common;
+
+use common::tiny_bin as tiny;
 
 #[test]
 fn a_reduced_bed_is_compacted_bonded_and_cut() {

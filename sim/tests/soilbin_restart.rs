@@ -11,22 +11,16 @@ use shovel_sim::soilbin::{
     run_soil_bin, Checkpointing, ResumableRun, RunEnd, RunPoint, SoilBin, SoilBinError, SoilBinResult, Stage,
 };
 
+mod common;
+
+/// The soil-bin tests' reduced bed in two layers and a short cut that reaches the soil.
 fn tiny() -> SoilBin {
-    let mut b = SoilBin::coarse();
-    b.particle_radius = 0.008;
-    b.length = 0.30;
-    b.width = 0.06;
-    b.depth = 0.12;
+    let mut b = common::tiny_bin();
     b.layers = 2;
     b.layer_settle_time = 0.1;
-    b.bond_time = 0.8;
-    b.bond.as_mut().unwrap().disk_radius = 4e-3;
-    b.tool.length = 0.06;
-    b.working_depth = 0.05;
     b.travel_time = 0.3;
     b.start_x = Some(-0.01);
     b.steady_after = Some(0.01);
-    b.threads = 1;
     b
 }
 

@@ -129,3 +129,22 @@ fn run_impact(
 pub fn rel(a: f64, b: f64) -> f64 {
     (a - b).abs() / b.abs()
 }
+
+/// The reduced soil bin of the soil-bin tests: a few hundred 8 mm spheres in a periodic slice,
+/// one layer, seconds in a debug build.
+pub fn tiny_bin() -> shovel_sim::soilbin::SoilBin {
+    let mut b = shovel_sim::soilbin::SoilBin::coarse();
+    b.particle_radius = 0.008;
+    b.length = 0.30;
+    b.width = 0.06;
+    b.depth = 0.12;
+    b.layers = 1;
+    b.layer_settle_time = 0.15;
+    b.bond_time = 0.8;
+    b.bond.as_mut().unwrap().disk_radius = 4e-3;
+    b.tool.length = 0.06;
+    b.working_depth = 0.05;
+    b.travel_time = 0.9;
+    b.threads = 1;
+    b
+}
