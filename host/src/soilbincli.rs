@@ -654,10 +654,17 @@ pub fn print(s: &Summary) {
             c.wide_blade_n, c.narrow_tine_n, c.moisture_pct_wet, c.dem_over_analytic
         );
     }
-    println!(
-        "time                {} steps of {:.2e} s ({} cutting), {:.1} s wall",
-        r.steps, r.time_step, r.cut_steps, r.wall_time_s
-    );
+    if r.bed_time_step == r.time_step {
+        println!(
+            "time                {} steps of {:.2e} s ({} cutting), {:.1} s wall",
+            r.steps, r.time_step, r.cut_steps, r.wall_time_s
+        );
+    } else {
+        println!(
+            "time                {} steps of {:.2e} s, {:.2e} s before the bonds ({} cutting), {:.1} s wall",
+            r.steps, r.time_step, r.bed_time_step, r.cut_steps, r.wall_time_s
+        );
+    }
     for w in &r.warnings {
         eprintln!("warning: {w}");
     }
@@ -707,6 +714,7 @@ mod tests {
             surface_z: 0.1,
             bulk_density_profile: Vec::new(),
             time_step: 1e-5,
+            bed_time_step: 1e-5,
             steps: 0,
             cut_steps: 0,
             wall_time_s: 0.0,

@@ -9,7 +9,9 @@
 //!    [`SoilBin::bulk_density_bottom`] at the floor. The achieved density profile is measured and
 //!    reported (the compacted soil springs back a little when the lid is lifted).
 //! 2. **Bonds** form at [`SoilBin::bond_time`] (the study: 1 s) between touching particles; the
-//!    preparation must be over by then.
+//!    preparation must be over by then. Until then the step is the Rayleigh rule's; from the
+//!    bonds on, at most a twentieth of their period, which is several times shorter for stiff
+//!    bonds ([`SoilBinResult::bed_time_step`], [`SoilBinResult::time_step`]).
 //! 3. **The cut**: the front gate is removed and the tool, waiting outside the bed with its cutting
 //!    edge at the working depth, moves at the prescribed speed (and depth) profile. The force of
 //!    the soil on the tool is averaged over each [`SoilBin::record_interval`].
@@ -35,7 +37,7 @@ use std::time::Instant;
 use serde::{Deserialize, Serialize};
 
 use crate::calibrate::ucs::{
-    bonded_time_step, column_top, move_plane_ticking, run_for_ticking, UcsBond, UcsInteraction, UcsMaterial,
+    column_top, move_plane_ticking, run_for_ticking, run_ticking, time_steps, UcsBond, UcsInteraction, UcsMaterial,
 };
 use crate::error::{check, SimError};
 use crate::generate::{self, Fill, RadiusDistribution, Region};
@@ -238,8 +240,11 @@ pub struct SoilBinResult {
     pub surface_z: f64,
     /// Bulk density before the cut in four equal slabs from the surface down (kg/m³).
     pub bulk_density_profile: Vec<f64>,
-    /// Time step (s).
+    /// Time step of the bonded bed and the cut (s).
     pub time_step: f64,
+    /// Time step of the bed's preparation, before the bonds (s): the Rayleigh rule's, longer
+    /// than [`SoilBinResult::time_step`] when the bond period caps that.
+    pub bed_time_step: f64,
     /// Steps in all.
     pub steps: u64,
     /// Steps of the cut alone.
@@ -762,6 +767,8 @@ struct BedMeta {
     bin: SoilBin,
     gate: usize,
     steel: MaterialId,
+    /// The preparation's time step (s).
+    bed_time_step: f64,
     surface_z: f64,
     profile: Vec<f64>,
     bonds_formed: usize,
@@ -907,13 +914,25 @@ pub fn prepare_bed_with(bin: &SoilBin, mut progress: impl FnMut(f64)) -> Result<
     Ok(PreparedBed { meta, sim })
 }
 
-/// The planes and materials of a bed's simulation.
+/// The planes, materials and time steps of a bed's simulation.
 #[derive(Debug)]
 struct Frame {
     gate: usize,
     lid: usize,
     soil: MaterialId,
     steel: MaterialId,
+    /// The step before the bonds and the step with them (s).
+    steps: (f64, f64),
+}
+
+impl Frame {
+    /// Puts `sim` (built by [`empty_bed`]) on the bonded step, if it differs from the bed's.
+    fn to_bonded_step(&self, sim: &mut Simulation) {
+        let (bed, bonded) = self.steps;
+        if bonded < bed {
+            sim.set_time_step(TimeStep::Fixed(bonded));
+        }
+    }
 }
 
 /// The bed's simulation before any particle: materials, options and planes (what the bed is
@@ -936,7 +955,8 @@ fn empty_bed(bin: &SoilBin) -> Result<(Simulation, Frame), SoilBinError> {
         ..SimOptions::default()
     };
     let r_min = bin.particle_radius * (1.0 - bin.radius_spread);
-    options.time_step = TimeStep::Fixed(bonded_time_step(&table, options, soil, r_min)?);
+    let steps = time_steps(&table, options, soil, r_min)?;
+    options.time_step = TimeStep::Fixed(steps.0);
     let mut sim = Simulation::new(table, options)?;
     let z_up = Vec3::new(0.0, 0.0, 1.0);
     sim.add_plane(Plane::new(Vec3::ZERO, z_up, steel)?)?;
@@ -957,7 +977,16 @@ fn empty_bed(bin: &SoilBin) -> Result<(Simulation, Frame), SoilBinError> {
     let lid = sim.add_plane(Plane::new(Vec3::new(0.0, 0.0, 10.0), -z_up, steel)?)?;
     // Loaded first so a bad STL fails before the bed is built.
     bin.tool_triangles()?;
-    Ok((sim, Frame { gate, lid, soil, steel }))
+    Ok((
+        sim,
+        Frame {
+            gate,
+            lid,
+            soil,
+            steel,
+            steps,
+        },
+    ))
 }
 
 /// Where the layered preparation of step 1 stands.
@@ -1086,7 +1115,17 @@ fn bond_bed(
         });
     }
     // 2. Bonds form at bond_time; a short rest after them.
-    run_for_ticking(sim, bin.bond_time - prepared + BOND_REST, tick)?;
+    let (bed_dt, bonded_dt) = frame.steps;
+    if bonded_dt < bed_dt {
+        // The bed's step until at least 0.001 of a step before bond_time (the engine forms the
+        // bonds once its time is within 1e-6 of a step of it), then the bonded step.
+        let n = ((bin.bond_time - prepared) / bed_dt - 1e-3).ceil().max(1.0) as u64 - 1;
+        run_ticking(sim, n, tick)?;
+        frame.to_bonded_step(sim);
+        run_for_ticking(sim, bin.bond_time - sim.time() + BOND_REST, tick)?;
+    } else {
+        run_for_ticking(sim, bin.bond_time - prepared + BOND_REST, tick)?;
+    }
     let base: Vec<usize> = (0..sim.particles().len())
         .filter(|&i| sim.particles().positions()[i].z < bin.fixed_base)
         .collect();
@@ -1120,6 +1159,7 @@ fn bond_bed(
         bin: bin.clone(),
         gate: frame.gate,
         steel: frame.steel,
+        bed_time_step: frame.steps.0,
         surface_z,
         profile,
         bonds_formed,
@@ -1340,6 +1380,7 @@ fn cut_result(meta: &BedMeta, sim: &Simulation, bin: &SoilBin, st: &CutState, dt
         surface_z: meta.surface_z,
         bulk_density_profile: meta.profile.clone(),
         time_step: dt,
+        bed_time_step: meta.bed_time_step,
         steps: sim.step_count(),
         cut_steps,
         wall_time_s: meta.wall_time_s + st.wall_time_s,

@@ -225,8 +225,9 @@ fn stiff_bonds_get_a_step_within_their_period_and_survive_forming() {
     let m = rho * 4.0 / 3.0 * pi * radius.powi(3);
     let period = 2.0 * pi / (2.0 * k / m).sqrt();
     println!(
-        "dt {:e} s, Rayleigh/5 {:e} s, period/20 {:e} s; {} particles, {} bonds",
+        "dt {:e} s (bed {:e} s), Rayleigh/5 {:e} s, period/20 {:e} s; {} particles, {} bonds",
         r.time_step,
+        r.bed_time_step,
         0.2 * rayleigh,
         period / 20.0,
         r.particles,
@@ -234,6 +235,20 @@ fn stiff_bonds_get_a_step_within_their_period_and_survive_forming() {
     );
     assert!(period / 20.0 < 0.2 * rayleigh, "the case must need the cap");
     assert!((r.time_step / (period / 20.0) - 1.0).abs() < 1e-9, "{}", r.time_step);
+    // Before the bonds the Rayleigh rule alone: the bed is prepared in fewer, longer steps.
+    assert!(
+        (r.bed_time_step / (0.2 * rayleigh) - 1.0).abs() < 1e-9,
+        "{}",
+        r.bed_time_step
+    );
+    let cut_start = bin.bond_time + 0.02;
+    let prep_steps = (r.steps - r.cut_steps) as f64;
+    assert!(
+        prep_steps < cut_start / r.bed_time_step + 0.02 / r.time_step + 2.0,
+        "{prep_steps} steps to the cut"
+    );
+    // The step shortens before the bonds form, not after: none is lost to the long step.
+    assert_eq!(r.samples[0].bonds_intact, r.bonds_formed);
     assert!(
         r.bonds_formed > 2 * r.particles,
         "{} bonds for {} particles",

@@ -13,9 +13,14 @@ use shovel_sim::soilbin::{
 
 mod common;
 
-/// The soil-bin tests' reduced bed in two layers and a short cut that reaches the soil.
+/// The soil-bin tests' reduced bed in two layers and a short cut that reaches the soil, with
+/// bonds stiff enough that the bed and the cut run on different steps (a checkpoint of either
+/// restores its own).
 fn tiny() -> SoilBin {
     let mut b = common::tiny_bin();
+    let bond = b.bond.as_mut().unwrap();
+    bond.normal_stiffness = 6.4e9;
+    bond.shear_stiffness = 6.4e9;
     b.layers = 2;
     b.layer_settle_time = 0.1;
     b.travel_time = 0.3;
@@ -42,6 +47,7 @@ fn plan(path: &Path, every: Duration, stop_now: bool) -> Checkpointing {
 fn assert_same_trace(a: &SoilBinResult, b: &SoilBinResult) {
     // The reference cut works the soil: there is something to compare.
     assert!(a.mean_draft > 0.0 && a.bonds_intact_end < a.bonds_formed, "{a:?}");
+    assert!(a.time_step < a.bed_time_step, "{} / {}", a.time_step, a.bed_time_step);
     // Everything but the wall time, to the last bit (Debug of f64 round-trips).
     let text = |r: &SoilBinResult| {
         format!(

@@ -781,7 +781,7 @@ pub(crate) fn run_for(sim: &mut Simulation, seconds: f64) -> Result<u64, SimErro
 const TICK_STEPS: u64 = 500;
 
 /// `sim.run(n)`, calling `tick` every [`TICK_STEPS`] steps and at the end.
-fn run_ticking(sim: &mut Simulation, n: u64, tick: &mut dyn FnMut(&Simulation)) -> Result<(), SimError> {
+pub(crate) fn run_ticking(sim: &mut Simulation, n: u64, tick: &mut dyn FnMut(&Simulation)) -> Result<(), SimError> {
     let mut left = n;
     while left > 0 {
         let k = left.min(TICK_STEPS);
@@ -857,10 +857,24 @@ pub(crate) fn bonded_time_step(
     material: MaterialId,
     radius: f64,
 ) -> Result<f64, SimError> {
+    Ok(time_steps(table, options, material, radius)?.1)
+}
+
+/// The step of `options`' rule without bonds and [`bonded_time_step`] (s): they differ when
+/// the bonds are stiff enough that their period, not the Rayleigh time, sets the step.
+pub(crate) fn time_steps(
+    table: &MaterialTable,
+    options: SimOptions,
+    material: MaterialId,
+    radius: f64,
+) -> Result<(f64, f64), SimError> {
     let mut probe = Simulation::new(table.clone(), options)?;
     probe.add_particle(ParticleSpec::new(Vec3::ZERO, radius, material))?;
     let report = probe.time_step_report()?;
-    Ok(report.bond_period.map_or(report.dt, |p| report.dt.min(p / 20.0)))
+    Ok((
+        report.dt,
+        report.bond_period.map_or(report.dt, |p| report.dt.min(p / 20.0)),
+    ))
 }
 
 /// Runs `sim` until its time reaches `until` (s).

@@ -304,6 +304,7 @@ fn load(bin: &SoilBin, bytes: &[u8], path: &Path) -> Result<(RunPoint, Start), S
                 bin: bin.clone(),
                 gate: frame.gate,
                 steel: frame.steel,
+                bed_time_step: frame.steps.0,
                 surface_z,
                 profile,
                 bonds_formed: usz(r.u64().map_err(ck)?)?,
@@ -314,7 +315,8 @@ fn load(bin: &SoilBin, bytes: &[u8], path: &Path) -> Result<(RunPoint, Start), S
             if !surface_z.is_finite() {
                 return Err(bad(format!("bed surface at {surface_z} m")));
             }
-            // The tool joins the bed as at the cut's start, so the walls match the saved ones.
+            // The step and the tool as at the cut's start, so the configuration matches the saved one.
+            frame.to_bonded_step(&mut sim);
             let mut st = start_cut(&meta, &mut sim, bin)?;
             st.step = r.u64().map_err(ck)?;
             st.edge = r.vec3().map_err(ck)?;
