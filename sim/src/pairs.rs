@@ -91,6 +91,16 @@ fn two_level_allowed() -> bool {
     true
 }
 
+/// Whether a rebuild of a valid list carries its histories by id pair, as after a re-sort (a
+/// test can force it; the particles' bits are the same).
+fn carry_always() -> bool {
+    #[cfg(test)]
+    if tests::CARRY.load(std::sync::atomic::Ordering::Relaxed) {
+        return true;
+    }
+    false
+}
+
 /// What the pair list needs before the next evaluation.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) enum Stale {
@@ -241,7 +251,13 @@ impl PairList {
         let two_level = (!self.valid || self.outer_age >= TWO_LEVEL_MIN_STEPS) && two_level_allowed();
         #[cfg(test)]
         tests::SEARCHES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        self.invalidate(ids);
+        // A list still valid in this storage order keeps its histories for the refill below,
+        // which merges them by entry in one pass. Only a re-sort or a removal (which invalidated
+        // the list) makes them go by id pair through `carry`: on a study-sized bed, carrying
+        // every rebuild's histories so took half a second, on one thread, per rebuild.
+        if !self.valid || carry_always() {
+            self.invalidate(ids);
+        }
         let reach = range + skin;
         let reach2 = reach * reach;
         grid.build(pos, reach, periodic);
@@ -280,15 +296,41 @@ impl PairList {
         self.inner_skin = if two_level { 0.25 * skin } else { skin };
         self.refill(pos, jkr_radius, periodic);
         if !self.carry.is_empty() {
-            for (k, &(a, b)) in self.pairs.iter().enumerate() {
-                let (ia, ib) = (ids[a as usize], ids[b as usize]);
-                if let Ok(x) = self.carry.binary_search_by_key(&pair_key(ia, ib), |c| c.0) {
-                    let h = oriented(self.carry[x].1, ia > ib);
-                    self.shear[k] = h.shear;
-                    self.rolling[k] = h.rolling;
-                    // Marked in contact so the evaluation resets the history if it has ended.
-                    self.active[k] = true;
+            let carry = &self.carry;
+            // Entries `pairs` with their block of histories: a search each in `carry`,
+            // independent of the others, so the threads share them.
+            let lookup = |pairs: &[(u32, u32)], hist: &mut Hist<'_>| {
+                for (k, &(a, b)) in pairs.iter().enumerate() {
+                    let (ia, ib) = (ids[a as usize], ids[b as usize]);
+                    if let Ok(x) = carry.binary_search_by_key(&pair_key(ia, ib), |c| c.0) {
+                        let h = oriented(carry[x].1, ia > ib);
+                        hist.shear[k] = h.shear;
+                        hist.rolling[k] = h.rolling;
+                        // Marked in contact so the evaluation resets the history if it has ended.
+                        hist.active[k] = true;
+                    }
                 }
+            };
+            let np = self.pairs.len();
+            let threads = team.map_or(1, Team::threads);
+            let chunk = np.div_ceil(threads).max(1);
+            let bounds: Vec<usize> = (0..=threads).map(|r| (r * chunk).min(np)).collect();
+            let parts = blocks(
+                &mut self.shear,
+                &mut self.rolling,
+                &mut self.active,
+                &self.cbrt,
+                &bounds,
+            );
+            let pairs = &self.pairs;
+            match team {
+                Some(team) if threads > 1 => {
+                    let ranges = parts.into_iter().zip(bounds.windows(2)).collect();
+                    team.map(ranges, |_, (mut hist, w): (Hist<'_>, &[usize])| {
+                        lookup(&pairs[w[0]..w[1]], &mut hist)
+                    });
+                }
+                _ => parts.into_iter().for_each(|mut hist| lookup(pairs, &mut hist)),
             }
         }
         // Carried contacts not in the list are out of range: they end here, as they would have.
@@ -1366,6 +1408,8 @@ mod tests {
     pub(super) static BATCHES: crate::lanes::PerIsa = crate::lanes::PerIsa::new();
     /// Forces one-level pair lists (same bits).
     pub(super) static ONE_LEVEL: AtomicBool = AtomicBool::new(false);
+    /// Carries every rebuild's histories by id pair (same particle bits).
+    pub(super) static CARRY: AtomicBool = AtomicBool::new(false);
     /// Fills of evaluated lists (from the outer list or after a grid search).
     pub(super) static REFILLS: AtomicUsize = AtomicUsize::new(0);
     /// Grid searches.
@@ -1521,6 +1565,31 @@ mod tests {
         list.outer_age = super::TWO_LEVEL_MIN_STEPS;
         list.rebuild(&mut grid, &pos, &ids, None, 2e-3, 4e-4, &per, None);
         assert_eq!(list.inner_skin, 1e-4);
+    }
+
+    /// A rebuild hands a valid list's histories to the refill (merged by entry) instead of
+    /// carrying them by id pair: the same particles' bits through the grid searches of a jostling
+    /// and a drifting cluster, on one and two threads (where carried histories are looked up
+    /// in parallel).
+    #[test]
+    fn a_rebuild_merges_the_histories_it_used_to_carry_to_the_same_bits() {
+        let contact = ContactOptions::default();
+        for threads in [1, 2] {
+            for motion in [JOSTLE, DRIFT] {
+                CARRY.store(true, Ordering::Relaxed);
+                let carried = cluster(contact, 0.5, 0.0, 1.0, threads, motion);
+                CARRY.store(false, Ordering::Relaxed);
+                let before = SEARCHES.load(Ordering::Relaxed);
+                let merged = cluster(contact, 0.5, 0.0, 1.0, threads, motion);
+                let searches = SEARCHES.load(Ordering::Relaxed) - before;
+                assert!(searches > 1, "{searches} grid searches");
+                assert!(
+                    carried == merged,
+                    "{threads} threads, {} steps: the states differ",
+                    motion.steps
+                );
+            }
+        }
     }
 
     /// The cut between the threads follows their measured speeds, and any cut gives the same
