@@ -4,7 +4,11 @@
 //! ```text
 //! cargo bench -p shovel-sim --bench bed -- --counts 25,20,40 (--dump settled.dump | --settle 30000 [--frictionless])
 //!     [--cohesion sjkr|jkr|none] [--warm 500] [--steps 5000] [--threads 1,2] [--rounds 1] [--label A] [--skin 0.0008]
+//!     [--bonds SCALE]
 //! ```
+//! `--bonds SCALE` bonds the bed at its first step (Sn = St = 1e8 N/m³, unbreakable, contact radius
+//! SCALE·R: 1.4 bonds a lattice's face neighbours) with the spheres added in a seeded random order,
+//! so their ids, like a fill's, have no relation to where they are: the bond step's workload.
 //! With `--rounds K` every thread count's simulation is built first and the timed steps run in K
 //! rounds, each giving every thread count steps/K of them in turn: a busy neighbour on a shared host
 //! then slows all thread counts alike instead of whichever ran during it, so their speed-up is
@@ -19,6 +23,8 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
+use shovel_sim::bond::{BondContactRadius, BondParams};
+use shovel_sim::generate::Rng;
 use shovel_sim::lattice_bed::{read_dump_positions, BedCohesion, LatticeBed};
 use shovel_sim::Vec3;
 
@@ -36,6 +42,8 @@ struct Args {
     label: String,
     /// Verlet skin (m); `None` keeps the anchor's 0.8 mm.
     skin: Option<f64>,
+    /// Bond contact-radius scale, if the bed is bonded.
+    bonds: Option<f64>,
 }
 
 fn parse() -> Result<Args, String> {
@@ -51,6 +59,7 @@ fn parse() -> Result<Args, String> {
         rounds: 1,
         label: "bed".into(),
         skin: None,
+        bonds: None,
     };
     let mut it = std::env::args().skip(1);
     while let Some(k) = it.next() {
@@ -80,6 +89,10 @@ fn parse() -> Result<Args, String> {
                 let v = val()?;
                 let skin: f64 = v.parse().map_err(|_| format!("--skin: {v:?} is not a number"))?;
                 a.skin = Some(skin);
+            }
+            "--bonds" => {
+                let v = val()?;
+                a.bonds = Some(v.parse().map_err(|_| format!("--bonds: {v:?} is not a number"))?);
             }
             "--threads" => {
                 a.threads = val()?
@@ -116,7 +129,7 @@ fn run() -> Result<(), String> {
         "none" => BedCohesion::None,
         c => return Err(format!("--cohesion: {c:?} (sjkr, jkr or none)")),
     };
-    let start: Vec<Vec3> = match &a.dump {
+    let mut start: Vec<Vec3> = match &a.dump {
         Some(p) => read_dump_positions(p)?,
         None => {
             // Settle the lattice ourselves (frictionless for the dense bed), as the anchor did.
@@ -138,11 +151,28 @@ fn run() -> Result<(), String> {
             sim.particles().positions().to_vec()
         }
     };
+    if a.bonds.is_some() {
+        // Ids in a seeded random order (Fisher–Yates), as a fill hands them out.
+        let mut rng = Rng::new(7);
+        for k in (1..start.len()).rev() {
+            let j = ((rng.uniform() * (k + 1) as f64) as usize).min(k);
+            start.swap(k, j);
+        }
+    }
     let mut sims = Vec::new();
     for &threads in &a.threads {
         let mut b = bed.clone();
         b.threads = threads;
-        let mut sim = b.build_from(&start).map_err(|e| e.to_string())?;
+        let mut sim = b
+            .build_from_with(&start, |t, _| match a.bonds {
+                Some(scale) => t.set_bond(
+                    0,
+                    0,
+                    BondParams::new(1e8, 1e8, 1e12, 1e12).with_contact_radius(BondContactRadius::Scale(scale)),
+                ),
+                None => Ok(()),
+            })
+            .map_err(|e| e.to_string())?;
         sim.run(a.warm).map_err(|e| e.to_string())?;
         sims.push((threads, sim, 0.0, 0.0_f64));
     }
@@ -170,12 +200,13 @@ fn run() -> Result<(), String> {
         }
         println!(
             "ours label={} cohesion={} threads={threads} particles={n} steps={} rounds={} wall_s={wall:.3} \
-             particle_steps_per_s={:.4e} best_round_particle_steps_per_s={best:.4e} contacts_per_particle={:.3} list_per_particle={:.3} bytes_per_particle={:.0} state={state:016x}",
+             particle_steps_per_s={:.4e} best_round_particle_steps_per_s={best:.4e} bonds_per_particle={:.3} contacts_per_particle={:.3} list_per_particle={:.3} bytes_per_particle={:.0} state={state:016x}",
             a.label,
             a.cohesion,
             a.steps,
             a.rounds,
             n as f64 * a.steps as f64 / wall,
+            sim.bonds_intact() as f64 / n as f64,
             2.0 * sim.particle_contact_count() as f64 / n as f64,
             sim.neighbour_list_len() as f64 / n as f64,
             sim.memory_bytes() as f64 / n as f64,

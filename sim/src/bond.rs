@@ -355,21 +355,17 @@ impl Bond {
     }
 }
 
-/// What a bond's step reads besides the bond (crate internal): the particles, the storage slot of
-/// each particle id, the bond parameters and the periodic images.
+/// What a bond's step reads besides the bond and its particles' storage slots (crate internal):
+/// the particles, the bond parameters and the periodic images.
 pub(crate) struct BondInputs<'a> {
-    pub slot: &'a [u32],
     pub p: &'a Particles,
     pub materials: &'a MaterialTable,
     pub per: &'a Periodic,
 }
 
-/// One bond's step: its particles (storage indices), its loads on them, and whether it broke
-/// (crate internal).
+/// One bond's step: its loads on its particles, and whether it broke (crate internal).
 #[derive(Debug, Clone, Copy, Default)]
 pub(crate) struct BondLoad {
-    pub i: u32,
-    pub j: u32,
     /// Force on i (−force on j), N.
     pub force: Vec3,
     /// Torques on i and j, N·m.
@@ -380,10 +376,11 @@ pub(crate) struct BondLoad {
     pub broke: Option<BreakMode>,
 }
 
-/// Advances `bond` by `dt` on the particles of `c` and writes its loads to `out`.
-pub(crate) fn advance(bond: &mut Bond, c: &BondInputs<'_>, dt: f64, out: &mut BondLoad) {
-    let (pp, slot) = (c.p, c.slot);
-    let (i, j) = (slot[bond.i as usize] as usize, slot[bond.j as usize] as usize);
+/// Advances `bond`, whose particles are in slots `ends`, by `dt` on the particles of `c` and
+/// writes its loads to `out`.
+pub(crate) fn advance(bond: &mut Bond, ends: [u32; 2], c: &BondInputs<'_>, dt: f64, out: &mut BondLoad) {
+    let pp = c.p;
+    let (i, j) = (ends[0] as usize, ends[1] as usize);
     // The table cannot change after construction, so a formed bond always finds its parameters.
     let Some(params) = c.materials.bond(pp.material[i], pp.material[j]) else {
         *out = BondLoad::default();
@@ -409,8 +406,6 @@ pub(crate) fn advance(bond: &mut Bond, c: &BondInputs<'_>, dt: f64, out: &mut Bo
     let m = n * bond.mn + bond.mb;
     let tf = n.cross(bond.ft);
     *out = BondLoad {
-        i: i as u32,
-        j: j as u32,
         force: bond.force(),
         torque_i: tf * arm_i + m,
         torque_j: tf * arm_j - m,

@@ -81,9 +81,10 @@ fn covered() -> Option<crate::lanes::Isa> {
     crate::lanes::available()
 }
 
-/// Advances every bond of `bonds` by `dt` and writes its loads to the same place of `loads`, eight
-/// at a time where the CPU allows, with the scalar step's bits.
-pub(crate) fn advance_all(bonds: &mut [Bond], loads: &mut [BondLoad], c: &BondInputs<'_>, dt: f64) {
+/// Advances every bond of `bonds` (its particles in the slots at the same place of `ends`) by `dt`
+/// and writes its loads to the same place of `loads`, eight at a time where the CPU allows, with
+/// the scalar step's bits.
+pub(crate) fn advance_all(bonds: &mut [Bond], ends: &[[u32; 2]], loads: &mut [BondLoad], c: &BondInputs<'_>, dt: f64) {
     let isa = covered();
     let split = if isa.is_some() {
         bonds.len() - bonds.len() % LANES
@@ -93,15 +94,14 @@ pub(crate) fn advance_all(bonds: &mut [Bond], loads: &mut [BondLoad], c: &BondIn
     #[cfg(target_arch = "x86_64")]
     if let Some(isa) = isa.filter(|_| split > 0) {
         let (mut batch, mut out) = (Batch::default(), Out::default());
-        let mut slots = [(0u32, 0u32); LANES];
         let chunks = bonds[..split]
             .chunks_exact_mut(LANES)
+            .zip(ends[..split].chunks_exact(LANES))
             .zip(loads[..split].chunks_exact_mut(LANES));
-        for (bs, ls) in chunks {
+        for ((bs, es), ls) in chunks {
             let mut have = 0u8;
-            for (l, bond) in bs.iter().enumerate() {
-                if let Some(ij) = gather(bond, c, l, &mut batch) {
-                    slots[l] = ij;
+            for (l, (bond, &e)) in bs.iter().zip(es).enumerate() {
+                if gather(bond, e, c, l, &mut batch).is_some() {
                     have |= 1 << l;
                 }
             }
@@ -113,11 +113,11 @@ pub(crate) fn advance_all(bonds: &mut [Bond], loads: &mut [BondLoad], c: &BondIn
                 }
             };
             let wide = have & out.ok;
-            for (l, (bond, load)) in bs.iter_mut().zip(ls.iter_mut()).enumerate() {
+            for (l, ((bond, load), &e)) in bs.iter_mut().zip(ls.iter_mut()).zip(es).enumerate() {
                 if wide & (1 << l) != 0 {
-                    *load = scatter(bond, &out, l, slots[l]);
+                    *load = scatter(bond, &out, l);
                 } else {
-                    advance(bond, c, dt, load);
+                    advance(bond, e, c, dt, load);
                 }
             }
             #[cfg(test)]
@@ -127,8 +127,8 @@ pub(crate) fn advance_all(bonds: &mut [Bond], loads: &mut [BondLoad], c: &BondIn
             }
         }
     }
-    for (bond, load) in bonds[split..].iter_mut().zip(&mut loads[split..]) {
-        advance(bond, c, dt, load);
+    for ((bond, load), &e) in bonds[split..].iter_mut().zip(&mut loads[split..]).zip(&ends[split..]) {
+        advance(bond, e, c, dt, load);
     }
 }
 
@@ -145,9 +145,9 @@ fn get3(a: &L3, l: usize) -> Vec3 {
 #[cfg(target_arch = "x86_64")]
 /// Fills lane `l` with `bond` and its particles; `None` (lane left to the scalar step) without
 /// bond parameters.
-fn gather(bond: &Bond, c: &BondInputs<'_>, l: usize, b: &mut Batch) -> Option<(u32, u32)> {
+fn gather(bond: &Bond, [i, j]: [u32; 2], c: &BondInputs<'_>, l: usize, b: &mut Batch) -> Option<()> {
     let p = c.p;
-    let (i, j) = (c.slot[bond.i as usize] as usize, c.slot[bond.j as usize] as usize);
+    let (i, j) = (i as usize, j as usize);
     let params = c.materials.bond(p.material[i], p.material[j])?;
     put3(&mut b.d, l, c.per.min_image(p.position[j] - p.position[i]));
     (b.ri[l], b.rj[l]) = (p.radius[i], p.radius[j]);
@@ -162,12 +162,12 @@ fn gather(bond: &Bond, c: &BondInputs<'_>, l: usize, b: &mut Batch) -> Option<(u
     (b.radius[l], b.area[l], b.polar[l]) = (bond.radius, bond.area(), bond.polar_moment());
     (b.kn[l], b.ks[l]) = (params.normal_stiffness, params.shear_stiffness);
     (b.sc[l], b.tc[l]) = (params.critical_normal_stress, params.critical_shear_stress);
-    Some((i as u32, j as u32))
+    Some(())
 }
 
 #[cfg(target_arch = "x86_64")]
 /// Writes lane `l`'s new state to `bond` and returns its loads.
-fn scatter(bond: &mut Bond, o: &Out, l: usize, (i, j): (u32, u32)) -> BondLoad {
+fn scatter(bond: &mut Bond, o: &Out, l: usize) -> BondLoad {
     bond.normal = get3(&o.normal, l);
     bond.ft = get3(&o.ft, l);
     bond.mb = get3(&o.mb, l);
@@ -180,8 +180,6 @@ fn scatter(bond: &mut Bond, o: &Out, l: usize, (i, j): (u32, u32)) -> BondLoad {
         None
     };
     BondLoad {
-        i,
-        j,
         force: get3(&o.force, l),
         torque_i: get3(&o.torque_i, l),
         torque_j: get3(&o.torque_j, l),

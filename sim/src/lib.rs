@@ -66,6 +66,7 @@
 
 pub mod bond;
 mod bond_lanes;
+mod bond_order;
 mod boundary;
 pub mod calibrate;
 pub mod contact;

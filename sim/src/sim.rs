@@ -9,6 +9,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 use crate::bond::{bond_frequencies, Bond, BondCounts, BondInputs, BondLoad, BrokenBond};
+use crate::bond_order::BondOrder;
 use crate::boundary::{geometry_forces, GeoCtx, GeoScratch, PlaneContacts};
 use crate::contact::{ContactHistory, ContactOptions, RollingModel};
 use crate::error::{check, Result, SimError};
@@ -196,15 +197,11 @@ struct BondState {
     formed: Vec<bool>,
     /// Whether any material pair in use has bond parameters.
     active: bool,
-    /// id → storage index, rebuilt when the storage order changes.
-    slot: Vec<u32>,
-    /// The [`Particles::layout`] `slot` was built for (0: none).
-    slot_layout: u64,
+    /// The bonds' storage order (by their particles' slots) and each particle's bonds in
+    /// formation order, for the sums.
+    order: BondOrder,
     /// Per bond, the last evaluation's loads (scratch).
     loads: Vec<BondLoad>,
-    /// Per bond, the particles its load goes to (`u32::MAX` for a broken one): what each thread
-    /// scans for its own particles, a tenth of the loads' bytes (scratch, several threads only).
-    ends: Vec<[u32; 2]>,
     broken_total: u64,
     /// Counters and events of the current step.
     formed_step: usize,
@@ -792,7 +789,9 @@ impl Simulation {
         self.bonds.broken_total
     }
 
-    /// The intact bonds, in formation order (loads on the lower-id particle, current bond frame).
+    /// The intact bonds (loads on the lower-id particle, current bond frame), in storage order:
+    /// sorted by their particles' storage slots as of the last evaluation. The order changes no
+    /// result (each particle sums its bonds' loads in formation order).
     pub fn bonds(&self) -> &[Bond] {
         &self.bonds.bonds
     }
@@ -834,7 +833,13 @@ impl Simulation {
             self.pp_contacts.invalidate(&self.particles.id);
             self.particles.permute(&order);
             let ids: std::collections::HashSet<u32> = self.particles.id.iter().copied().collect();
-            self.bonds.bonds.retain(|b| ids.contains(&b.i) && ids.contains(&b.j));
+            let b = &mut self.bonds;
+            let keep: Vec<bool> = b
+                .bonds
+                .iter()
+                .map(|b| ids.contains(&b.i) && ids.contains(&b.j))
+                .collect();
+            b.order.retain(&mut b.bonds, |k| keep[k]);
             self.pp_contacts
                 .carry
                 .retain(|&(k, _)| ids.contains(&((k >> 32) as u32)) && ids.contains(&(k as u32)));
@@ -1238,11 +1243,11 @@ impl Simulation {
     }
 }
 
-/// Advances every bond by `dt`, applies the loads of the intact ones and removes the broken ones
-/// (order kept, for reproducible runs). The bonds are advanced in parallel (each reads the particle
-/// state and writes only itself); then each thread adds to its own particles the loads of every
-/// bond that reaches them, in bond order, so each particle's sum is the same for every thread
-/// count.
+/// Advances every bond by `dt`, applies the loads of the intact ones and removes the broken ones.
+/// The bonds are advanced in parallel (each reads the particle state and writes only itself);
+/// then each thread adds to its own particles their bonds' loads in formation order
+/// ([`crate::bond_order`]), so each particle's sum is the same for every thread count and
+/// storage order.
 #[allow(clippy::too_many_arguments)]
 fn update_bonds(
     b: &mut BondState,
@@ -1254,121 +1259,63 @@ fn update_bonds(
     per: &Periodic,
     team: Option<&Team>,
 ) {
-    if b.slot_layout != p.layout {
-        // A serial pass over every particle: done per storage order, not per step.
-        b.slot.clear();
-        b.slot
-            .resize(p.id.iter().map(|&x| x as usize + 1).max().unwrap_or(0), u32::MAX);
-        for (k, &id) in p.id.iter().enumerate() {
-            b.slot[id as usize] = k as u32;
-        }
-        b.slot_layout = p.layout;
-    }
-    let inputs = BondInputs {
-        slot: &b.slot,
-        p: &*p,
-        materials,
-        per,
-    };
+    b.order.prepare(&mut b.bonds, p);
+    let inputs = BondInputs { p: &*p, materials, per };
     let nb = b.bonds.len();
     b.loads.resize(nb, BondLoad::default());
     let n = p.len();
     // Whether a bond broke, found while its load is at hand (a scan of every load after the
     // parallel loop would keep the other threads waiting).
     let broke = AtomicBool::new(false);
-    let run = |bonds: &mut [Bond], loads: &mut [BondLoad]| {
-        crate::bond_lanes::advance_all(bonds, loads, &inputs, dt);
+    let ends = b.order.ends();
+    let run = |bonds: &mut [Bond], ends: &[[u32; 2]], loads: &mut [BondLoad]| {
+        crate::bond_lanes::advance_all(bonds, ends, loads, &inputs, dt);
         if loads.iter().any(|l| !l.intact) {
             broke.store(true, Ordering::Relaxed);
         }
     };
     match team {
         Some(team) if nb >= 1024 => {
-            b.ends.resize(nb, [u32::MAX; 2]);
-            let (bonds, loads, ends) = (
-                Parts::new(&mut b.bonds),
-                Parts::new(&mut b.loads),
-                Parts::new(&mut b.ends),
-            );
+            let (bonds, loads) = (Parts::new(&mut b.bonds), Parts::new(&mut b.loads));
             team.each_grain(nb, &|_, lo, hi| {
                 // SAFETY: one piece per grain, and the grains are disjoint.
-                let (loads, ends) = unsafe { (loads.get(lo, hi), ends.get(lo, hi)) };
-                run(unsafe { bonds.get(lo, hi) }, loads);
-                for (e, l) in ends.iter_mut().zip(&*loads) {
-                    *e = load_ends(l);
-                }
+                run(unsafe { bonds.get(lo, hi) }, &ends[lo..hi], unsafe {
+                    loads.get(lo, hi)
+                });
             });
             let chunk = team.chunk(n);
             let ranges = p.force.chunks_mut(chunk).zip(p.torque.chunks_mut(chunk)).collect();
-            let (loads, ends) = (&b.loads, &b.ends);
-            // Each thread reads the compact ends of every bond, and the loads of its own only.
-            team.map(ranges, |r, (f, t)| {
-                apply_bond_loads(loads.iter().zip(ends.iter().copied()), r * chunk, f, t)
-            });
+            let (order, loads) = (&b.order, &b.loads);
+            team.map(ranges, |r, (f, t)| order.apply(loads, r * chunk, f, t));
         }
         _ => {
-            run(&mut b.bonds, &mut b.loads);
-            apply_bond_loads(
-                b.loads.iter().map(|l| (l, load_ends(l))),
-                0,
-                &mut p.force,
-                &mut p.torque,
-            );
+            run(&mut b.bonds, ends, &mut b.loads);
+            b.order.apply(&b.loads, 0, &mut p.force, &mut p.torque);
         }
     }
     if !broke.into_inner() {
         return;
     }
-    let mut keep = 0;
-    for k in 0..nb {
-        let (bond, load) = (b.bonds[k], b.loads[k]);
-        if load.intact {
-            b.bonds[keep] = bond;
-            keep += 1;
-        } else if let Some(mode) = load.broke {
+    // The step's breaks in formation order, as the bonds were once stored.
+    let mut events = Vec::new();
+    for (k, (bond, load)) in b.bonds.iter().zip(&b.loads).enumerate() {
+        if let (false, Some(mode)) = (load.intact, load.broke) {
             b.broken_total += 1;
-            b.events.push(BrokenBond {
+            let e = BrokenBond {
                 ids: (bond.i, bond.j),
                 step,
                 time,
                 mode,
                 normal_stress: bond.normal_stress(),
                 shear_stress: bond.shear_stress(),
-            });
+            };
+            events.push((b.order.rank(k), e));
         }
     }
-    b.bonds.truncate(keep);
-}
-
-/// Adds the loads of `loads` (each with the particles it goes to, `u32::MAX` for a broken bond)
-/// to the particles `lo..lo + force.len()`, in bond order.
-fn apply_bond_loads<'a>(
-    loads: impl Iterator<Item = (&'a BondLoad, [u32; 2])>,
-    lo: usize,
-    force: &mut [Vec3],
-    torque: &mut [Vec3],
-) {
-    let hi = lo + force.len();
-    for (l, [i, j]) in loads {
-        let (i, j) = (i as usize, j as usize);
-        if (lo..hi).contains(&i) {
-            force[i - lo] += l.force;
-            torque[i - lo] += l.torque_i;
-        }
-        if (lo..hi).contains(&j) {
-            force[j - lo] -= l.force;
-            torque[j - lo] += l.torque_j;
-        }
-    }
-}
-
-/// The particles a load goes to, or `u32::MAX` (beyond every range) for a broken bond.
-fn load_ends(l: &BondLoad) -> [u32; 2] {
-    if l.intact {
-        [l.i, l.j]
-    } else {
-        [u32::MAX; 2]
-    }
+    events.sort_unstable_by_key(|e| e.0);
+    b.events.extend(events.into_iter().map(|e| e.1));
+    let loads = &b.loads;
+    b.order.retain(&mut b.bonds, |k| loads[k].intact);
 }
 
 /// Forms the bonds of every material pair whose formation time has come and that has not formed yet.
@@ -1444,6 +1391,8 @@ fn form_bonds(
     });
     // Formation order by ids, independent of the storage order.
     b.bonds[start..].sort_unstable_by_key(|x| (x.i, x.j));
+    b.order.formed(&b.bonds);
+    b.order.prepare(&mut b.bonds, p);
     b.formed_step += b.bonds.len() - start;
     for (k, &q) in pending.iter().enumerate() {
         if q {
@@ -1490,7 +1439,7 @@ impl Simulation {
             prepared: self.prepared,
             max_gap: self.max_gap,
             report: self.report.clone(),
-            bonds: b.bonds.clone(),
+            bonds: b.order.formation_order(&b.bonds),
             bonds_formed: b.formed.clone(),
             bonds_active: b.active,
             broken_total: b.broken_total,
@@ -1524,18 +1473,18 @@ impl Simulation {
         self.max_gap = s.max_gap;
         self.report = s.report;
         self.bonds = BondState {
+            order: BondOrder::in_formation_order(s.bonds.len()),
             bonds: s.bonds,
             formed: s.bonds_formed,
             active: s.bonds_active,
-            slot: Vec::new(),
-            slot_layout: 0,
             loads: Vec::new(),
-            ends: Vec::new(),
             broken_total: s.broken_total,
             formed_step: s.formed_step,
             events: s.events,
             counts: s.counts,
             history: s.history,
         };
+        // In storage order now, as in the run that wrote the checkpoint.
+        self.bonds.order.prepare(&mut self.bonds.bonds, &self.particles);
     }
 }

@@ -1,0 +1,303 @@
+//! The bonds' storage order, and the order their loads are summed in.
+//!
+//! Bonds are kept sorted by their particles' storage slots, re-sorted with the particles, so the
+//! bond step reads particle state nearly in storage order; in formation order (by particle ids,
+//! which a fill hands out with no relation to position) every read was a cache miss. Each bond
+//! keeps its rank in formation order, and each particle adds its bonds' loads in rank order (a
+//! per-particle list of its bonds), so every sum, and so every bit of a run, is what it is with
+//! the bonds in formation order; the thread count does not change it either. Checkpoints hold the
+//! bonds in formation order.
+
+use crate::bond::{Bond, BondLoad};
+use crate::particles::Particles;
+use crate::vec3::Vec3;
+
+/// The bonds' ranks, the id → slot table and the per-particle lists (crate internal).
+#[derive(Debug, Clone, Default)]
+pub(crate) struct BondOrder {
+    /// Per bond (parallel to the bonds): its place in formation order, compared only.
+    rank: Vec<u64>,
+    /// The rank the next bond formed gets.
+    next_rank: u64,
+    /// id → storage slot, for `slot_layout`.
+    slot: Vec<u32>,
+    /// The [`Particles::layout`] `slot` was built for (0: none).
+    slot_layout: u64,
+    /// Whether the bonds are in slot order for `slot_layout` and `ends`, `start` and `entries`
+    /// are theirs.
+    ready: bool,
+    /// Per bond, the slots of its particles `i` and `j`: read in order, where the id → slot
+    /// table would be read at random.
+    ends: Vec<[u32; 2]>,
+    /// Per particle slot k, its bonds are `entries[start[k]..start[k + 1]]`, in rank order, each
+    /// `bond index << 1 | end` (end 0: the particle is the bond's lower-id end `i`, 1: `j`).
+    start: Vec<u32>,
+    entries: Vec<u32>,
+    /// Scratch of [`BondOrder::retain`]: old bond index → new one (`u32::MAX`: removed).
+    moved: Vec<u32>,
+}
+
+impl BondOrder {
+    /// The order of `n` bonds given in formation order (as a checkpoint holds them).
+    pub(crate) fn in_formation_order(n: usize) -> Self {
+        BondOrder {
+            rank: (0..n as u64).collect(),
+            next_rank: n as u64,
+            ..BondOrder::default()
+        }
+    }
+
+    /// Per bond, the storage slots of its particles `i` and `j`. Needs [`BondOrder::prepare`].
+    pub(crate) fn ends(&self) -> &[[u32; 2]] {
+        debug_assert!(self.ready);
+        &self.ends
+    }
+
+    /// Notes bonds appended to `bonds` since the last call (already in formation order among
+    /// themselves): they rank after every existing one.
+    pub(crate) fn formed(&mut self, bonds: &[Bond]) {
+        let added = bonds.len() - self.rank.len();
+        if added > 0 {
+            self.rank.extend(self.next_rank..self.next_rank + added as u64);
+            self.next_rank += added as u64;
+            self.ready = false;
+        }
+    }
+
+    /// Brings the slot table up to `p`'s storage order and, if either changed, sorts `bonds` by
+    /// their particles' slots and lists each particle's bonds.
+    pub(crate) fn prepare(&mut self, bonds: &mut Vec<Bond>, p: &Particles) {
+        if self.slot_layout != p.layout {
+            // A serial pass over every particle: done per storage order, not per step.
+            self.slot.clear();
+            self.slot
+                .resize(p.id.iter().map(|&x| x as usize + 1).max().unwrap_or(0), u32::MAX);
+            for (k, &id) in p.id.iter().enumerate() {
+                self.slot[id as usize] = k as u32;
+            }
+            self.slot_layout = p.layout;
+            self.ready = false;
+        }
+        if self.ready {
+            return;
+        }
+        debug_assert_eq!(bonds.len(), self.rank.len());
+        let slot = &self.slot;
+        // Unique per bond (a pair bonds once), so the unstable sort is deterministic.
+        let mut keys: Vec<(u64, u32)> = bonds
+            .iter()
+            .enumerate()
+            .map(|(k, b)| {
+                let (si, sj) = (slot[b.i as usize] as u64, slot[b.j as usize] as u64);
+                ((si.min(sj) << 32) | si.max(sj), k as u32)
+            })
+            .collect();
+        #[cfg(test)]
+        let keep = formation_order_kept();
+        #[cfg(not(test))]
+        let keep = false;
+        if !keep && !keys.windows(2).all(|w| w[0].0 < w[1].0) {
+            keys.sort_unstable();
+            *bonds = keys.iter().map(|&(_, k)| bonds[k as usize]).collect();
+            self.rank = keys.iter().map(|&(_, k)| self.rank[k as usize]).collect();
+        }
+        self.list(bonds, p.len());
+        self.ready = true;
+    }
+
+    /// Builds `start`/`entries` for `bonds` (in slot order) on `n` particles.
+    fn list(&mut self, bonds: &[Bond], n: usize) {
+        assert!(bonds.len() < 1 << 31, "more than 2³¹ bonds");
+        let slot = &self.slot;
+        self.ends = bonds.iter().map(|b| [slot[b.i as usize], slot[b.j as usize]]).collect();
+        let mut start = vec![0u32; n + 1];
+        for &[i, j] in &self.ends {
+            start[i as usize + 1] += 1;
+            start[j as usize + 1] += 1;
+        }
+        for k in 0..n {
+            start[k + 1] += start[k];
+        }
+        let mut fill = start.clone();
+        let mut entries = vec![0u32; 2 * bonds.len()];
+        for (k, ij) in self.ends.iter().enumerate() {
+            for (end, &s) in ij.iter().enumerate() {
+                let s = &mut fill[s as usize];
+                entries[*s as usize] = (k as u32) << 1 | end as u32;
+                *s += 1;
+            }
+        }
+        let rank = &self.rank;
+        for k in 0..n {
+            entries[start[k] as usize..start[k + 1] as usize].sort_unstable_by_key(|&e| rank[(e >> 1) as usize]);
+        }
+        (self.start, self.entries) = (start, entries);
+    }
+
+    /// Keeps the bonds for which `keep(k)` holds (order kept), with their ranks and lists.
+    pub(crate) fn retain(&mut self, bonds: &mut Vec<Bond>, mut keep: impl FnMut(usize) -> bool) {
+        self.moved.clear();
+        let mut kept = 0u32;
+        for k in 0..bonds.len() {
+            if keep(k) {
+                bonds[kept as usize] = bonds[k];
+                self.rank[kept as usize] = self.rank[k];
+                self.moved.push(kept);
+                kept += 1;
+            } else {
+                self.moved.push(u32::MAX);
+            }
+        }
+        bonds.truncate(kept as usize);
+        self.rank.truncate(kept as usize);
+        if !self.ready {
+            return;
+        }
+        let mut kept = 0;
+        for k in 0..self.ends.len() {
+            if self.moved[k] != u32::MAX {
+                self.ends[kept] = self.ends[k];
+                kept += 1;
+            }
+        }
+        self.ends.truncate(kept);
+        // Drop the removed bonds from the lists and renumber the rest; the order stays.
+        let mut w = 0u32;
+        let mut from = self.start[0];
+        for k in 0..self.start.len() - 1 {
+            let to = self.start[k + 1];
+            self.start[k] = w;
+            for e in from..to {
+                let e = self.entries[e as usize];
+                let m = self.moved[(e >> 1) as usize];
+                if m != u32::MAX {
+                    self.entries[w as usize] = m << 1 | (e & 1);
+                    w += 1;
+                }
+            }
+            from = to;
+        }
+        *self.start.last_mut().expect("n + 1 starts") = w;
+        self.entries.truncate(w as usize);
+    }
+
+    /// The place in formation order of bond `k`.
+    pub(crate) fn rank(&self, k: usize) -> u64 {
+        self.rank[k]
+    }
+
+    /// `bonds` in formation order (for a checkpoint).
+    pub(crate) fn formation_order(&self, bonds: &[Bond]) -> Vec<Bond> {
+        let mut order: Vec<usize> = (0..bonds.len()).collect();
+        order.sort_unstable_by_key(|&k| self.rank[k]);
+        order.into_iter().map(|k| bonds[k]).collect()
+    }
+
+    /// Adds to particles `lo..lo + force.len()` the loads of their intact bonds, in rank order.
+    /// Needs [`BondOrder::prepare`] since the storage order or the bonds last changed.
+    pub(crate) fn apply(&self, loads: &[BondLoad], lo: usize, force: &mut [Vec3], torque: &mut [Vec3]) {
+        debug_assert!(self.ready);
+        for (k, (f, t)) in force.iter_mut().zip(torque.iter_mut()).enumerate() {
+            let (a, b) = (self.start[lo + k] as usize, self.start[lo + k + 1] as usize);
+            for &e in &self.entries[a..b] {
+                let l = &loads[(e >> 1) as usize];
+                if !l.intact {
+                    continue;
+                }
+                if e & 1 == 0 {
+                    *f += l.force;
+                    *t += l.torque_i;
+                } else {
+                    *f -= l.force;
+                    *t += l.torque_j;
+                }
+            }
+        }
+    }
+}
+
+/// Tests' switch: leave the bonds in formation order (the lists are still built), as they were
+/// stored before [`BondOrder`]; every bit must be the same either way.
+#[cfg(test)]
+static FORMATION_ORDER: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+#[cfg(test)]
+fn formation_order_kept() -> bool {
+    FORMATION_ORDER.load(std::sync::atomic::Ordering::Relaxed)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::FORMATION_ORDER;
+    use crate::bond::{BondContactRadius, BondParams, BrokenBond};
+    use crate::generate::Rng;
+    use crate::lattice_bed::LatticeBed;
+    use crate::output::checkpoint::checkpoint_bytes;
+    use std::sync::atomic::Ordering;
+
+    /// A bonded lattice bed with ids shuffled (as a fill gives them), weak enough that its own
+    /// weight breaks bonds, re-sorted every 40 steps, some particles removed halfway. Returns the
+    /// final checkpoint, every break in step order, and whether the bonds ended in slot order.
+    fn sagging(threads: usize) -> (Vec<u8>, Vec<BrokenBond>, bool) {
+        let mut bed = LatticeBed::anchor([10, 10, 6]);
+        bed.threads = threads;
+        let mut at = bed.lattice();
+        let mut rng = Rng::new(3);
+        for k in (1..at.len()).rev() {
+            at.swap(k, ((rng.uniform() * (k + 1) as f64) as usize).min(k));
+        }
+        let mut sim = bed
+            .build_from_with(&at, |t, o| {
+                o.sort_every = 40;
+                t.set_bond(
+                    0,
+                    0,
+                    BondParams::new(1e8, 1e8, 150.0, 150.0).with_contact_radius(BondContactRadius::Scale(1.4)),
+                )
+            })
+            .unwrap();
+        let mut breaks = Vec::new();
+        for step in 0..600 {
+            if step == 300 {
+                assert!(sim.retain_particles(|id, _| id % 29 != 0) > 0);
+            }
+            sim.step().unwrap();
+            breaks.extend_from_slice(sim.bonds_broken_last_step());
+        }
+        let p = sim.particles();
+        let mut slot = vec![u32::MAX; p.ids().iter().max().map_or(0, |&m| m as usize + 1)];
+        for (k, &id) in p.ids().iter().enumerate() {
+            slot[id as usize] = k as u32;
+        }
+        let keys: Vec<(u32, u32)> = sim
+            .bonds()
+            .iter()
+            .map(|b| {
+                let (i, j) = b.ids();
+                let (a, b) = (slot[i as usize], slot[j as usize]);
+                (a.min(b), a.max(b))
+            })
+            .collect();
+        (checkpoint_bytes(&sim), breaks, keys.windows(2).all(|w| w[0] < w[1]))
+    }
+
+    /// Bonds sorted by slot give the bits of bonds in formation order: the same checkpoint (which
+    /// holds every particle, contact and bond) and the same breaks in the same order, on one
+    /// thread and on two, through re-sorts, breaks and removed particles.
+    #[test]
+    fn bonds_in_slot_order_give_the_bits_of_formation_order() {
+        for threads in [1, 2] {
+            FORMATION_ORDER.store(true, Ordering::Relaxed);
+            let (kept, kept_breaks, kept_sorted) = sagging(threads);
+            FORMATION_ORDER.store(false, Ordering::Relaxed);
+            let (sorted, sorted_breaks, in_slot_order) = sagging(threads);
+            assert!(
+                !kept_sorted && in_slot_order,
+                "{threads} threads: the bonds were not re-ordered"
+            );
+            assert!(kept_breaks.len() > 100, "{} breaks", kept_breaks.len());
+            assert!(kept_breaks == sorted_breaks, "{threads} threads: the breaks differ");
+            assert!(kept == sorted, "{threads} threads: the checkpoints differ");
+        }
+    }
+}
