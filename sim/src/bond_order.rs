@@ -193,6 +193,15 @@ impl BondOrder {
         order.into_iter().map(|k| bonds[k]).collect()
     }
 
+    /// Heap bytes held.
+    pub(crate) fn memory_bytes(&self) -> usize {
+        use core::mem::size_of;
+        self.rank.capacity() * size_of::<u64>()
+            + self.ends.capacity() * size_of::<[u32; 2]>()
+            + (self.slot.capacity() + self.start.capacity() + self.entries.capacity() + self.moved.capacity())
+                * size_of::<u32>()
+    }
+
     /// Adds to particles `lo..lo + force.len()` the loads of their intact bonds, in rank order.
     /// Needs [`BondOrder::prepare`] since the storage order or the bonds last changed.
     pub(crate) fn apply(&self, loads: &[BondLoad], lo: usize, force: &mut [Vec3], torque: &mut [Vec3]) {

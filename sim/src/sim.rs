@@ -453,8 +453,8 @@ impl Simulation {
         carried.chain(listed)
     }
 
-    /// Heap bytes held by the particle arrays and the contact storage (capacities, not lengths) —
-    /// everything that grows with the particle count; the cell grid is included.
+    /// Heap bytes held by the particle arrays, the contact storage and the bonds (capacities, not
+    /// lengths) — everything that grows with the particle count; the cell grid is included.
     pub fn memory_bytes(&self) -> usize {
         use core::mem::size_of;
         fn cap<T>(v: &Vec<T>) -> usize {
@@ -475,7 +475,9 @@ impl Simulation {
             + cap(&p.material)
             + cap(&self.roll);
         let walls = self.pw_contacts.memory_bytes();
-        particles + self.pp_contacts.memory_bytes() + self.grid.memory_bytes() + walls
+        let b = &self.bonds;
+        let bonds = cap(&b.bonds) + cap(&b.loads) + b.order.memory_bytes();
+        particles + self.pp_contacts.memory_bytes() + self.grid.memory_bytes() + walls + bonds
     }
 
     /// Entries of the particle–particle neighbour (Verlet) list: pairs within the interaction
