@@ -12,6 +12,9 @@ use crate::bond::{Bond, BondLoad};
 use crate::particles::Particles;
 use crate::vec3::Vec3;
 
+/// A list entry whose bond broke.
+const GONE: u32 = u32::MAX;
+
 /// The bonds' ranks, the id → slot table and the per-particle lists (crate internal).
 #[derive(Debug, Clone, Default)]
 pub(crate) struct BondOrder {
@@ -30,7 +33,8 @@ pub(crate) struct BondOrder {
     /// table would be read at random.
     ends: Vec<[u32; 2]>,
     /// Per particle slot k, its bonds are `entries[start[k]..start[k + 1]]`, in rank order, each
-    /// `bond index << 1 | end` (end 0: the particle is the bond's lower-id end `i`, 1: `j`).
+    /// `bond index << 1 | end` (end 0: the particle is the bond's lower-id end `i`, 1: `j`), or
+    /// [`GONE`] for a bond broken since the lists were built.
     start: Vec<u32>,
     entries: Vec<u32>,
     /// Scratch of [`BondOrder::retain`]: old bond index → new one (`u32::MAX`: removed).
@@ -169,7 +173,11 @@ impl BondOrder {
             self.start[k] = w;
             for e in from..to {
                 let e = self.entries[e as usize];
-                let m = self.moved[(e >> 1) as usize];
+                let m = if e == GONE {
+                    u32::MAX
+                } else {
+                    self.moved[(e >> 1) as usize]
+                };
                 if m != u32::MAX {
                     self.entries[w as usize] = m << 1 | (e & 1);
                     w += 1;
@@ -179,6 +187,36 @@ impl BondOrder {
         }
         *self.start.last_mut().expect("n + 1 starts") = w;
         self.entries.truncate(w as usize);
+    }
+
+    /// Removes the bonds `broken` (indices in increasing order) from a prepared order: the last
+    /// bond takes each one's place (so a break costs its two lists, not a pass over every bond;
+    /// the storage order matters to no sum), and their list entries become [`GONE`].
+    pub(crate) fn remove(&mut self, bonds: &mut Vec<Bond>, broken: &[usize]) {
+        debug_assert!(self.ready);
+        for &k in broken.iter().rev() {
+            for (end, s) in self.ends[k].into_iter().enumerate() {
+                self.rename(s, (k as u32) << 1 | end as u32, GONE);
+            }
+            let last = bonds.len() - 1;
+            if k != last {
+                for (end, s) in self.ends[last].into_iter().enumerate() {
+                    let e = end as u32;
+                    self.rename(s, (last as u32) << 1 | e, (k as u32) << 1 | e);
+                }
+            }
+            bonds.swap_remove(k);
+            self.rank.swap_remove(k);
+            self.ends.swap_remove(k);
+        }
+    }
+
+    /// Replaces entry `from` in particle slot `s`'s list by `to`.
+    fn rename(&mut self, s: u32, from: u32, to: u32) {
+        let list = &mut self.entries[self.start[s as usize] as usize..self.start[s as usize + 1] as usize];
+        if let Some(e) = list.iter_mut().find(|e| **e == from) {
+            *e = to;
+        }
     }
 
     /// The place in formation order of bond `k`.
@@ -191,6 +229,29 @@ impl BondOrder {
         let mut order: Vec<usize> = (0..bonds.len()).collect();
         order.sort_unstable_by_key(|&k| self.rank[k]);
         order.into_iter().map(|k| bonds[k]).collect()
+    }
+
+    /// Panics unless every bond is listed once under each of its particles, with the right end,
+    /// and every list is in rank order (tests).
+    #[cfg(test)]
+    pub(crate) fn check(&self, bonds: &[Bond]) {
+        assert!(self.ready && self.ends.len() == bonds.len() && self.rank.len() == bonds.len());
+        let mut seen = vec![0u8; bonds.len()];
+        for k in 0..self.start.len() - 1 {
+            let list = &self.entries[self.start[k] as usize..self.start[k + 1] as usize];
+            let live: Vec<u32> = list.iter().copied().filter(|&e| e != GONE).collect();
+            for &e in &live {
+                let (b, end) = ((e >> 1) as usize, (e & 1) as usize);
+                assert_eq!(self.ends[b][end] as usize, k, "bond {b} listed under slot {k}");
+                let id = if end == 0 { bonds[b].i } else { bonds[b].j };
+                assert_eq!(self.slot[id as usize] as usize, k, "bond {b}'s end {end}");
+                seen[b] += 1;
+            }
+            assert!(live
+                .windows(2)
+                .all(|w| self.rank[(w[0] >> 1) as usize] < self.rank[(w[1] >> 1) as usize]));
+        }
+        assert!(seen.iter().all(|&s| s == 2), "a bond not listed under both ends");
     }
 
     /// Heap bytes held.
@@ -209,6 +270,9 @@ impl BondOrder {
         for (k, (f, t)) in force.iter_mut().zip(torque.iter_mut()).enumerate() {
             let (a, b) = (self.start[lo + k] as usize, self.start[lo + k + 1] as usize);
             for &e in &self.entries[a..b] {
+                if e == GONE {
+                    continue;
+                }
                 let l = &loads[(e >> 1) as usize];
                 if !l.intact {
                     continue;
@@ -246,8 +310,8 @@ mod tests {
 
     /// A bonded lattice bed with ids shuffled (as a fill gives them), weak enough that its own
     /// weight breaks bonds, re-sorted every 40 steps, some particles removed halfway. Returns the
-    /// final checkpoint, every break in step order, and whether the bonds ended in slot order.
-    fn sagging(threads: usize) -> (Vec<u8>, Vec<BrokenBond>, bool) {
+    /// final checkpoint, every break in step order, and the share of consecutive bonds in slot order.
+    fn sagging(threads: usize) -> (Vec<u8>, Vec<BrokenBond>, f64) {
         let mut bed = LatticeBed::anchor([10, 10, 6]);
         bed.threads = threads;
         let mut at = bed.lattice();
@@ -271,6 +335,7 @@ mod tests {
                 assert!(sim.retain_particles(|id, _| id % 29 != 0) > 0);
             }
             sim.step().unwrap();
+            sim.check_bond_order();
             breaks.extend_from_slice(sim.bonds_broken_last_step());
         }
         let p = sim.particles();
@@ -287,22 +352,28 @@ mod tests {
                 (a.min(b), a.max(b))
             })
             .collect();
-        (checkpoint_bytes(&sim), breaks, keys.windows(2).all(|w| w[0] < w[1]))
+        let ascending = keys.windows(2).filter(|w| w[0] < w[1]).count();
+        (
+            checkpoint_bytes(&sim),
+            breaks,
+            ascending as f64 / (keys.len() - 1) as f64,
+        )
     }
 
     /// Bonds sorted by slot give the bits of bonds in formation order: the same checkpoint (which
     /// holds every particle, contact and bond) and the same breaks in the same order, on one
-    /// thread and on two, through re-sorts, breaks and removed particles.
+    /// thread and on two, through re-sorts, breaks and removed particles; and the lists stay
+    /// whole through every step's breaks.
     #[test]
     fn bonds_in_slot_order_give_the_bits_of_formation_order() {
         for threads in [1, 2] {
             FORMATION_ORDER.store(true, Ordering::Relaxed);
-            let (kept, kept_breaks, kept_sorted) = sagging(threads);
+            let (kept, kept_breaks, kept_ascending) = sagging(threads);
             FORMATION_ORDER.store(false, Ordering::Relaxed);
-            let (sorted, sorted_breaks, in_slot_order) = sagging(threads);
+            let (sorted, sorted_breaks, ascending) = sagging(threads);
             assert!(
-                !kept_sorted && in_slot_order,
-                "{threads} threads: the bonds were not re-ordered"
+                kept_ascending < 0.6 && ascending > 0.7,
+                "{threads} threads: the bonds were not re-ordered ({kept_ascending}, {ascending} in slot order)"
             );
             assert!(kept_breaks.len() > 100, "{} breaks", kept_breaks.len());
             assert!(kept_breaks == sorted_breaks, "{threads} threads: the breaks differ");

@@ -792,10 +792,17 @@ impl Simulation {
     }
 
     /// The intact bonds (loads on the lower-id particle, current bond frame), in storage order:
-    /// sorted by their particles' storage slots as of the last evaluation. The order changes no
-    /// result (each particle sums its bonds' loads in formation order).
+    /// sorted by their particles' storage slots when they last changed, each broken bond's place
+    /// since taken by the last one. The order changes no result (each particle sums its bonds'
+    /// loads in formation order).
     pub fn bonds(&self) -> &[Bond] {
         &self.bonds.bonds
+    }
+
+    /// Panics unless the bonds' per-particle lists are whole (tests).
+    #[cfg(test)]
+    pub(crate) fn check_bond_order(&self) {
+        self.bonds.order.check(&self.bonds.bonds);
     }
 
     /// Bond counts of the last step (formed and broken during it, intact and broken totals after it).
@@ -1266,14 +1273,15 @@ fn update_bonds(
     let nb = b.bonds.len();
     b.loads.resize(nb, BondLoad::default());
     let n = p.len();
-    // Whether a bond broke, found while its load is at hand (a scan of every load after the
+    // The bonds that broke, found while their loads are at hand (a scan of every load after the
     // parallel loop would keep the other threads waiting).
-    let broke = AtomicBool::new(false);
+    let broke = std::sync::Mutex::new(Vec::new());
     let ends = b.order.ends();
-    let run = |bonds: &mut [Bond], ends: &[[u32; 2]], loads: &mut [BondLoad]| {
+    let run = |bonds: &mut [Bond], ends: &[[u32; 2]], loads: &mut [BondLoad], lo: usize| {
         crate::bond_lanes::advance_all(bonds, ends, loads, &inputs, dt);
         if loads.iter().any(|l| !l.intact) {
-            broke.store(true, Ordering::Relaxed);
+            let mut broke = broke.lock().unwrap_or_else(|e| e.into_inner());
+            broke.extend(loads.iter().enumerate().filter(|(_, l)| !l.intact).map(|(k, _)| lo + k));
         }
     };
     match team {
@@ -1281,9 +1289,12 @@ fn update_bonds(
             let (bonds, loads) = (Parts::new(&mut b.bonds), Parts::new(&mut b.loads));
             team.each_grain(nb, &|_, lo, hi| {
                 // SAFETY: one piece per grain, and the grains are disjoint.
-                run(unsafe { bonds.get(lo, hi) }, &ends[lo..hi], unsafe {
-                    loads.get(lo, hi)
-                });
+                run(
+                    unsafe { bonds.get(lo, hi) },
+                    &ends[lo..hi],
+                    unsafe { loads.get(lo, hi) },
+                    lo,
+                );
             });
             let chunk = team.chunk(n);
             let ranges = p.force.chunks_mut(chunk).zip(p.torque.chunks_mut(chunk)).collect();
@@ -1291,17 +1302,21 @@ fn update_bonds(
             team.map(ranges, |r, (f, t)| order.apply(loads, r * chunk, f, t));
         }
         _ => {
-            run(&mut b.bonds, ends, &mut b.loads);
+            run(&mut b.bonds, ends, &mut b.loads, 0);
             b.order.apply(&b.loads, 0, &mut p.force, &mut p.torque);
         }
     }
-    if !broke.into_inner() {
+    let mut broke = broke.into_inner().unwrap_or_else(|e| e.into_inner());
+    if broke.is_empty() {
         return;
     }
+    // Grains finish in any order.
+    broke.sort_unstable();
     // The step's breaks in formation order, as the bonds were once stored.
     let mut events = Vec::new();
-    for (k, (bond, load)) in b.bonds.iter().zip(&b.loads).enumerate() {
-        if let (false, Some(mode)) = (load.intact, load.broke) {
+    for &k in &broke {
+        let (bond, load) = (&b.bonds[k], &b.loads[k]);
+        if let Some(mode) = load.broke {
             b.broken_total += 1;
             let e = BrokenBond {
                 ids: (bond.i, bond.j),
@@ -1316,8 +1331,7 @@ fn update_bonds(
     }
     events.sort_unstable_by_key(|e| e.0);
     b.events.extend(events.into_iter().map(|e| e.1));
-    let loads = &b.loads;
-    b.order.retain(&mut b.bonds, |k| loads[k].intact);
+    b.order.remove(&mut b.bonds, &broke);
 }
 
 /// Forms the bonds of every material pair whose formation time has come and that has not formed yet.
