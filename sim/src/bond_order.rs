@@ -102,8 +102,8 @@ impl BondOrder {
         let keep = false;
         if !keep && !keys.windows(2).all(|w| w[0].0 < w[1].0) {
             keys.sort_unstable();
-            *bonds = keys.iter().map(|&(_, k)| bonds[k as usize]).collect();
-            self.rank = keys.iter().map(|&(_, k)| self.rank[k as usize]).collect();
+            let mut from: Vec<u32> = keys.into_iter().map(|(_, k)| k).collect();
+            permute_in_place(bonds, &mut self.rank, &mut from);
         }
         self.list(bonds, p.len());
         self.ready = true;
@@ -289,6 +289,29 @@ impl BondOrder {
     }
 }
 
+/// Puts `from[k]`'s bond and rank at place k, cycle by cycle (a copy of the bonds would double
+/// their memory for the moment: 141 MB on the study's bin). Uses up `from`.
+fn permute_in_place(bonds: &mut [Bond], rank: &mut [u64], from: &mut [u32]) {
+    const DONE: u32 = u32::MAX;
+    for start in 0..from.len() {
+        if from[start] == DONE {
+            continue;
+        }
+        let (bond, r) = (bonds[start], rank[start]);
+        let mut at = start;
+        loop {
+            let src = from[at] as usize;
+            from[at] = DONE;
+            if src == start {
+                (bonds[at], rank[at]) = (bond, r);
+                break;
+            }
+            (bonds[at], rank[at]) = (bonds[src], rank[src]);
+            at = src;
+        }
+    }
+}
+
 /// Tests' switch: leave the bonds in formation order (the lists are still built), as they were
 /// stored before [`BondOrder`]; every bit must be the same either way.
 #[cfg(test)]
@@ -302,7 +325,7 @@ fn formation_order_kept() -> bool {
 #[cfg(test)]
 mod tests {
     use super::FORMATION_ORDER;
-    use crate::bond::{BondContactRadius, BondParams, BrokenBond};
+    use crate::bond::{Bond, BondContactRadius, BondParams, BrokenBond};
     use crate::generate::Rng;
     use crate::lattice_bed::LatticeBed;
     use crate::output::checkpoint::checkpoint_bytes;
@@ -358,6 +381,28 @@ mod tests {
             breaks,
             ascending as f64 / (keys.len() - 1) as f64,
         )
+    }
+
+    /// The in-place permutation puts every bond and rank where a copy would, for random
+    /// permutations with cycles of every length (fixed points included).
+    #[test]
+    fn the_in_place_permutation_is_the_copy() {
+        let mut rng = Rng::new(11);
+        for n in [0usize, 1, 2, 7, 1000] {
+            let mut from: Vec<u32> = (0..n as u32).collect();
+            for k in (1..n).rev() {
+                from.swap(k, ((rng.uniform() * (k + 1) as f64) as usize).min(k));
+            }
+            let bonds: Vec<Bond> = (0..n as u32)
+                .map(|k| Bond::new(k, k + 1, crate::vec3::Vec3::new(1.0, 0.0, 0.0), k as f64))
+                .collect();
+            let rank: Vec<u64> = (0..n as u64).map(|k| 3 * k).collect();
+            let want: Vec<(Bond, u64)> = from.iter().map(|&k| (bonds[k as usize], rank[k as usize])).collect();
+            let (mut b, mut r, mut f) = (bonds.clone(), rank.clone(), from.clone());
+            super::permute_in_place(&mut b, &mut r, &mut f);
+            let got: Vec<(Bond, u64)> = b.into_iter().zip(r).collect();
+            assert!(got == want, "{n} bonds");
+        }
     }
 
     /// Bonds sorted by slot give the bits of bonds in formation order: the same checkpoint (which
