@@ -70,7 +70,7 @@ impl BondOrder {
 
     /// Brings the slot table up to `p`'s storage order and, if either changed, sorts `bonds` by
     /// their particles' slots and lists each particle's bonds.
-    pub(crate) fn prepare(&mut self, bonds: &mut Vec<Bond>, p: &Particles) {
+    pub(crate) fn prepare(&mut self, bonds: &mut [Bond], p: &Particles) {
         if self.slot_layout != p.layout {
             // A serial pass over every particle: done per storage order, not per step.
             self.slot.clear();
