@@ -37,8 +37,6 @@ pub(crate) struct BondOrder {
     /// [`GONE`] for a bond broken since the lists were built.
     start: Vec<u32>,
     entries: Vec<u32>,
-    /// Scratch of [`BondOrder::retain`]: old bond index → new one (`u32::MAX`: removed).
-    moved: Vec<u32>,
 }
 
 impl BondOrder {
@@ -73,12 +71,7 @@ impl BondOrder {
     pub(crate) fn prepare(&mut self, bonds: &mut [Bond], p: &Particles) {
         if self.slot_layout != p.layout {
             // A serial pass over every particle: done per storage order, not per step.
-            self.slot.clear();
-            self.slot
-                .resize(p.id.iter().map(|&x| x as usize + 1).max().unwrap_or(0), u32::MAX);
-            for (k, &id) in p.id.iter().enumerate() {
-                self.slot[id as usize] = k as u32;
-            }
+            self.slot = p.id_slots();
             self.slot_layout = p.layout;
             self.ready = false;
         }
@@ -138,55 +131,21 @@ impl BondOrder {
         (self.start, self.entries) = (start, entries);
     }
 
-    /// Keeps the bonds for which `keep(k)` holds (order kept), with their ranks and lists.
+    /// Keeps the bonds for which `keep(k)` holds (order kept) with their ranks, for particles
+    /// being removed: their storage order changes with it, so the lists are rebuilt at the next
+    /// [`BondOrder::prepare`].
     pub(crate) fn retain(&mut self, bonds: &mut Vec<Bond>, mut keep: impl FnMut(usize) -> bool) {
-        self.moved.clear();
-        let mut kept = 0u32;
+        let mut kept = 0;
         for k in 0..bonds.len() {
             if keep(k) {
-                bonds[kept as usize] = bonds[k];
-                self.rank[kept as usize] = self.rank[k];
-                self.moved.push(kept);
-                kept += 1;
-            } else {
-                self.moved.push(u32::MAX);
-            }
-        }
-        bonds.truncate(kept as usize);
-        self.rank.truncate(kept as usize);
-        if !self.ready {
-            return;
-        }
-        let mut kept = 0;
-        for k in 0..self.ends.len() {
-            if self.moved[k] != u32::MAX {
-                self.ends[kept] = self.ends[k];
+                bonds[kept] = bonds[k];
+                self.rank[kept] = self.rank[k];
                 kept += 1;
             }
         }
-        self.ends.truncate(kept);
-        // Drop the removed bonds from the lists and renumber the rest; the order stays.
-        let mut w = 0u32;
-        let mut from = self.start[0];
-        for k in 0..self.start.len() - 1 {
-            let to = self.start[k + 1];
-            self.start[k] = w;
-            for e in from..to {
-                let e = self.entries[e as usize];
-                let m = if e == GONE {
-                    u32::MAX
-                } else {
-                    self.moved[(e >> 1) as usize]
-                };
-                if m != u32::MAX {
-                    self.entries[w as usize] = m << 1 | (e & 1);
-                    w += 1;
-                }
-            }
-            from = to;
-        }
-        *self.start.last_mut().expect("n + 1 starts") = w;
-        self.entries.truncate(w as usize);
+        bonds.truncate(kept);
+        self.rank.truncate(kept);
+        self.ready = false;
     }
 
     /// Removes the bonds `broken` (indices in increasing order) from a prepared order: the last
@@ -259,8 +218,7 @@ impl BondOrder {
         use core::mem::size_of;
         self.rank.capacity() * size_of::<u64>()
             + self.ends.capacity() * size_of::<[u32; 2]>()
-            + (self.slot.capacity() + self.start.capacity() + self.entries.capacity() + self.moved.capacity())
-                * size_of::<u32>()
+            + (self.slot.capacity() + self.start.capacity() + self.entries.capacity()) * size_of::<u32>()
     }
 
     /// Adds to particles `lo..lo + force.len()` the loads of their intact bonds, in rank order.
@@ -361,11 +319,7 @@ mod tests {
             sim.check_bond_order();
             breaks.extend_from_slice(sim.bonds_broken_last_step());
         }
-        let p = sim.particles();
-        let mut slot = vec![u32::MAX; p.ids().iter().max().map_or(0, |&m| m as usize + 1)];
-        for (k, &id) in p.ids().iter().enumerate() {
-            slot[id as usize] = k as u32;
-        }
+        let slot = sim.particles().id_slots();
         let keys: Vec<(u32, u32)> = sim
             .bonds()
             .iter()

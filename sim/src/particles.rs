@@ -88,6 +88,16 @@ pub(crate) fn new_layout() -> u64 {
 }
 
 impl Particles {
+    /// The id → storage index table: entry `id` holds its particle's index, `u32::MAX` for an id
+    /// not in use; as long as the largest id.
+    pub(crate) fn id_slots(&self) -> Vec<u32> {
+        let mut slot = vec![u32::MAX; self.id.iter().map(|&x| x as usize + 1).max().unwrap_or(0)];
+        for (k, &id) in self.id.iter().enumerate() {
+            slot[id as usize] = k as u32;
+        }
+        slot
+    }
+
     /// Number of particles.
     pub fn len(&self) -> usize {
         self.id.len()

@@ -217,11 +217,7 @@ pub fn particles_vtp_bytes(sim: &Simulation, header: VtpHeader) -> Vec<u8> {
     let p = sim.particles();
     let n = p.len();
     // Bond count per storage index, through the id → index map.
-    let max_id = p.ids().iter().map(|&x| x as usize + 1).max().unwrap_or(0);
-    let mut slot = vec![u32::MAX; max_id];
-    for (k, &id) in p.ids().iter().enumerate() {
-        slot[id as usize] = k as u32;
-    }
+    let slot = p.id_slots();
     let mut bonds = vec![0i32; n];
     for b in sim.bonds() {
         let (i, j) = b.ids();
