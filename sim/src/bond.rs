@@ -192,7 +192,8 @@ pub enum BreakMode {
 }
 
 /// One intact bond. Loads are those acting on the lower-id particle *i*, in the current bond frame.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// Equality compares its state, not the scratch of its last advance.
+#[derive(Debug, Clone, Copy)]
 pub struct Bond {
     pub(crate) i: u32,
     pub(crate) j: u32,
@@ -202,6 +203,9 @@ pub struct Bond {
     pub(crate) ft: Vec3,
     pub(crate) mn: f64,
     pub(crate) mb: Vec3,
+    /// r_i + r_j − |d| at the last advance (m; negative for a gap): the contact arms of the loads
+    /// ([`Bond::torque_on`]). Scratch: a restored bond gets it at its next advance.
+    pub(crate) overlap: f64,
 }
 
 /// Kinematics of a bonded pair at one evaluation (crate internal).
@@ -219,6 +223,23 @@ pub(crate) struct BondKinematics {
     pub wmean: Vec3,
 }
 
+impl PartialEq for Bond {
+    fn eq(&self, o: &Bond) -> bool {
+        let Bond {
+            i,
+            j,
+            radius,
+            normal,
+            fn_,
+            ft,
+            mn,
+            mb,
+            overlap: _,
+        } = *self;
+        (i, j, radius, normal, fn_, ft, mn, mb) == (o.i, o.j, o.radius, o.normal, o.fn_, o.ft, o.mn, o.mb)
+    }
+}
+
 impl Bond {
     /// A stress-free bond between particles with ids `i` < `j`, normal `n`, disk radius `radius`.
     pub(crate) fn new(i: u32, j: u32, n: Vec3, radius: f64) -> Self {
@@ -231,6 +252,7 @@ impl Bond {
             ft: Vec3::ZERO,
             mn: 0.0,
             mb: Vec3::ZERO,
+            overlap: 0.0,
         }
     }
 
@@ -287,6 +309,21 @@ impl Bond {
     /// Total force the bond exerts on the lower-id particle (N).
     pub fn force(&self) -> Vec3 {
         self.ft - self.normal * self.fn_
+    }
+
+    /// Torque of the last advance on the particle at `end` (0: *i*, 1: *j*) of radius `radius`
+    /// (N·m): the shear force's about its centre, at the contact arm r − overlap/2 along the
+    /// normal, plus the twisting and bending moments (with the sign of that end).
+    pub(crate) fn torque_on(&self, end: u32, radius: f64) -> Vec3 {
+        let n = self.normal;
+        let m = n * self.mn + self.mb;
+        let tf = n.cross(self.ft);
+        let arm = radius - 0.5 * self.overlap;
+        if end == 0 {
+            tf * arm + m
+        } else {
+            tf * arm - m
+        }
     }
 
     /// Maximum normal stress σ = −Fn/A + |Mb|RB/I (Pa; tension positive).
@@ -363,34 +400,23 @@ pub(crate) struct BondInputs<'a> {
     pub per: &'a Periodic,
 }
 
-/// One bond's step: its loads on its particles, and whether it broke (crate internal).
-#[derive(Debug, Clone, Copy, Default)]
-pub(crate) struct BondLoad {
-    /// Force on i (−force on j), N.
-    pub force: Vec3,
-    /// Torques on i and j, N·m.
-    pub torque_i: Vec3,
-    pub torque_j: Vec3,
-    /// Whether the bond holds (its loads apply); false for a broken one.
-    pub intact: bool,
-    pub broke: Option<BreakMode>,
-}
-
-/// Advances `bond`, whose particles are in slots `ends`, by `dt` on the particles of `c` and
-/// writes its loads to `out`.
-pub(crate) fn advance(bond: &mut Bond, ends: [u32; 2], c: &BondInputs<'_>, dt: f64, out: &mut BondLoad) {
+/// Advances `bond`, whose particles are in slots `ends`, by `dt` on the particles of `c`; returns
+/// how it broke, if it did. Its loads are then [`Bond::force`] and [`Bond::torque_on`].
+pub(crate) fn advance(bond: &mut Bond, ends: [u32; 2], c: &BondInputs<'_>, dt: f64) -> Option<BreakMode> {
     let pp = c.p;
     let (i, j) = (ends[0] as usize, ends[1] as usize);
-    // The table cannot change after construction, so a formed bond always finds its parameters.
+    // The table cannot change after construction, so a formed bond always finds its parameters;
+    // were one not to, it would carry no load.
     let Some(params) = c.materials.bond(pp.material[i], pp.material[j]) else {
-        *out = BondLoad::default();
-        return;
+        (bond.fn_, bond.ft, bond.mn, bond.mb) = (0.0, Vec3::ZERO, 0.0, Vec3::ZERO);
+        return None;
     };
     let d = c.per.min_image(pp.position[j] - pp.position[i]);
     let dist = d.norm();
     // Coincident centres (or NaN, reported by the NaN check): keep the previous normal.
     let n = d.normalized_fast().unwrap_or(bond.normal);
     let overlap = pp.radius[i] + pp.radius[j] - dist;
+    bond.overlap = overlap;
     let (arm_i, arm_j) = (pp.radius[i] - 0.5 * overlap, pp.radius[j] - 0.5 * overlap);
     // Velocities are mid-step values: take the contact arms along the mid-step normal.
     let n_mid = (bond.normal + n).normalized_fast().unwrap_or(n);
@@ -402,16 +428,7 @@ pub(crate) fn advance(bond: &mut Bond, ends: [u32; 2], c: &BondInputs<'_>, dt: f
         wrel: pp.angular_velocity[i] - pp.angular_velocity[j],
         wmean: (pp.angular_velocity[i] + pp.angular_velocity[j]) * 0.5,
     };
-    let broke = bond.update(params, &kin, dt);
-    let m = n * bond.mn + bond.mb;
-    let tf = n.cross(bond.ft);
-    *out = BondLoad {
-        force: bond.force(),
-        torque_i: tf * arm_i + m,
-        torque_j: tf * arm_j - m,
-        intact: broke.is_none(),
-        broke,
-    };
+    bond.update(params, &kin, dt)
 }
 
 /// Rotation vector (axis × angle) of the shortest rotation taking unit `a` to unit `b`.

@@ -7,11 +7,10 @@
 //! stresses (so a NaN from any input is the scalar step's NaN too). In a bonded bed that is almost
 //! never, and the bits are the same either way.
 
-use crate::bond::{advance, Bond, BondInputs, BondLoad};
+use crate::bond::{advance, Bond, BondInputs, BreakMode};
 use crate::lanes::LANES;
 #[cfg(target_arch = "x86_64")]
 use crate::{
-    bond::BreakMode,
     lanes::{L, L3},
     vec3::Vec3,
 };
@@ -68,9 +67,8 @@ struct Out {
     mb: L3,
     fn_: L,
     mn: L,
-    force: L3,
-    torque_i: L3,
-    torque_j: L3,
+    /// r_i + r_j − |d|.
+    overlap: L,
 }
 
 /// The eight-lane step that runs here, if any.
@@ -81,10 +79,16 @@ fn covered() -> Option<crate::lanes::Isa> {
     crate::lanes::available()
 }
 
-/// Advances every bond of `bonds` (its particles in the slots at the same place of `ends`) by `dt`
-/// and writes its loads to the same place of `loads`, eight at a time where the CPU allows, with
-/// the scalar step's bits.
-pub(crate) fn advance_all(bonds: &mut [Bond], ends: &[[u32; 2]], loads: &mut [BondLoad], c: &BondInputs<'_>, dt: f64) {
+/// Advances every bond of `bonds` (its particles in the slots at the same place of `ends`) by `dt`,
+/// eight at a time where the CPU allows, with the scalar step's bits; pushes to `broke` the index
+/// and mode of each that broke, in increasing index.
+pub(crate) fn advance_all(
+    bonds: &mut [Bond],
+    ends: &[[u32; 2]],
+    c: &BondInputs<'_>,
+    dt: f64,
+    broke: &mut Vec<(usize, BreakMode)>,
+) {
     let isa = covered();
     let split = if isa.is_some() {
         bonds.len() - bonds.len() % LANES
@@ -96,9 +100,8 @@ pub(crate) fn advance_all(bonds: &mut [Bond], ends: &[[u32; 2]], loads: &mut [Bo
         let (mut batch, mut out) = (Batch::default(), Out::default());
         let chunks = bonds[..split]
             .chunks_exact_mut(LANES)
-            .zip(ends[..split].chunks_exact(LANES))
-            .zip(loads[..split].chunks_exact_mut(LANES));
-        for ((bs, es), ls) in chunks {
+            .zip(ends[..split].chunks_exact(LANES));
+        for (batch_no, (bs, es)) in chunks.enumerate() {
             let mut have = 0u8;
             for (l, (bond, &e)) in bs.iter().zip(es).enumerate() {
                 if gather(bond, e, c, l, &mut batch).is_some() {
@@ -113,11 +116,14 @@ pub(crate) fn advance_all(bonds: &mut [Bond], ends: &[[u32; 2]], loads: &mut [Bo
                 }
             };
             let wide = have & out.ok;
-            for (l, ((bond, load), &e)) in bs.iter_mut().zip(ls.iter_mut()).zip(es).enumerate() {
-                if wide & (1 << l) != 0 {
-                    *load = scatter(bond, &out, l);
+            for (l, (bond, &e)) in bs.iter_mut().zip(es).enumerate() {
+                let mode = if wide & (1 << l) != 0 {
+                    scatter(bond, &out, l)
                 } else {
-                    advance(bond, e, c, dt, load);
+                    advance(bond, e, c, dt)
+                };
+                if let Some(mode) = mode {
+                    broke.push((batch_no * LANES + l, mode));
                 }
             }
             #[cfg(test)]
@@ -127,8 +133,10 @@ pub(crate) fn advance_all(bonds: &mut [Bond], ends: &[[u32; 2]], loads: &mut [Bo
             }
         }
     }
-    for ((bond, load), &e) in bonds[split..].iter_mut().zip(&mut loads[split..]).zip(&ends[split..]) {
-        advance(bond, e, c, dt, load);
+    for (k, (bond, &e)) in bonds.iter_mut().zip(ends).enumerate().skip(split) {
+        if let Some(mode) = advance(bond, e, c, dt) {
+            broke.push((k, mode));
+        }
     }
 }
 
@@ -166,25 +174,18 @@ fn gather(bond: &Bond, [i, j]: [u32; 2], c: &BondInputs<'_>, l: usize, b: &mut B
 }
 
 #[cfg(target_arch = "x86_64")]
-/// Writes lane `l`'s new state to `bond` and returns its loads.
-fn scatter(bond: &mut Bond, o: &Out, l: usize) -> BondLoad {
+/// Writes lane `l`'s new state to `bond` and returns how it broke, if it did.
+fn scatter(bond: &mut Bond, o: &Out, l: usize) -> Option<BreakMode> {
     bond.normal = get3(&o.normal, l);
     bond.ft = get3(&o.ft, l);
     bond.mb = get3(&o.mb, l);
-    (bond.fn_, bond.mn) = (o.fn_[l], o.mn[l]);
-    let broke = if o.broke_normal & (1 << l) != 0 {
+    (bond.fn_, bond.mn, bond.overlap) = (o.fn_[l], o.mn[l], o.overlap[l]);
+    if o.broke_normal & (1 << l) != 0 {
         Some(BreakMode::Normal)
     } else if o.broke_shear & (1 << l) != 0 {
         Some(BreakMode::Shear)
     } else {
         None
-    };
-    BondLoad {
-        force: get3(&o.force, l),
-        torque_i: get3(&o.torque_i, l),
-        torque_j: get3(&o.torque_j, l),
-        intact: broke.is_none(),
-        broke,
     }
 }
 
@@ -357,8 +358,6 @@ mod x86 {
                 let broke_normal = gt(sigma, load(&b.sc));
                 ok &= finite(sigma) & finite(tau);
 
-                let m = add3(scale(n, mn), mb);
-                let tf = cross(n, ft);
                 out.ok = ok;
                 out.broke_normal = broke_normal;
                 out.broke_shear = !broke_normal & gt(tau, load(&b.tc));
@@ -367,9 +366,7 @@ mod x86 {
                 store3(mb, &mut out.mb);
                 store(fn_, &mut out.fn_);
                 store(mn, &mut out.mn);
-                store3(sub3(ft, scale(n, fn_)), &mut out.force);
-                store3(add3(scale(tf, arm_i), m), &mut out.torque_i);
-                store3(sub3(scale(tf, arm_j), m), &mut out.torque_j);
+                store(overlap, &mut out.overlap);
             }
         };
     }

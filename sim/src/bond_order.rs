@@ -8,7 +8,7 @@
 //! the bonds in formation order; the thread count does not change it either. Checkpoints hold the
 //! bonds in formation order.
 
-use crate::bond::{Bond, BondLoad};
+use crate::bond::Bond;
 use crate::particles::Particles;
 use crate::vec3::Vec3;
 
@@ -61,6 +61,7 @@ impl BondOrder {
         let added = bonds.len() - self.rank.len();
         if added > 0 {
             self.rank.extend(self.next_rank..self.next_rank + added as u64);
+            self.rank.shrink_to_fit();
             self.next_rank += added as u64;
             self.ready = false;
         }
@@ -148,15 +149,12 @@ impl BondOrder {
         self.ready = false;
     }
 
-    /// Removes the bonds `broken` (indices in increasing order) from a prepared order: the last
-    /// bond takes each one's place (so a break costs its two lists, not a pass over every bond;
-    /// the storage order matters to no sum), and their list entries become [`GONE`].
+    /// Removes the bonds `broken` (indices in increasing order, already
+    /// [`BondOrder::mark_gone`]) from a prepared order: the last bond takes each one's place (so a
+    /// break costs its two lists, not a pass over every bond; the storage order matters to no sum).
     pub(crate) fn remove(&mut self, bonds: &mut Vec<Bond>, broken: &[usize]) {
         debug_assert!(self.ready);
         for &k in broken.iter().rev() {
-            for (end, s) in self.ends[k].into_iter().enumerate() {
-                self.rename(s, (k as u32) << 1 | end as u32, GONE);
-            }
             let last = bonds.len() - 1;
             if k != last {
                 for (end, s) in self.ends[last].into_iter().enumerate() {
@@ -221,9 +219,12 @@ impl BondOrder {
             + (self.slot.capacity() + self.start.capacity() + self.entries.capacity()) * size_of::<u32>()
     }
 
-    /// Adds to particles `lo..lo + force.len()` the loads of their intact bonds, in rank order.
-    /// Needs [`BondOrder::prepare`] since the storage order or the bonds last changed.
-    pub(crate) fn apply(&self, loads: &[BondLoad], lo: usize, force: &mut [Vec3], torque: &mut [Vec3]) {
+    /// Adds to particles `lo..lo + force.len()` (radii `radius`, all particles') the loads of
+    /// their bonds' last advance, in rank order, but for bonds [`BondOrder::mark_gone`]. Each load
+    /// is worked out here, at each end, from the bond's state (no per-bond scratch of loads:
+    /// 72 B a bond, and the same bits). Needs [`BondOrder::prepare`] since the storage order or
+    /// the bonds last changed.
+    pub(crate) fn apply(&self, bonds: &[Bond], radius: &[f64], lo: usize, force: &mut [Vec3], torque: &mut [Vec3]) {
         debug_assert!(self.ready);
         for (k, (f, t)) in force.iter_mut().zip(torque.iter_mut()).enumerate() {
             let (a, b) = (self.start[lo + k] as usize, self.start[lo + k + 1] as usize);
@@ -231,17 +232,24 @@ impl BondOrder {
                 if e == GONE {
                     continue;
                 }
-                let l = &loads[(e >> 1) as usize];
-                if !l.intact {
-                    continue;
-                }
+                let bond = &bonds[(e >> 1) as usize];
                 if e & 1 == 0 {
-                    *f += l.force;
-                    *t += l.torque_i;
+                    *f += bond.force();
                 } else {
-                    *f -= l.force;
-                    *t += l.torque_j;
+                    *f -= bond.force();
                 }
+                *t += bond.torque_on(e & 1, radius[lo + k]);
+            }
+        }
+    }
+
+    /// Takes the bonds `broken` out of the lists, so [`BondOrder::apply`] leaves their loads out;
+    /// [`BondOrder::remove`] then removes them.
+    pub(crate) fn mark_gone(&mut self, broken: &[usize]) {
+        debug_assert!(self.ready);
+        for &k in broken {
+            for (end, s) in self.ends[k].into_iter().enumerate() {
+                self.rename(s, (k as u32) << 1 | end as u32, GONE);
             }
         }
     }

@@ -8,7 +8,7 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
-use crate::bond::{bond_frequencies, Bond, BondCounts, BondInputs, BondLoad, BrokenBond};
+use crate::bond::{bond_frequencies, Bond, BondCounts, BondInputs, BrokenBond};
 use crate::bond_order::BondOrder;
 use crate::boundary::{geometry_forces, GeoCtx, GeoScratch, PlaneContacts};
 use crate::contact::{ContactHistory, ContactOptions, RollingModel};
@@ -200,8 +200,6 @@ struct BondState {
     /// The bonds' storage order (by their particles' slots) and each particle's bonds in
     /// formation order, for the sums.
     order: BondOrder,
-    /// Per bond, the last evaluation's loads (scratch).
-    loads: Vec<BondLoad>,
     broken_total: u64,
     /// Counters and events of the current step.
     formed_step: usize,
@@ -476,7 +474,7 @@ impl Simulation {
             + cap(&self.roll);
         let walls = self.pw_contacts.memory_bytes();
         let b = &self.bonds;
-        let bonds = cap(&b.bonds) + cap(&b.loads) + b.order.memory_bytes();
+        let bonds = cap(&b.bonds) + b.order.memory_bytes();
         particles + self.pp_contacts.memory_bytes() + self.grid.memory_bytes() + walls + bonds
     }
 
@@ -1271,67 +1269,65 @@ fn update_bonds(
     b.order.prepare(&mut b.bonds, p);
     let inputs = BondInputs { p: &*p, materials, per };
     let nb = b.bonds.len();
-    b.loads.resize(nb, BondLoad::default());
     let n = p.len();
-    // The bonds that broke, found while their loads are at hand (a scan of every load after the
-    // parallel loop would keep the other threads waiting).
+    // The bonds that broke, with how, noted by the threads as they find them (a scan of every
+    // bond after the parallel loop would keep the other threads waiting).
     let broke = std::sync::Mutex::new(Vec::new());
     let ends = b.order.ends();
-    let run = |bonds: &mut [Bond], ends: &[[u32; 2]], loads: &mut [BondLoad], lo: usize| {
-        crate::bond_lanes::advance_all(bonds, ends, loads, &inputs, dt);
-        if loads.iter().any(|l| !l.intact) {
+    let run = |bonds: &mut [Bond], ends: &[[u32; 2]], lo: usize| {
+        let mut mine = Vec::new();
+        crate::bond_lanes::advance_all(bonds, ends, &inputs, dt, &mut mine);
+        if !mine.is_empty() {
             let mut broke = broke.lock().unwrap_or_else(|e| e.into_inner());
-            broke.extend(loads.iter().enumerate().filter(|(_, l)| !l.intact).map(|(k, _)| lo + k));
+            broke.extend(mine.into_iter().map(|(k, mode)| (lo + k, mode)));
         }
     };
-    match team {
-        Some(team) if nb >= 1024 => {
-            let (bonds, loads) = (Parts::new(&mut b.bonds), Parts::new(&mut b.loads));
+    let threaded = team.filter(|_| nb >= 1024);
+    match threaded {
+        Some(team) => {
+            let bonds = Parts::new(&mut b.bonds);
             team.each_grain(nb, &|_, lo, hi| {
                 // SAFETY: one piece per grain, and the grains are disjoint.
-                run(
-                    unsafe { bonds.get(lo, hi) },
-                    &ends[lo..hi],
-                    unsafe { loads.get(lo, hi) },
-                    lo,
-                );
+                run(unsafe { bonds.get(lo, hi) }, &ends[lo..hi], lo);
             });
-            let chunk = team.chunk(n);
-            let ranges = p.force.chunks_mut(chunk).zip(p.torque.chunks_mut(chunk)).collect();
-            let (order, loads) = (&b.order, &b.loads);
-            team.map(ranges, |r, (f, t)| order.apply(loads, r * chunk, f, t));
         }
-        _ => {
-            run(&mut b.bonds, ends, &mut b.loads, 0);
-            b.order.apply(&b.loads, 0, &mut p.force, &mut p.torque);
-        }
+        None => run(&mut b.bonds, ends, 0),
     }
     let mut broke = broke.into_inner().unwrap_or_else(|e| e.into_inner());
+    // Grains finish in any order.
+    broke.sort_unstable_by_key(|&(k, _)| k);
+    let broken: Vec<usize> = broke.iter().map(|&(k, _)| k).collect();
+    b.order.mark_gone(&broken);
+    let (order, bonds, radius) = (&b.order, &b.bonds, &p.radius);
+    match threaded {
+        Some(team) => {
+            let chunk = team.chunk(n);
+            let ranges = p.force.chunks_mut(chunk).zip(p.torque.chunks_mut(chunk)).collect();
+            team.map(ranges, |r, (f, t)| order.apply(bonds, radius, r * chunk, f, t));
+        }
+        None => order.apply(bonds, radius, 0, &mut p.force, &mut p.torque),
+    }
     if broke.is_empty() {
         return;
     }
-    // Grains finish in any order.
-    broke.sort_unstable();
     // The step's breaks in formation order, as the bonds were once stored.
     let mut events = Vec::new();
-    for &k in &broke {
-        let (bond, load) = (&b.bonds[k], &b.loads[k]);
-        if let Some(mode) = load.broke {
-            b.broken_total += 1;
-            let e = BrokenBond {
-                ids: (bond.i, bond.j),
-                step,
-                time,
-                mode,
-                normal_stress: bond.normal_stress(),
-                shear_stress: bond.shear_stress(),
-            };
-            events.push((b.order.rank(k), e));
-        }
+    for &(k, mode) in &broke {
+        let bond = &b.bonds[k];
+        b.broken_total += 1;
+        let e = BrokenBond {
+            ids: (bond.i, bond.j),
+            step,
+            time,
+            mode,
+            normal_stress: bond.normal_stress(),
+            shear_stress: bond.shear_stress(),
+        };
+        events.push((b.order.rank(k), e));
     }
     events.sort_unstable_by_key(|e| e.0);
     b.events.extend(events.into_iter().map(|e| e.1));
-    b.order.remove(&mut b.bonds, &broke);
+    b.order.remove(&mut b.bonds, &broken);
 }
 
 /// Forms the bonds of every material pair whose formation time has come and that has not formed yet.
@@ -1407,6 +1403,8 @@ fn form_bonds(
     });
     // Formation order by ids, independent of the storage order.
     b.bonds[start..].sort_unstable_by_key(|x| (x.i, x.j));
+    // Formation is rare and the bonds many: give back what the pushes reserved beyond them.
+    b.bonds.shrink_to_fit();
     b.order.formed(&b.bonds);
     b.order.prepare(&mut b.bonds, p);
     b.formed_step += b.bonds.len() - start;
@@ -1493,7 +1491,6 @@ impl Simulation {
             bonds: s.bonds,
             formed: s.bonds_formed,
             active: s.bonds_active,
-            loads: Vec::new(),
             broken_total: s.broken_total,
             formed_step: s.formed_step,
             events: s.events,

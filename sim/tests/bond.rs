@@ -176,6 +176,9 @@ fn tension_breaks_at_sigma_c() {
     let mut sim = pair(breakable(), Vec3::new(0.1, 0.0, 0.0), Vec3::ZERO, Vec3::ZERO);
     let (_, ev, last) = run_to_break(&mut sim, 5000);
     assert_eq!(ev.mode, BreakMode::Normal);
+    // The step it breaks in applies none of its loads.
+    assert_eq!(sim.particles().forces()[0], Vec3::ZERO);
+    assert_eq!(sim.particles().torques()[0], Vec3::ZERO);
     let f_break = -last.normal_force();
     let e = rel(f_break, SIGMA_C * area());
     println!(
