@@ -839,7 +839,10 @@ pub fn diagnose(campaign: &Path, surrogate: &Surrogate, opts: &Options) -> Resul
                 )
             }
             Effect::GainError => (100.0 * th, format!("fold estimates within ±{:.2} %", 100.0 * spread)),
-            _ => (th, format!("fold estimates within ±{spread:.4} {}", e.unit())),
+            _ => (
+                th,
+                format!("fold estimates within ±{spread:.4} {}", crate::svg::unit(e.unit())),
+            ),
         };
         thetas.push(th);
         cands.push(Candidate {

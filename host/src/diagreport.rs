@@ -129,17 +129,32 @@ pub fn write_diagnosis(d: &Diagnosis, out: &Path) -> Result<PathBuf> {
     );
     let _ = write!(h, "<div class=\"verdict\"><b>Verdict: {}</b>", esc(&v.effect));
     if let Some(m) = v.magnitude {
-        let _ = write!(h, " — {} {}", svg::num(m), esc(&v.unit));
+        let _ = write!(h, " — {} {}", svg::num(m), esc(&svg::unit(&v.unit)));
     }
     if let Some(f) = v.frequency_hz {
         let _ = write!(h, " at {f:.1} Hz");
     }
-    let _ = write!(
-        h,
-        "<br>{}<br><i>Extension:</i> {}</div>",
-        esc(&v.summary),
-        esc(&v.extension)
-    );
+    // With an effect named, its gain and caveats (the summary repeats the name and magnitude).
+    let said = if v.magnitude.is_none() {
+        v.summary.clone()
+    } else {
+        let gain = d.gain.describe();
+        let mut c = gain.chars();
+        let mut t: String = c.next().into_iter().flat_map(char::to_uppercase).chain(c).collect();
+        t.push('.');
+        if !v.alternatives.is_empty() {
+            let _ = write!(
+                t,
+                " This campaign cannot tell it from {} (a wider spread of speeds, depths and moistures can).",
+                v.alternatives.join(", ")
+            );
+        }
+        if v.unexplained {
+            t.push_str(" A residual beyond noise remains unexplained.");
+        }
+        t
+    };
+    let _ = write!(h, "<br>{}<br><i>Extension:</i> {}</div>", esc(&said), esc(&v.extension));
     let g = &d.gain;
     let _ = write!(
         h,
@@ -199,7 +214,7 @@ pub fn write_diagnosis(d: &Diagnosis, out: &Path) -> Result<PathBuf> {
         .map(|c| (c.effect.clone(), c.delta_aic.max(0.0)))
         .collect();
     h.push_str(&svg::bars(
-        "ΔAIC against the plain simulation (segment means)",
+        "ΔAIC against the plain simulation (segment means; vibration is judged on the spectrum)",
         &items,
         &[("threshold".to_string(), 10.0)],
     ));
@@ -210,13 +225,13 @@ pub fn write_diagnosis(d: &Diagnosis, out: &Path) -> Result<PathBuf> {
     for c in &d.candidates {
         let _ = write!(
             h,
-            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{:.3}</td><td>{:.1}</td><td>{:.1}</td><td>{}</td><td style=\"text-align:left\">{}</td></tr>",
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td style=\"text-align:left\">{}</td></tr>",
             esc(&c.effect),
             svg::num(c.magnitude),
-            esc(&c.unit),
-            c.score,
-            c.delta_aic,
-            c.heldout_t,
+            esc(&svg::unit(&c.unit)),
+            svg::fixed(c.score, 3),
+            svg::fixed(c.delta_aic, 1),
+            svg::fixed(c.heldout_t, 1),
             if c.significant { "yes" } else { "no" },
             esc(&c.evidence)
         );
@@ -243,7 +258,7 @@ pub fn write_diagnosis(d: &Diagnosis, out: &Path) -> Result<PathBuf> {
             "<tr><td>{}</td><td>{} N/({})</td><td>{}</td><td>{}</td></tr>",
             esc(&t.covariate),
             svg::num(t.slope),
-            esc(&t.unit),
+            esc(&svg::unit(&t.unit)),
             svg::num(t.slope_se),
             svg::num(t.p)
         );

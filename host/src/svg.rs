@@ -11,9 +11,11 @@ pub fn esc(s: &str) -> String {
         .replace('"', "&quot;")
 }
 
-/// Formats a number compactly for axis labels.
+/// Formats a number compactly for axis labels and tables ("—" for NaN or infinite: no value).
 pub fn num(x: f64) -> String {
-    if x == 0.0 {
+    if !x.is_finite() {
+        "—".into()
+    } else if x == 0.0 {
         "0".into()
     } else if x.abs() >= 1e4 || x.abs() < 1e-3 {
         format!("{x:.2e}")
@@ -21,6 +23,84 @@ pub fn num(x: f64) -> String {
         let s = format!("{x:.3}");
         s.trim_end_matches('0').trim_end_matches('.').to_string()
     }
+}
+
+/// `x` with `decimals` decimals, or "—" when it is NaN or infinite (tables).
+pub fn fixed(x: f64, decimals: usize) -> String {
+    if x.is_finite() {
+        format!("{x:.decimals$}")
+    } else {
+        "—".into()
+    }
+}
+
+/// A unit for reading: exponents raised ("s2" → "s²", "m-4" → "m⁻⁴") and the factors of a
+/// product joined by "·" ("N s2 m-2" → "N·s²·m⁻²"); anything that is not a plain product of
+/// symbols ("% (wet basis)", "N/K") is left as it is.
+pub fn unit(u: &str) -> String {
+    let factor = |t: &str| {
+        let k = t.find(|c: char| c == '-' || c.is_ascii_digit()).unwrap_or(t.len());
+        let (sym, exp) = t.split_at(k);
+        let exp_ok = exp.is_empty() || exp.trim_start_matches('-').chars().all(|c| c.is_ascii_digit()) && exp != "-";
+        (!sym.is_empty() && sym.chars().all(char::is_alphabetic) && exp_ok).then(|| {
+            let sup: String = exp
+                .chars()
+                .map(|c| match c {
+                    '-' => '⁻',
+                    d => ['⁰', '¹', '²', '³', '⁴', '⁵', '⁶', '⁷', '⁸', '⁹'][d as usize - '0' as usize],
+                })
+                .collect();
+            format!("{sym}{sup}")
+        })
+    };
+    let parts: Option<Vec<String>> = u.split(' ').map(factor).collect();
+    match parts {
+        Some(p) if !p.is_empty() => p.join("·"),
+        _ => u.to_string(),
+    }
+}
+
+/// Axis ticks over [lo, hi]: multiples of a step of 1, 2 or 5 × 10ᵏ, about `target` of them
+/// (at least two when the range is finite and not empty), with their labels all given the
+/// step's decimals.
+pub fn ticks(lo: f64, hi: f64, target: usize) -> Vec<(f64, String)> {
+    let span = hi - lo;
+    if !(span.is_finite() && span > 0.0) {
+        return if lo.is_finite() {
+            vec![(lo, num(lo))]
+        } else {
+            Vec::new()
+        };
+    }
+    let raw = span / target.max(1) as f64;
+    let mag = 10f64.powf(raw.log10().floor());
+    // The step whose number of intervals is nearest the target (the larger step on a tie).
+    let step = [10.0, 5.0, 2.0, 1.0]
+        .iter()
+        .map(|m| m * mag)
+        .min_by(|a, b| {
+            (span / a - target as f64)
+                .abs()
+                .total_cmp(&(span / b - target as f64).abs())
+        })
+        .unwrap_or(mag);
+    let sci = step.abs() >= 1e5 || step.abs() < 1e-4;
+    let decimals = (-step.log10().floor()).max(0.0) as usize;
+    let label = |x: f64| {
+        if sci {
+            format!("{x:.1e}")
+        } else {
+            // A tick on zero prints "0", not "-0.0".
+            format!("{:.decimals$}", if x.abs() < 0.5 * step { 0.0 } else { x })
+        }
+    };
+    let first = (lo / step).ceil() as i64;
+    let last = (hi / step).floor() as i64;
+    (first..=last.max(first))
+        .map(|k| k as f64 * step)
+        .filter(|&x| x <= hi + 1e-9 * span)
+        .map(|x| (x, label(x)))
+        .collect()
 }
 
 const W: f64 = 560.0;
@@ -42,7 +122,9 @@ fn frame(title: &str, height: f64) -> String {
 /// Horizontal bars (label, value ≥ 0), largest first as given, with vertical reference lines
 /// (label, value) — a Pareto chart of |t| values with the t and Bonferroni limits.
 pub fn bars(title: &str, items: &[(String, f64)], lines: &[(String, f64)]) -> String {
-    let height = T + B + 13.0 * lines.len() as f64 + 22.0 * items.len().max(1) as f64;
+    // Below the bars: the value axis, then one row per line label.
+    let axis = T + 22.0 * items.len().max(1) as f64;
+    let height = axis + 14.0 + B + 13.0 * lines.len() as f64;
     let mut s = frame(title, height);
     let max = items
         .iter()
@@ -62,6 +144,18 @@ pub fn bars(title: &str, items: &[(String, f64)], lines: &[(String, f64)]) -> St
             L + 80.0,
             y,
             (sx(*v) - L - 80.0).max(0.0)
+        );
+    }
+    for (x, label) in ticks(0.0, max, 5) {
+        let _ = write!(
+            s,
+            "<line x1=\"{0:.1}\" y1=\"{1:.1}\" x2=\"{0:.1}\" y2=\"{2:.1}\" stroke=\"#888\"/>\
+             <text x=\"{0:.1}\" y=\"{3:.1}\" text-anchor=\"middle\" fill=\"#555\">{4}</text>",
+            sx(x),
+            axis,
+            axis + 4.0,
+            axis + 15.0,
+            esc(&label)
         );
     }
     for (n, (label, v)) in lines.iter().enumerate() {
@@ -128,18 +222,28 @@ pub fn plot(title: &str, xlabel: &str, ylabel: &str, series: &[Series<'_>]) -> S
         W - L - R,
         H - T - B
     );
-    for k in 0..=4 {
-        let fx = x0 + (x1 - x0) * k as f64 / 4.0;
-        let fy = y0 + (y1 - y0) * k as f64 / 4.0;
+    // Light grid lines at the ticks, labels outside the frame.
+    for (x, label) in ticks(x0, x1, 6) {
         let _ = write!(
             s,
-            "<text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"middle\">{}</text><text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"end\">{}</text>",
-            sx(fx),
+            "<line x1=\"{0:.1}\" y1=\"{T}\" x2=\"{0:.1}\" y2=\"{1:.1}\" stroke=\"#e4e4e4\"/>\
+             <text x=\"{0:.1}\" y=\"{2:.1}\" text-anchor=\"middle\">{3}</text>",
+            sx(x),
+            H - B,
             H - B + 14.0,
-            num(fx),
+            esc(&label)
+        );
+    }
+    for (y, label) in ticks(y0, y1, 5) {
+        let _ = write!(
+            s,
+            "<line x1=\"{L}\" y1=\"{0:.1}\" x2=\"{1:.1}\" y2=\"{0:.1}\" stroke=\"#e4e4e4\"/>\
+             <text x=\"{2:.1}\" y=\"{3:.1}\" text-anchor=\"end\">{4}</text>",
+            sy(y),
+            W - R,
             L - 4.0,
-            sy(fy) + 4.0,
-            num(fy)
+            sy(y) + 4.0,
+            esc(&label)
         );
     }
     let _ = write!(
@@ -153,6 +257,16 @@ pub fn plot(title: &str, xlabel: &str, ylabel: &str, series: &[Series<'_>]) -> S
         (T + H - B) / 2.0,
         esc(ylabel)
     );
+    // The legend's backdrop, so the curves under it do not cross its text.
+    let widest = series.iter().map(|x| x.label.chars().count()).max().unwrap_or(0) as f64;
+    let legend_backdrop = format!(
+        "<rect x=\"{:.1}\" y=\"{:.1}\" width=\"{:.1}\" height=\"{:.1}\" fill=\"#fff\" opacity=\"0.8\"/>",
+        L + 4.0,
+        T + 3.0,
+        24.0 + 6.5 * widest,
+        14.0 * series.len() as f64 + 2.0
+    );
+    let mut legend = String::new();
     for (k, ser) in series.iter().enumerate() {
         let ok: Vec<&(f64, f64)> = ser
             .points
@@ -179,7 +293,7 @@ pub fn plot(title: &str, xlabel: &str, ylabel: &str, series: &[Series<'_>]) -> S
             }
         }
         let _ = write!(
-            s,
+            legend,
             "<rect x=\"{:.1}\" y=\"{:.1}\" width=\"10\" height=\"10\" fill=\"{}\"/><text x=\"{:.1}\" y=\"{:.1}\">{}</text>",
             L + 8.0,
             T + 6.0 + 14.0 * k as f64,
@@ -188,6 +302,10 @@ pub fn plot(title: &str, xlabel: &str, ylabel: &str, series: &[Series<'_>]) -> S
             T + 15.0 + 14.0 * k as f64,
             esc(ser.label)
         );
+    }
+    if !series.is_empty() {
+        s.push_str(&legend_backdrop);
+        s.push_str(&legend);
     }
     s.push_str("</svg>");
     s
@@ -276,4 +394,58 @@ pub fn heatmap(
     );
     s.push_str("</svg>");
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ticks_are_round_and_cover_the_range() {
+        let (lo, hi) = (47.138, 53.061);
+        let t = ticks(lo, hi, 5);
+        let v: Vec<f64> = t.iter().map(|x| x.0).collect();
+        let l: Vec<&str> = t.iter().map(|x| x.1.as_str()).collect();
+        assert_eq!(l, ["48", "49", "50", "51", "52", "53"]);
+        assert_eq!(v, [48.0, 49.0, 50.0, 51.0, 52.0, 53.0]);
+        let l: Vec<String> = ticks(2.042, 27.043, 6).into_iter().map(|x| x.1).collect();
+        assert_eq!(l, ["5", "10", "15", "20", "25"]);
+        let l: Vec<String> = ticks(-0.013, 0.021, 5).into_iter().map(|x| x.1).collect();
+        assert_eq!(l, ["-0.01", "0.00", "0.01", "0.02"]);
+        // Over many ranges: a step of 1, 2 or 5 × 10ᵏ, every tick inside, 2…9 of them.
+        let mut x = 0.37f64;
+        for k in 0..2000 {
+            x = (x * 7.31 + 0.113).fract();
+            let lo = (x - 0.5) * 10f64.powi(k % 13 - 6);
+            let hi = lo + (0.01 + x) * 10f64.powi((k * 7) % 11 - 5);
+            let t = ticks(lo, hi, 5);
+            assert!((2..=9).contains(&t.len()), "{lo} … {hi}: {t:?}");
+            assert!(t
+                .iter()
+                .all(|p| p.0 >= lo - 1e-12 * (hi - lo).abs() && p.0 <= hi + 1e-9 * (hi - lo)));
+            let step = t[1].0 - t[0].0;
+            let m = step / 10f64.powf(step.log10().floor());
+            // The step read back from two ticks carries their rounding, large when they are
+            // far from zero against it.
+            let tol = 1e-6 + 1e-14 * lo.abs().max(hi.abs()) / step;
+            assert!(
+                [1.0, 2.0, 5.0, 10.0].iter().any(|&n| (m - n).abs() < tol),
+                "{lo} … {hi}: step {step}"
+            );
+        }
+        assert_eq!(ticks(3.0, 3.0, 5).len(), 1);
+        assert!(ticks(f64::NAN, 1.0, 5).is_empty());
+    }
+
+    #[test]
+    fn units_read_as_written_by_hand() {
+        assert_eq!(unit("N s2 m-2"), "N·s²·m⁻²");
+        assert_eq!(unit("kg m-4"), "kg·m⁻⁴");
+        assert_eq!(unit("m"), "m");
+        assert_eq!(unit("% (wet basis)"), "% (wet basis)");
+        assert_eq!(unit("N/K"), "N/K");
+        assert_eq!(unit(""), "");
+        assert_eq!(fixed(f64::NAN, 1), "—");
+        assert_eq!(num(f64::INFINITY), "—");
+    }
 }
