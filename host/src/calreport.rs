@@ -9,7 +9,7 @@ use shovel_sim::doe::fit::AnovaRow;
 use shovel_sim::doe::optimise::Surface;
 
 use crate::calibrate::Calibration;
-use crate::svg::{bars, esc, heatmap, num, plot, Series};
+use crate::svg::{bars, esc, heatmap, num, plot, strips, Series, Strip};
 
 fn opt(x: Option<f64>) -> String {
     x.map_or("—".into(), num)
@@ -251,11 +251,41 @@ pub fn html(cal: &Calibration) -> String {
     s
 }
 
-/// Every verification round of every target: the aim the surface was solved for, its
-/// prediction, the replicates and their mean, so a refinement can be followed.
+/// Every verification round of every target: a strip chart of each target's rounds (every
+/// replicate, the mean and its 95 % interval, the target and its tolerance band), then a table of
+/// the aim the surface was solved for, its prediction and the replicates' mean, so a refinement
+/// can be followed; each round's values are one click away.
 fn verification_rounds(s: &mut String, c: &shovel_sim::calibrate::workflow::ChainResult) {
+    s.push_str("<h3>Verification rounds</h3><div>");
+    for t in &c.targets {
+        let rows: Vec<Strip<'_>> = t
+            .rounds
+            .iter()
+            .enumerate()
+            .map(|(k, r)| Strip {
+                label: format!("round {k}, aim {}", num(r.aim)),
+                values: &r.responses,
+                mean: r.mean,
+                half_width: r.ci95,
+            })
+            .collect();
+        let v = t.target.value;
+        let tol = c.tolerance_pct / 100.0 * v.abs();
+        s.push_str(&strips(
+            &format!(
+                "{}: target {} ± {} % (band), every replicate, mean and 95 % interval",
+                t.target.name,
+                num(v),
+                num(c.tolerance_pct)
+            ),
+            "response",
+            &rows,
+            v,
+            (v - tol, v + tol),
+        ));
+    }
     s.push_str(
-        "<h3>Verification rounds</h3><table><tr><th>set</th><th>round</th><th>aim</th><th>predicted</th>\
+        "</div><table><tr><th>set</th><th>round</th><th>aim</th><th>predicted</th>\
          <th>replicates</th><th>mean</th><th>SD</th><th>error %</th></tr>",
     );
     for t in &c.targets {
@@ -263,10 +293,11 @@ fn verification_rounds(s: &mut String, c: &shovel_sim::calibrate::workflow::Chai
             let reps: Vec<String> = r.responses.iter().map(|v| num(*v)).collect();
             let _ = write!(
                 s,
-                "<tr><td>{}</td><td>{k}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{:.2}</td></tr>",
+                "<tr><td>{}</td><td>{k}</td><td>{}</td><td>{}</td><td style=\"text-align:left\"><details><summary>{}</summary>{}</details></td><td>{}</td><td>{}</td><td>{:.2}</td></tr>",
                 esc(&t.target.name),
                 num(r.aim),
                 num(r.predicted),
+                reps.len(),
                 reps.join(", "),
                 num(r.mean),
                 r.sd.map(num).unwrap_or_else(|| "—".into()),

@@ -311,6 +311,109 @@ pub fn plot(title: &str, xlabel: &str, ylabel: &str, series: &[Series<'_>]) -> S
     s
 }
 
+/// One row of a strip chart: a sample's values, with its mean and the half-width of its
+/// interval.
+pub struct Strip<'a> {
+    /// Row label.
+    pub label: String,
+    /// The values, one dot each.
+    pub values: &'a [f64],
+    /// Their mean.
+    pub mean: f64,
+    /// Half-width of the mean's interval, if there is one.
+    pub half_width: Option<f64>,
+}
+
+/// A strip chart: one row of dots per sample (spread vertically so equal values stay visible),
+/// its mean and interval in black, a `target` line and a shaded `band` about it.
+pub fn strips(title: &str, xlabel: &str, rows: &[Strip<'_>], target: f64, band: (f64, f64)) -> String {
+    const ROW: f64 = 28.0;
+    let label_w = 120.0;
+    let height = T + B + ROW * rows.len().max(1) as f64;
+    let mut s = frame(title, height);
+    let (mut x0, mut x1) = (band.0.min(target), band.1.max(target));
+    for v in rows.iter().flat_map(|r| r.values.iter()).filter(|v| v.is_finite()) {
+        (x0, x1) = (x0.min(*v), x1.max(*v));
+    }
+    if !(x0.is_finite() && x1.is_finite()) || x1 - x0 < 1e-300 {
+        (x0, x1) = (target - 1.0, target + 1.0);
+    }
+    let pad = 0.03 * (x1 - x0);
+    let (x0, x1) = (x0 - pad, x1 + pad);
+    let (left, right, bottom) = (label_w, W - R, height - B);
+    let sx = |x: f64| left + (right - left) * (x - x0) / (x1 - x0);
+    let _ = write!(
+        s,
+        "<rect x=\"{:.1}\" y=\"{T}\" width=\"{:.1}\" height=\"{:.1}\" fill=\"#e3f2e1\"/>",
+        sx(band.0.max(x0)),
+        (sx(band.1.min(x1)) - sx(band.0.max(x0))).max(0.0),
+        bottom - T
+    );
+    for (x, label) in ticks(x0, x1, 6) {
+        let _ = write!(
+            s,
+            "<line x1=\"{0:.1}\" y1=\"{T}\" x2=\"{0:.1}\" y2=\"{1:.1}\" stroke=\"#e4e4e4\"/>\
+             <text x=\"{0:.1}\" y=\"{2:.1}\" text-anchor=\"middle\">{3}</text>",
+            sx(x),
+            bottom,
+            bottom + 14.0,
+            esc(&label)
+        );
+    }
+    for (k, r) in rows.iter().enumerate() {
+        let yc = T + ROW * (k as f64 + 0.5);
+        let _ = write!(
+            s,
+            "<text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"end\">{}</text>",
+            left - 6.0,
+            yc + 4.0,
+            esc(&r.label)
+        );
+        for (n, v) in r.values.iter().enumerate().filter(|(_, v)| v.is_finite()) {
+            // A fixed spread by index (the golden-ratio sequence), not random: the same report twice.
+            let dy = ((n as f64 * 0.618_034).fract() - 0.5) * (ROW - 10.0);
+            let _ = write!(
+                s,
+                "<circle cx=\"{:.1}\" cy=\"{:.1}\" r=\"2.2\" fill=\"#4a7ab7\" opacity=\"0.6\"/>",
+                sx(*v),
+                yc + dy
+            );
+        }
+        if r.mean.is_finite() {
+            if let Some(h) = r.half_width.filter(|h| h.is_finite()) {
+                let _ = write!(
+                    s,
+                    "<line x1=\"{:.1}\" y1=\"{yc:.1}\" x2=\"{:.1}\" y2=\"{yc:.1}\" stroke=\"#000\" stroke-width=\"2.5\"/>",
+                    sx(r.mean - h),
+                    sx(r.mean + h)
+                );
+            }
+            let _ = write!(
+                s,
+                "<line x1=\"{0:.1}\" y1=\"{1:.1}\" x2=\"{0:.1}\" y2=\"{2:.1}\" stroke=\"#000\" stroke-width=\"2.5\"/>",
+                sx(r.mean),
+                yc - 9.0,
+                yc + 9.0
+            );
+        }
+    }
+    let _ = write!(
+        s,
+        "<line x1=\"{0:.1}\" y1=\"{T}\" x2=\"{0:.1}\" y2=\"{1:.1}\" stroke=\"#c33\" stroke-dasharray=\"4 3\"/>\
+         <rect x=\"{left}\" y=\"{T}\" width=\"{2:.1}\" height=\"{3:.1}\" fill=\"none\" stroke=\"#888\"/>\
+         <text x=\"{4:.1}\" y=\"{5:.1}\" text-anchor=\"middle\">{6}</text>",
+        sx(target),
+        bottom,
+        right - left,
+        bottom - T,
+        (left + right) / 2.0,
+        height - 12.0,
+        esc(xlabel)
+    );
+    s.push_str("</svg>");
+    s
+}
+
 /// A heat map of `f` over [x0, x1] × [y0, y1] on an n × n grid, with marked contour cells where
 /// `f` crosses any of `levels`.
 #[allow(clippy::too_many_arguments)]

@@ -57,6 +57,9 @@ print(n)
     // The report and the parameter sets.
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();
     assert!(html.contains("<svg") && html.contains("Lack of Fit") && html.contains("Pareto"));
+    // Every target's verification rounds as a strip chart, with its tolerance band.
+    assert_eq!(html.matches("every replicate, mean and 95 % interval").count(), 6);
+    assert_eq!(html.matches("<svg").count(), html.matches("</svg>").count());
     let params: toml::Value = toml::from_str(&std::fs::read_to_string(out.join("parameters.toml")).unwrap()).unwrap();
     assert_eq!(params["set"].as_array().unwrap().len(), 6);
     assert!(params["moisture_model"]["curves"].as_array().unwrap().len() == 4);

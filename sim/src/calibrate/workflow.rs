@@ -256,6 +256,8 @@ pub struct ChainResult {
     pub targets: Vec<TargetResult>,
     /// Verification runs taken from the store instead of executed.
     pub verify_resumed: usize,
+    /// The tolerance the verified means were held to ([`ChainOptions::tolerance_pct`], %).
+    pub tolerance_pct: f64,
 }
 
 /// Progress reports: (stage, finished runs, runs in the stage).
@@ -903,5 +905,6 @@ pub fn run_chain(
         bbd,
         targets,
         verify_resumed,
+        tolerance_pct: options.tolerance_pct,
     })
 }
