@@ -512,3 +512,56 @@ fn misses_that_each_hide_in_their_scatter_but_lean_one_way_are_re_aimed_together
         );
     }
 }
+
+/// Verification runs of a chain, over every target and round.
+fn verification_runs(r: &ChainResult) -> usize {
+    r.targets
+        .iter()
+        .flat_map(|t| &t.rounds)
+        .map(|x| x.responses.len())
+        .sum()
+}
+
+/// The study's repose chain in miniature: the smooth `angle` (exactly what a quadratic fits) with a
+/// heap's scatter (SD 3.3° per run, so the Box–Behnken surface's 15 single runs leave it off by
+/// about a degree) and the plan's verification (107 replicates in batches of 20, four re-aims),
+/// over 40 noise seeds: every target ends within the tolerance or says why not, and the chain's
+/// cost is printed (docs/calibration.md: what the 3-hour goal needs).
+#[test]
+fn the_repose_chain_in_miniature_re_aims_where_the_scatter_moved_the_surface() {
+    let opts = ChainOptions {
+        verify_replicates: 107,
+        verify_batch: 20,
+        refine_rounds: 4,
+        ..ChainOptions::default()
+    };
+    let chains = 40u64;
+    let (mut runs, mut missed, mut reaims) = (0, 0, 0);
+    for rep in 0..chains {
+        let exp = move |x: &[f64], seed: u64| -> Result<f64, String> {
+            Ok(angle(x) + 3.3 * normal(seed ^ rep.wrapping_mul(0x9e37_79b9_7f4a_7c15)))
+        };
+        let mut store = RunStore::in_memory();
+        let r = run_chain(&factors(), &targets(), &exp, &mut store, &opts, &|_, _, _| {}).unwrap();
+        runs += verification_runs(&r);
+        for t in &r.targets {
+            reaims += t.rounds.len() - 1;
+            if t.relative_error_pct > opts.tolerance_pct {
+                missed += 1;
+                assert!(
+                    t.note.is_some(),
+                    "{}: missed by {:.2} % without a note",
+                    t.target.name,
+                    t.relative_error_pct
+                );
+            }
+        }
+    }
+    assert!(reaims > 0, "no re-aims: the scatter does not move the surface");
+    eprintln!(
+        "per chain on average: {:.0} verification runs, {:.2} re-aims, {:.2} of 6 targets outside the tolerance (noted)",
+        runs as f64 / chains as f64,
+        reaims as f64 / chains as f64,
+        missed as f64 / chains as f64
+    );
+}
