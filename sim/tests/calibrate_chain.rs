@@ -523,45 +523,61 @@ fn verification_runs(r: &ChainResult) -> usize {
 }
 
 /// The study's repose chain in miniature: the smooth `angle` (exactly what a quadratic fits) with a
-/// heap's scatter (SD 3.3° per run, so the Box–Behnken surface's 15 single runs leave it off by
+/// heap's scatter (SD 3.3° per run, so the Box–Behnken surface's single runs leave it off by
 /// about a degree) and the plan's verification (107 replicates in batches of 20, four re-aims),
-/// over 40 noise seeds: every target ends within the tolerance or says why not, and the chain's
-/// cost is printed (docs/calibration.md: what the 3-hour goal needs).
+/// over 40 noise seeds, with the Box–Behnken design run once and four times: every target ends
+/// within the tolerance or says why not, the replicated design re-aims less, and the costs are
+/// printed (docs/calibration.md: what the 3-hour goal needs).
 #[test]
-fn the_repose_chain_in_miniature_re_aims_where_the_scatter_moved_the_surface() {
-    let opts = ChainOptions {
-        verify_replicates: 107,
-        verify_batch: 20,
-        refine_rounds: 4,
-        ..ChainOptions::default()
-    };
+fn the_repose_chain_in_miniature_re_aims_less_on_a_replicated_box_behnken() {
     let chains = 40u64;
-    let (mut runs, mut missed, mut reaims) = (0, 0, 0);
-    for rep in 0..chains {
-        let exp = move |x: &[f64], seed: u64| -> Result<f64, String> {
-            Ok(angle(x) + 3.3 * normal(seed ^ rep.wrapping_mul(0x9e37_79b9_7f4a_7c15)))
+    let mut per_chain = Vec::new();
+    for k in [1, 4] {
+        let opts = ChainOptions {
+            bbd_replicates: k,
+            verify_replicates: 107,
+            verify_batch: 20,
+            refine_rounds: 4,
+            ..ChainOptions::default()
         };
-        let mut store = RunStore::in_memory();
-        let r = run_chain(&factors(), &targets(), &exp, &mut store, &opts, &|_, _, _| {}).unwrap();
-        runs += verification_runs(&r);
-        for t in &r.targets {
-            reaims += t.rounds.len() - 1;
-            if t.relative_error_pct > opts.tolerance_pct {
-                missed += 1;
-                assert!(
-                    t.note.is_some(),
-                    "{}: missed by {:.2} % without a note",
-                    t.target.name,
-                    t.relative_error_pct
-                );
+        let (mut bbd, mut runs, mut missed, mut reaims) = (0, 0, 0, 0);
+        for rep in 0..chains {
+            let exp = move |x: &[f64], seed: u64| -> Result<f64, String> {
+                Ok(angle(x) + 3.3 * normal(seed ^ rep.wrapping_mul(0x9e37_79b9_7f4a_7c15)))
+            };
+            let mut store = RunStore::in_memory();
+            let r = run_chain(&factors(), &targets(), &exp, &mut store, &opts, &|_, _, _| {}).unwrap();
+            // Three or four factors carried on: 15 or 27 runs a pass.
+            assert!(r.bbd.coded.len().is_multiple_of(k) && [15, 27].contains(&(r.bbd.coded.len() / k)));
+            bbd += r.bbd.coded.len();
+            runs += verification_runs(&r);
+            for t in &r.targets {
+                reaims += t.rounds.len() - 1;
+                if t.relative_error_pct > opts.tolerance_pct {
+                    missed += 1;
+                    assert!(
+                        t.note.is_some(),
+                        "{}: missed by {:.2} % without a note",
+                        t.target.name,
+                        t.relative_error_pct
+                    );
+                }
             }
         }
+        let c = chains as f64;
+        eprintln!(
+            "Box–Behnken run {k}×: per chain {:.0} design + {:.0} verification runs, {:.2} re-aims, {:.2} of 6 \
+             targets outside the tolerance (noted)",
+            bbd as f64 / c,
+            runs as f64 / c,
+            reaims as f64 / c,
+            missed as f64 / c
+        );
+        per_chain.push((reaims, missed));
     }
-    assert!(reaims > 0, "no re-aims: the scatter does not move the surface");
-    eprintln!(
-        "per chain on average: {:.0} verification runs, {:.2} re-aims, {:.2} of 6 targets outside the tolerance (noted)",
-        runs as f64 / chains as f64,
-        reaims as f64 / chains as f64,
-        missed as f64 / chains as f64
+    assert!(per_chain[0].0 > 0, "no re-aims: the scatter does not move the surface");
+    assert!(
+        per_chain[1].0 < per_chain[0].0 && per_chain[1].1 < per_chain[0].1,
+        "the replicated design should re-aim and miss less: {per_chain:?}"
     );
 }

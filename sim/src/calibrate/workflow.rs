@@ -109,6 +109,10 @@ pub struct ChainOptions {
     pub max_bbd_factors: usize,
     /// Box–Behnken centre points.
     pub bbd_centre: usize,
+    /// Times the Box–Behnken design is run, each time with fresh packings (≥ 1; 0 counts as 1):
+    /// with a scattered response the surface the targets are solved on is only as good as its
+    /// runs, and a run here informs every target at once.
+    pub bbd_replicates: usize,
     /// Experiments run at once.
     pub parallel_runs: usize,
     /// Independent verification runs per target (≥ 1); their mean is the verified response.
@@ -135,6 +139,7 @@ impl Default for ChainOptions {
             screening_alpha: 0.05,
             max_bbd_factors: 4,
             bbd_centre: 3,
+            bbd_replicates: 1,
             parallel_runs: 2,
             verify_replicates: 3,
             verify_batch: 0,
@@ -884,9 +889,13 @@ pub fn run_chain(
 
     // 4. Box–Behnken on the significant factors, the rest at their narrowed centre.
     let bb = box_behnken(chosen.len(), options.bbd_centre)?;
+    // Replicate-major, so the first pass keeps the run numbers of an unreplicated design.
+    let bb_runs: Vec<Vec<f64>> = (0..options.bbd_replicates.max(1))
+        .flat_map(|_| bb.runs.iter().cloned())
+        .collect();
     let bbd = ctx.stage(
         "bbd",
-        bb.runs,
+        bb_runs,
         &chosen,
         &narrowed,
         &narrowed_centre,
