@@ -524,7 +524,13 @@ mod tests {
 
     #[test]
     fn example_plans_load_and_write_their_factors_into_the_tests() {
-        for name in ["analytic.toml", "repose.toml", "ucs.toml", "ucs-demo.toml"] {
+        for name in [
+            "analytic.toml",
+            "repose.toml",
+            "repose-sized.toml",
+            "ucs.toml",
+            "ucs-demo.toml",
+        ] {
             let plan = example(name);
             assert!(experiment(&plan).is_ok(), "{name}");
             assert_eq!(plan.target.len(), 6, "{name}");

@@ -525,16 +525,18 @@ fn verification_runs(r: &ChainResult) -> usize {
 /// The study's repose chain in miniature: the smooth `angle` (exactly what a quadratic fits) with a
 /// heap's scatter (SD 3.3° per run, so the Box–Behnken surface's single runs leave it off by
 /// about a degree) and the plan's verification (107 replicates in batches of 20, four re-aims),
-/// over 40 noise seeds, with the Box–Behnken design run once and four times: every target ends
-/// within the tolerance or says why not, the replicated design re-aims less, and the costs are
-/// printed (docs/calibration.md: what the 3-hour goal needs).
+/// over 40 noise seeds, with the Box–Behnken design run once and four times, and four times with
+/// each target's verification sized to its band: every target ends within the tolerance or says
+/// why not, the replicated design re-aims less, the sized verification takes fewer runs, and the
+/// costs are printed (docs/calibration.md: what the 3-hour goal needs).
 #[test]
-fn the_repose_chain_in_miniature_re_aims_less_on_a_replicated_box_behnken() {
+fn the_repose_chain_in_miniature_on_a_replicated_design_and_a_sized_verification() {
     let chains = 40u64;
     let mut per_chain = Vec::new();
-    for k in [1, 4] {
+    for (k, to_band) in [(1, false), (4, false), (4, true)] {
         let opts = ChainOptions {
             bbd_replicates: k,
+            verify_to_band: to_band,
             verify_replicates: 107,
             verify_batch: 20,
             refine_rounds: 4,
@@ -566,18 +568,22 @@ fn the_repose_chain_in_miniature_re_aims_less_on_a_replicated_box_behnken() {
         }
         let c = chains as f64;
         eprintln!(
-            "Box–Behnken run {k}×: per chain {:.0} design + {:.0} verification runs, {:.2} re-aims, {:.2} of 6 \
+            "Box–Behnken run {k}×, verification sized to the band {to_band}: per chain {:.0} design + {:.0} verification runs, {:.2} re-aims, {:.2} of 6 \
              targets outside the tolerance (noted)",
             bbd as f64 / c,
             runs as f64 / c,
             reaims as f64 / c,
             missed as f64 / c
         );
-        per_chain.push((reaims, missed));
+        per_chain.push((reaims, missed, runs));
     }
     assert!(per_chain[0].0 > 0, "no re-aims: the scatter does not move the surface");
     assert!(
         per_chain[1].0 < per_chain[0].0 && per_chain[1].1 < per_chain[0].1,
         "the replicated design should re-aim and miss less: {per_chain:?}"
+    );
+    assert!(
+        per_chain[2].2 < per_chain[1].2,
+        "verification sized to the band should take fewer runs: {per_chain:?}"
     );
 }

@@ -122,6 +122,12 @@ pub struct ChainOptions {
     /// interim level (two-sided 0.001) inside the tolerance band, or excluding the target with
     /// the mean outside the band — gets no more runs this round.
     pub verify_batch: usize,
+    /// Size each target's verification to its tolerance band: after a round's first batch
+    /// (`verify_batch`), the SD pooled over the round's replicates gives each target the count
+    /// whose 95 % interval is no wider than its band (within the batch … `verify_replicates`),
+    /// so a large target is not verified more finely than a small one (the angle of repose's
+    /// 39.7° needs about 69 packings for ±2 %, its 28.7° about 133).
+    pub verify_to_band: bool,
     /// Bias-corrected re-aims after the first verification for targets still missing the
     /// tolerance (0: verify once).
     pub refine_rounds: usize,
@@ -143,6 +149,7 @@ impl Default for ChainOptions {
             parallel_runs: 2,
             verify_replicates: 3,
             verify_batch: 0,
+            verify_to_band: false,
             refine_rounds: 3,
             tolerance_pct: 2.0,
         }
@@ -456,6 +463,18 @@ fn settled(y: &[f64], target: f64, tolerance_pct: f64) -> bool {
     err + h <= tolerance_pct || (err > tolerance_pct && err > h)
 }
 
+/// The SD pooled over samples (each sample's squared deviations over their degrees of freedom),
+/// `None` without two replicates in any.
+fn pooled_sd(samples: &[Vec<f64>]) -> Option<f64> {
+    let (mut ss, mut dof) = (0.0, 0usize);
+    for y in samples.iter().filter(|y| y.len() >= 2) {
+        let mean = y.iter().sum::<f64>() / y.len() as f64;
+        ss += y.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>();
+        dof += y.len() - 1;
+    }
+    (dof > 0).then(|| (ss / dof as f64).sqrt())
+}
+
 /// Mean, sample SD and 95 % CI half-width of replicates.
 fn replicate_stats(y: &[f64]) -> (f64, Option<f64>, Option<f64>) {
     let n = y.len() as f64;
@@ -547,23 +566,36 @@ fn verify_and_refine(
         };
         let mut replicates: Vec<Vec<f64>> = vec![Vec::new(); m];
         let mut open = vec![true; m];
+        // Each point's count: `reps`, or (verify_to_band) sized after the first batch.
+        let mut cap = vec![reps; m];
         let mut start = 0;
         while start < reps && open.contains(&true) {
             let end = (start + batch).min(reps);
-            let live: Vec<usize> = (0..m).filter(|&p| open[p]).collect();
-            let runs: Vec<(usize, Vec<f64>)> = (start..end)
-                .flat_map(|r| live.iter().map(move |&p| (r, p)))
-                .map(|(r, p)| (r * n + points[p].0, xs[p].clone()))
+            let live: Vec<(usize, usize)> = (start..end)
+                .flat_map(|r| (0..m).map(move |p| (r, p)))
+                .filter(|&(r, p)| open[p] && r < cap[p])
+                .collect();
+            let runs: Vec<(usize, Vec<f64>)> = live
+                .iter()
+                .map(|&(r, p)| (r * n + points[p].0, xs[p].clone()))
                 .collect();
             let (y, recalled) = ctx.run_numbered(&stage, &runs)?;
             resumed += recalled;
-            for (k, &v) in y.iter().enumerate() {
-                replicates[live[k % live.len()]].push(v);
+            for (&(_, p), &v) in live.iter().zip(&y) {
+                replicates[p].push(v);
             }
-            if end < reps {
-                for &p in &live {
-                    open[p] = !settled(&replicates[p], targets[points[p].0].value, options.tolerance_pct);
+            if start == 0 && options.verify_to_band {
+                if let Some(sd) = pooled_sd(&replicates) {
+                    for (p, c) in cap.iter_mut().enumerate() {
+                        let band = 0.01 * options.tolerance_pct * targets[points[p].0].value.abs();
+                        *c = replicates_for_half_width(sd, band).unwrap_or(reps).clamp(end, reps);
+                    }
                 }
+            }
+            for p in 0..m {
+                open[p] = open[p]
+                    && replicates[p].len() < cap[p]
+                    && !settled(&replicates[p], targets[points[p].0].value, options.tolerance_pct);
             }
             start = end;
         }
@@ -593,7 +625,7 @@ fn verify_and_refine(
             let predicted = rounds[i].last().map_or(aim, |r| r.predicted);
             let out_of_reach = (predicted - aim).abs() > 1e-4 * t.abs();
             // A round stopped early on a miss overstates it: it is re-aimed on its own, not pooled.
-            let early_miss = reps < options.verify_replicates.max(1) && err > options.tolerance_pct;
+            let early_miss = reps < cap[p] && err > options.tolerance_pct;
             if round == 0 && !out_of_reach && !early_miss {
                 pooled.push((mean - t) / t);
             }
