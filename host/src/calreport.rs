@@ -300,7 +300,7 @@ fn verification_rounds(s: &mut String, c: &shovel_sim::calibrate::workflow::Chai
                 reps.len(),
                 reps.join(", "),
                 num(r.mean),
-                r.sd.map(num).unwrap_or_else(|| "—".into()),
+                opt(r.sd),
                 r.relative_error_pct
             );
         }

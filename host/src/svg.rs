@@ -103,6 +103,22 @@ pub fn ticks(lo: f64, hi: f64, target: usize) -> Vec<(f64, String)> {
         .collect()
 }
 
+/// Vertical grid lines at the round ticks of [x0, x1] (`sx` to the page), from the frame's top to
+/// `bottom`, each labelled below it.
+fn x_grid(s: &mut String, x0: f64, x1: f64, sx: impl Fn(f64) -> f64, bottom: f64) {
+    for (x, label) in ticks(x0, x1, 6) {
+        let _ = write!(
+            s,
+            "<line x1=\"{0:.1}\" y1=\"{T}\" x2=\"{0:.1}\" y2=\"{1:.1}\" stroke=\"#e4e4e4\"/>\
+             <text x=\"{0:.1}\" y=\"{2:.1}\" text-anchor=\"middle\">{3}</text>",
+            sx(x),
+            bottom,
+            bottom + 14.0,
+            esc(&label)
+        );
+    }
+}
+
 const W: f64 = 560.0;
 const H: f64 = 320.0;
 const L: f64 = 70.0;
@@ -223,17 +239,7 @@ pub fn plot(title: &str, xlabel: &str, ylabel: &str, series: &[Series<'_>]) -> S
         H - T - B
     );
     // Light grid lines at the ticks, labels outside the frame.
-    for (x, label) in ticks(x0, x1, 6) {
-        let _ = write!(
-            s,
-            "<line x1=\"{0:.1}\" y1=\"{T}\" x2=\"{0:.1}\" y2=\"{1:.1}\" stroke=\"#e4e4e4\"/>\
-             <text x=\"{0:.1}\" y=\"{2:.1}\" text-anchor=\"middle\">{3}</text>",
-            sx(x),
-            H - B,
-            H - B + 14.0,
-            esc(&label)
-        );
-    }
+    x_grid(&mut s, x0, x1, sx, H - B);
     for (y, label) in ticks(y0, y1, 5) {
         let _ = write!(
             s,
@@ -349,17 +355,7 @@ pub fn strips(title: &str, xlabel: &str, rows: &[Strip<'_>], target: f64, band: 
         (sx(band.1.min(x1)) - sx(band.0.max(x0))).max(0.0),
         bottom - T
     );
-    for (x, label) in ticks(x0, x1, 6) {
-        let _ = write!(
-            s,
-            "<line x1=\"{0:.1}\" y1=\"{T}\" x2=\"{0:.1}\" y2=\"{1:.1}\" stroke=\"#e4e4e4\"/>\
-             <text x=\"{0:.1}\" y=\"{2:.1}\" text-anchor=\"middle\">{3}</text>",
-            sx(x),
-            bottom,
-            bottom + 14.0,
-            esc(&label)
-        );
-    }
+    x_grid(&mut s, x0, x1, sx, bottom);
     for (k, r) in rows.iter().enumerate() {
         let yc = T + ROW * (k as f64 + 0.5);
         let _ = write!(
