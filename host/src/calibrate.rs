@@ -314,6 +314,52 @@ fn experiment_description(plan: &Plan) -> Result<String> {
     Ok(d)
 }
 
+/// How many of a store's runs one engine build made.
+#[derive(Debug, Clone, Serialize)]
+pub struct EngineRuns {
+    /// Its fingerprint (16 hex digits, [`shovel_sim::fingerprint`]), or `unrecorded`.
+    pub fingerprint: String,
+    /// Runs it made.
+    pub runs: usize,
+    /// Whether it is the build running now.
+    pub this_build: bool,
+}
+
+/// Tags `store`'s new runs with this engine build's fingerprint and warns when it holds runs of
+/// other builds (reused: other draws of the same scatter, but the store will not reproduce from
+/// nothing). `what` names the store in the warning.
+pub(crate) fn tag_engine(store: &mut RunStore, what: &str) -> Result<()> {
+    let fp = shovel_sim::fingerprint::engine_fingerprint().map_err(|e| anyhow!(e))?;
+    store.set_engine(fp);
+    let other = store.runs_by_other_engines();
+    if other > 0 {
+        eprintln!(
+            "warning: {what}: {other} of its {} runs were made by another engine build or an unrecorded \
+             one (this build: {}); they are reused, so this store will not reproduce bit for bit from nothing",
+            store.runs().len(),
+            shovel_sim::fingerprint::fingerprint_hex(fp)
+        );
+    }
+    Ok(())
+}
+
+/// The engines of `store`'s runs, for a report.
+pub(crate) fn engine_runs(store: &RunStore, this: u64) -> Vec<EngineRuns> {
+    store
+        .engines()
+        .into_iter()
+        .map(|(e, runs)| EngineRuns {
+            fingerprint: if e == 0 {
+                "unrecorded".into()
+            } else {
+                shovel_sim::fingerprint::fingerprint_hex(e)
+            },
+            runs,
+            this_build: e != 0 && e == this,
+        })
+        .collect()
+}
+
 /// What `shovel calibrate` produced.
 #[derive(Debug, Clone, Serialize)]
 pub struct Calibration {
@@ -327,6 +373,10 @@ pub struct Calibration {
     pub moisture_model: MoistureModel,
     /// Runs recalled from the store instead of executed.
     pub resumed_runs: usize,
+    /// The engine builds that made the store's runs, most runs first (DEM experiments; empty
+    /// for the analytic one): more than one, or an unrecorded one, and the store does not
+    /// reproduce from nothing.
+    pub engines: Vec<EngineRuns>,
     /// Wall time (s).
     pub wall_time: f64,
     /// Files written.
@@ -363,6 +413,10 @@ pub fn calibrate(plan_path: &Path, out: Option<PathBuf>, progress: bool) -> Resu
              [experiment] and factors are recorded now, and those runs are reused as if made with them",
             out.join("runs.h5").display()
         );
+    }
+    let dem = plan.experiment.kind != "analytic";
+    if dem {
+        tag_engine(&mut store, &out.join("runs.h5").display().to_string())?;
     }
     let bar = Mutex::new(ProgressBar::with_draw_target(
         None,
@@ -409,6 +463,14 @@ pub fn calibrate(plan_path: &Path, out: Option<PathBuf>, progress: bool) -> Resu
         chain,
         moisture_model,
         resumed_runs,
+        engines: if dem {
+            engine_runs(
+                &store,
+                shovel_sim::fingerprint::engine_fingerprint().map_err(|e| anyhow!(e))?,
+            )
+        } else {
+            Vec::new()
+        },
         wall_time: t0.elapsed().as_secs_f64(),
         files: Vec::new(),
     };
@@ -476,6 +538,15 @@ fn parameters_toml(cal: &Calibration, plan: &Plan) -> Result<String> {
     provenance.insert("command", format!("shovel calibrate {}", cal.plan));
     provenance.insert("shovel_version", cal.version.clone());
     provenance.insert("experiment", plan.experiment.kind.clone());
+    if !cal.engines.is_empty() {
+        // One build: its fingerprint; several: all, most runs first.
+        let e: Vec<String> = cal
+            .engines
+            .iter()
+            .map(|e| format!("{} ({} runs)", e.fingerprint, e.runs))
+            .collect();
+        provenance.insert("engine", e.join(", "));
+    }
     let f = File {
         provenance,
         particle_radius: particle_radius(plan)?,
@@ -593,5 +664,28 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("a.b") && e.contains("not a table"), "{e}");
+    }
+
+    #[test]
+    fn a_store_of_two_engine_builds_lists_both_and_marks_this_one() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("runs.h5");
+        let names = vec!["mu".to_string()];
+        let mut store = RunStore::open(&path).unwrap();
+        // Runs of an unrecorded build (as every store before engines were kept), then this one's.
+        store.put("ccd", 0, &names, &[0.5], 30.0).unwrap();
+        store.put("ccd", 1, &names, &[0.6], 31.0).unwrap();
+        tag_engine(&mut store, "runs.h5").unwrap();
+        store.put("ccd", 2, &names, &[0.7], 32.0).unwrap();
+        let this = shovel_sim::fingerprint::engine_fingerprint().unwrap();
+        let store = RunStore::open(&path).unwrap();
+        let e = engine_runs(&store, this);
+        assert_eq!(e.len(), 2, "{e:?}");
+        assert_eq!(
+            (e[0].fingerprint.as_str(), e[0].runs, e[0].this_build),
+            ("unrecorded", 2, false)
+        );
+        assert_eq!(e[1].fingerprint, shovel_sim::fingerprint::fingerprint_hex(this));
+        assert_eq!((e[1].runs, e[1].this_build), (1, true));
     }
 }

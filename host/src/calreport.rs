@@ -108,6 +108,30 @@ pub fn html(cal: &Calibration) -> String {
         cal.wall_time,
         cal.resumed_runs
     );
+    if !cal.engines.is_empty() {
+        let e: Vec<String> = cal
+            .engines
+            .iter()
+            .map(|e| {
+                format!(
+                    "<code>{}</code> {} runs{}",
+                    esc(&e.fingerprint),
+                    e.runs,
+                    if e.this_build { " (this build)" } else { "" }
+                )
+            })
+            .collect();
+        let _ = write!(
+            s,
+            "<p>Engine builds of the stored runs: {}{}</p>",
+            e.join(", "),
+            if cal.engines.len() > 1 || !cal.engines[0].this_build {
+                ". More than this build made them: the store does not reproduce bit for bit from nothing."
+            } else {
+                "."
+            }
+        );
+    }
 
     // Calibrated sets.
     s.push_str("<h2>Calibrated parameter sets</h2><table><tr><th>set</th><th>moisture (% w.b.)</th><th>target</th><th>predicted</th><th>verified (mean ± 95 % CI)</th><th>error %</th><th>rounds</th>");

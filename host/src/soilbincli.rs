@@ -748,4 +748,23 @@ mod tests {
         let ci = draft_ci(&mut r).unwrap();
         assert!(ci.n_eff > 360.0 && r.warnings.is_empty());
     }
+
+    #[test]
+    fn every_committed_angle_of_repose_calibration_loads_as_a_soil_bin_calibration() {
+        // The sized chain's set too: the soil bin can be pointed at either.
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/calibration");
+        for name in ["repose", "repose-sized"] {
+            let c = load_calibration(&root.join(name).join("parameters.toml")).unwrap();
+            assert_eq!(c.particle_radius, Some(0.002), "{name}");
+            let at = c.moisture_model.at(9.56).unwrap();
+            let get = |k: &str| at.iter().find(|(n, _)| n == k).map(|x| x.1).unwrap();
+            // Rolling friction falls with moisture across 0.04–0.13 in both chains.
+            let (mr, lo, hi) = (get("rolling_friction"), 0.04, 0.13);
+            assert!(mr > lo && mr < hi, "{name}: {mr}");
+            assert!(
+                get("static_friction") > 0.2 && get("surface_energy") > 0.0,
+                "{name}: {at:?}"
+            );
+        }
+    }
 }

@@ -73,6 +73,7 @@ pub mod contact;
 pub mod doe;
 pub mod earthmoving;
 pub mod error;
+pub mod fingerprint;
 pub mod generate;
 pub mod geometry;
 mod isa;

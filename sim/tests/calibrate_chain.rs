@@ -587,3 +587,133 @@ fn the_repose_chain_in_miniature_on_a_replicated_design_and_a_sized_verification
         "verification sized to the band should take fewer runs: {per_chain:?}"
     );
 }
+
+#[test]
+fn an_edge_point_that_overshoots_the_target_is_re_aimed_back_inside() {
+    // Fresh packings near the low end respond more weakly than the design's surface: they come
+    // out 100° per unit of rolling friction above 0.05 higher (rolling friction 0.07: +2°), so the
+    // first correction's aim for 27° falls below what the surface reaches (25.58° at the bounds)
+    // and its edge point, where the bias vanishes, lands below the target. The next correction
+    // points back inside and must be followed (the real sized chain's 20 % target), not
+    // reported as "re-aiming further would return the same point".
+    let ts = vec![Target {
+        name: "edge".into(),
+        moisture_pct_wet: 20.0,
+        value: 27.0,
+    }];
+    let plain = |x: &[f64], _seed: u64| -> Result<f64, String> { Ok(angle(x)) };
+    let opts = ChainOptions::default();
+    let mut store = RunStore::in_memory();
+    let r = run_chain(&factors(), &ts, &plain, &mut store, &opts, &|_, _, _| {}).unwrap();
+    let design_runs = r.ccd.response.len() + r.screening.response.len() + r.bbd.response.len();
+    let calls = AtomicUsize::new(0);
+    let weak = |x: &[f64], seed: u64| -> Result<f64, String> {
+        let fresh = calls.fetch_add(1, Ordering::SeqCst) >= design_runs;
+        let b = if fresh {
+            100.0 * (x[2] - 0.05) + 0.05 * normal(seed)
+        } else {
+            0.0
+        };
+        Ok(angle(x) + b)
+    };
+    let mut store = RunStore::in_memory();
+    let r = run_chain(&factors(), &ts, &weak, &mut store, &opts, &|_, _, _| {}).unwrap();
+    let t = &r.targets[0];
+    for (k, x) in t.rounds.iter().enumerate() {
+        println!(
+            "round {k}: aim {:.3} predicted {:.3} mean {:.3} ({:.2} %), rolling friction {:.4}",
+            x.aim, x.predicted, x.mean, x.relative_error_pct, x.parameters[2].1
+        );
+    }
+    println!("note: {:?}", t.note);
+    // The premise: some round stood at the edge (the surface could not reach its aim) and its
+    // runs came out below the target.
+    let edge = t
+        .rounds
+        .iter()
+        .position(|x| (x.predicted - x.aim).abs() > 1e-3 && x.mean < t.target.value)
+        .expect("no round at the edge below the target: the test does not test the case");
+    assert!(
+        edge + 1 < t.rounds.len(),
+        "the edge round {edge} was not re-aimed: {:?}",
+        t.note
+    );
+    assert!(t.rounds[edge + 1].aim > t.rounds[edge].aim, "{:?}", t.rounds[edge + 1]);
+    assert!(
+        t.relative_error_pct <= opts.tolerance_pct,
+        "{} %: {:?}",
+        t.relative_error_pct,
+        t.note
+    );
+}
+
+#[test]
+fn a_pooled_look_stops_round_0_early_on_a_common_bias_and_costs_nothing_without_one() {
+    // The sized plan (Box–Behnken ×4, verification sized to the band, cap 160, batches of 20,
+    // four re-aims) on the heap's scatter, 30 noise seeds; fresh packings either as the design's
+    // (no bias) or 5 % higher (the sized DEM chain's round 0 missed all six targets high by
+    // 4–9 %). With the pooled look, the biased chains stop round 0 after a batch instead of
+    // verifying six points already known to be off. Printed per chain (docs/calibration.md).
+    let chains = 30u64;
+    let mut cost = Vec::new();
+    for bias in [0.0, 0.05] {
+        for look in [false, true] {
+            let opts = ChainOptions {
+                bbd_replicates: 4,
+                verify_to_band: true,
+                verify_replicates: 160,
+                verify_batch: 20,
+                refine_rounds: 4,
+                pooled_look: look,
+                ..ChainOptions::default()
+            };
+            let (mut runs, mut round0, mut missed, mut stops) = (0, 0, 0, 0);
+            for rep in 0..chains {
+                let noise = move |seed: u64| 3.3 * normal(seed ^ rep.wrapping_mul(0x9e37_79b9_7f4a_7c15));
+                let plain = |x: &[f64], seed: u64| -> Result<f64, String> { Ok(angle(x) + noise(seed)) };
+                let mut store = RunStore::in_memory();
+                let r = run_chain(&factors(), &targets(), &plain, &mut store, &opts, &|_, _, _| {}).unwrap();
+                let design_runs = r.ccd.response.len() + r.screening.response.len() + r.bbd.response.len();
+                let calls = AtomicUsize::new(0);
+                let fresh = |x: &[f64], seed: u64| -> Result<f64, String> {
+                    let k = if calls.fetch_add(1, Ordering::SeqCst) >= design_runs {
+                        1.0 + bias
+                    } else {
+                        1.0
+                    };
+                    Ok(angle(x) * k + noise(seed))
+                };
+                let mut store = RunStore::in_memory();
+                let r = run_chain(&factors(), &targets(), &fresh, &mut store, &opts, &|_, _, _| {}).unwrap();
+                runs += verification_runs(&r);
+                for t in &r.targets {
+                    round0 += t.rounds[0].responses.len();
+                    missed += usize::from(t.relative_error_pct > opts.tolerance_pct);
+                    stops += usize::from(t.note.as_deref().unwrap_or_default().contains("round 0 stopped"));
+                }
+            }
+            let c = chains as f64;
+            eprintln!(
+                "fresh packings {:+.0} %, pooled look {look}: per chain {:.0} verification runs ({:.0} in round 0), {:.2} of 6 \
+                 targets outside the tolerance, {:.2} stopped by the look",
+                100.0 * bias,
+                runs as f64 / c,
+                round0 as f64 / c,
+                missed as f64 / c,
+                stops as f64 / c
+            );
+            cost.push((runs, round0, missed));
+        }
+    }
+    // The trade: a stop after 20 packings re-aims on a noisier miss than a full round's, so a
+    // few more targets end outside the tolerance; at most a quarter of a target per chain more.
+    let more_misses = (chains / 4) as usize;
+    // No bias (the Box–Behnken surface's own scatter still leans one way in some chains): no
+    // more runs.
+    assert!((cost[1].0 as f64) <= 1.02 * cost[0].0 as f64, "{cost:?}");
+    assert!(cost[1].2 <= cost[0].2 + more_misses, "{cost:?}");
+    // A common bias: round 0 stops after a batch or two and the chain takes fewer runs.
+    assert!((cost[3].1 as f64) < 0.7 * cost[2].1 as f64, "{cost:?}");
+    assert!((cost[3].0 as f64) < 0.9 * cost[2].0 as f64, "{cost:?}");
+    assert!(cost[3].2 <= cost[2].2 + more_misses, "{cost:?}");
+}

@@ -3,10 +3,14 @@
 //!
 //! Layout (`runs.h5`): one group per stage (`ccd`, `screening`, `bbd`, `verify`), each with
 //! `run` (the run's index in its design), `inputs` (runs × factors, actual units), `response` (runs)
-//! and the attribute `factors`
+//! `engine` (runs: the [`crate::fingerprint`] of the engine build that made each run, 0 where
+//! it was not recorded; absent in stores written before it was kept) and the attribute `factors`
 //! (comma-separated names); the root attribute `experiment` describes the configuration the runs
-//! were made with, so a resume under a changed configuration is refused instead of mixing runs. The file is rewritten whole after every run, to a temporary file then
-//! renamed over the old one: a crash leaves the previous complete file, never a torn one.
+//! were made with, so a resume under a changed configuration is refused instead of mixing runs.
+//! A resume under another engine build is allowed (the runs are statistically as good) but
+//! counted: [`RunStore::engines`] says which builds made how many runs, so a store that will not
+//! reproduce from nothing says so. The file is rewritten whole after every run, to a temporary
+//! file then renamed over the old one: a crash leaves the previous complete file, never a torn one.
 
 use std::path::{Path, PathBuf};
 
@@ -24,6 +28,8 @@ pub struct StoredRun {
     pub inputs: Vec<f64>,
     /// The measured response.
     pub response: f64,
+    /// Fingerprint of the engine build that made it (0: not recorded).
+    pub engine: u64,
 }
 
 /// The store: runs in memory, mirrored to `path`.
@@ -33,6 +39,7 @@ pub struct RunStore {
     factors: Vec<(String, Vec<String>)>,
     runs: Vec<StoredRun>,
     experiment: Option<String>,
+    engine: u64,
 }
 
 /// A store error, naming the file.
@@ -60,6 +67,7 @@ impl RunStore {
             factors: Vec::new(),
             runs: Vec::new(),
             experiment: None,
+            engine: 0,
         }
     }
 
@@ -70,6 +78,7 @@ impl RunStore {
             factors: Vec::new(),
             runs: Vec::new(),
             experiment: None,
+            engine: 0,
         };
         if !path.exists() {
             return Ok(s);
@@ -116,6 +125,19 @@ impl RunStore {
                     format!("/{name}: {} run indices for {} responses", run.len(), response.len()),
                 ));
             }
+            let engine: Vec<u64> = if g.link_exists("engine") {
+                g.dataset("engine")
+                    .and_then(|d| d.read_raw())
+                    .map_err(|e| err(path, format!("/{name}/engine: {e}")))?
+            } else {
+                vec![0; run.len()]
+            };
+            if engine.len() != response.len() {
+                return Err(err(
+                    path,
+                    format!("/{name}: {} engine tags for {} responses", engine.len(), response.len()),
+                ));
+            }
             let k = names.len();
             if k == 0 && !response.is_empty() {
                 return Err(err(
@@ -140,6 +162,7 @@ impl RunStore {
                     run: run[r],
                     inputs: inputs[r * k..(r + 1) * k].to_vec(),
                     response: *y,
+                    engine: engine[r],
                 });
             }
             s.factors.push((name, names));
@@ -187,6 +210,34 @@ impl RunStore {
         }
     }
 
+    /// Tags the runs put from now on with the fingerprint of the engine build making them (see
+    /// [`crate::fingerprint::engine_fingerprint`]); 0 (the default) records none.
+    pub fn set_engine(&mut self, fingerprint: u64) {
+        self.engine = fingerprint;
+    }
+
+    /// How many stored runs each engine build made, most first (0: not recorded).
+    pub fn engines(&self) -> Vec<(u64, usize)> {
+        let mut n: Vec<(u64, usize)> = Vec::new();
+        for r in &self.runs {
+            match n.iter_mut().find(|(e, _)| *e == r.engine) {
+                Some((_, k)) => *k += 1,
+                None => n.push((r.engine, 1)),
+            }
+        }
+        n.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
+        n
+    }
+
+    /// The stored runs not known to be made by the build the store is tagging with (all of them
+    /// when it tags with none): what keeps the store from reproducing from nothing under it.
+    pub fn runs_by_other_engines(&self) -> usize {
+        self.runs
+            .iter()
+            .filter(|r| r.engine != self.engine || r.engine == 0)
+            .count()
+    }
+
     /// The configuration the runs were made with, if bound.
     pub fn experiment(&self) -> Option<&str> {
         self.experiment.as_deref()
@@ -227,6 +278,7 @@ impl RunStore {
             run,
             inputs: inputs.to_vec(),
             response,
+            engine: self.engine,
         });
         self.save()
     }
@@ -250,6 +302,7 @@ impl RunStore {
                 let flat: Vec<f64> = runs.iter().flat_map(|r| r.inputs.iter().copied()).collect();
                 let y: Vec<f64> = runs.iter().map(|r| r.response).collect();
                 let idx: Vec<u64> = runs.iter().map(|r| r.run).collect();
+                let engine: Vec<u64> = runs.iter().map(|r| r.engine).collect();
                 g.new_dataset::<u64>()
                     .shape(runs.len())
                     .create("run")?
@@ -262,6 +315,10 @@ impl RunStore {
                     .shape(runs.len())
                     .create("response")?
                     .write_raw(&y)?;
+                g.new_dataset::<u64>()
+                    .shape(runs.len())
+                    .create("engine")?
+                    .write_raw(&engine)?;
                 let v: VarLenUnicode = names
                     .join(",")
                     .parse()
@@ -319,5 +376,58 @@ mod tests {
         let e = RunStore::open(&p).unwrap_err().to_string();
         let _ = std::fs::remove_dir_all(&dir);
         assert!(e.contains("runs.h5") && e.contains("/ccd/@factors"), "{e}");
+    }
+
+    #[test]
+    fn runs_are_tagged_with_their_engine_and_old_stores_read_as_unrecorded() {
+        let dir = std::env::temp_dir().join(format!("shovel-store-engine-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("runs.h5");
+        let _ = std::fs::remove_file(&p);
+        let names = vec!["mu".to_string()];
+        // A store written before engines were recorded: no `engine` dataset at all.
+        {
+            let f = File::create(&p).unwrap();
+            let g = f.create_group("ccd").unwrap();
+            g.new_dataset::<u64>()
+                .shape(1)
+                .create("run")
+                .unwrap()
+                .write_raw(&[0u64])
+                .unwrap();
+            g.new_dataset::<f64>()
+                .shape((1, 1))
+                .create("inputs")
+                .unwrap()
+                .write_raw(&[0.5])
+                .unwrap();
+            g.new_dataset::<f64>()
+                .shape(1)
+                .create("response")
+                .unwrap()
+                .write_raw(&[30.0])
+                .unwrap();
+            let v: VarLenUnicode = "mu".parse().unwrap();
+            g.new_attr::<VarLenUnicode>()
+                .create("factors")
+                .unwrap()
+                .write_scalar(&v)
+                .unwrap();
+        }
+        let mut s = RunStore::open(&p).unwrap();
+        assert_eq!(s.engines(), vec![(0, 1)]);
+        s.set_engine(7);
+        assert_eq!(s.runs_by_other_engines(), 1);
+        s.put("ccd", 1, &names, &[0.6], 31.0).unwrap();
+        s.put("ccd", 2, &names, &[0.7], 32.0).unwrap();
+        // Reopened: the tags survive the file; a third build sees every run as another's.
+        let mut s = RunStore::open(&p).unwrap();
+        assert_eq!(s.engines(), vec![(7, 2), (0, 1)]);
+        s.set_engine(7);
+        assert_eq!(s.runs_by_other_engines(), 1);
+        s.set_engine(9);
+        assert_eq!(s.runs_by_other_engines(), 3);
+        assert_eq!(s.get("ccd", 2, &[0.7]), Some(32.0));
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -37,10 +37,17 @@
 //!   signed relative misses over the reachable targets (at least three) have a mean that a
 //!   two-sided 95 % Student t over the targets tells from zero, the surface is biased along the
 //!   targets' path, and the targets whose misses were beyond the tolerance but inside their own
-//!   interval are re-aimed at `target / (1 + mean miss)` (when a refinement round is left). An
+//!   interval are re-aimed at `target / (1 + mean miss)` (when a refinement round is left). With
+//!   `pooled_look` the same question is asked at round 0's interim looks, of every replicate's
+//!   relative miss pooled (see [`ChainOptions::pooled_look`]), so a common bias stops the round
+//!   early. An
 //!   aim the surface cannot reach inside the design region (its closest point predicts something
-//!   else) is not re-aimed either — the same point would come back; at round 0 (aim = target) the
-//!   note says the target is outside the narrowed ranges; it names the factors at a bound. The
+//!   else) is not re-aimed further out — the same point would come back; at round 0 (aim =
+//!   target) the note says the target is outside the narrowed ranges; it names the factors at a
+//!   bound. When that edge point overshot the target instead, the correction points back inside
+//!   and is followed (the real chain's 20 % target: the surface overstated the slope at low
+//!   rolling friction, the secant's aim fell beyond the edge, and the edge's heaps came out
+//!   below the target). The
 //!   closest round (smallest relative error; the later on a tie) is the result — the last one
 //!   when it met the tolerance, an earlier one when a re-aim went further off; every round is
 //!   reported.
@@ -128,6 +135,13 @@ pub struct ChainOptions {
     /// so a large target is not verified more finely than a small one (the angle of repose's
     /// 39.7° needs about 69 packings for ±2 %, its 28.7° about 133).
     pub verify_to_band: bool,
+    /// At each look of round 0 before its last (`verify_batch` > 0), test the reachable targets'
+    /// replicates together: when their relative misses, pooled, differ from zero at the interim
+    /// level (two-sided 0.001) and their mean exceeds the tolerance, the surface is biased along
+    /// the targets' path, and every point off by more than the tolerance stops, to be re-aimed
+    /// at the round's end, instead of verifying points already known to be off (points inside
+    /// the band go on). Off by default, so stores made without it resume to the same decisions.
+    pub pooled_look: bool,
     /// Bias-corrected re-aims after the first verification for targets still missing the
     /// tolerance (0: verify once).
     pub refine_rounds: usize,
@@ -150,6 +164,7 @@ impl Default for ChainOptions {
             verify_replicates: 3,
             verify_batch: 0,
             verify_to_band: false,
+            pooled_look: false,
             refine_rounds: 3,
             tolerance_pct: 2.0,
         }
@@ -516,6 +531,47 @@ fn pooled_bias(misses: &[f64]) -> Option<PooledBias> {
     (!t.is_nan() && t.abs() > limit && mean.is_finite() && mean > -1.0).then_some(PooledBias { k, mean, t, limit })
 }
 
+/// What a pooled look at round 0 found.
+struct PooledLook {
+    k: usize,
+    mean_pct: f64,
+    t: f64,
+    limit: f64,
+}
+
+/// The pooled look: every replicate's relative miss `(y − target) / target` over the reachable
+/// targets (at least three with two replicates), their grand mean against its standard error
+/// from the SD pooled within targets, Student t at the interim level ([`INTERIM_ALPHA`]) on the
+/// within-target degrees of freedom. Under "no bias at any target" each miss has mean zero, so
+/// the test holds whatever the targets' own biases would be. Only a mean miss beyond the
+/// tolerance counts: a significant but small common bias is for the round's end to judge.
+fn pooled_look(samples: &[(&[f64], f64)], tolerance_pct: f64) -> Option<PooledLook> {
+    let rel: Vec<Vec<f64>> = samples
+        .iter()
+        .filter(|(y, _)| y.len() >= 2)
+        .map(|(y, t)| y.iter().map(|v| (v - t) / t.abs()).collect())
+        .collect();
+    let k = rel.len();
+    let n: usize = rel.iter().map(Vec::len).sum();
+    if k < 3 || n <= k {
+        return None;
+    }
+    let mean = rel.iter().flatten().sum::<f64>() / n as f64;
+    let sd = pooled_sd(&rel)?;
+    let t = if sd > 0.0 {
+        mean / (sd / (n as f64).sqrt())
+    } else {
+        return None;
+    };
+    let limit = crate::doe::dist::t_quantile(1.0 - 0.5 * INTERIM_ALPHA, (n - k) as f64);
+    (t.abs() > limit && 100.0 * mean.abs() > tolerance_pct).then_some(PooledLook {
+        k,
+        mean_pct: 100.0 * mean,
+        t,
+        limit,
+    })
+}
+
 /// Step 5: each target's optimum verified by `verify_replicates` runs; targets missing the
 /// tolerance re-aimed and verified afresh, up to `refine_rounds` times. Round `r`'s runs are stage
 /// `verify` (r = 0) or `verify-r`, run `rep × targets + target`, so one replicate per target keeps
@@ -569,6 +625,17 @@ fn verify_and_refine(
         // Each point's count: `reps`, or (verify_to_band) sized after the first batch.
         let mut cap = vec![reps; m];
         let mut start = 0;
+        // Round 0's reachable points (the surface predicts their target) and, once a pooled look
+        // stopped the round, what it found.
+        let reachable: Vec<bool> = points
+            .iter()
+            .map(|(i, c, _)| {
+                let t = targets[*i].value;
+                surface.predict(c).is_ok_and(|p| (p.value - t).abs() <= 1e-4 * t.abs())
+            })
+            .collect();
+        let mut pool_stop: Option<PooledLook> = None;
+        let mut stopped_by_pool = vec![false; m];
         while start < reps && open.contains(&true) {
             let end = (start + batch).min(reps);
             let live: Vec<(usize, usize)> = (start..end)
@@ -597,6 +664,25 @@ fn verify_and_refine(
                     && replicates[p].len() < cap[p]
                     && !settled(&replicates[p], targets[points[p].0].value, options.tolerance_pct);
             }
+            if round == 0 && options.pooled_look && pool_stop.is_none() && end < reps && open.contains(&true) {
+                let samples: Vec<(&[f64], f64)> = (0..m)
+                    .filter(|&p| reachable[p])
+                    .map(|p| (replicates[p].as_slice(), targets[points[p].0].value))
+                    .collect();
+                if let Some(look) = pooled_look(&samples, options.tolerance_pct) {
+                    // The points off by more than the tolerance stop; one inside the band goes on
+                    // to settle (20 packings inside the band are not yet a verification).
+                    for p in 0..m {
+                        let t = targets[points[p].0].value;
+                        let mean = replicates[p].iter().sum::<f64>() / replicates[p].len().max(1) as f64;
+                        if open[p] && 100.0 * (mean - t).abs() > options.tolerance_pct * t.abs() {
+                            open[p] = false;
+                            stopped_by_pool[p] = true;
+                        }
+                    }
+                    pool_stop = Some(look);
+                }
+            }
             start = end;
         }
         // Round 0's reachable targets: signed relative misses (pooled below) and the misses left
@@ -624,10 +710,37 @@ fn verify_and_refine(
             // outside what the narrowed ranges give.
             let predicted = rounds[i].last().map_or(aim, |r| r.predicted);
             let out_of_reach = (predicted - aim).abs() > 1e-4 * t.abs();
+            // The correction: the secant of measured against aimed; a slope that is not positive
+            // (noise between two close rounds) says nothing about the surface's, so the step falls
+            // back to the bias shift.
+            let slope = match rounds[i].as_slice() {
+                [.., a, b] => (b.mean - a.mean) / (b.aim - a.aim),
+                _ => 1.0,
+            };
+            let slope = if slope.is_finite() && slope > 0.0 {
+                slope.clamp(0.25, 4.0)
+            } else {
+                1.0
+            };
+            let corrected = aim + (t - mean) / slope;
+            // An aim beyond what the surface reaches stands at the region's edge: a correction
+            // further out would return the same point, but one back towards the reachable side
+            // (the edge's runs overshot the target) is followed.
+            let stuck = out_of_reach
+                && (corrected - predicted).signum() == (aim - predicted).signum()
+                && (corrected - predicted).abs() >= (aim - predicted).abs();
             // A round stopped early on a miss overstates it: it is re-aimed on its own, not pooled.
-            let early_miss = reps < cap[p] && err > options.tolerance_pct;
+            // One stopped by the pooled look stopped with all the others, not for its own mean.
+            let early_miss = reps < cap[p] && err > options.tolerance_pct && !stopped_by_pool[p];
             if round == 0 && !out_of_reach && !early_miss {
                 pooled.push((mean - t) / t);
+            }
+            if let Some(look) = pool_stop.as_ref().filter(|_| stopped_by_pool[p]) {
+                notes[i] = Some(format!(
+                    "round 0 stopped after {reps} replicates: the {} reachable targets' misses pooled, {:+.2} % \
+                     (t = {:.2} > {:.2} at the interim level), showed a common bias",
+                    look.k, look.mean_pct, look.t, look.limit
+                ));
             }
             if err <= options.tolerance_pct {
                 continue;
@@ -661,7 +774,7 @@ fn verify_and_refine(
                      design region (its closest point predicts {predicted:.4}{pinned}): {what}"
                 )
             };
-            if out_of_reach && round == 0 {
+            if stuck && round == 0 {
                 notes[i] = Some(reach_note());
                 continue;
             }
@@ -683,7 +796,7 @@ fn verify_and_refine(
                     continue;
                 }
             }
-            if out_of_reach {
+            if stuck {
                 notes[i] = Some(reach_note());
                 continue;
             }
@@ -694,18 +807,7 @@ fn verify_and_refine(
                 ));
                 continue;
             }
-            // The secant of measured against aimed; a slope that is not positive (noise between two
-            // close rounds) says nothing about the surface's, so the step falls back to the bias shift.
-            let slope = match rounds[i].as_slice() {
-                [.., a, b] => (b.mean - a.mean) / (b.aim - a.aim),
-                _ => 1.0,
-            };
-            let slope = if slope.is_finite() && slope > 0.0 {
-                slope.clamp(0.25, 4.0)
-            } else {
-                1.0
-            };
-            let aim = aim + (t - mean) / slope;
+            let aim = corrected;
             match solve(surface, aim, &c) {
                 Ok(c2) => next[i] = Some((c2, aim)),
                 Err(e) => {
