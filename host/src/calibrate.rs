@@ -327,8 +327,8 @@ pub struct EngineRuns {
 
 /// Tags `store`'s new runs with this engine build's fingerprint and warns when it holds runs of
 /// other builds (reused: other draws of the same scatter, but the store will not reproduce from
-/// nothing). `what` names the store in the warning.
-pub(crate) fn tag_engine(store: &mut RunStore, what: &str) -> Result<()> {
+/// nothing). `what` names the store in the warning. Returns the fingerprint.
+pub(crate) fn tag_engine(store: &mut RunStore, what: &str) -> Result<u64> {
     let fp = shovel_sim::fingerprint::engine_fingerprint().map_err(|e| anyhow!(e))?;
     store.set_engine(fp);
     let other = store.runs_by_other_engines();
@@ -340,7 +340,7 @@ pub(crate) fn tag_engine(store: &mut RunStore, what: &str) -> Result<()> {
             shovel_sim::fingerprint::fingerprint_hex(fp)
         );
     }
-    Ok(())
+    Ok(fp)
 }
 
 /// The engines of `store`'s runs, for a report.
@@ -414,10 +414,11 @@ pub fn calibrate(plan_path: &Path, out: Option<PathBuf>, progress: bool) -> Resu
             out.join("runs.h5").display()
         );
     }
-    let dem = plan.experiment.kind != "analytic";
-    if dem {
-        tag_engine(&mut store, &out.join("runs.h5").display().to_string())?;
-    }
+    // The analytic experiment does not run the engine: its runs are not tagged.
+    let engine = match plan.experiment.kind.as_str() {
+        "analytic" => None,
+        _ => Some(tag_engine(&mut store, &out.join("runs.h5").display().to_string())?),
+    };
     let bar = Mutex::new(ProgressBar::with_draw_target(
         None,
         if progress {
@@ -463,14 +464,7 @@ pub fn calibrate(plan_path: &Path, out: Option<PathBuf>, progress: bool) -> Resu
         chain,
         moisture_model,
         resumed_runs,
-        engines: if dem {
-            engine_runs(
-                &store,
-                shovel_sim::fingerprint::engine_fingerprint().map_err(|e| anyhow!(e))?,
-            )
-        } else {
-            Vec::new()
-        },
+        engines: engine.map_or_else(Vec::new, |fp| engine_runs(&store, fp)),
         wall_time: t0.elapsed().as_secs_f64(),
         files: Vec::new(),
     };

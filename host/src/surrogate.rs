@@ -726,14 +726,13 @@ pub fn run_plan(plan_path: &Path, command: &str, store: Option<&Path>) -> Result
                     store_name(&runs)
                 );
             }
-            crate::calibrate::tag_engine(&mut runs, &name)?;
+            let fp = crate::calibrate::tag_engine(&mut runs, &name)?;
             if src.replicates > 1 {
                 notes.push_str(&format!(", {} beds per design point", src.replicates));
             }
             let y = src.drafts(dir, &points, &mut runs);
             // Which engine builds made the drafts: more than one and the fit does not reproduce
             // bit for bit from an empty store.
-            let fp = shovel_sim::fingerprint::engine_fingerprint().map_err(|e| anyhow::anyhow!(e))?;
             let engines: Vec<String> = crate::calibrate::engine_runs(&runs, fp)
                 .iter()
                 .map(|e| format!("{} ({} runs)", e.fingerprint, e.runs))

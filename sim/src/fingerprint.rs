@@ -89,8 +89,12 @@ material = "steel"
 box = { min = [-0.012, -0.012, -0.001], max = [0.012, 0.012, 0.03], open = ["z_max"] }
 "#;
 
-/// FNV-1a, 64 bit: tiny, stable across platforms and Rust versions (std's hasher is neither).
-fn fnv1a(h: u64, bytes: &[u8]) -> u64 {
+/// FNV-1a's 64-bit offset basis: the state to start [`fnv1a`] from.
+pub(crate) const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
+
+/// FNV-1a, 64 bit, continued from `h` over `bytes`: tiny, stable across platforms and Rust
+/// versions (std's hasher is neither). Run seeds and checkpoint fingerprints use it too.
+pub(crate) fn fnv1a(h: u64, bytes: &[u8]) -> u64 {
     bytes
         .iter()
         .fold(h, |h, &b| (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3))
@@ -104,7 +108,7 @@ fn compute() -> Result<u64, RunError> {
     let p = sim.particles();
     let mut order: Vec<usize> = (0..p.len()).collect();
     order.sort_by_key(|&i| p.ids()[i]);
-    let mut h = 0xcbf2_9ce4_8422_2325;
+    let mut h = FNV_OFFSET;
     for i in order {
         h = fnv1a(h, &p.ids()[i].to_le_bytes());
         for v in [p.positions()[i], p.velocities()[i], p.angular_velocities()[i]] {
@@ -156,8 +160,8 @@ mod tests {
 
     #[test]
     fn digest_sees_a_last_bit_change() {
-        let a = fnv1a(0xcbf2_9ce4_8422_2325, &1.0f64.to_bits().to_le_bytes());
-        let b = fnv1a(0xcbf2_9ce4_8422_2325, &(1.0f64.to_bits() + 1).to_le_bytes());
+        let a = fnv1a(FNV_OFFSET, &1.0f64.to_bits().to_le_bytes());
+        let b = fnv1a(FNV_OFFSET, &(1.0f64.to_bits() + 1).to_le_bytes());
         assert_ne!(a, b);
     }
 }

@@ -77,11 +77,8 @@ impl<F: Fn(&[f64], u64) -> Result<f64, String> + Sync> Experiment for F {
 
 /// The seed of run `run` of `stage`: stable across resumes.
 fn run_seed(stage: &str, run: usize) -> u64 {
-    let mut h = 0xcbf2_9ce4_8422_2325u64;
-    for b in stage.bytes().chain((run as u64).to_le_bytes()) {
-        h = (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3);
-    }
-    h
+    use crate::fingerprint::{fnv1a, FNV_OFFSET};
+    fnv1a(fnv1a(FNV_OFFSET, stage.as_bytes()), &(run as u64).to_le_bytes())
 }
 
 /// A target response, e.g. the measured angle of repose at one moisture.
@@ -627,13 +624,17 @@ fn verify_and_refine(
         let mut start = 0;
         // Round 0's reachable points (the surface predicts their target) and, once a pooled look
         // stopped the round, what it found.
-        let reachable: Vec<bool> = points
-            .iter()
-            .map(|(i, c, _)| {
-                let t = targets[*i].value;
-                surface.predict(c).is_ok_and(|p| (p.value - t).abs() <= 1e-4 * t.abs())
-            })
-            .collect();
+        let reachable: Vec<bool> = if round == 0 && options.pooled_look {
+            points
+                .iter()
+                .map(|(i, c, _)| {
+                    let t = targets[*i].value;
+                    surface.predict(c).is_ok_and(|p| (p.value - t).abs() <= 1e-4 * t.abs())
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
         let mut pool_stop: Option<PooledLook> = None;
         let mut stopped_by_pool = vec![false; m];
         while start < reps && open.contains(&true) {
@@ -674,7 +675,7 @@ fn verify_and_refine(
                     // to settle (20 packings inside the band are not yet a verification).
                     for p in 0..m {
                         let t = targets[points[p].0].value;
-                        let mean = replicates[p].iter().sum::<f64>() / replicates[p].len().max(1) as f64;
+                        let (mean, _, _) = replicate_stats(&replicates[p]);
                         if open[p] && 100.0 * (mean - t).abs() > options.tolerance_pct * t.abs() {
                             open[p] = false;
                             stopped_by_pool[p] = true;

@@ -122,11 +122,7 @@ fn config_fingerprint(sim: &Simulation) -> u64 {
         text.push('|');
         text.push_str(&w.static_description());
     }
-    let mut h = 0xcbf2_9ce4_8422_2325u64;
-    for &b in text.as_bytes() {
-        h = (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3);
-    }
-    h
+    crate::fingerprint::fnv1a(crate::fingerprint::FNV_OFFSET, text.as_bytes())
 }
 
 /// The checkpoint of `sim` as bytes (layout in the [module docs](self)).
