@@ -22,8 +22,9 @@
 //!   `tolerance_pct`, the surface is biased there: the next round solves it for a corrected aim,
 //!   nearest the current point, and verifies afresh, up to `refine_rounds` times. The first
 //!   correction shifts the aim by the miss (`aim + target − mean`, a constant bias); later ones
-//!   take the secant of the measured means against the aims (the surface's slope can be wrong
-//!   too), the slope kept within [1/4, 4] of the surface's so noise cannot send it off. A miss
+//!   fit a straight line through every round's replicates against the surface's prediction at
+//!   their point (the surface's slope can be wrong too; with two rounds the secant) and solve it
+//!   for the target, the slope kept within [1/4, 4] of the surface's so noise cannot send it off. A miss
 //!   inside the replicates' 95 % confidence interval is not re-aimed (it is scatter, not bias);
 //!   the note says how many replicates would bring the interval's half-width within the
 //!   tolerance (Student t; that is a 50 % chance of detecting a miss of exactly the tolerance).
@@ -452,6 +453,38 @@ fn replicates_for_half_width(sd: f64, half_width: f64) -> Option<usize> {
     })
 }
 
+/// Whether the surface reached a round's aim inside the design region (to the optimiser's
+/// tolerance, relative to the target `t`).
+fn reached(r: &VerifyRound, t: f64) -> bool {
+    (r.predicted - r.aim).abs() <= 1e-4 * t.abs()
+}
+
+/// The aim that should bring a target's runs to `target`: a straight line through every
+/// replicate of its rounds against the surface's prediction at their point (least squares; the
+/// aim itself where the surface reached it, so a re-aim does not move by the optimiser's
+/// tolerance), solved for the target. With one round that is the bias shift (unit slope), with two the secant; with
+/// more, every round counts by its replicates, so two close rounds whose means differ by less
+/// than their scatter cannot tilt the line (the sized chain's 20 % target: rounds 3 and 4 of 80
+/// packings each, 0.9° apart, gave a secant of half the true slope and an aim 2.6° too far). A
+/// slope that is not positive (noise between close rounds) says nothing about the surface's, so
+/// the step falls back to the mean bias; otherwise it is kept within [1/4, 4] of the surface's.
+fn corrected_aim(rounds: &[VerifyRound], target: f64) -> f64 {
+    let w = |r: &VerifyRound| r.responses.len().max(1) as f64;
+    let x = |r: &VerifyRound| if reached(r, target) { r.aim } else { r.predicted };
+    let sw: f64 = rounds.iter().map(w).sum();
+    let p = rounds.iter().map(|r| w(r) * x(r)).sum::<f64>() / sw;
+    let m = rounds.iter().map(|r| w(r) * r.mean).sum::<f64>() / sw;
+    let sxx: f64 = rounds.iter().map(|r| w(r) * (x(r) - p).powi(2)).sum();
+    let sxy: f64 = rounds.iter().map(|r| w(r) * (x(r) - p) * (r.mean - m)).sum();
+    let slope = sxy / sxx;
+    let slope = if slope.is_finite() && slope > 0.0 {
+        slope.clamp(0.25, 4.0)
+    } else {
+        1.0
+    };
+    p + (target - m) / slope
+}
+
 /// Two-sided level of the looks before a round's last (Haybittle–Peto): so strict that the
 /// overall level stays about the last look's 5 % however many looks there are.
 const INTERIM_ALPHA: f64 = 0.001;
@@ -710,26 +743,12 @@ fn verify_and_refine(
             // re-aiming would bring the same point back. At round 0 the aim is the target: it lies
             // outside what the narrowed ranges give.
             let predicted = rounds[i].last().map_or(aim, |r| r.predicted);
-            let out_of_reach = (predicted - aim).abs() > 1e-4 * t.abs();
-            // The correction: the secant of measured against aimed; a slope that is not positive
-            // (noise between two close rounds) says nothing about the surface's, so the step falls
-            // back to the bias shift.
-            let slope = match rounds[i].as_slice() {
-                [.., a, b] => (b.mean - a.mean) / (b.aim - a.aim),
-                _ => 1.0,
-            };
-            let slope = if slope.is_finite() && slope > 0.0 {
-                slope.clamp(0.25, 4.0)
-            } else {
-                1.0
-            };
-            let corrected = aim + (t - mean) / slope;
-            // An aim beyond what the surface reaches stands at the region's edge: a correction
-            // further out would return the same point, but one back towards the reachable side
+            let out_of_reach = rounds[i].last().is_some_and(|r| !reached(r, t));
+            let corrected = corrected_aim(&rounds[i], t);
+            // An aim beyond what the surface reaches stands at the region's edge: any correction
+            // out beyond it would return the same point, but one back towards the reachable side
             // (the edge's runs overshot the target) is followed.
-            let stuck = out_of_reach
-                && (corrected - predicted).signum() == (aim - predicted).signum()
-                && (corrected - predicted).abs() >= (aim - predicted).abs();
+            let stuck = out_of_reach && (corrected - predicted).signum() == (aim - predicted).signum();
             // A round stopped early on a miss overstates it: it is re-aimed on its own, not pooled.
             // One stopped by the pooled look stopped with all the others, not for its own mean.
             let early_miss = reps < cap[p] && err > options.tolerance_pct && !stopped_by_pool[p];
@@ -1051,4 +1070,81 @@ pub fn run_chain(
         verify_resumed,
         tolerance_pct: options.tolerance_pct,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{corrected_aim, VerifyRound};
+    use crate::generate::Rng;
+
+    /// A round at `predicted` whose `n` replicates average `mean`.
+    fn round(predicted: f64, mean: f64, n: usize) -> VerifyRound {
+        VerifyRound {
+            aim: predicted,
+            parameters: Vec::new(),
+            predicted,
+            responses: vec![mean; n],
+            mean,
+            sd: None,
+            ci95: None,
+            relative_error_pct: 0.0,
+        }
+    }
+
+    #[test]
+    fn rounds_on_a_line_give_its_root_and_one_round_the_bias_shift() {
+        // Fresh packings at 0.9 of the surface's slope: the root of 0.9 p + c = 28.
+        let (b, c) = (0.9, 4.0);
+        let root = (28.0 - c) / b;
+        let ps = [29.0, 26.5, 24.0, 25.2, 27.7];
+        for k in 2..=ps.len() {
+            let rounds: Vec<VerifyRound> = ps[..k]
+                .iter()
+                .zip([20, 60, 20, 80, 80])
+                .map(|(&p, n)| round(p, b * p + c, n))
+                .collect();
+            assert!((corrected_aim(&rounds, 28.0) - root).abs() < 1e-9, "{k} rounds");
+        }
+        // One round: shifted by its miss. A falling line says nothing: the mean bias.
+        assert!((corrected_aim(&[round(28.0, 29.5, 40)], 28.0) - 26.5).abs() < 1e-12);
+        let falling = [round(28.0, 29.0, 40), round(27.0, 29.4, 40)];
+        assert!((corrected_aim(&falling, 28.0) - (27.5 + 28.0 - 29.2)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_next_aim_from_every_round_lands_in_the_band_where_the_last_two_alone_often_do_not() {
+        // The sized DEM chain's 20 % target: rounds at these predictions with these packings, the
+        // heap's scatter (SD 3.3°), fresh packings following at 0.9 of the surface's slope. The
+        // next round's expected response must fall within the 2 % band around the target far
+        // more often from the line through every round than from the secant of the last two
+        // (the rule before it; same clamp and fallback).
+        let (t, b, root) = (28.684, 0.9, 25.7);
+        let c = t - b * root;
+        let layout = [(28.684, 20), (26.149, 60), (23.178, 20), (24.960, 80)];
+        let band = 0.02 * t;
+        let slope = |s: f64| {
+            if s.is_finite() && s > 0.0 {
+                s.clamp(0.25, 4.0)
+            } else {
+                1.0
+            }
+        };
+        let mut rng = Rng::new(7);
+        let draws = 4000;
+        let (mut all, mut two) = (0, 0);
+        for _ in 0..draws {
+            let rounds: Vec<VerifyRound> = layout
+                .iter()
+                .map(|&(p, n)| round(p, c + b * p + 3.3 / (n as f64).sqrt() * rng.normal(), n))
+                .collect();
+            let lands = |aim: f64| (b * aim + c - t).abs() <= band;
+            all += usize::from(lands(corrected_aim(&rounds, t)));
+            let [.., x, y] = rounds.as_slice() else { unreachable!() };
+            let s = slope((y.mean - x.mean) / (y.predicted - x.predicted));
+            two += usize::from(lands(y.predicted + (t - y.mean) / s));
+        }
+        let (all, two) = (all as f64 / draws as f64, two as f64 / draws as f64);
+        eprintln!("next aim within the band: every round {all:.3}, the last two {two:.3}");
+        assert!(all > 0.9 && two < 0.8, "every round {all}, last two {two}");
+    }
 }
