@@ -484,23 +484,23 @@ pub fn calibrate(plan_path: &Path, out: Option<PathBuf>, progress: bool) -> Resu
     Ok(cal)
 }
 
-/// The mean particle radius of a DEM plan's virtual test (m); `None` for the analytic experiment.
-fn particle_radius(plan: &Plan) -> Result<Option<f64>> {
-    use shovel_sim::calibrate::{repose::ReposeTest, ucs::UcsTest};
-    fn radius_of<T: Default + Serialize + serde::de::DeserializeOwned>(
-        table: &Option<toml::Value>,
-        radius: impl Fn(&T) -> f64,
-    ) -> Result<f64> {
-        let t: T = match table.as_ref().and_then(toml::Value::as_table) {
+/// A value of a DEM plan's virtual test, the plan's overrides applied: `repose` or `ucs` of the
+/// test; `None` for the analytic experiment or a test without such a value.
+fn test_value(
+    plan: &Plan,
+    repose: impl Fn(&shovel_sim::calibrate::repose::ReposeTest) -> Option<f64>,
+    ucs: impl Fn(&shovel_sim::calibrate::ucs::UcsTest) -> Option<f64>,
+) -> Result<Option<f64>> {
+    fn of<T: Default + Serialize + serde::de::DeserializeOwned>(table: &Option<toml::Value>) -> Result<T> {
+        Ok(match table.as_ref().and_then(toml::Value::as_table) {
             Some(t) => crate::overlay::apply(&T::default(), t, "experiment", "", None)?,
             None => T::default(),
-        };
-        Ok(radius(&t))
+        })
     }
     let e = &plan.experiment;
     Ok(match e.kind.as_str() {
-        "repose" => Some(radius_of(&e.repose, |t: &ReposeTest| t.particle_radius)?),
-        "ucs" => Some(radius_of(&e.ucs, |t: &UcsTest| t.particle_radius)?),
+        "repose" => repose(&of(&e.repose)?),
+        "ucs" => ucs(&of(&e.ucs)?),
         _ => None,
     })
 }
@@ -525,6 +525,10 @@ fn parameters_toml(cal: &Calibration, plan: &Plan) -> Result<String> {
         /// The virtual test's mean particle radius (m): a soil bin of other particles scales by it.
         #[serde(skip_serializing_if = "Option::is_none")]
         particle_radius: Option<f64>,
+        /// The UCF column's diameter (m): a UCF over its area is the unconfined compressive
+        /// strength, which the soil bin's analytic cross-check takes as the soil's.
+        #[serde(skip_serializing_if = "Option::is_none")]
+        column_diameter: Option<f64>,
         set: Vec<Set>,
         moisture_model: &'a MoistureModel,
     }
@@ -543,7 +547,8 @@ fn parameters_toml(cal: &Calibration, plan: &Plan) -> Result<String> {
     }
     let f = File {
         provenance,
-        particle_radius: particle_radius(plan)?,
+        particle_radius: test_value(plan, |t| Some(t.particle_radius), |t| Some(t.particle_radius))?,
+        column_diameter: test_value(plan, |_| None, |t| Some(t.diameter))?,
         set: cal
             .chain
             .targets

@@ -19,7 +19,7 @@ use crate::stats::{self, MeanCi};
 use anyhow::{anyhow, bail, Context, Result};
 use serde::{Deserialize, Serialize};
 use shovel_sim::calibrate::moisture::MoistureModel;
-use shovel_sim::earthmoving::{narrow_tine, wide_blade, Soil, Tool};
+use shovel_sim::earthmoving::{cohesion_from_unconfined, narrow_tine, wide_blade, Soil, Tool};
 use shovel_sim::soilbin::{
     run_soil_bin_with, Checkpointing, ResumableRun, RunEnd, RunPoint, SoilBin, SoilBinResult, Stage, ToolSample,
 };
@@ -83,6 +83,39 @@ pub struct CalibrationFile {
     /// Mean particle radius of the calibration's virtual test (m); absent in files written before
     /// it was recorded.
     pub particle_radius: Option<f64>,
+    /// A UCF calibration's column diameter (m); absent in other calibrations and in files
+    /// written before it was recorded.
+    #[serde(default)]
+    pub column_diameter: Option<f64>,
+    /// The calibrated sets (what the bin reads of them).
+    #[serde(default)]
+    pub set: Vec<CalibratedSet>,
+}
+
+/// What the soil bin reads of one calibrated set.
+#[derive(Debug, Clone, Deserialize)]
+pub struct CalibratedSet {
+    /// Its moisture (% wet basis).
+    pub moisture_pct_wet: f64,
+    /// Its verified response (the mean of its verification runs).
+    pub verified: f64,
+}
+
+impl CalibrationFile {
+    /// A UCF calibration's verified UCF at `moisture` (N, linear between its sets, the end sets'
+    /// beyond them) and the unconfined compressive strength it stands for (Pa, over the column's
+    /// area); `None` without a recorded column or sets.
+    pub fn unconfined_strength_at(&self, moisture: f64) -> Option<(f64, f64)> {
+        let d = self.column_diameter?;
+        let mut sets: Vec<(f64, f64)> = self.set.iter().map(|s| (s.moisture_pct_wet, s.verified)).collect();
+        if sets.is_empty() {
+            return None;
+        }
+        sets.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let (xs, ys): (Vec<f64>, Vec<f64>) = sets.into_iter().unzip();
+        let ucf = crate::conditions::interp(&xs, &ys, moisture);
+        Some((ucf, ucf / (0.25 * std::f64::consts::PI * d * d)))
+    }
 }
 
 /// The moisture model (and particle radius) of a calibration's parameters.toml.
@@ -228,10 +261,41 @@ pub struct CrossCheck {
     /// The DEM's scaled mean draft over the estimate that matches its geometry (wide blade for a
     /// periodic slice, narrow tine for a full-width bin).
     pub dem_over_analytic: f64,
+    /// The same estimate with the DEM soil's own strength, when its bonds come from a UCF
+    /// calibration that recorded its column.
+    pub own_strength: Option<OwnStrength>,
 }
 
-/// The analytic estimate at the bin's speed, depth and `moisture`, with the bundled strengths.
-pub fn cross_check(bin: &SoilBin, r: &SoilBinResult, moisture: f64) -> Result<CrossCheck> {
+/// The analytic estimate with the cohesion of the bin's bonded soil: the bond calibration's
+/// verified UCF at the moisture over its column's area is the unconfined compressive strength
+/// q_u, and c = q_u (1 − sin φ) / (2 cos φ) with the table's φ (Mohr–Coulomb); the other
+/// strengths are the table's.
+#[derive(Debug, Clone, Serialize)]
+pub struct OwnStrength {
+    /// The bond calibration read.
+    pub bond_calibration: String,
+    /// Its verified UCF at the moisture (N).
+    pub ucf_n: f64,
+    /// The unconfined compressive strength it stands for (Pa).
+    pub unconfined_strength_pa: f64,
+    /// The Mohr–Coulomb cohesion taken (Pa).
+    pub cohesion_pa: f64,
+    /// McKyes wide blade with it (N).
+    pub wide_blade_n: f64,
+    /// Godwin–O'Dogherty narrow tine with it (N).
+    pub narrow_tine_n: f64,
+    /// The DEM's scaled mean draft over the matching one.
+    pub dem_over_analytic: f64,
+}
+
+/// The analytic estimate at the bin's speed, depth and `moisture`, with the bundled strengths and,
+/// given the bin's bond calibration, with its soil's own cohesion.
+pub fn cross_check(
+    bin: &SoilBin,
+    r: &SoilBinResult,
+    moisture: f64,
+    bond_calibration: Option<&Path>,
+) -> Result<CrossCheck> {
     let plan: crate::surrogate::Plan = toml::from_str(ANALYTIC_PLAN).context("bundled analytic plan")?;
     let crate::surrogate::SourcePlan::Analytic(s) = plan.source else {
         bail!("the bundled analytic plan has no analytic source");
@@ -260,12 +324,32 @@ pub fn cross_check(bin: &SoilBin, r: &SoilBinResult, moisture: f64) -> Result<Cr
         }
     };
     let (v, d) = (mean(&|x| x.speed, bin.speed), mean(&|x| x.depth, bin.working_depth));
-    let wide = wide_blade(&tool, &soil, d, v).map_err(|e| anyhow!("analytic wide blade: {e}"))?;
-    let narrow = narrow_tine(&tool, &soil, d, v).map_err(|e| anyhow!("analytic narrow tine: {e}"))?;
-    let matching = if bin.periodic_sides {
-        wide.horizontal_n
-    } else {
-        narrow.horizontal_n
+    // Wide blade and narrow tine for a soil, and the one matching the bin's geometry.
+    let estimate = |soil: &Soil| -> Result<(f64, f64, f64)> {
+        let wide = wide_blade(&tool, soil, d, v).map_err(|e| anyhow!("analytic wide blade: {e}"))?;
+        let narrow = narrow_tine(&tool, soil, d, v).map_err(|e| anyhow!("analytic narrow tine: {e}"))?;
+        let matching = if bin.periodic_sides { wide } else { narrow };
+        Ok((wide.horizontal_n, narrow.horizontal_n, matching.horizontal_n))
+    };
+    let (wide, narrow, matching) = estimate(&soil)?;
+    let own_strength = match bond_calibration {
+        None => None,
+        Some(path) => match load_calibration(path)?.unconfined_strength_at(moisture) {
+            None => None,
+            Some((ucf, q_u)) => {
+                let c = cohesion_from_unconfined(q_u, soil.internal_friction_rad);
+                let (wide, narrow, matching) = estimate(&Soil { cohesion_pa: c, ..soil })?;
+                Some(OwnStrength {
+                    bond_calibration: path.display().to_string(),
+                    ucf_n: ucf,
+                    unconfined_strength_pa: q_u,
+                    cohesion_pa: c,
+                    wide_blade_n: wide,
+                    narrow_tine_n: narrow,
+                    dem_over_analytic: r.draft_scaled / matching,
+                })
+            }
+        },
     };
     Ok(CrossCheck {
         moisture_pct_wet: moisture,
@@ -273,9 +357,10 @@ pub fn cross_check(bin: &SoilBin, r: &SoilBinResult, moisture: f64) -> Result<Cr
             "examples/surrogate/analytic.toml (assumed sandy-loam strengths): {}",
             s.notes
         ),
-        wide_blade_n: wide.horizontal_n,
-        narrow_tine_n: narrow.horizontal_n,
+        wide_blade_n: wide,
+        narrow_tine_n: narrow,
         dem_over_analytic: r.draft_scaled / matching,
+        own_strength,
     })
 }
 
@@ -564,7 +649,7 @@ pub fn run(res: &Resolved, out: Option<&Path>, vtk_interval: Option<f64>, parts:
     bar.finish_and_clear();
     let ci = draft_ci(&mut r);
     let moisture = res.moisture_pct_wet.unwrap_or(UNSTATED_MOISTURE_PCT_WET);
-    let check = cross_check(&res.bin, &r, moisture);
+    let check = cross_check(&res.bin, &r, moisture, res.bond_calibration.as_deref());
     if let Err(e) = &check {
         eprintln!("warning: no analytic cross-check: {e:#}");
     }
@@ -653,6 +738,18 @@ pub fn print(s: &Summary) {
             "analytic            wide blade {:.1} N, narrow tine {:.1} N at {} % (DEM/analytic {:.2})",
             c.wide_blade_n, c.narrow_tine_n, c.moisture_pct_wet, c.dem_over_analytic
         );
+        if let Some(o) = &c.own_strength {
+            println!(
+                "  own strength      wide blade {:.1} N, narrow tine {:.1} N with c = {:.1} kPa from UCF {:.1} N \
+                 (q_u {:.1} kPa; DEM/analytic {:.2})",
+                o.wide_blade_n,
+                o.narrow_tine_n,
+                1e-3 * o.cohesion_pa,
+                o.ucf_n,
+                1e-3 * o.unconfined_strength_pa,
+                o.dem_over_analytic
+            );
+        }
     }
     if r.bed_time_step == r.time_step {
         println!(

@@ -167,6 +167,8 @@ fn a_reduced_bin_at_the_field_moisture_writes_a_consistent_trace_and_summary() {
     assert!(wide > 0.0);
     let ratio = c["dem_over_analytic"].as_f64().unwrap();
     assert!((ratio - r["draft_scaled"].as_f64().unwrap() / wide).abs() < 1e-9 * ratio.abs());
+    // TINY's bonds are its own, not a UCF calibration's: no strength of its own to compare.
+    assert!(c["own_strength"].is_null(), "{c}");
 }
 
 #[test]
@@ -511,4 +513,36 @@ fn a_run_split_by_stop_after_resumes_to_the_same_trace_and_frames() {
         assert!(!o.status.success());
         assert!(String::from_utf8_lossy(&o.stderr).contains(&format!("{flag} needs --out")));
     }
+}
+
+#[test]
+fn a_ucf_calibration_gives_the_unconfined_strength_of_its_verified_sets() {
+    // Read independently: the committed bond calibration's sets and column.
+    let bonds = repo().join("data/calibration/ucs/parameters.toml");
+    let v: toml::Value = toml::from_str(&std::fs::read_to_string(&bonds).unwrap()).unwrap();
+    let d = v["column_diameter"].as_float().expect("the column is recorded");
+    let sets: Vec<(f64, f64)> = v["set"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| {
+            (
+                s["moisture_pct_wet"].as_float().unwrap(),
+                s["verified"].as_float().unwrap(),
+            )
+        })
+        .collect();
+    let at = |m: f64| sets.iter().find(|s| s.0 == m).unwrap().1;
+    let area = std::f64::consts::PI * d * d / 4.0;
+    let c = shovel::soilbincli::load_calibration(&bonds).unwrap();
+    // Between the 8 % and 12 % sets, linear; at and beyond the ends, the end sets.
+    let want = at(8.0) + (9.56 - 8.0) / 4.0 * (at(12.0) - at(8.0));
+    let (ucf, q_u) = c.unconfined_strength_at(9.56).unwrap();
+    assert!((ucf - want).abs() < 1e-9 * want, "{ucf} vs {want}");
+    assert!((q_u - want / area).abs() < 1e-9 * q_u);
+    assert_eq!(c.unconfined_strength_at(0.0).unwrap().0, at(1.0));
+    assert_eq!(c.unconfined_strength_at(25.0).unwrap().0, at(20.0));
+    // A repose calibration has no column: nothing to read.
+    let repose = shovel::soilbincli::load_calibration(&repo().join("data/calibration/repose/parameters.toml")).unwrap();
+    assert!(repose.unconfined_strength_at(9.56).is_none());
 }

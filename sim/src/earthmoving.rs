@@ -236,6 +236,15 @@ pub fn wide_blade(tool: &Tool, soil: &Soil, depth_m: f64, speed_m_per_s: f64) ->
     estimate(tool, soil, depth_m, speed_m_per_s, Geometry::WideBlade)
 }
 
+/// Mohr–Coulomb cohesion c (Pa) of a soil whose unconfined compressive strength is `q_u_pa` and
+/// whose angle of internal friction is `internal_friction_rad`: the circle from 0 to q_u touches
+/// τ = c + σ·tan φ, so q_u = 2c·cos φ / (1 − sin φ). Lets a bonded DEM soil's unconfined
+/// compression test stand for its cohesion in the wedge models.
+pub fn cohesion_from_unconfined(q_u_pa: f64, internal_friction_rad: f64) -> f64 {
+    let (s, c) = internal_friction_rad.sin_cos();
+    q_u_pa * (1.0 - s) / (2.0 * c)
+}
+
 /// A validated load case: everything but the failure angle.
 #[derive(Debug, Clone, Copy)]
 struct Case {
@@ -842,5 +851,19 @@ mod tests {
             ..tool
         };
         assert!(field_of(narrow_tine(&vertical, &rough, 0.15, 1.0)).contains("rake_angle_rad +"));
+    }
+
+    #[test]
+    fn the_unconfined_circle_touches_the_failure_line_at_the_cohesion_given() {
+        for (q_u, phi_deg) in [(117e3, 33.0), (20e3, 0.0), (5e3, 40.0)] {
+            let phi = f64::to_radians(phi_deg);
+            let c = cohesion_from_unconfined(q_u, phi);
+            // Distance from the circle's centre (q_u/2, 0) to τ = c + σ tan φ equals its radius.
+            let distance = (c + 0.5 * q_u * phi.tan()) * phi.cos();
+            assert!(
+                (distance - 0.5 * q_u).abs() < 1e-9 * q_u,
+                "{q_u} Pa, {phi_deg}°: c = {c}"
+            );
+        }
     }
 }
