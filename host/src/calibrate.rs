@@ -598,6 +598,7 @@ mod tests {
             "analytic.toml",
             "repose.toml",
             "repose-sized.toml",
+            "repose-pooled.toml",
             "ucs.toml",
             "ucs-demo.toml",
         ] {

@@ -464,8 +464,9 @@ fn reached(r: &VerifyRound, t: f64) -> bool {
 /// aim itself where the surface reached it, so a re-aim does not move by the optimiser's
 /// tolerance), solved for the target. With one round that is the bias shift (unit slope), with two the secant; with
 /// more, every round counts by its replicates, so two close rounds whose means differ by less
-/// than their scatter cannot tilt the line (the sized chain's 20 % target: rounds 3 and 4 of 80
-/// packings each, 0.9° apart, gave a secant of half the true slope and an aim 2.6° too far). A
+/// than their scatter cannot tilt the line (the sized chain's 20 % target: rounds 2 and 3, of 20
+/// and 80 packings and 0.9° apart, gave a secant of half the heaps' slope, and round 4's aim went
+/// 2.6° too far). A
 /// slope that is not positive (noise between close rounds) says nothing about the surface's, so
 /// the step falls back to the mean bias; otherwise it is kept within [1/4, 4] of the surface's.
 fn corrected_aim(rounds: &[VerifyRound], target: f64) -> f64 {
