@@ -64,6 +64,9 @@ pub struct Resolved {
     pub bond_calibration: Option<PathBuf>,
     /// The bond parameters applied from it, after scaling to the bin's particles.
     pub applied_bond: Vec<(String, f64)>,
+    /// Its verified UCF (N) and the unconfined compressive strength that stands for (Pa) at the
+    /// moisture, when it records its column ([`CalibrationFile::unconfined_strength_at`]).
+    pub bond_unconfined: Option<Unconfined>,
 }
 
 /// The preset named `name`.
@@ -92,6 +95,12 @@ pub struct CalibrationFile {
     pub set: Vec<CalibratedSet>,
 }
 
+/// Parameters as applied to a bin: (name, value).
+pub type Applied = Vec<(String, f64)>;
+
+/// A verified UCF (N) and the unconfined compressive strength it stands for (Pa).
+pub type Unconfined = (f64, f64);
+
 /// What the soil bin reads of one calibrated set.
 #[derive(Debug, Clone, Deserialize)]
 pub struct CalibratedSet {
@@ -105,7 +114,7 @@ impl CalibrationFile {
     /// A UCF calibration's verified UCF at `moisture` (N, linear between its sets, the end sets'
     /// beyond them) and the unconfined compressive strength it stands for (Pa, over the column's
     /// area); `None` without a recorded column or sets.
-    pub fn unconfined_strength_at(&self, moisture: f64) -> Option<(f64, f64)> {
+    pub fn unconfined_strength_at(&self, moisture: f64) -> Option<Unconfined> {
         let d = self.column_diameter?;
         let mut sets: Vec<(f64, f64)> = self.set.iter().map(|s| (s.moisture_pct_wet, s.verified)).collect();
         if sets.is_empty() {
@@ -145,8 +154,13 @@ pub fn apply_moisture(bin: &mut SoilBin, calibration: &Path, moisture: f64) -> R
 }
 
 /// Applies the moisture model of a bond calibration at `moisture` to the bin's bonds, scaled from
-/// the calibration's particle radius to the bin's; returns the bond's fields as applied.
-pub fn apply_bond_calibration(bin: &mut SoilBin, calibration: &Path, moisture: f64) -> Result<Vec<(String, f64)>> {
+/// the calibration's particle radius to the bin's; returns the bond's fields as applied and the
+/// calibration's unconfined strength there ([`CalibrationFile::unconfined_strength_at`]).
+pub fn apply_bond_calibration(
+    bin: &mut SoilBin,
+    calibration: &Path,
+    moisture: f64,
+) -> Result<(Applied, Option<Unconfined>)> {
     let (c, values) = model_at(calibration, moisture)?;
     let at = calibration.display();
     let Some(radius) = c.particle_radius else {
@@ -160,13 +174,14 @@ pub fn apply_bond_calibration(bin: &mut SoilBin, calibration: &Path, moisture: f
     }
     let bond = bond.scaled(bin.particle_radius / radius);
     bin.bond = Some(bond);
-    Ok(vec![
+    let applied = vec![
         ("normal_stiffness".into(), bond.normal_stiffness),
         ("shear_stiffness".into(), bond.shear_stiffness),
         ("critical_normal_stress".into(), bond.critical_normal_stress),
         ("critical_shear_stress".into(), bond.critical_shear_stress),
         ("disk_radius".into(), bond.disk_radius),
-    ])
+    ];
+    Ok((applied, c.unconfined_strength_at(moisture)))
 }
 
 /// Resolves a soil-bin file (or, with `None`, the preset alone) with the command line's choices.
@@ -228,13 +243,13 @@ fn resolve_file(
     let bond_calibration = bond_calibration
         .map(Path::to_path_buf)
         .or_else(|| f.bond_calibration.as_ref().map(|c| dir.join(c)));
-    let applied_bond = match (&bond_calibration, moisture) {
+    let (applied_bond, bond_unconfined) = match (&bond_calibration, moisture) {
         (Some(c), Some(m)) => apply_bond_calibration(&mut bin, c, m)?,
         (Some(c), None) => bail!(
             "bond calibration {}: give the moisture (moisture_pct_wet or --moisture) to take its bonds at",
             c.display()
         ),
-        (None, _) => Vec::new(),
+        (None, _) => (Vec::new(), None),
     };
     bin.validate().map_err(|e| anyhow!("{e}"))?;
     Ok(Resolved {
@@ -244,6 +259,7 @@ fn resolve_file(
         applied,
         bond_calibration,
         applied_bond,
+        bond_unconfined,
     })
 }
 
@@ -289,12 +305,13 @@ pub struct OwnStrength {
 }
 
 /// The analytic estimate at the bin's speed, depth and `moisture`, with the bundled strengths and,
-/// given the bin's bond calibration, with its soil's own cohesion.
+/// given the bin's bond calibration with its verified UCF and unconfined strength at the moisture
+/// ([`Resolved::bond_unconfined`]), with its soil's own cohesion.
 pub fn cross_check(
     bin: &SoilBin,
     r: &SoilBinResult,
     moisture: f64,
-    bond_calibration: Option<&Path>,
+    bond_unconfined: Option<(&Path, Unconfined)>,
 ) -> Result<CrossCheck> {
     let plan: crate::surrogate::Plan = toml::from_str(ANALYTIC_PLAN).context("bundled analytic plan")?;
     let crate::surrogate::SourcePlan::Analytic(s) = plan.source else {
@@ -332,24 +349,21 @@ pub fn cross_check(
         Ok((wide.horizontal_n, narrow.horizontal_n, matching.horizontal_n))
     };
     let (wide, narrow, matching) = estimate(&soil)?;
-    let own_strength = match bond_calibration {
+    let own_strength = match bond_unconfined {
         None => None,
-        Some(path) => match load_calibration(path)?.unconfined_strength_at(moisture) {
-            None => None,
-            Some((ucf, q_u)) => {
-                let c = cohesion_from_unconfined(q_u, soil.internal_friction_rad);
-                let (wide, narrow, matching) = estimate(&Soil { cohesion_pa: c, ..soil })?;
-                Some(OwnStrength {
-                    bond_calibration: path.display().to_string(),
-                    ucf_n: ucf,
-                    unconfined_strength_pa: q_u,
-                    cohesion_pa: c,
-                    wide_blade_n: wide,
-                    narrow_tine_n: narrow,
-                    dem_over_analytic: r.draft_scaled / matching,
-                })
-            }
-        },
+        Some((path, (ucf, q_u))) => {
+            let c = cohesion_from_unconfined(q_u, soil.internal_friction_rad);
+            let (wide, narrow, matching) = estimate(&Soil { cohesion_pa: c, ..soil })?;
+            Some(OwnStrength {
+                bond_calibration: path.display().to_string(),
+                ucf_n: ucf,
+                unconfined_strength_pa: q_u,
+                cohesion_pa: c,
+                wide_blade_n: wide,
+                narrow_tine_n: narrow,
+                dem_over_analytic: r.draft_scaled / matching,
+            })
+        }
     };
     Ok(CrossCheck {
         moisture_pct_wet: moisture,
@@ -649,7 +663,12 @@ pub fn run(res: &Resolved, out: Option<&Path>, vtk_interval: Option<f64>, parts:
     bar.finish_and_clear();
     let ci = draft_ci(&mut r);
     let moisture = res.moisture_pct_wet.unwrap_or(UNSTATED_MOISTURE_PCT_WET);
-    let check = cross_check(&res.bin, &r, moisture, res.bond_calibration.as_deref());
+    let check = cross_check(
+        &res.bin,
+        &r,
+        moisture,
+        res.bond_calibration.as_deref().zip(res.bond_unconfined),
+    );
     if let Err(e) = &check {
         eprintln!("warning: no analytic cross-check: {e:#}");
     }

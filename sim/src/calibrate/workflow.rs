@@ -453,10 +453,15 @@ fn replicates_for_half_width(sd: f64, half_width: f64) -> Option<usize> {
     })
 }
 
-/// Whether the surface reached a round's aim inside the design region (to the optimiser's
-/// tolerance, relative to the target `t`).
+/// Whether the surface's value at a solved point, `predicted`, is the `aim` it was solved for
+/// (to the optimiser's tolerance, relative to the target `t`): the aim is inside its reach.
+fn reaches(predicted: f64, aim: f64, t: f64) -> bool {
+    (predicted - aim).abs() <= 1e-4 * t.abs()
+}
+
+/// Whether the surface reached a round's aim inside the design region.
 fn reached(r: &VerifyRound, t: f64) -> bool {
-    (r.predicted - r.aim).abs() <= 1e-4 * t.abs()
+    reaches(r.predicted, r.aim, t)
 }
 
 /// The aim that should bring a target's runs to `target`: a straight line through every
@@ -663,7 +668,7 @@ fn verify_and_refine(
                 .iter()
                 .map(|(i, c, _)| {
                     let t = targets[*i].value;
-                    surface.predict(c).is_ok_and(|p| (p.value - t).abs() <= 1e-4 * t.abs())
+                    surface.predict(c).is_ok_and(|p| reaches(p.value, t, t))
                 })
                 .collect()
         } else {
