@@ -4,7 +4,7 @@
 //! ```text
 //! cargo bench -p shovel-sim --bench bed -- --counts 25,20,40 (--dump settled.dump | --settle 30000 [--frictionless])
 //!     [--cohesion sjkr|jkr|none] [--warm 500] [--steps 5000] [--threads 1,2] [--rounds 1] [--label A] [--skin 0.0008]
-//!     [--bonds SCALE]
+//!     [--bonds SCALE] [--ceiling]
 //! ```
 //! `--bonds SCALE` bonds the bed at its first step (Sn = St = 1e8 N/m³, unbreakable, contact radius
 //! SCALE·R: 1.4 bonds a lattice's face neighbours) with the spheres added in a seeded random order,
@@ -13,6 +13,13 @@
 //! rounds, each giving every thread count steps/K of them in turn: a busy neighbour on a shared host
 //! then slows all thread counts alike instead of whichever ran during it, so their speed-up is
 //! measured paired (the steps, and so the final state, are the same as in one go).
+//!
+//! `--ceiling` adds, to every round, two one-thread copies of the bed stepped at once on two threads
+//! of their own, sharing nothing: the host's own two-core ceiling for this workload (the rate two
+//! of our one-thread runs get side by side, where no code of ours can lose anything to the other
+//! thread), measured in the same rounds as the speed-up it bounds. It prints
+//! `ceiling label=… cohesion=… particles=… particle_steps_per_s=… best_round_particle_steps_per_s=…`
+//! (both copies' particle-steps; the copies end in the one-thread run's state, so `state=` agrees).
 //!
 //! One line per thread count: `ours label=… cohesion=… threads=… particles=… steps=… wall_s=…
 //! particle_steps_per_s=… best_round_particle_steps_per_s=… contacts_per_particle=…
@@ -26,7 +33,7 @@ use std::time::Instant;
 use shovel_sim::bond::{BondContactRadius, BondParams};
 use shovel_sim::generate::Rng;
 use shovel_sim::lattice_bed::{read_dump_positions, BedCohesion, LatticeBed};
-use shovel_sim::Vec3;
+use shovel_sim::{Simulation, Vec3};
 
 struct Args {
     counts: [usize; 3],
@@ -44,6 +51,8 @@ struct Args {
     skin: Option<f64>,
     /// Bond contact-radius scale, if the bed is bonded.
     bonds: Option<f64>,
+    /// Also time two independent one-thread copies side by side (the host's ceiling).
+    ceiling: bool,
 }
 
 fn parse() -> Result<Args, String> {
@@ -60,6 +69,7 @@ fn parse() -> Result<Args, String> {
         label: "bed".into(),
         skin: None,
         bonds: None,
+        ceiling: false,
     };
     let mut it = std::env::args().skip(1);
     while let Some(k) = it.next() {
@@ -80,6 +90,7 @@ fn parse() -> Result<Args, String> {
             "--dump" => a.dump = Some(val()?.into()),
             "--settle" => a.settle = num(val()?)?,
             "--frictionless" => a.frictionless = true,
+            "--ceiling" => a.ceiling = true,
             "--cohesion" => a.cohesion = val()?,
             "--warm" => a.warm = num(val()?)?,
             "--steps" => a.steps = num(val()?)?,
@@ -159,8 +170,7 @@ fn run() -> Result<(), String> {
             start.swap(k, j);
         }
     }
-    let mut sims = Vec::new();
-    for &threads in &a.threads {
+    let build = |threads: usize| -> Result<Simulation, String> {
         let mut b = bed.clone();
         b.threads = threads;
         let mut sim = b
@@ -174,8 +184,14 @@ fn run() -> Result<(), String> {
             })
             .map_err(|e| e.to_string())?;
         sim.run(a.warm).map_err(|e| e.to_string())?;
-        sims.push((threads, sim, 0.0, 0.0_f64));
+        Ok(sim)
+    };
+    let mut sims = Vec::new();
+    for &threads in &a.threads {
+        sims.push((threads, build(threads)?, 0.0, 0.0_f64));
     }
+    let mut copies = if a.ceiling { Some([build(1)?, build(1)?]) } else { None };
+    let (mut ceiling_wall, mut ceiling_best) = (0.0, 0.0_f64);
     for round in 0..a.rounds {
         // Round r runs steps (r+1)·S/K − r·S/K, so the rounds add up to S.
         let n = (round + 1) * a.steps / a.rounds - round * a.steps / a.rounds;
@@ -187,17 +203,40 @@ fn run() -> Result<(), String> {
             // The fastest round: the rate when the host took nothing from this run's cores.
             *best = best.max((sim.particles().len() as u64 * n) as f64 / dt);
         }
+        if let Some(pair) = &mut copies {
+            let t = Instant::now();
+            let results: Vec<Result<(), String>> = std::thread::scope(|s| {
+                let handles: Vec<_> = pair
+                    .iter_mut()
+                    .map(|sim| s.spawn(move || sim.run(n).map_err(|e| e.to_string())))
+                    .collect();
+                handles
+                    .into_iter()
+                    .map(|h| h.join().unwrap_or_else(|_| Err("a ceiling copy panicked".into())))
+                    .collect()
+            });
+            results.into_iter().collect::<Result<Vec<()>, String>>()?;
+            let dt = t.elapsed().as_secs_f64();
+            ceiling_wall += dt;
+            ceiling_best = ceiling_best.max((2 * pair[0].particles().len() as u64 * n) as f64 / dt);
+        }
+    }
+    if let Some(pair) = &copies {
+        let n = pair[0].particles().len();
+        println!(
+            "ceiling label={} cohesion={} particles={n} steps={} rounds={} wall_s={ceiling_wall:.3} \
+             particle_steps_per_s={:.4e} best_round_particle_steps_per_s={ceiling_best:.4e} state={:016x}",
+            a.label,
+            a.cohesion,
+            a.steps,
+            a.rounds,
+            2.0 * n as f64 * a.steps as f64 / ceiling_wall,
+            state_hash(&pair[1]),
+        );
     }
     for (threads, sim, wall, best) in &sims {
         let n = sim.particles().len();
-        // FNV-1a over the final state's bits: two builds that must agree bit for bit print the same.
-        let p = sim.particles();
-        let mut state = 0xcbf2_9ce4_8422_2325_u64;
-        for v in [p.positions(), p.velocities(), p.angular_velocities()] {
-            for x in v.iter().flat_map(|v| [v.x, v.y, v.z]) {
-                state = (state ^ x.to_bits()).wrapping_mul(0x100_0000_01b3);
-            }
-        }
+        let state = state_hash(sim);
         println!(
             "ours label={} cohesion={} threads={threads} particles={n} steps={} rounds={} wall_s={wall:.3} \
              particle_steps_per_s={:.4e} best_round_particle_steps_per_s={best:.4e} bonds_per_particle={:.3} contacts_per_particle={:.3} list_per_particle={:.3} bytes_per_particle={:.0} state={state:016x}",
@@ -213,4 +252,16 @@ fn run() -> Result<(), String> {
         );
     }
     Ok(())
+}
+
+/// FNV-1a over the state's bits: two runs that must agree bit for bit print the same.
+fn state_hash(sim: &Simulation) -> u64 {
+    let p = sim.particles();
+    let mut state = 0xcbf2_9ce4_8422_2325_u64;
+    for v in [p.positions(), p.velocities(), p.angular_velocities()] {
+        for x in v.iter().flat_map(|v| [v.x, v.y, v.z]) {
+            state = (state ^ x.to_bits()).wrapping_mul(0x100_0000_01b3);
+        }
+    }
+    state
 }

@@ -280,6 +280,13 @@ fn verification_settings_are_checked() {
             },
             "chain.tolerance_pct",
         ),
+        (
+            ChainOptions {
+                slope_prior_sd: -0.1,
+                ..ChainOptions::default()
+            },
+            "chain.slope_prior_sd",
+        ),
     ] {
         let e = chain_error(&targets(), &exp, &opts);
         assert!(e.starts_with(field), "{e}");

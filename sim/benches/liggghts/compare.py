@@ -2,7 +2,7 @@
 """Runs LIGGGHTS 3.8 and the shovel DEM engine on the same settled beds and prints the ratio of
 particle-steps per second, per case and thread count (MPI ranks for LIGGGHTS, threads for ours).
 
-    python3 sim/benches/liggghts/compare.py [--quick] [--cases A,Ad,B,Bd] [--threads 1,2]
+    python3 sim/benches/liggghts/compare.py [--quick] [--cases A,Ad,B,Bd] [--threads 1,2] [--ours-only]
 
 Cases (as ../shared/reference/liggghts-anchor/RESULTS.md): A = 20,000 spheres, B = 100,000;
 "d" = the dense bed (settled frictionless, benchmarked with the full model). LIGGGHTS settles each
@@ -15,11 +15,18 @@ speed-up is paired (LIGGGHTS' ranks are separate runs). Output lines:
 
     ratio case=A threads=1 model=sjkr ours=5.1e6 liggghts=2.4e6 ratio=2.12 best_round_ratio=2.15
     speedup case=A engine=ours model=sjkr threads=2 speedup=1.9 best_round_speedup=1.95
+    ceiling case=A model=sjkr threads=2 host_speedup=1.93 best_round_host_speedup=1.97 efficiency=0.98
 
 The speed-up is given over all timed steps and, as best_round_speedup, between each thread count's
 fastest round (LIGGGHTS times its steps in as many runs as we have rounds): a host that takes time
 from its guests' cores slows a two-thread round whenever it takes either core, so whole-run figures
 swing from run to run; the fastest rounds are the rates when it took none.
+
+The ceiling line bounds the speed-up by the host itself: in every round our bench also steps two
+one-thread copies of the bed side by side, sharing nothing (`--ceiling`), so host_speedup is what
+two of our one-thread runs get from the two vCPUs in the same minutes, and efficiency = speedup /
+host_speedup is the part of the shortfall the code's own (the rest is the host's: a vCPU taken or
+slowed, the two cores' shared cache and memory).
 """
 import argparse
 import os
@@ -77,6 +84,9 @@ def main():
     ap.add_argument("--rounds", type=int, default=10,
                     help="rounds our thread counts' timed steps alternate in (paired speed-up); "
                          "LIGGGHTS runs its timed steps in as many runs")
+    ap.add_argument("--ours-only", action="store_true",
+                    help="skip LIGGGHTS' timed runs (it still settles a bed not yet cached): our rates, "
+                         "speed-ups and the host's ceiling only")
     a = ap.parse_args()
     table = QUICK if a.quick else FULL
     threads = [int(t) for t in a.threads.split(",")]
@@ -103,7 +113,7 @@ def main():
             if frictionless:
                 v += ["-var", "MU", "0.0", "-var", "MUR", "0.0"]
             sh(mpirun(2) + v + ["-log", "log.settle", "-in", "settle.in"], d, d / "screen.settle")
-        for t in threads:
+        for t in [] if a.ours_only else threads:
             log = d / f"log.bench_np{t}"
             # The same rounds as ours, each a LIGGGHTS run of its own (its fastest is its best round).
             sh(mpirun(t) + ["-var", "NAME", case, "-var", "NWARM", str(warm), "-var", "NBENCH", str(steps),
@@ -116,16 +126,18 @@ def main():
                 ["cargo", "bench", "-q", "-p", "shovel-sim", "--bench", "bed", "--",
                  "--counts", ",".join(map(str, counts)), "--dump", str(dump), "--cohesion", model,
                  "--warm", str(warm), "--steps", str(steps), "--threads", ",".join(map(str, threads)),
-                 "--rounds", str(a.rounds), "--label", case],
+                 "--rounds", str(a.rounds), "--label", case]
+                + (["--ceiling"] if threads[:1] == [1] and 2 in threads else []),
                 cwd=ROOT, capture_output=True, text=True)
             if out.returncode != 0:
                 sys.exit(f"compare.py: our bench failed: {out.stderr}")
-            for line in (l for l in out.stdout.splitlines() if l.startswith("ours ")):
+            for line in (l for l in out.stdout.splitlines() if l.startswith(("ours ", "ceiling "))):
                 print(line, flush=True)
                 kv = dict(x.split("=", 1) for x in line.split()[1:])
-                rates[(case, "ours", model, int(kv["threads"]))] = float(kv["particle_steps_per_s"])
-                best[(case, "ours", model, int(kv["threads"]))] = float(kv["best_round_particle_steps_per_s"])
-        for t in threads:
+                key = (case, "ours", model, int(kv["threads"])) if line.startswith("ours ") else (case, "ceiling", model)
+                rates[key] = float(kv["particle_steps_per_s"])
+                best[key] = float(kv["best_round_particle_steps_per_s"])
+        for t in [] if a.ours_only else threads:
             lg, lgb = rates[(case, "liggghts", "sjkr", t)], best[(case, "liggghts", "sjkr", t)]
             print(f"liggghts label={case} ranks={t} particle_steps_per_s={lg:.4e} "
                   f"best_round_particle_steps_per_s={lgb:.4e}", flush=True)
@@ -135,11 +147,18 @@ def main():
                       f"best_round_ratio={ob / lgb:.2f}", flush=True)
         if len(threads) > 1:
             t0, t1 = threads[0], threads[-1]
-            for eng, models in (("ours", a.models.split(",")), ("liggghts", ["sjkr"])):
+            engines = (("ours", a.models.split(",")),) + (() if a.ours_only else (("liggghts", ["sjkr"]),))
+            for eng, models in engines:
                 for model in models:
                     k0, k1 = (case, eng, model, t0), (case, eng, model, t1)
                     print(f"speedup case={case} engine={eng} model={model} threads={t1} "
                           f"speedup={rates[k1] / rates[k0]:.2f} best_round_speedup={best[k1] / best[k0]:.2f}", flush=True)
+            for model in (m for m in a.models.split(",") if (case, "ceiling", m) in rates):
+                k0, k1, kc = (case, "ours", model, 1), (case, "ours", model, 2), (case, "ceiling", model)
+                host = rates[kc] / rates[k0]
+                print(f"ceiling case={case} model={model} threads=2 host_speedup={host:.2f} "
+                      f"best_round_host_speedup={best[kc] / best[k0]:.2f} "
+                      f"efficiency={rates[k1] / rates[k0] / host:.2f}", flush=True)
 
 
 if __name__ == "__main__":

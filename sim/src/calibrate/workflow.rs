@@ -145,6 +145,10 @@ pub struct ChainOptions {
     pub refine_rounds: usize,
     /// Relative error (%) below which a target's verification stops, > 0.
     pub tolerance_pct: f64,
+    /// Prior SD of the re-aim line's slope about the surface's own (1), ≥ 0: the fitted slope is
+    /// shrunk towards 1 by how little the rounds determine it (default [`SLOPE_PRIOR_SD`]; 0
+    /// takes the fitted slope as it is, the rule of stores made before 2026-12-25).
+    pub slope_prior_sd: f64,
 }
 
 impl Default for ChainOptions {
@@ -165,6 +169,7 @@ impl Default for ChainOptions {
             pooled_look: false,
             refine_rounds: 3,
             tolerance_pct: 2.0,
+            slope_prior_sd: SLOPE_PRIOR_SD,
         }
     }
 }
@@ -471,10 +476,16 @@ fn reached(r: &VerifyRound, t: f64) -> bool {
 /// more, every round counts by its replicates, so two close rounds whose means differ by less
 /// than their scatter cannot tilt the line (the sized chain's 20 % target: rounds 2 and 3, of 20
 /// and 80 packings and 0.9° apart, gave a secant of half the heaps' slope, and round 4's aim went
-/// 2.6° too far). A
-/// slope that is not positive (noise between close rounds) says nothing about the surface's, so
-/// the step falls back to the mean bias; otherwise it is kept within [1/4, 4] of the surface's.
-fn corrected_aim(rounds: &[VerifyRound], target: f64) -> f64 {
+/// 2.6° too far). The line's slope is shrunk towards the surface's own (1) by how little the
+/// rounds determine it ([`SLOPE_PRIOR_SD`]): the least-squares slope and the prior are weighed by
+/// their precisions, the slope's being Σ nₖ(xₖ − x̄)² over the replicates' pooled variance
+/// (`prior_sd` = 0: the fitted slope). Two
+/// rounds whose aims lie close beside their scatter then give about the bias shift instead of a
+/// secant of noise (the pooled chain's 16 % target: a round 0 of 20 packings and a round 1 of 121,
+/// 1.3° apart in aim, gave a secant of 0.38, and round 2's heaps came out 10 % low); far-apart
+/// or precise rounds keep their own slope. A slope that is still not positive says nothing about
+/// the surface's, so the step falls back to the mean bias; otherwise it is kept within [1/4, 4].
+fn corrected_aim(rounds: &[VerifyRound], target: f64, prior_sd: f64) -> f64 {
     let w = |r: &VerifyRound| r.responses.len().max(1) as f64;
     let x = |r: &VerifyRound| if reached(r, target) { r.aim } else { r.predicted };
     let sw: f64 = rounds.iter().map(w).sum();
@@ -482,7 +493,16 @@ fn corrected_aim(rounds: &[VerifyRound], target: f64) -> f64 {
     let m = rounds.iter().map(|r| w(r) * r.mean).sum::<f64>() / sw;
     let sxx: f64 = rounds.iter().map(|r| w(r) * (x(r) - p).powi(2)).sum();
     let sxy: f64 = rounds.iter().map(|r| w(r) * (x(r) - p) * (r.mean - m)).sum();
-    let slope = sxy / sxx;
+    let fitted = sxy / sxx;
+    let responses: Vec<&[f64]> = rounds.iter().map(|r| r.responses.as_slice()).collect();
+    // Without scatter (or a second replicate anywhere) the fitted slope is taken as it is.
+    let slope = match pooled_sd(&responses) {
+        Some(sd) if sd > 0.0 && sxx > 0.0 && prior_sd > 0.0 => {
+            let (data, prior) = (sxx / (sd * sd), prior_sd.powi(-2));
+            (fitted * data + prior) / (data + prior)
+        }
+        _ => fitted,
+    };
     let slope = if slope.is_finite() && slope > 0.0 {
         slope.clamp(0.25, 4.0)
     } else {
@@ -490,6 +510,13 @@ fn corrected_aim(rounds: &[VerifyRound], target: f64) -> f64 {
     };
     p + (target - m) / slope
 }
+
+/// Prior SD of the heaps' slope against the surface's prediction, whose own slope is 1, for the
+/// re-aim's line ([`corrected_aim`]): on the sized DEM chain the heaps followed the aims at
+/// 0.9–1.04 of it. Over two-round re-aims with the heap's scatter and true slopes of 0.6–1.3
+/// it puts the next round within 2 % more often than the plain fit or the bias shift
+/// (`two_rounds_close_in_aim_give_about_the_bias_shift_not_a_secant_of_noise`).
+const SLOPE_PRIOR_SD: f64 = 0.25;
 
 /// Two-sided level of the looks before a round's last (Haybittle–Peto): so strict that the
 /// overall level stays about the last look's 5 % however many looks there are.
@@ -516,9 +543,9 @@ fn settled(y: &[f64], target: f64, tolerance_pct: f64) -> bool {
 
 /// The SD pooled over samples (each sample's squared deviations over their degrees of freedom),
 /// `None` without two replicates in any.
-fn pooled_sd(samples: &[Vec<f64>]) -> Option<f64> {
+fn pooled_sd<S: AsRef<[f64]>>(samples: &[S]) -> Option<f64> {
     let (mut ss, mut dof) = (0.0, 0usize);
-    for y in samples.iter().filter(|y| y.len() >= 2) {
+    for y in samples.iter().map(AsRef::as_ref).filter(|y| y.len() >= 2) {
         let mean = y.iter().sum::<f64>() / y.len() as f64;
         ss += y.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>();
         dof += y.len() - 1;
@@ -750,7 +777,7 @@ fn verify_and_refine(
             // outside what the narrowed ranges give.
             let predicted = rounds[i].last().map_or(aim, |r| r.predicted);
             let out_of_reach = rounds[i].last().is_some_and(|r| !reached(r, t));
-            let corrected = corrected_aim(&rounds[i], t);
+            let corrected = corrected_aim(&rounds[i], t, options.slope_prior_sd);
             // An aim beyond what the surface reaches stands at the region's edge: any correction
             // out beyond it would return the same point, but one back towards the reachable side
             // (the edge's runs overshot the target) is followed.
@@ -961,6 +988,12 @@ pub fn run_chain(
             message: format!("{} must be finite and > 0", options.tolerance_pct),
         });
     }
+    if !options.slope_prior_sd.is_finite() || options.slope_prior_sd < 0.0 {
+        return Err(ChainError::Invalid {
+            field: "chain.slope_prior_sd".into(),
+            message: format!("{} must be finite and ≥ 0", options.slope_prior_sd),
+        });
+    }
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(options.parallel_runs.max(1))
         .build()
@@ -1080,16 +1113,22 @@ pub fn run_chain(
 
 #[cfg(test)]
 mod tests {
-    use super::{corrected_aim, VerifyRound};
+    use super::{corrected_aim, VerifyRound, SLOPE_PRIOR_SD};
     use crate::generate::Rng;
 
     /// A round at `predicted` whose `n` replicates average `mean`.
     fn round(predicted: f64, mean: f64, n: usize) -> VerifyRound {
+        scattered(predicted, mean, n, 0.0)
+    }
+
+    /// The same with replicates of sample SD `sd` about their mean (`n` even: half either side).
+    fn scattered(predicted: f64, mean: f64, n: usize, sd: f64) -> VerifyRound {
+        let d = sd * ((n as f64 - 1.0) / n as f64).sqrt();
         VerifyRound {
             aim: predicted,
             parameters: Vec::new(),
             predicted,
-            responses: vec![mean; n],
+            responses: (0..n).map(|k| if k % 2 == 0 { mean + d } else { mean - d }).collect(),
             mean,
             sd: None,
             ci95: None,
@@ -1109,12 +1148,15 @@ mod tests {
                 .zip([20, 60, 20, 80, 80])
                 .map(|(&p, n)| round(p, b * p + c, n))
                 .collect();
-            assert!((corrected_aim(&rounds, 28.0) - root).abs() < 1e-9, "{k} rounds");
+            assert!(
+                (corrected_aim(&rounds, 28.0, SLOPE_PRIOR_SD) - root).abs() < 1e-9,
+                "{k} rounds"
+            );
         }
         // One round: shifted by its miss. A falling line says nothing: the mean bias.
-        assert!((corrected_aim(&[round(28.0, 29.5, 40)], 28.0) - 26.5).abs() < 1e-12);
+        assert!((corrected_aim(&[round(28.0, 29.5, 40)], 28.0, SLOPE_PRIOR_SD) - 26.5).abs() < 1e-12);
         let falling = [round(28.0, 29.0, 40), round(27.0, 29.4, 40)];
-        assert!((corrected_aim(&falling, 28.0) - (27.5 + 28.0 - 29.2)).abs() < 1e-12);
+        assert!((corrected_aim(&falling, 28.0, SLOPE_PRIOR_SD) - (27.5 + 28.0 - 29.2)).abs() < 1e-12);
     }
 
     #[test]
@@ -1141,10 +1183,10 @@ mod tests {
         for _ in 0..draws {
             let rounds: Vec<VerifyRound> = layout
                 .iter()
-                .map(|&(p, n)| round(p, c + b * p + 3.3 / (n as f64).sqrt() * rng.normal(), n))
+                .map(|&(p, n)| scattered(p, c + b * p + 3.3 / (n as f64).sqrt() * rng.normal(), n, 3.3))
                 .collect();
             let lands = |aim: f64| (b * aim + c - t).abs() <= band;
-            all += usize::from(lands(corrected_aim(&rounds, t)));
+            all += usize::from(lands(corrected_aim(&rounds, t, SLOPE_PRIOR_SD)));
             let [.., x, y] = rounds.as_slice() else { unreachable!() };
             let s = slope((y.mean - x.mean) / (y.predicted - x.predicted));
             two += usize::from(lands(y.predicted + (t - y.mean) / s));
@@ -1152,5 +1194,58 @@ mod tests {
         let (all, two) = (all as f64 / draws as f64, two as f64 / draws as f64);
         eprintln!("next aim within the band: every round {all:.3}, the last two {two:.3}");
         assert!(all > 0.9 && two < 0.8, "every round {all}, last two {two}");
+    }
+
+    #[test]
+    fn two_rounds_close_in_aim_give_about_the_bias_shift_not_a_secant_of_noise() {
+        // The pooled chain's 16 % target: round 0 stopped by the pooled look after 20 packings,
+        // round 1 of 110 re-aimed by round 0's miss, the heap's scatter (SD 3.8°). For heaps
+        // following the surface at 0.6–1.3 of its slope, 1.5° or 3° above it, the next aim from
+        // the slope shrunk towards the surface's must land within 2 % of the target more often
+        // than from the plain least-squares line (with two rounds their secant), and never much
+        // less often than the bias shift alone.
+        let (t, sd) = (31.853, 3.8);
+        let band = 0.02 * t;
+        let clamp = |s: f64| {
+            if s.is_finite() && s > 0.0 {
+                s.clamp(0.25, 4.0)
+            } else {
+                1.0
+            }
+        };
+        let mut rng = Rng::new(11);
+        let draws = 4000;
+        for (b, bias) in [(0.6, 3.0), (0.9, 1.5), (0.9, 3.0), (1.0, 3.0), (1.3, 1.5)] {
+            let c = t + bias - b * t;
+            let (mut shrunk, mut plain, mut shift) = (0, 0, 0);
+            for _ in 0..draws {
+                let m0 = c + b * t + sd / 20f64.sqrt() * rng.normal();
+                let a1 = t - (m0 - t);
+                let m1 = c + b * a1 + sd / 110f64.sqrt() * rng.normal();
+                let rounds = [scattered(t, m0, 20, sd), scattered(a1, m1, 110, sd)];
+                let lands = |aim: f64| usize::from((b * aim + c - t).abs() <= band);
+                shrunk += lands(corrected_aim(&rounds, t, SLOPE_PRIOR_SD));
+                // The plain fit, as the option's 0 gives it.
+                let fitted = corrected_aim(&rounds, t, 0.0);
+                let secant = clamp((m1 - m0) / (a1 - t));
+                let (p, m) = ((20.0 * t + 110.0 * a1) / 130.0, (20.0 * m0 + 110.0 * m1) / 130.0);
+                assert!((fitted - (p + (t - m) / secant)).abs() < 1e-9, "0 is the plain secant");
+                plain += lands(fitted);
+                shift += lands(p + t - m);
+            }
+            let f = |k: usize| k as f64 / draws as f64;
+            let (shrunk, plain, shift) = (f(shrunk), f(plain), f(shift));
+            eprintln!(
+                "slope {b}, bias {bias}°: within 2 %: shrunk {shrunk:.3}, plain {plain:.3}, bias shift {shift:.3}"
+            );
+            assert!(
+                shrunk > plain + 0.05,
+                "slope {b}, bias {bias}: shrunk {shrunk}, plain {plain}"
+            );
+            assert!(
+                shrunk > shift - 0.05,
+                "slope {b}, bias {bias}: shrunk {shrunk}, shift {shift}"
+            );
+        }
     }
 }
