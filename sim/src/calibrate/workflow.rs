@@ -482,7 +482,7 @@ fn reached(r: &VerifyRound, t: f64) -> bool {
 /// (`prior_sd` = 0: the fitted slope). Two
 /// rounds whose aims lie close beside their scatter then give about the bias shift instead of a
 /// secant of noise (the pooled chain's 16 % target: a round 0 of 20 packings and a round 1 of 121,
-/// 1.3° apart in aim, gave a secant of 0.38, and round 2's heaps came out 10 % low); far-apart
+/// 1.7° apart in aim, gave a secant of 0.27, and round 2's heaps came out 10 % low); far-apart
 /// or precise rounds keep their own slope. A slope that is still not positive says nothing about
 /// the surface's, so the step falls back to the mean bias; otherwise it is kept within [1/4, 4].
 fn corrected_aim(rounds: &[VerifyRound], target: f64, prior_sd: f64) -> f64 {
