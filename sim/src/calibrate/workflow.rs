@@ -503,12 +503,17 @@ fn corrected_aim(rounds: &[VerifyRound], target: f64, prior_sd: f64) -> f64 {
         }
         _ => fitted,
     };
-    let slope = if slope.is_finite() && slope > 0.0 {
+    p + (target - m) / usable_slope(slope)
+}
+
+/// A re-aim slope as the step uses it: one that is not positive (noise between close rounds)
+/// says nothing about the surface's, so it is 1 (the mean bias); otherwise within [1/4, 4].
+fn usable_slope(slope: f64) -> f64 {
+    if slope.is_finite() && slope > 0.0 {
         slope.clamp(0.25, 4.0)
     } else {
         1.0
-    };
-    p + (target - m) / slope
+    }
 }
 
 /// Prior SD of the heaps' slope against the surface's prediction, whose own slope is 1, for the
@@ -1113,7 +1118,7 @@ pub fn run_chain(
 
 #[cfg(test)]
 mod tests {
-    use super::{corrected_aim, VerifyRound, SLOPE_PRIOR_SD};
+    use super::{corrected_aim, usable_slope, VerifyRound, SLOPE_PRIOR_SD};
     use crate::generate::Rng;
 
     /// A round at `predicted` whose `n` replicates average `mean`.
@@ -1170,13 +1175,6 @@ mod tests {
         let c = t - b * root;
         let layout = [(28.684, 20), (26.149, 60), (23.178, 20), (24.960, 80)];
         let band = 0.02 * t;
-        let slope = |s: f64| {
-            if s.is_finite() && s > 0.0 {
-                s.clamp(0.25, 4.0)
-            } else {
-                1.0
-            }
-        };
         let mut rng = Rng::new(7);
         let draws = 4000;
         let (mut all, mut two) = (0, 0);
@@ -1188,7 +1186,7 @@ mod tests {
             let lands = |aim: f64| (b * aim + c - t).abs() <= band;
             all += usize::from(lands(corrected_aim(&rounds, t, SLOPE_PRIOR_SD)));
             let [.., x, y] = rounds.as_slice() else { unreachable!() };
-            let s = slope((y.mean - x.mean) / (y.predicted - x.predicted));
+            let s = usable_slope((y.mean - x.mean) / (y.predicted - x.predicted));
             two += usize::from(lands(y.predicted + (t - y.mean) / s));
         }
         let (all, two) = (all as f64 / draws as f64, two as f64 / draws as f64);
@@ -1206,13 +1204,6 @@ mod tests {
         // less often than the bias shift alone.
         let (t, sd) = (31.853, 3.8);
         let band = 0.02 * t;
-        let clamp = |s: f64| {
-            if s.is_finite() && s > 0.0 {
-                s.clamp(0.25, 4.0)
-            } else {
-                1.0
-            }
-        };
         let mut rng = Rng::new(11);
         let draws = 4000;
         for (b, bias) in [(0.6, 3.0), (0.9, 1.5), (0.9, 3.0), (1.0, 3.0), (1.3, 1.5)] {
@@ -1227,7 +1218,7 @@ mod tests {
                 shrunk += lands(corrected_aim(&rounds, t, SLOPE_PRIOR_SD));
                 // The plain fit, as the option's 0 gives it.
                 let fitted = corrected_aim(&rounds, t, 0.0);
-                let secant = clamp((m1 - m0) / (a1 - t));
+                let secant = usable_slope((m1 - m0) / (a1 - t));
                 let (p, m) = ((20.0 * t + 110.0 * a1) / 130.0, (20.0 * m0 + 110.0 * m1) / 130.0);
                 assert!((fitted - (p + (t - m) / secant)).abs() < 1e-9, "0 is the plain secant");
                 plain += lands(fitted);
