@@ -34,23 +34,9 @@ pub enum SimCmd {
     /// Runs the soil bin (a preset, or a file that changes one) and writes its draft trace
     /// (trace.csv) and summary (summary.json) with the analytic cross-check (docs/soilbin.md).
     Soilbin {
-        /// The soil-bin file (TOML); without it, the preset alone.
-        file: Option<PathBuf>,
-        /// `coarse` (a periodic slice, minutes) or `study` (the study's full bin).
-        #[arg(long)]
-        preset: Option<String>,
-        /// Soil moisture (% wet basis): the soil–soil parameters from the calibration's moisture model.
-        #[arg(long, value_name = "PCT")]
-        moisture: Option<f64>,
-        /// The calibration's parameters.toml (default for --moisture: the bundled
-        /// data/calibration/repose/parameters.toml when run from the repository).
-        #[arg(long, value_name = "PARAMETERS")]
-        calibration: Option<PathBuf>,
-        /// A bond (UCF) calibration's parameters.toml: the bonds at --moisture, scaled to the bin's
-        /// particles (default for --moisture: the bundled data/calibration/ucs/parameters.toml, the
-        /// study column's, when run from the repository).
-        #[arg(long, value_name = "PARAMETERS")]
-        bond_calibration: Option<PathBuf>,
+        /// The bin and its soil.
+        #[command(flatten)]
+        source: BinSource,
         /// Travel speed (m/s), replacing the file's.
         #[arg(long, value_name = "M_PER_S")]
         speed: Option<f64>,
@@ -77,7 +63,29 @@ pub enum SimCmd {
         /// (a layer boundary while the bed is built), to go on later with the same command.
         #[arg(long, value_name = "SECONDS", value_parser = seconds)]
         stop_after: Option<f64>,
+        /// After the cut, run a direct shear test of the bin's soil (the file's `[shear]` table,
+        /// or its defaults) and give the analytic cross-check its c and φ; its curves go into
+        /// OUT/shear.csv (docs/soilbin.md).
+        #[arg(long)]
+        shear: bool,
         /// Print the summary as JSON (and no progress bar).
+        #[arg(long)]
+        json: bool,
+    },
+    /// A direct shear test of a soil bin's soil (the file's `[shear]` table or its defaults):
+    /// the peak shear stress at each normal stress and the Mohr–Coulomb c and φ through them
+    /// (docs/soilbin.md).
+    Shear {
+        /// The bin whose soil is tested.
+        #[command(flatten)]
+        source: BinSource,
+        /// Engine threads (0 = all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Directory for shear.json (the result) and shear.csv (the curves).
+        #[arg(long, value_name = "DIR")]
+        out: Option<PathBuf>,
+        /// Print the result as JSON (without the curves).
         #[arg(long)]
         json: bool,
     },
@@ -111,6 +119,50 @@ pub enum SimCmd {
         #[arg(long)]
         json: bool,
     },
+}
+
+/// Where a soil-bin command's bin and soil come from.
+#[derive(Debug, clap::Args)]
+pub struct BinSource {
+    /// The soil-bin file (TOML); without it, the preset alone.
+    file: Option<PathBuf>,
+    /// `coarse` (a periodic slice, minutes) or `study` (the study's full bin).
+    #[arg(long)]
+    preset: Option<String>,
+    /// Soil moisture (% wet basis): the soil–soil parameters from the calibration's moisture model.
+    #[arg(long, value_name = "PCT")]
+    moisture: Option<f64>,
+    /// The calibration's parameters.toml (default for --moisture: the bundled
+    /// data/calibration/repose/parameters.toml when run from the repository).
+    #[arg(long, value_name = "PARAMETERS")]
+    calibration: Option<PathBuf>,
+    /// A bond (UCF) calibration's parameters.toml: the bonds at --moisture, scaled to the bin's
+    /// particles (default for --moisture: the bundled data/calibration/ucs/parameters.toml, the
+    /// study column's, when run from the repository).
+    #[arg(long, value_name = "PARAMETERS")]
+    bond_calibration: Option<PathBuf>,
+}
+
+impl BinSource {
+    /// The bin these arguments name; without a file, --moisture takes the repository's
+    /// calibrations when they are here.
+    fn resolve(self) -> Result<crate::soilbincli::Resolved> {
+        let bundled = |given: Option<PathBuf>, path: &str| {
+            given.or_else(|| {
+                let p = PathBuf::from(path);
+                (self.file.is_none() && self.moisture.is_some() && p.exists()).then_some(p)
+            })
+        };
+        let calibration = bundled(self.calibration, "data/calibration/repose/parameters.toml");
+        let bond_calibration = bundled(self.bond_calibration, "data/calibration/ucs/parameters.toml");
+        crate::soilbincli::resolve(
+            self.file.as_deref(),
+            self.preset.as_deref(),
+            self.moisture,
+            calibration.as_deref(),
+            bond_calibration.as_deref(),
+        )
+    }
 }
 
 /// Summary of a run (SI units).
@@ -224,11 +276,7 @@ pub fn run(cmd: SimCmd) -> Result<()> {
             Ok(())
         }
         SimCmd::Soilbin {
-            file,
-            preset,
-            moisture,
-            calibration,
-            bond_calibration,
+            source,
             speed,
             depth,
             threads,
@@ -236,24 +284,10 @@ pub fn run(cmd: SimCmd) -> Result<()> {
             vtk,
             checkpoint_every,
             stop_after,
+            shear,
             json,
         } => {
-            // Without a file, --moisture takes the repository's calibrations when they are here.
-            let bundled = |given: Option<PathBuf>, path: &str| {
-                given.or_else(|| {
-                    let p = PathBuf::from(path);
-                    (file.is_none() && moisture.is_some() && p.exists()).then_some(p)
-                })
-            };
-            let calibration = bundled(calibration, "data/calibration/repose/parameters.toml");
-            let bond_calibration = bundled(bond_calibration, "data/calibration/ucs/parameters.toml");
-            let mut res = crate::soilbincli::resolve(
-                file.as_deref(),
-                preset.as_deref(),
-                moisture,
-                calibration.as_deref(),
-                bond_calibration.as_deref(),
-            )?;
+            let mut res = source.resolve()?;
             // A speed or depth given here replaces the file's profile as well.
             if speed.is_some() || depth.is_some() {
                 res.bin.profile.clear();
@@ -266,6 +300,11 @@ pub fn run(cmd: SimCmd) -> Result<()> {
             }
             if let Some(t) = threads {
                 res.bin.threads = t;
+            }
+            if shear && res.shear.is_none() {
+                let t = shovel_sim::soilbin::shear::ShearTest::default();
+                t.validate(&res.bin).map_err(|e| anyhow::anyhow!("{e}"))?;
+                res.shear = Some(t);
             }
             res.bin.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
             let parts = crate::soilbincli::Parts {
@@ -284,11 +323,27 @@ pub fn run(cmd: SimCmd) -> Result<()> {
                 }
             };
             if json {
-                let mut lean = s.clone();
-                lean.result.samples.clear();
-                println!("{}", serde_json::to_string_pretty(&lean)?);
+                println!("{}", serde_json::to_string_pretty(&s.lean())?);
             } else {
                 crate::soilbincli::print(&s);
+            }
+            Ok(())
+        }
+        SimCmd::Shear {
+            source,
+            threads,
+            out,
+            json,
+        } => {
+            let mut res = source.resolve()?;
+            if let Some(t) = threads {
+                res.bin.threads = t;
+            }
+            let r = crate::soilbincli::shear(&res, out.as_deref(), !json)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                crate::soilbincli::print_shear(&r);
             }
             Ok(())
         }

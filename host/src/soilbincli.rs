@@ -20,6 +20,7 @@ use anyhow::{anyhow, bail, Context, Result};
 use serde::{Deserialize, Serialize};
 use shovel_sim::calibrate::moisture::MoistureModel;
 use shovel_sim::earthmoving::{cohesion_from_unconfined, narrow_tine, wide_blade, Soil, Tool};
+use shovel_sim::soilbin::shear::{run_shear, ShearResult, ShearTest};
 use shovel_sim::soilbin::{
     run_soil_bin_with, Checkpointing, ResumableRun, RunEnd, RunPoint, SoilBin, SoilBinResult, Stage, ToolSample,
 };
@@ -47,6 +48,10 @@ pub struct SoilBinFile {
     /// Changes to the preset: any field of the soil bin.
     #[serde(default)]
     pub bin: Option<toml::Table>,
+    /// A direct shear test of the bin's soil to run after the cut (its c and φ go into the
+    /// analytic cross-check): fields of [`ShearTest`] that change its defaults.
+    #[serde(default)]
+    pub shear: Option<toml::Table>,
 }
 
 /// What a run's inputs resolve to: the bin and where its soil came from.
@@ -67,6 +72,8 @@ pub struct Resolved {
     /// Its verified UCF (N) and the unconfined compressive strength that stands for (Pa) at the
     /// moisture, when it records its column ([`CalibrationFile::unconfined_strength_at`]).
     pub bond_unconfined: Option<Unconfined>,
+    /// The direct shear test to run on the bin's soil, if any.
+    pub shear: Option<ShearTest>,
 }
 
 /// The preset named `name`.
@@ -252,6 +259,15 @@ fn resolve_file(
         (None, _) => (Vec::new(), None),
     };
     bin.validate().map_err(|e| anyhow!("{e}"))?;
+    let shear = match &f.shear {
+        None => None,
+        Some(over) => {
+            let where_ = file.map_or("soil bin".to_string(), |p| p.display().to_string());
+            let t: ShearTest = crate::overlay::apply(&ShearTest::default(), over, &where_, "shear", Some(&text))?;
+            t.validate(&bin).map_err(|e| anyhow!("{e}"))?;
+            Some(t)
+        }
+    };
     Ok(Resolved {
         bin,
         moisture_pct_wet: moisture,
@@ -260,6 +276,7 @@ fn resolve_file(
         bond_calibration,
         applied_bond,
         bond_unconfined,
+        shear,
     })
 }
 
@@ -280,6 +297,31 @@ pub struct CrossCheck {
     /// The same estimate with the DEM soil's own strength, when its bonds come from a UCF
     /// calibration that recorded its column.
     pub own_strength: Option<OwnStrength>,
+    /// The same estimate with the c and φ of a direct shear test of the bin's soil, when one ran.
+    pub sheared: Option<Sheared>,
+}
+
+/// The analytic estimate with the Mohr–Coulomb c and φ that a direct shear test of the bin's own
+/// soil measured ([`shovel_sim::soilbin::shear`]); the soil–metal friction and adhesion stay the
+/// table's (the test does not measure them).
+#[derive(Debug, Clone, Serialize)]
+pub struct Sheared {
+    /// Cohesion fitted (Pa), with its standard error.
+    pub cohesion_pa: f64,
+    /// Standard error of the cohesion (Pa).
+    pub cohesion_se_pa: Option<f64>,
+    /// Cohesion the estimate takes (Pa): the fitted one, or 0 when that is negative.
+    pub cohesion_used_pa: f64,
+    /// Internal friction angle fitted (degrees).
+    pub friction_angle_deg: f64,
+    /// R² of the Mohr–Coulomb line.
+    pub r2: f64,
+    /// McKyes wide blade with them (N).
+    pub wide_blade_n: f64,
+    /// Godwin–O'Dogherty narrow tine with them (N).
+    pub narrow_tine_n: f64,
+    /// The DEM's scaled mean draft over the matching one.
+    pub dem_over_analytic: f64,
 }
 
 /// The analytic estimate with the cohesion of the bin's bonded soil: the bond calibration's
@@ -306,12 +348,14 @@ pub struct OwnStrength {
 
 /// The analytic estimate at the bin's speed, depth and `moisture`, with the bundled strengths and,
 /// given the bin's bond calibration with its verified UCF and unconfined strength at the moisture
-/// ([`Resolved::bond_unconfined`]), with its soil's own cohesion.
+/// ([`Resolved::bond_unconfined`]), with its soil's own cohesion, and given a direct shear test of
+/// its soil, with the c and φ measured.
 pub fn cross_check(
     bin: &SoilBin,
     r: &SoilBinResult,
     moisture: f64,
     bond_unconfined: Option<(&Path, Unconfined)>,
+    shear: Option<&ShearResult>,
 ) -> Result<CrossCheck> {
     let plan: crate::surrogate::Plan = toml::from_str(ANALYTIC_PLAN).context("bundled analytic plan")?;
     let crate::surrogate::SourcePlan::Analytic(s) = plan.source else {
@@ -365,7 +409,29 @@ pub fn cross_check(
             })
         }
     };
+    let sheared = match shear.and_then(|s| s.mohr_coulomb) {
+        None => None,
+        Some(m) => {
+            let used = m.cohesion_pa.max(0.0);
+            let (wide, narrow, matching) = estimate(&Soil {
+                cohesion_pa: used,
+                internal_friction_rad: m.friction_angle_deg.to_radians(),
+                ..soil
+            })?;
+            Some(Sheared {
+                cohesion_pa: m.cohesion_pa,
+                cohesion_se_pa: m.cohesion_se_pa,
+                cohesion_used_pa: used,
+                friction_angle_deg: m.friction_angle_deg,
+                r2: m.r2,
+                wide_blade_n: wide,
+                narrow_tine_n: narrow,
+                dem_over_analytic: r.draft_scaled / matching,
+            })
+        }
+    };
     Ok(CrossCheck {
+        sheared,
         moisture_pct_wet: moisture,
         strengths: format!(
             "examples/surrogate/analytic.toml (assumed sandy-loam strengths): {}",
@@ -401,6 +467,8 @@ pub struct Summary {
     pub draft_scaled_ci95: Option<[f64; 2]>,
     /// The analytic estimate.
     pub cross_check: Option<CrossCheck>,
+    /// The direct shear test of the bin's soil, when one ran (its curves are `shear.csv`).
+    pub shear: Option<ShearResult>,
     /// The bin that ran.
     pub bin: SoilBin,
     /// shovel version.
@@ -431,6 +499,113 @@ pub(crate) fn draft_ci(r: &mut SoilBinResult) -> Option<MeanCi> {
         ));
     }
     Some(ci)
+}
+
+/// Runs the direct shear test `t` of `bin`'s soil, saying how far it got on stderr if `progress`.
+fn run_shear_test(bin: &SoilBin, t: &ShearTest, progress: bool) -> Result<ShearResult> {
+    if progress {
+        eprintln!(
+            "shear test: a {:.0} mm box at {} normal stresses",
+            1e3 * t.side_for(bin),
+            t.normal_stresses.len()
+        );
+    }
+    let tick = |done: usize, total: usize| {
+        if progress && done > 0 {
+            eprintln!("shear test: {done} of {total} done");
+        }
+    };
+    run_shear(bin, t, tick).map_err(|e| anyhow!("shear test: {e}"))
+}
+
+/// `shovel sim shear`: the direct shear test of the resolved bin's soil (its file's `[shear]`
+/// table, or the defaults); writes `shear.json` (without the curves) and `shear.csv` into `out`
+/// when given, and returns the result without the curves.
+pub fn shear(res: &Resolved, out: Option<&Path>, progress: bool) -> Result<ShearResult> {
+    let t = res.shear.clone().unwrap_or_default();
+    t.validate(&res.bin).map_err(|e| anyhow!("{e}"))?;
+    let mut r = run_shear_test(&res.bin, &t, progress)?;
+    if let Some(dir) = out {
+        std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+        crate::fsutil::write_atomic(&dir.join("shear.csv"), shear_csv(&r).as_bytes())?;
+    }
+    for run in &mut r.runs {
+        run.curve.clear();
+    }
+    if let Some(dir) = out {
+        crate::fsutil::write_atomic(&dir.join("shear.json"), serde_json::to_string_pretty(&r)?.as_bytes())?;
+    }
+    Ok(r)
+}
+
+/// Prints a shear test: each normal stress's peak, the Mohr–Coulomb line, the warnings.
+pub fn print_shear(t: &ShearResult) {
+    println!(
+        "shear box           {:.0} mm side, 2 × {:.0} mm, {} particles at {:.0} kg/m^3, {} bonds",
+        1e3 * t.side,
+        1e3 * t.half_height,
+        t.particles,
+        t.bulk_density,
+        t.bonds_formed
+    );
+    for r in &t.runs {
+        println!(
+            "  σn {:>7.0} Pa      peak τ {:.0} Pa at σ {:.0} Pa, δ {:.1} mm{}",
+            r.target_normal_stress,
+            r.peak_shear_stress,
+            r.normal_stress_at_peak,
+            1e3 * r.displacement_at_peak,
+            if r.peak_at_end { " (no peak: the end)" } else { "" }
+        );
+    }
+    match &t.mohr_coulomb {
+        Some(m) => println!(
+            "  Mohr–Coulomb      c = {:.2} kPa{}, φ = {:.1}°, R² {:.3}",
+            1e-3 * m.cohesion_pa,
+            m.cohesion_se_pa
+                .map_or(String::new(), |s| format!(" (se {:.2})", 1e-3 * s)),
+            m.friction_angle_deg,
+            m.r2
+        ),
+        None => println!("  Mohr–Coulomb      none"),
+    }
+    println!(
+        "  time              {:.1} s wall, steps of {:.2e} s",
+        t.wall_time_s, t.time_step
+    );
+    for w in &t.warnings {
+        eprintln!("warning: shear test: {w}");
+    }
+}
+
+impl Summary {
+    /// The summary without the trace and the shear curves (those are CSV files).
+    pub fn lean(&self) -> Summary {
+        let mut lean = self.clone();
+        lean.result.samples.clear();
+        if let Some(t) = &mut lean.shear {
+            for r in &mut t.runs {
+                r.curve.clear();
+            }
+        }
+        lean
+    }
+}
+
+/// The shear test's curves as CSV, one row per sample of each normal stress (SI units).
+pub fn shear_csv(t: &ShearResult) -> String {
+    let mut s = String::from(
+        "target_normal_stress_pa,displacement_m,shear_stress_pa,normal_stress_pa,dilation_m,bonds_intact\n",
+    );
+    for r in &t.runs {
+        for x in &r.curve {
+            s.push_str(&format!(
+                "{},{:.6e},{:.4},{:.4},{:.6e},{}\n",
+                r.target_normal_stress, x.displacement, x.shear_stress, x.normal_stress, x.dilation, x.bonds_intact
+            ));
+        }
+    }
+    s
 }
 
 /// The trace as CSV (SI units, names with units).
@@ -663,11 +838,16 @@ pub fn run(res: &Resolved, out: Option<&Path>, vtk_interval: Option<f64>, parts:
     bar.finish_and_clear();
     let ci = draft_ci(&mut r);
     let moisture = res.moisture_pct_wet.unwrap_or(UNSTATED_MOISTURE_PCT_WET);
+    let shear = match &res.shear {
+        None => None,
+        Some(t) => Some(run_shear_test(&res.bin, t, progress)?),
+    };
     let check = cross_check(
         &res.bin,
         &r,
         moisture,
         res.bond_calibration.as_deref().zip(res.bond_unconfined),
+        shear.as_ref(),
     );
     if let Err(e) = &check {
         eprintln!("warning: no analytic cross-check: {e:#}");
@@ -679,6 +859,7 @@ pub fn run(res: &Resolved, out: Option<&Path>, vtk_interval: Option<f64>, parts:
         bond_calibration: res.bond_calibration.as_ref().map(|p| p.display().to_string()),
         applied_bond_parameters: res.applied_bond.clone(),
         cross_check: check.ok(),
+        shear,
         draft_scaled_ci95: ci.map(|c| [c.lo, c.hi].map(|x| r.scaled(x))),
         draft_ci95: ci,
         result: r,
@@ -687,8 +868,10 @@ pub fn run(res: &Resolved, out: Option<&Path>, vtk_interval: Option<f64>, parts:
     };
     if let Some(dir) = out {
         crate::fsutil::write_atomic(&dir.join("trace.csv"), trace_csv(&summary.result.samples).as_bytes())?;
-        let mut lean = summary.clone();
-        lean.result.samples.clear();
+        if let Some(t) = &summary.shear {
+            crate::fsutil::write_atomic(&dir.join("shear.csv"), shear_csv(t).as_bytes())?;
+        }
+        let lean = summary.lean();
         crate::fsutil::write_atomic(
             &dir.join("summary.json"),
             serde_json::to_string_pretty(&lean)?.as_bytes(),
@@ -769,6 +952,21 @@ pub fn print(s: &Summary) {
                 o.dem_over_analytic
             );
         }
+        if let Some(h) = &c.sheared {
+            println!(
+                "  sheared           wide blade {:.1} N, narrow tine {:.1} N with the shear test's c = {:.2} kPa, \
+                 φ = {:.1}° (R² {:.3}; DEM/analytic {:.2})",
+                h.wide_blade_n,
+                h.narrow_tine_n,
+                1e-3 * h.cohesion_pa,
+                h.friction_angle_deg,
+                h.r2,
+                h.dem_over_analytic
+            );
+        }
+    }
+    if let Some(t) = &s.shear {
+        print_shear(t);
     }
     if r.bed_time_step == r.time_step {
         println!(

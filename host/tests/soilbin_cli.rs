@@ -1,6 +1,7 @@
 //! `shovel sim soilbin`: a reduced bed at the field's moisture, its soil from the committed
 //! calibration's moisture model, writes a trace and a summary that agree with each other and with
-//! the model; bad files and moistures fail naming what is wrong.
+//! the model; a direct shear test of its soil (`--shear`, `sim shear`) gives the cross-check its
+//! own c and φ; bad files and moistures fail naming what is wrong.
 
 use shovel_sim::calibrate::store::RunStore;
 use std::path::{Path, PathBuf};
@@ -73,16 +74,7 @@ fn a_reduced_bin_at_the_field_moisture_writes_a_consistent_trace_and_summary() {
     let dir = tempfile::tempdir().unwrap();
     let file = write_tiny(dir.path(), ("", ""));
     let out_dir = dir.path().join("out");
-    let out = Command::new(env!("CARGO_BIN_EXE_shovel"))
-        .args(["sim", "soilbin"])
-        .arg(&file)
-        .arg("--out")
-        .arg(&out_dir)
-        .arg("--json")
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let j = run_json(&["sim", "soilbin"], &file, &out_dir);
     let saved: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out_dir.join("summary.json")).unwrap()).unwrap();
     assert_eq!(j, saved, "--json prints what summary.json holds");
@@ -169,6 +161,124 @@ fn a_reduced_bin_at_the_field_moisture_writes_a_consistent_trace_and_summary() {
     assert!((ratio - r["draft_scaled"].as_f64().unwrap() / wide).abs() < 1e-9 * ratio.abs());
     // TINY's bonds are its own, not a UCF calibration's: no strength of its own to compare.
     assert!(c["own_strength"].is_null(), "{c}");
+}
+
+/// A direct shear test of TINY's soil in a box 8 diameters wide, sheared fast (seconds).
+const SHEAR: &str = r#"
+[shear]
+side = 0.13
+half_height = 0.035
+normal_stresses = [1e3, 3e3]
+shear_speed = 0.05
+consolidation_time = 0.02
+record_interval = 0.002
+smoothing = 5
+"#;
+
+/// TINY with SHEAR's table.
+fn write_tiny_with_shear(dir: &Path) -> PathBuf {
+    let file = write_tiny(dir, ("", ""));
+    let mut text = std::fs::read_to_string(&file).unwrap();
+    text.push_str(SHEAR);
+    std::fs::write(&file, text).unwrap();
+    file
+}
+
+/// Runs `shovel ARGS FILE --out OUT --json`, which must succeed, and returns what it printed.
+fn run_json(args: &[&str], file: &Path, out_dir: &Path) -> serde_json::Value {
+    let out = Command::new(env!("CARGO_BIN_EXE_shovel"))
+        .args(args)
+        .arg(file)
+        .arg("--out")
+        .arg(out_dir)
+        .arg("--json")
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn a_shear_test_gives_the_cross_check_the_soils_own_c_and_phi() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = write_tiny_with_shear(dir.path());
+    let out_dir = dir.path().join("out");
+    let j = run_json(&["sim", "soilbin"], &file, &out_dir);
+    let shear = &j["shear"];
+    let runs = shear["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 2);
+    assert!(
+        runs.iter().all(|r| r["curve"].as_array().unwrap().is_empty()),
+        "curves are the CSV"
+    );
+    // shear.csv: every run's curve, and each peak (of the smoothed curve) inside its raw range.
+    let csv = std::fs::read_to_string(out_dir.join("shear.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "target_normal_stress_pa,displacement_m,shear_stress_pa,normal_stress_pa,dilation_m,bonds_intact"
+    );
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
+        .collect();
+    for r in runs {
+        let s = r["target_normal_stress"].as_f64().unwrap();
+        let tau: Vec<f64> = rows.iter().filter(|x| x[0] == s).map(|x| x[2]).collect();
+        // 0.1 × 0.13 m at 0.05 m/s, a sample every 2 ms (rounded to whole steps).
+        assert!((tau.len() as f64 / 130.0 - 1.0).abs() < 0.05, "{} samples", tau.len());
+        let last = rows.iter().rfind(|x| x[0] == s).unwrap()[1];
+        assert!((last - 0.013).abs() < 1e-5, "sheared to {last} m");
+        let peak = r["peak_shear_stress"].as_f64().unwrap();
+        let (lo, hi) = tau
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &t| (a.min(t), b.max(t)));
+        assert!(peak > lo && peak <= hi + 1e-3, "{peak} in [{lo}, {hi}]");
+    }
+    // The cross-check with the test's c and φ: the periodic slice matches the wide blade.
+    let c = &j["cross_check"]["sheared"];
+    let m = &shear["mohr_coulomb"];
+    assert_eq!(c["cohesion_pa"], m["cohesion_pa"]);
+    assert_eq!(c["friction_angle_deg"], m["friction_angle_deg"]);
+    assert_eq!(
+        c["cohesion_used_pa"].as_f64().unwrap(),
+        m["cohesion_pa"].as_f64().unwrap().max(0.0)
+    );
+    let ratio = c["dem_over_analytic"].as_f64().unwrap();
+    let draft = j["result"]["draft_scaled"].as_f64().unwrap();
+    let wide = c["wide_blade_n"].as_f64().unwrap();
+    assert!(
+        (ratio * wide - draft).abs() < 1e-9 * draft.abs(),
+        "{ratio} × {wide} vs {draft}"
+    );
+    // A bad field of the table is named with its line.
+    let bad = dir.path().join("bad.toml");
+    let text = std::fs::read_to_string(&file)
+        .unwrap()
+        .replace("shear_speed = 0.05", "shear_sped = 0.05");
+    std::fs::write(&bad, text).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_shovel"))
+        .args(["sim", "soilbin"])
+        .arg(&bad)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(e.contains("shear.shear_sped"), "{e}");
+}
+
+#[test]
+fn sim_shear_alone_writes_what_it_prints() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = write_tiny_with_shear(dir.path());
+    let out_dir = dir.path().join("out");
+    let j = run_json(&["sim", "shear"], &file, &out_dir);
+    let saved: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out_dir.join("shear.json")).unwrap()).unwrap();
+    assert_eq!(j, saved, "--json prints what shear.json holds");
+    assert_eq!(j["runs"].as_array().unwrap().len(), 2);
+    assert!(j["mohr_coulomb"]["friction_angle_deg"].as_f64().unwrap() > 0.0);
+    let csv = std::fs::read_to_string(out_dir.join("shear.csv")).unwrap();
+    assert!(csv.lines().count() > 2 * 100, "{} lines", csv.lines().count());
 }
 
 #[test]

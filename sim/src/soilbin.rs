@@ -50,6 +50,7 @@ use crate::sim::{SimOptions, Simulation, TimeStep};
 use crate::vec3::Vec3;
 
 mod checkpoint;
+pub mod shear;
 pub use checkpoint::{Checkpointing, ResumableRun, RunEnd, RunPoint};
 
 /// The soil bin: bed, soil, tool and motion. Every field has a default (those of
