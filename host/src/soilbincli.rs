@@ -529,13 +529,18 @@ pub fn shear(res: &Resolved, out: Option<&Path>, progress: bool) -> Result<Shear
         std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
         crate::fsutil::write_atomic(&dir.join("shear.csv"), shear_csv(&r).as_bytes())?;
     }
-    for run in &mut r.runs {
-        run.curve.clear();
-    }
+    clear_curves(&mut r);
     if let Some(dir) = out {
         crate::fsutil::write_atomic(&dir.join("shear.json"), serde_json::to_string_pretty(&r)?.as_bytes())?;
     }
     Ok(r)
+}
+
+/// Drops a shear test's curves (they go to `shear.csv`, not into the JSON).
+fn clear_curves(t: &mut ShearResult) {
+    for r in &mut t.runs {
+        r.curve.clear();
+    }
 }
 
 /// Prints a shear test: each normal stress's peak, the Mohr–Coulomb line, the warnings.
@@ -584,9 +589,7 @@ impl Summary {
         let mut lean = self.clone();
         lean.result.samples.clear();
         if let Some(t) = &mut lean.shear {
-            for r in &mut t.runs {
-                r.curve.clear();
-            }
+            clear_curves(t);
         }
         lean
     }

@@ -444,14 +444,10 @@ fn smoothed(y: &[f64], w: usize) -> Vec<f64> {
         .collect()
 }
 
-/// Hertz overlap of a particle of radius `r` pressed on steel by `force` (m): the servo's scale.
-fn hertz_overlap(bin: &SoilBin, r: f64, force: f64) -> f64 {
-    let e = |m: &crate::calibrate::ucs::UcsMaterial| {
-        let young = 2.0 * m.shear_modulus * (1.0 + m.poisson_ratio);
-        (1.0 - m.poisson_ratio * m.poisson_ratio) / young
-    };
-    let e_star = 1.0 / (e(&bin.soil) + e(&bin.steel));
-    (3.0 * force / (4.0 * e_star * r.sqrt())).powf(2.0 / 3.0)
+/// Hertz overlap of a particle of radius `r` pressed by `force` on a plane of the pair's
+/// effective modulus `e_eff` (m): the servo's scale.
+fn hertz_overlap(e_eff: f64, r: f64, force: f64) -> f64 {
+    (3.0 * force / (4.0 * e_eff * r.sqrt())).powf(2.0 / 3.0)
 }
 
 /// Runs the direct shear test of `bin`'s soil, calling `progress(done, total)` with the shears
@@ -491,18 +487,28 @@ pub fn run_shear(
     let rmax = bin.particle_radius * (1.0 + bin.radius_spread);
     let d = 2.0 * bin.particle_radius;
     let reach = test.max_displacement * side + 2.0 * rmax;
+    let dt = sim0.time_step()?;
+    // The soil–steel pair's effective modulus, as the engine has it.
+    let e_eff = sim0
+        .particles()
+        .materials()
+        .first()
+        .and_then(|&soil| sim0.materials().pair(soil, bed.meta.steel))
+        .map(|p| p.e_eff)
+        .ok_or(SimError::InvalidParameter {
+            field: "shear.side".into(),
+            value: side,
+            expected: "a box that holds particles",
+        })?;
     let mut runs = Vec::with_capacity(total);
-    let mut time_step = 0.0;
     for (k, &sigma) in test.normal_stresses.iter().enumerate() {
         let mut sim = sim0.clone();
-        let dt = sim.time_step()?;
-        time_step = dt;
         let b = split_box(&mut sim, side, h, reach, bed.meta.steel)?;
         let g = -sim.options().gravity.z;
         let load = sigma * side * side;
         // The servo moves the platen by a tenth of a contact's Hertz overlap per step at most.
         let contact_force = sigma * d * d;
-        let v_max = (0.1 * hertz_overlap(bin, bin.particle_radius, contact_force) / dt).max(2.0 * test.shear_speed);
+        let v_max = (0.1 * hertz_overlap(e_eff, bin.particle_radius, contact_force) / dt).max(2.0 * test.shear_speed);
         // Out of contact it closes in faster, as fast as the bin's compaction at most.
         let approach = (10.0 * v_max).min(bin.compaction_speed).max(v_max);
         let mut servo = Servo {
@@ -659,7 +665,7 @@ pub fn run_shear(
         bonds_formed,
         runs,
         mohr_coulomb,
-        time_step,
+        time_step: dt,
         wall_time_s: started.elapsed().as_secs_f64(),
         warnings,
     })
@@ -703,11 +709,11 @@ mod tests {
     fn the_servo_scale_is_the_hertz_overlap() {
         let bin = SoilBin::coarse();
         let (r, f) = (bin.particle_radius, 0.1);
-        let d = hertz_overlap(&bin, r, f);
         // Hertz back: F = 4/3 E* √R δ^{3/2}.
         let e = |g: f64, nu: f64| (1.0 - nu * nu) / (2.0 * g * (1.0 + nu));
         let e_star = 1.0
             / (e(bin.soil.shear_modulus, bin.soil.poisson_ratio) + e(bin.steel.shear_modulus, bin.steel.poisson_ratio));
+        let d = hertz_overlap(e_star, r, f);
         assert!((4.0 / 3.0 * e_star * r.sqrt() * d.powf(1.5) - f).abs() < 1e-12);
     }
 
