@@ -513,11 +513,15 @@ pub(crate) struct GeoScratch {
     /// Per wall: its world box padded by the largest reach of any particle, and that reach.
     wall_box: Vec<(Vec3, Vec3)>,
     wall_pad: Vec<f64>,
+    /// The last pass's reactions and histories are still to gather ([`each_grain_gathering`]).
+    pending: bool,
 }
 
 /// Adds every particle–plane and particle–wall contact force to the particles, records the
 /// reactions (force, torque about the plane point or wall origin, per facet when asked) on the
-/// geometry and replaces the contact histories. `team` = `None` runs on this thread.
+/// geometry and replaces the contact histories. `team` = `None` runs on this thread; with a team
+/// the reactions and histories are gathered by the team's next loop, which must be one of
+/// [`each_grain_gathering`] (or [`gather_now`]) before anything reads them.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn geometry_forces(
     c: GeoCtx<'_>,
@@ -531,6 +535,8 @@ pub(crate) fn geometry_forces(
     scratch: &mut GeoScratch,
     team: Option<&Team>,
 ) {
+    // The last pass's, if no loop gathered them (this pass reads its histories).
+    gather_now(planes, walls, plane_hist, wall_hist, scratch);
     let n = force.len();
     let team = team.filter(|t| t.threads() > 1);
     let grain = team.map_or(n, |t| t.grain_for(n)).max(1);
@@ -600,79 +606,139 @@ pub(crate) fn geometry_forces(
             }
         }
     }
-    // Reactions and histories, in particle order.
-    for w in planes.iter_mut() {
-        w.force = Vec3::ZERO;
-        w.torque = Vec3::ZERO;
+    scratch.pending = true;
+    if team.is_none() {
+        gather_now(planes, walls, plane_hist, wall_hist, scratch);
     }
-    for w in walls.iter_mut() {
-        w.force = Vec3::ZERO;
-        w.torque = Vec3::ZERO;
-        if w.record_facets {
-            w.facet_forces.clear();
-            w.facet_forces.resize(w.facet_count(), Vec3::ZERO);
+    // With a team, the team's next loop gathers them (`each_grain_gathering`), beside its work.
+}
+
+/// Wall contact histories by (particle id, wall, facet).
+type WallHistories = ByParticle<(u32, u32, u32)>;
+
+/// The two jobs a geometry pass leaves: the reactions on the geometry (job 0) and the next
+/// contact histories (job 1), each one pass in particle order over the pass's contacts.
+struct Gather<'a> {
+    reactions: std::sync::Mutex<(&'a mut [Plane], &'a mut [Wall])>,
+    histories: std::sync::Mutex<(&'a mut PlaneContacts, &'a mut WallHistories)>,
+    touches: &'a [Vec<Touch>],
+}
+
+impl<'a> Gather<'a> {
+    fn new(
+        planes: &'a mut [Plane],
+        walls: &'a mut [Wall],
+        wall_hist: &'a mut WallContacts,
+        scratch: &'a mut GeoScratch,
+    ) -> Self {
+        Gather {
+            reactions: std::sync::Mutex::new((planes, walls)),
+            histories: std::sync::Mutex::new((&mut scratch.next_planes, &mut wall_hist.next)),
+            touches: &scratch.per_grain,
         }
     }
-    let next = &mut scratch.next_planes;
-    next.clear();
-    wall_hist.next.clear();
-    let touches = &scratch.per_grain;
-    // The reactions and the next histories, each in particle order: two independent passes
-    // over the contacts, side by side on two threads (the others wait for either way).
-    let reactions = |planes: &mut [Plane], walls: &mut [Wall]| {
-        for t in touches.iter().flatten() {
-            match t.target {
-                Target::Plane(k) => {
-                    let w = &mut planes[k as usize];
-                    w.force -= t.force;
-                    w.torque += (t.xc - w.point()).cross(-t.force);
+
+    /// Runs job `r` (none for r ≥ 2).
+    fn run(&self, r: usize) {
+        let touches = || self.touches.iter().flatten();
+        match r {
+            0 => {
+                let mut g = self.reactions.lock().unwrap_or_else(|e| e.into_inner());
+                let (planes, walls) = &mut *g;
+                for w in planes.iter_mut() {
+                    w.force = Vec3::ZERO;
+                    w.torque = Vec3::ZERO;
                 }
-                Target::Wall { wall, facet } => {
-                    let w = &mut walls[wall as usize];
-                    w.force -= t.force;
-                    w.torque += (t.xc - w.origin).cross(-t.force);
-                    if let Some(f) = w.facet_forces.get_mut(facet as usize) {
-                        *f -= t.force;
+                for w in walls.iter_mut() {
+                    w.force = Vec3::ZERO;
+                    w.torque = Vec3::ZERO;
+                    if w.record_facets {
+                        w.facet_forces.clear();
+                        w.facet_forces.resize(w.facet_count(), Vec3::ZERO);
+                    }
+                }
+                for t in touches() {
+                    match t.target {
+                        Target::Plane(k) => {
+                            let w = &mut planes[k as usize];
+                            w.force -= t.force;
+                            w.torque += (t.xc - w.point()).cross(-t.force);
+                        }
+                        Target::Wall { wall, facet } => {
+                            let w = &mut walls[wall as usize];
+                            w.force -= t.force;
+                            w.torque += (t.xc - w.origin).cross(-t.force);
+                            if let Some(f) = w.facet_forces.get_mut(facet as usize) {
+                                *f -= t.force;
+                            }
+                        }
                     }
                 }
             }
-        }
-    };
-    let histories = |next: &mut PlaneContacts, walls_next: &mut ByParticle<(u32, u32, u32)>| {
-        for t in touches.iter().flatten() {
-            match t.target {
-                Target::Plane(k) => next.push(((t.id as u64) << 32) | k as u64, t.hist),
-                Target::Wall { wall, facet } => {
-                    walls_next.push((t.id, wall, facet), t.hist);
+            1 => {
+                let mut g = self.histories.lock().unwrap_or_else(|e| e.into_inner());
+                let (next, walls_next) = &mut *g;
+                next.clear();
+                walls_next.clear();
+                for t in touches() {
+                    match t.target {
+                        Target::Plane(k) => next.push(((t.id as u64) << 32) | k as u64, t.hist),
+                        Target::Wall { wall, facet } => walls_next.push((t.id, wall, facet), t.hist),
+                    }
                 }
             }
-        }
-    };
-    match team {
-        Some(team) => {
-            let reacted = std::sync::Mutex::new((planes, walls));
-            let histories_of = std::sync::Mutex::new((&mut *next, &mut wall_hist.next));
-            team.run(&|r| match r {
-                0 => {
-                    let mut g = reacted.lock().unwrap_or_else(|e| e.into_inner());
-                    let (p, w) = &mut *g;
-                    reactions(p, w);
-                }
-                1 => {
-                    let mut g = histories_of.lock().unwrap_or_else(|e| e.into_inner());
-                    let (n, w) = &mut *g;
-                    histories(n, w);
-                }
-                _ => {}
-            });
-        }
-        _ => {
-            reactions(planes, walls);
-            histories(next, &mut wall_hist.next);
+            _ => {}
         }
     }
-    core::mem::swap(plane_hist, next);
+}
+
+/// The gathered histories replace the old ones.
+fn gathered(plane_hist: &mut PlaneContacts, wall_hist: &mut WallContacts, scratch: &mut GeoScratch) {
+    core::mem::swap(plane_hist, &mut scratch.next_planes);
     core::mem::swap(&mut wall_hist.map, &mut wall_hist.next);
+    scratch.pending = false;
+}
+
+/// Gathers the last geometry pass's reactions and histories on this thread, if it left them.
+pub(crate) fn gather_now(
+    planes: &mut [Plane],
+    walls: &mut [Wall],
+    plane_hist: &mut PlaneContacts,
+    wall_hist: &mut WallContacts,
+    scratch: &mut GeoScratch,
+) {
+    if !scratch.pending {
+        return;
+    }
+    {
+        let g = Gather::new(planes, walls, wall_hist, scratch);
+        g.run(0);
+        g.run(1);
+    }
+    gathered(plane_hist, wall_hist, scratch);
+}
+
+/// `team.each_grain(n, f)`, the last geometry pass's two gathering jobs (if it left them) run
+/// first by threads 0 and 1: they share this loop instead of taking one of their own.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn each_grain_gathering(
+    team: &Team,
+    n: usize,
+    planes: &mut [Plane],
+    walls: &mut [Wall],
+    plane_hist: &mut PlaneContacts,
+    wall_hist: &mut WallContacts,
+    scratch: &mut GeoScratch,
+    f: &(dyn Fn(usize, usize, usize) + Sync),
+) {
+    if !scratch.pending {
+        return team.each_grain(n, f);
+    }
+    {
+        let g = Gather::new(planes, walls, wall_hist, scratch);
+        team.each_grain_after(n, &|r| g.run(r), f);
+    }
+    gathered(plane_hist, wall_hist, scratch);
 }
 
 #[cfg(test)]

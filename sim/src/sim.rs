@@ -10,7 +10,7 @@ use std::sync::Arc;
 
 use crate::bond::{bond_frequencies, Bond, BondCounts, BondInputs, BrokenBond};
 use crate::bond_order::BondOrder;
-use crate::boundary::{geometry_forces, GeoCtx, GeoScratch, PlaneContacts};
+use crate::boundary::{each_grain_gathering, gather_now, geometry_forces, GeoCtx, GeoScratch, PlaneContacts};
 use crate::contact::{ContactHistory, ContactOptions, RollingModel};
 use crate::error::{check, Result, SimError};
 use crate::geometry::Plane;
@@ -131,6 +131,7 @@ pub struct Simulation {
     pw_contacts: PlaneContacts,
     scratch: GeoScratch,
     roll: Vec<f64>,
+    weights: Weights,
     grid: CellGrid,
     next_id: u32,
     dt: f64,
@@ -157,7 +158,8 @@ fn active_team(team: &Option<Arc<Team>>, n: usize, par_min: usize) -> Option<&Te
 /// plus its external force, its external torque, and no rolling resistance.
 #[derive(Clone, Copy)]
 struct BodyLoads<'a> {
-    gravity: Vec3,
+    /// Each body's weight ([`Weights`]).
+    weight: &'a [Vec3],
     /// External forces and torques, when any is set.
     ext: Option<(&'a [Vec3], &'a [Vec3])>,
 }
@@ -165,8 +167,8 @@ struct BodyLoads<'a> {
 impl BodyLoads<'_> {
     /// Sets body `k`'s starting loads in the force, torque and rolling slices.
     #[inline(always)]
-    fn start(&self, k: usize, f: &mut [Vec3], t: &mut [Vec3], r: &mut [f64], im: &[f64]) {
-        f[k] = if im[k] > 0.0 { self.gravity / im[k] } else { Vec3::ZERO };
+    fn start(&self, k: usize, f: &mut [Vec3], t: &mut [Vec3], r: &mut [f64]) {
+        f[k] = self.weight[k];
         t[k] = Vec3::ZERO;
         if let Some((ef, et)) = self.ext {
             f[k] += ef[k];
@@ -175,6 +177,80 @@ impl BodyLoads<'_> {
         r[k] = 0.0;
     }
 }
+
+/// Each body's weight, g/(1/m) (zero for a kinematic body), kept for the particles' layout and
+/// the gravity it was computed for: three divisions per body and step saved (about a quarter
+/// of the kick-drift pass of a small scene), the same bits.
+#[derive(Debug, Clone, Default)]
+struct Weights {
+    key: Option<(u64, [u64; 3])>,
+    of: Vec<Vec3>,
+}
+
+impl Weights {
+    /// The weights of `p`'s bodies under `gravity`.
+    fn get(&mut self, p: &Particles, gravity: Vec3) -> &[Vec3] {
+        let key = (p.layout, [gravity.x, gravity.y, gravity.z].map(f64::to_bits));
+        if self.key != Some(key) || self.of.len() != p.len() {
+            self.of.clear();
+            let w = |&im: &f64| if im > 0.0 { gravity / im } else { Vec3::ZERO };
+            self.of.extend(p.inv_mass.iter().map(w));
+            self.key = Some(key);
+        }
+        &self.of
+    }
+}
+
+/// Ends body `k`'s step: the EDEM type A rolling torque, then with KICK the second half kick
+/// (v += F·h/m, ω += T·h/I); whether its state is finite (always true without KICK).
+///
+/// Rolling: τ = −Σ μr Fn R_arm ω̂. Guard: the direction and the cap come from the spin the body
+/// would have at the next force evaluation without rolling friction, ω_pred = ω + dt·T_other/I;
+/// |τ| ≤ |ω_pred| I/dt, so one step can stop the spin but never reverse it, and a body whose
+/// driving torque is below μr Fn R stays at rest instead of creeping. Branch-free (selects, `&`
+/// not `&&`) so loops of it compile to vector code; a body the cap does not apply to keeps its
+/// torque bit for bit.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn roll_kick_one<const KICK: bool>(
+    k: usize,
+    t: &mut [Vec3],
+    v: &mut [Vec3],
+    w: &mut [Vec3],
+    x: &[Vec3],
+    f: &[Vec3],
+    im: &[f64],
+    ii: &[f64],
+    r: &[f64],
+    step_dt: f64,
+    h: f64,
+) -> bool {
+    let w_pred = w[k] + t[k] * (step_dt * ii[k]);
+    let wn = w_pred.norm();
+    let cap = if step_dt > 0.0 {
+        wn / (ii[k] * step_dt)
+    } else {
+        f64::INFINITY
+    };
+    let capped = t[k] - w_pred * (r[k].min(cap) / wn);
+    let apply = (r[k] > 0.0) & (ii[k] > 0.0) & (wn > 0.0);
+    t[k] = Vec3::new(
+        if apply { capped.x } else { t[k].x },
+        if apply { capped.y } else { t[k].y },
+        if apply { capped.z } else { t[k].z },
+    );
+    if !KICK {
+        return true;
+    }
+    v[k] += f[k] * (h * im[k]);
+    w[k] += t[k] * (h * ii[k]);
+    // 0·a is 0 for finite a and NaN for ±∞ or NaN: the sum is 0 only if all are finite.
+    let z = |a: Vec3| a.x * 0.0 + a.y * 0.0 + a.z * 0.0;
+    z(x[k]) + z(v[k]) + z(w[k]) == 0.0
+}
+
+/// Bodies per block of the fused end-of-step and kick-drift pass ([`Simulation::run`]).
+const DRIFT_BLOCK: usize = 64;
 
 /// With `threads = 0`, scenes smaller than this stay on one thread (a parallel region costs a few
 /// microseconds; a particle-step a fraction of one).
@@ -254,6 +330,7 @@ impl Simulation {
             pw_contacts: PlaneContacts::default(),
             scratch: GeoScratch::default(),
             roll: Vec::new(),
+            weights: Weights::default(),
             grid: CellGrid::default(),
             next_id: 0,
             dt: 0.0,
@@ -471,7 +548,8 @@ impl Simulation {
             + cap(&p.inv_mass)
             + cap(&p.inv_inertia)
             + cap(&p.material)
-            + cap(&self.roll);
+            + cap(&self.roll)
+            + cap(&self.weights.of);
         let walls = self.pw_contacts.memory_bytes();
         let b = &self.bonds;
         let bonds = cap(&b.bonds) + b.order.memory_bytes();
@@ -739,25 +817,7 @@ impl Simulation {
     /// Advances one time step (velocity Verlet). Stops with [`SimError::NonFinite`] naming the
     /// particle and step if any state became NaN or infinite.
     pub fn step(&mut self) -> Result<()> {
-        self.prepare()?;
-        if self.options.sort_every > 0 && self.steps > 0 && self.steps.is_multiple_of(self.options.sort_every) {
-            self.sort_spatially();
-        }
-        self.bonds.formed_step = 0;
-        self.bonds.events.clear();
-        let dt = self.dt;
-        let moved = self.kick_drift(0.5 * dt, dt);
-        for w in &mut self.planes {
-            w.advance(dt);
-        }
-        for w in &mut self.walls {
-            w.advance(dt);
-        }
-        self.time += dt;
-        self.steps += 1;
-        self.compute_forces(dt, moved, true);
-        self.record_bond_counts();
-        self.finish_step(Some(0.5 * dt))
+        self.run(1)
     }
 
     fn record_bond_counts(&mut self) {
@@ -819,12 +879,49 @@ impl Simulation {
         &self.bonds.events
     }
 
-    /// Runs `n` steps, stopping at the first error.
+    /// Runs `n` steps (velocity Verlet), stopping at the first error: the same bits as `n` calls
+    /// of [`Simulation::step`], faster. Within one call, each step's second half kick runs in one
+    /// pass with the next step's first (but not across a spatial sort), which saves a pass over
+    /// every particle and, on a team, a synchronisation per step.
     pub fn run(&mut self, n: u64) -> Result<()> {
-        for _ in 0..n {
-            self.step()?;
+        if n == 0 {
+            return Ok(());
         }
-        Ok(())
+        self.prepare()?;
+        let dt = self.dt;
+        // The last step's second half kick (with its rolling torque and finite check) is due.
+        let mut due = false;
+        for _ in 0..n {
+            let sort =
+                self.options.sort_every > 0 && self.steps > 0 && self.steps.is_multiple_of(self.options.sort_every);
+            if sort {
+                if due {
+                    self.finish_step(Some(0.5 * dt))?;
+                    due = false;
+                }
+                self.sort_spatially();
+            }
+            let (moved, finite) = self.kick_drift(0.5 * dt, dt, due);
+            if !finite {
+                // The step that left a non-finite state: its particles as it left them (a bad
+                // one skips the next drift), the step count not yet advanced.
+                self.name_non_finite()?;
+            }
+            self.bonds.formed_step = 0;
+            self.bonds.events.clear();
+            for w in &mut self.planes {
+                w.advance(dt);
+            }
+            for w in &mut self.walls {
+                w.advance(dt);
+            }
+            self.time += dt;
+            self.steps += 1;
+            self.compute_forces(dt, moved, true);
+            self.record_bond_counts();
+            due = true;
+        }
+        self.finish_step(Some(0.5 * dt))
     }
 
     /// Keeps only the particles for which `keep(id, position)` is true (e.g. removing escaped ones);
@@ -858,23 +955,62 @@ impl Simulation {
     }
 
     /// First half kick and drift, fused: v += F·h/m, ω += T·h/I, x += v·dt; then each body's
-    /// starting loads for the evaluation that follows ([`BodyLoads`]). Returns whether any
-    /// particle moved more than half the Verlet skin from the list's reference positions (`None`
-    /// when the list has none to compare with).
-    fn kick_drift(&mut self, h: f64, dt: f64) -> Option<bool> {
+    /// starting loads for the evaluation that follows ([`BodyLoads`]). With `finish`, each body
+    /// first ends the last step ([`roll_kick_one`]: its rolling torque and second half kick,
+    /// the same `h`) in the same pass. Returns whether any particle moved more than half the
+    /// Verlet skin from the list's reference positions (`None` when the list has none to compare
+    /// with), and whether the finished step left every state finite (a body that did not skips
+    /// this drift, so it is named as the step left it).
+    fn kick_drift(&mut self, h: f64, dt: f64, finish: bool) -> (Option<bool>, bool) {
         let par = active_team(&self.team, self.particles.len(), self.par_min);
         let per = self.options.periodic;
-        let (gravity, external) = (self.options.gravity, self.external);
+        let external = self.external;
+        let weight = self.weights.get(&self.particles, self.options.gravity);
         let p = &mut self.particles;
         let roll = &mut self.roll;
         let (refs, hot) = self.pp_contacts.drift_views(p.layout, p.len());
         let fresh = hot.is_some();
         let hot = hot.unwrap_or_default();
-        /// The kick and drift of every particle (wrapped into the period along periodic axes),
-        /// then whether any moved more than the list allows (or to NaN) since the last build.
+        /// The kick and drift of body `k`.
         #[allow(clippy::too_many_arguments)]
         #[inline(always)]
-        fn drift<const PER: bool, const HOT: bool>(
+        fn drift_one<const PER: bool, const HOT: bool>(
+            k: usize,
+            x: &mut [Vec3],
+            v: &mut [Vec3],
+            w: &mut [Vec3],
+            f: &mut [Vec3],
+            t: &mut [Vec3],
+            r: &mut [f64],
+            im: &[f64],
+            ii: &[f64],
+            loads: &BodyLoads<'_>,
+            hot: &mut [Hot],
+            h: f64,
+            dt: f64,
+            per: &Periodic,
+        ) {
+            v[k] += f[k] * (h * im[k]);
+            w[k] += t[k] * (h * ii[k]);
+            // The coming evaluation's starting loads, while these lines are at hand: it saves
+            // that evaluation a pass over every particle (and a team sync).
+            loads.start(k, f, t, r);
+            x[k] += v[k] * dt;
+            if PER {
+                // Centres stay in the period (at fixed steps, so a restart wraps the same way).
+                x[k] = per.wrap(x[k]);
+            }
+            if HOT {
+                // The pair kernel's packed copy, while the values are at hand.
+                hot[k].set_motion(x[k], v[k], w[k]);
+            }
+        }
+        /// The kick and drift of every particle (wrapped into the period along periodic axes),
+        /// with FIN after ending the last step; then whether any moved more than the list allows
+        /// (or to NaN) since the last build, and whether the ended step was finite.
+        #[allow(clippy::too_many_arguments)]
+        #[inline(always)]
+        fn drift<const PER: bool, const HOT: bool, const FIN: bool>(
             x: &mut [Vec3],
             v: &mut [Vec3],
             w: &mut [Vec3],
@@ -889,26 +1025,32 @@ impl Simulation {
             h: f64,
             dt: f64,
             per: &Periodic,
-        ) -> bool {
+        ) -> (bool, bool) {
             let n = x.len();
             let (v, w, f, t, r) = (&mut v[..n], &mut w[..n], &mut f[..n], &mut t[..n], &mut r[..n]);
             let (im, ii) = (&im[..n], &ii[..n]);
             let hot = if HOT { &mut hot[..n] } else { hot };
-            for k in 0..n {
-                v[k] += f[k] * (h * im[k]);
-                w[k] += t[k] * (h * ii[k]);
-                // The coming evaluation's starting loads, while these lines are at hand: it
-                // saves that evaluation a pass over every particle (and a team sync).
-                loads.start(k, f, t, r, im);
-                x[k] += v[k] * dt;
-                if PER {
-                    // Centres stay in the period (at fixed steps, so a restart wraps the same way).
-                    x[k] = per.wrap(x[k]);
+            let mut finite = true;
+            // Blocks small enough to stay in L1 between the two loops, each of which then
+            // compiles to vector code (one loop doing both does not).
+            let mut lo = 0;
+            while lo < n {
+                let hi = (lo + DRIFT_BLOCK).min(n);
+                let mut ok = true;
+                if FIN {
+                    for k in lo..hi {
+                        ok &= roll_kick_one::<true>(k, t, v, w, x, f, im, ii, r, dt, h);
+                    }
+                    finite &= ok;
                 }
-                if HOT {
-                    // The pair kernel's packed copy, while the values are at hand.
-                    hot[k].set_motion(x[k], v[k], w[k]);
+                // Skip a body the step left non-finite, so it keeps that state (rare: checked
+                // only in a block that has one).
+                for k in lo..hi {
+                    if ok || (x[k].is_finite() && v[k].is_finite() && w[k].is_finite()) {
+                        drift_one::<PER, HOT>(k, x, v, w, f, t, r, im, ii, &loads, hot, h, dt, per);
+                    }
                 }
+                lo = hi;
             }
             let mut moved = false;
             if let Some((r, lim)) = refs {
@@ -918,7 +1060,7 @@ impl Simulation {
                     moved |= (d2 > lim) | d2.is_nan();
                 }
             }
-            moved
+            (moved, finite)
         }
         crate::isa::avx2_pass! {
             fn kernel(
@@ -936,12 +1078,22 @@ impl Simulation {
                 h: f64,
                 dt: f64,
                 per: &Periodic,
-            ) -> bool {
-                match (per.any(), !hot.is_empty()) {
-                    (true, true) => drift::<true, true>(x, v, w, f, t, r, im, ii, loads, hot, refs, h, dt, per),
-                    (true, false) => drift::<true, false>(x, v, w, f, t, r, im, ii, loads, hot, refs, h, dt, per),
-                    (false, true) => drift::<false, true>(x, v, w, f, t, r, im, ii, loads, hot, refs, h, dt, per),
-                    (false, false) => drift::<false, false>(x, v, w, f, t, r, im, ii, loads, hot, refs, h, dt, per),
+                finish: bool,
+            ) -> (bool, bool) {
+                macro_rules! go {
+                    ($fin:literal) => {
+                        match (per.any(), !hot.is_empty()) {
+                            (true, true) => drift::<true, true, $fin>(x, v, w, f, t, r, im, ii, loads, hot, refs, h, dt, per),
+                            (true, false) => drift::<true, false, $fin>(x, v, w, f, t, r, im, ii, loads, hot, refs, h, dt, per),
+                            (false, true) => drift::<false, true, $fin>(x, v, w, f, t, r, im, ii, loads, hot, refs, h, dt, per),
+                            (false, false) => drift::<false, false, $fin>(x, v, w, f, t, r, im, ii, loads, hot, refs, h, dt, per),
+                        }
+                    };
+                }
+                if finish {
+                    go!(true)
+                } else {
+                    go!(false)
                 }
             }
         }
@@ -949,23 +1101,33 @@ impl Simulation {
         let refs = refs.filter(|r| r.0.len() == n);
         let has_refs = refs.is_some();
         let ext = external.then_some((&p.ext_force[..], &p.ext_torque[..]));
-        let moved = match par {
-            None => kernel(
-                &mut p.position,
-                &mut p.velocity,
-                &mut p.angular_velocity,
-                &mut p.force,
-                &mut p.torque,
-                roll,
-                &p.inv_mass,
-                &p.inv_inertia,
-                BodyLoads { gravity, ext },
-                hot,
-                refs,
-                h,
-                dt,
-                &per,
-            ),
+        let (moved, finite) = match par {
+            None => {
+                gather_now(
+                    &mut self.planes,
+                    &mut self.walls,
+                    &mut self.pw_contacts,
+                    &mut self.wall_contacts,
+                    &mut self.scratch,
+                );
+                kernel(
+                    &mut p.position,
+                    &mut p.velocity,
+                    &mut p.angular_velocity,
+                    &mut p.force,
+                    &mut p.torque,
+                    roll,
+                    &p.inv_mass,
+                    &p.inv_inertia,
+                    BodyLoads { weight, ext },
+                    hot,
+                    refs,
+                    h,
+                    dt,
+                    &per,
+                    finish,
+                )
+            }
             Some(team) => {
                 let (x, v, w, hot) = (
                     Parts::new(&mut p.position),
@@ -976,8 +1138,14 @@ impl Simulation {
                 );
                 let (f, t, r) = (Parts::new(&mut p.force), Parts::new(&mut p.torque), Parts::new(roll));
                 let (im, ii) = (&p.inv_mass, &p.inv_inertia);
-                let moved = AtomicBool::new(false);
-                team.each_grain(n, &|_, lo, hi| {
+                let (moved, finite) = (AtomicBool::new(false), AtomicBool::new(true));
+                let geo = (
+                    &mut self.planes,
+                    &mut self.walls,
+                    &mut self.pw_contacts,
+                    &mut self.wall_contacts,
+                );
+                each_grain_gathering(team, n, geo.0, geo.1, geo.2, geo.3, &mut self.scratch, &|_, lo, hi| {
                     let refs = refs.map(|(q, lim)| (&q[lo..hi], lim));
                     // SAFETY: one piece per grain, and the grains are disjoint.
                     let (x, v, w, hot) = unsafe { (x.get(lo, hi), v.get(lo, hi), w.get(lo, hi), hot.get(lo, hi)) };
@@ -985,80 +1153,33 @@ impl Simulation {
                     let (f, t, r) = unsafe { (f.get(lo, hi), t.get(lo, hi), r.get(lo, hi)) };
                     let (im, ii) = (&im[lo..hi], &ii[lo..hi]);
                     let loads = BodyLoads {
-                        gravity,
+                        weight: &weight[lo..hi],
                         ext: ext.map(|(ef, et)| (&ef[lo..hi], &et[lo..hi])),
                     };
-                    if kernel(x, v, w, f, t, r, im, ii, loads, hot, refs, h, dt, &per) {
+                    let (m, ok) = kernel(x, v, w, f, t, r, im, ii, loads, hot, refs, h, dt, &per, finish);
+                    if m {
                         moved.store(true, Ordering::Relaxed);
                     }
+                    if !ok {
+                        finite.store(false, Ordering::Relaxed);
+                    }
                 });
-                moved.into_inner()
+                (moved.into_inner(), finite.into_inner())
             }
         };
         if fresh {
             self.pp_contacts.mark_fresh();
         }
-        has_refs.then_some(moved)
+        (has_refs.then_some(moved), finite)
     }
 
     /// EDEM type A rolling friction, then (with `kick` = Some(h)) the second half kick, then the
-    /// finite check, fused in one pass.
-    ///
-    /// Rolling: τ = −Σ μr Fn R_arm ω̂. Guard: the direction and the cap come from the spin the body
-    /// would have at the next force evaluation without rolling friction, ω_pred = ω + dt·T_other/I;
-    /// |τ| ≤ |ω_pred| I/dt, so one step can stop the spin but never reverse it, and a body whose
-    /// driving torque is below μr Fn R stays at rest instead of creeping.
+    /// finite check, fused in one pass ([`roll_kick_one`] per body).
     fn finish_step(&mut self, kick: Option<f64>) -> Result<()> {
         let par = active_team(&self.team, self.particles.len(), self.par_min);
         let step_dt = self.dt;
         let p = &mut self.particles;
         let roll = &self.roll;
-        /// Type A rolling torque (capped so one step cannot reverse a spin), then the second
-        /// half kick; whether the state stayed finite. Branch-free per particle (selects, `&`
-        /// not `&&`) so it compiles to vector code; a particle the cap does not apply to keeps
-        /// its torque bit for bit.
-        #[allow(clippy::too_many_arguments)]
-        #[inline(always)]
-        fn roll_kick<const KICK: bool>(
-            t: &mut [Vec3],
-            v: &mut [Vec3],
-            w: &mut [Vec3],
-            x: &[Vec3],
-            f: &[Vec3],
-            im: &[f64],
-            ii: &[f64],
-            r: &[f64],
-            step_dt: f64,
-            h: f64,
-        ) -> bool {
-            let mut finite = true;
-            let n = t.len();
-            let (v, w, x, f, im, ii, r) = (&mut v[..n], &mut w[..n], &x[..n], &f[..n], &im[..n], &ii[..n], &r[..n]);
-            for k in 0..n {
-                let w_pred = w[k] + t[k] * (step_dt * ii[k]);
-                let wn = w_pred.norm();
-                let cap = if step_dt > 0.0 {
-                    wn / (ii[k] * step_dt)
-                } else {
-                    f64::INFINITY
-                };
-                let capped = t[k] - w_pred * (r[k].min(cap) / wn);
-                let apply = (r[k] > 0.0) & (ii[k] > 0.0) & (wn > 0.0);
-                t[k] = Vec3::new(
-                    if apply { capped.x } else { t[k].x },
-                    if apply { capped.y } else { t[k].y },
-                    if apply { capped.z } else { t[k].z },
-                );
-                if KICK {
-                    v[k] += f[k] * (h * im[k]);
-                    w[k] += t[k] * (h * ii[k]);
-                    // 0·a is 0 for finite a and NaN for ±∞ or NaN: the sum is 0 only if all are finite.
-                    let z = |a: Vec3| a.x * 0.0 + a.y * 0.0 + a.z * 0.0;
-                    finite &= z(x[k]) + z(v[k]) + z(w[k]) == 0.0;
-                }
-            }
-            finite
-        }
         crate::isa::avx2_pass! {
             fn kernel(
                 t: &mut [Vec3],
@@ -1072,25 +1193,46 @@ impl Simulation {
                 step_dt: f64,
                 kick: Option<f64>,
             ) -> bool {
+                let n = t.len();
+                let (v, w, x, f, im, ii, r) = (&mut v[..n], &mut w[..n], &x[..n], &f[..n], &im[..n], &ii[..n], &r[..n]);
+                let mut finite = true;
                 match kick {
-                    Some(h) => roll_kick::<true>(t, v, w, x, f, im, ii, r, step_dt, h),
-                    None => roll_kick::<false>(t, v, w, x, f, im, ii, r, step_dt, 0.0),
+                    Some(h) => {
+                        for k in 0..n {
+                            finite &= roll_kick_one::<true>(k, t, v, w, x, f, im, ii, r, step_dt, h);
+                        }
+                    }
+                    None => {
+                        for k in 0..n {
+                            roll_kick_one::<false>(k, t, v, w, x, f, im, ii, r, step_dt, 0.0);
+                        }
+                    }
                 }
+                finite
             }
         }
         let finite = match par {
-            None => kernel(
-                &mut p.torque,
-                &mut p.velocity,
-                &mut p.angular_velocity,
-                &p.position,
-                &p.force,
-                &p.inv_mass,
-                &p.inv_inertia,
-                roll,
-                step_dt,
-                kick,
-            ),
+            None => {
+                gather_now(
+                    &mut self.planes,
+                    &mut self.walls,
+                    &mut self.pw_contacts,
+                    &mut self.wall_contacts,
+                    &mut self.scratch,
+                );
+                kernel(
+                    &mut p.torque,
+                    &mut p.velocity,
+                    &mut p.angular_velocity,
+                    &p.position,
+                    &p.force,
+                    &p.inv_mass,
+                    &p.inv_inertia,
+                    roll,
+                    step_dt,
+                    kick,
+                )
+            }
             Some(team) => {
                 let n = p.len();
                 let (t, v, w) = (
@@ -1100,7 +1242,13 @@ impl Simulation {
                 );
                 let (x, f, im, ii) = (&p.position, &p.force, &p.inv_mass, &p.inv_inertia);
                 let finite = AtomicBool::new(true);
-                team.each_grain(n, &|_, lo, hi| {
+                let geo = (
+                    &mut self.planes,
+                    &mut self.walls,
+                    &mut self.pw_contacts,
+                    &mut self.wall_contacts,
+                );
+                each_grain_gathering(team, n, geo.0, geo.1, geo.2, geo.3, &mut self.scratch, &|_, lo, hi| {
                     // SAFETY: one piece per grain, and the grains are disjoint.
                     let (t, v, w) = unsafe { (t.get(lo, hi), v.get(lo, hi), w.get(lo, hi)) };
                     let (x, f, im, ii, r) = (&x[lo..hi], &f[lo..hi], &im[lo..hi], &ii[lo..hi], &roll[lo..hi]);
@@ -1167,6 +1315,7 @@ impl Simulation {
             pw_contacts,
             scratch,
             roll,
+            weights,
             grid,
             bonds,
             steps,
@@ -1177,14 +1326,16 @@ impl Simulation {
             ..
         } = self;
         let opts = options.contact;
-        let g = options.gravity;
         if !started {
             // Only on preparation (each step's kick sets them otherwise): one serial pass.
             // External loads are read only when some are set.
             let ext = external.then_some((&p.ext_force[..], &p.ext_torque[..]));
-            let loads = BodyLoads { gravity: g, ext };
+            let loads = BodyLoads {
+                weight: weights.get(p, options.gravity),
+                ext,
+            };
             for k in 0..p.force.len() {
-                loads.start(k, &mut p.force, &mut p.torque, roll, &p.inv_mass);
+                loads.start(k, &mut p.force, &mut p.torque, roll);
             }
         }
 

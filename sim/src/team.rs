@@ -172,11 +172,29 @@ impl Team {
     /// helped instead of waited for. Which thread runs a grain varies: `f` must give each item
     /// the same result wherever it runs.
     pub fn grains(&self, n: usize, grain: usize, f: &(dyn Fn(usize, usize, usize) + Sync)) {
+        self.grains_after(n, grain, &|_| {}, f)
+    }
+
+    /// [`Team::each_grain`] with `first(r)` run by each thread r before it takes any grain: a
+    /// small job of its own (one thread's share of some serial work) that then costs no loop
+    /// of its own, the grains' sharing evening out its time.
+    pub fn each_grain_after(&self, n: usize, first: &(dyn Fn(usize) + Sync), f: &(dyn Fn(usize, usize, usize) + Sync)) {
+        self.grains_after(n, self.grain_for(n), first, f)
+    }
+
+    fn grains_after(
+        &self,
+        n: usize,
+        grain: usize,
+        first: &(dyn Fn(usize) + Sync),
+        f: &(dyn Fn(usize, usize, usize) + Sync),
+    ) {
         let grain = grain.max(1);
         let per = n.div_ceil(self.threads).div_ceil(grain) * grain;
         if n > u32::MAX as usize {
             // Beyond the packed bounds: each thread its own range's grains, none taken.
             return self.run(&|r| {
+                first(r);
                 let (mut lo, hi) = ((r * per).min(n), ((r + 1) * per).min(n));
                 while lo < hi {
                     let end = (lo + grain).min(hi);
@@ -189,6 +207,7 @@ impl Team {
             .map(|r| Left::new((r * per).min(n), ((r + 1) * per).min(n)))
             .collect();
         self.run(&|r| {
+            first(r);
             while let Some((lo, hi)) = left[r].take(grain, true) {
                 f(r, lo, hi);
             }

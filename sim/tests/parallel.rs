@@ -33,7 +33,8 @@ fn state(sim: &Simulation) -> Vec<u64> {
     v
 }
 
-fn run(cohesion: BedCohesion, rolling: RollingModel, bonds: bool, threads: usize) -> Vec<u64> {
+/// The test bed: a lattice of nearly touching spheres in its box, moving at random.
+fn bed_sim(cohesion: BedCohesion, rolling: RollingModel, bonds: bool, threads: usize) -> Simulation {
     let mut bed = LatticeBed::anchor([8, 8, 24]);
     // Nearly touching spheres (0.1 mm gaps) so contacts form everywhere at once.
     bed.spacing = 0.0041;
@@ -60,6 +61,11 @@ fn run(cohesion: BedCohesion, rolling: RollingModel, bonds: bool, threads: usize
         *v = shovel_sim::Vec3::new(rng.uniform() - 0.5, rng.uniform() - 0.5, rng.uniform() - 0.5) * 0.6;
     }
     sim.sort_spatially();
+    sim
+}
+
+fn run(cohesion: BedCohesion, rolling: RollingModel, bonds: bool, threads: usize) -> Vec<u64> {
+    let mut sim = bed_sim(cohesion, rolling, bonds, threads);
     sim.run(800).unwrap();
     // Bonds hold the grains at their gaps; without them the grains collide.
     assert!(
@@ -96,6 +102,39 @@ fn identical_on_one_two_and_three_threads() {
                 "{cohesion:?} {rolling:?} bonds {bonds}: {t} threads differ from 1"
             );
         }
+    }
+}
+
+#[test]
+fn one_run_call_gives_the_bits_of_as_many_steps() {
+    // `run` ends each step in one pass with the next one's start and gathers the geometry's
+    // reactions in the next loop: neither may change a bit, on one thread or a team, across
+    // the re-sorts (every 250 steps) and the end of a call.
+    for threads in [1, 2] {
+        let cohesion = BedCohesion::Sjkr(1e5);
+        let rolling = RollingModel::ConstantTorque;
+        let mut whole = bed_sim(cohesion, rolling, false, threads);
+        whole.run(800).unwrap();
+        let mut stepped = bed_sim(cohesion, rolling, false, threads);
+        for _ in 0..800 {
+            stepped.step().unwrap();
+        }
+        let mut split = bed_sim(cohesion, rolling, false, threads);
+        for n in [1, 249, 300, 250] {
+            split.run(n).unwrap();
+        }
+        assert!(
+            whole.particle_contact_count() > whole.particles().len() / 4,
+            "the bed must be in contact"
+        );
+        assert!(
+            state(&whole) == state(&stepped),
+            "{threads} threads: run(800) differs from 800 steps"
+        );
+        assert!(
+            state(&whole) == state(&split),
+            "{threads} threads: run(800) differs from 1 + 249 + 300 + 250"
+        );
     }
 }
 
