@@ -14,6 +14,10 @@
 //! then slows all thread counts alike instead of whichever ran during it, so their speed-up is
 //! measured paired (the steps, and so the final state, are the same as in one go).
 //!
+//! `--stepwise` adds, for every thread count, a copy stepped by single `step()` calls instead of
+//! `run(n)` in the same rounds (`run` ends each step in one pass with the next one's start; the
+//! copy's line says `stepwise=1`, and its state must be the same).
+//!
 //! `--ceiling` adds, to every round, two one-thread copies of the bed stepped at once on two threads
 //! of their own, sharing nothing: the host's own two-core ceiling for this workload (the rate two
 //! of our one-thread runs get side by side, where no code of ours can lose anything to the other
@@ -53,6 +57,8 @@ struct Args {
     bonds: Option<f64>,
     /// Also time two independent one-thread copies side by side (the host's ceiling).
     ceiling: bool,
+    /// Also time a copy of each thread count stepped one `step()` at a time.
+    stepwise: bool,
 }
 
 fn parse() -> Result<Args, String> {
@@ -70,6 +76,7 @@ fn parse() -> Result<Args, String> {
         skin: None,
         bonds: None,
         ceiling: false,
+        stepwise: false,
     };
     let mut it = std::env::args().skip(1);
     while let Some(k) = it.next() {
@@ -91,6 +98,7 @@ fn parse() -> Result<Args, String> {
             "--settle" => a.settle = num(val()?)?,
             "--frictionless" => a.frictionless = true,
             "--ceiling" => a.ceiling = true,
+            "--stepwise" => a.stepwise = true,
             "--cohesion" => a.cohesion = val()?,
             "--warm" => a.warm = num(val()?)?,
             "--steps" => a.steps = num(val()?)?,
@@ -186,18 +194,28 @@ fn run() -> Result<(), String> {
         sim.run(a.warm).map_err(|e| e.to_string())?;
         Ok(sim)
     };
+    // (threads, stepwise, simulation, wall time, best round's rate)
     let mut sims = Vec::new();
     for &threads in &a.threads {
-        sims.push((threads, build(threads)?, 0.0, 0.0_f64));
+        sims.push((threads, false, build(threads)?, 0.0, 0.0_f64));
+        if a.stepwise {
+            sims.push((threads, true, build(threads)?, 0.0, 0.0_f64));
+        }
     }
     let mut copies = if a.ceiling { Some([build(1)?, build(1)?]) } else { None };
     let (mut ceiling_wall, mut ceiling_best) = (0.0, 0.0_f64);
     for round in 0..a.rounds {
         // Round r runs steps (r+1)·S/K − r·S/K, so the rounds add up to S.
         let n = (round + 1) * a.steps / a.rounds - round * a.steps / a.rounds;
-        for (_, sim, wall, best) in &mut sims {
+        for (_, stepwise, sim, wall, best) in &mut sims {
             let t = Instant::now();
-            sim.run(n).map_err(|e| e.to_string())?;
+            if *stepwise {
+                for _ in 0..n {
+                    sim.step().map_err(|e| e.to_string())?;
+                }
+            } else {
+                sim.run(n).map_err(|e| e.to_string())?;
+            }
             let dt = t.elapsed().as_secs_f64();
             *wall += dt;
             // The fastest round: the rate when the host took nothing from this run's cores.
@@ -234,11 +252,12 @@ fn run() -> Result<(), String> {
             state_hash(&pair[1]),
         );
     }
-    for (threads, sim, wall, best) in &sims {
+    for (threads, stepwise, sim, wall, best) in &sims {
         let n = sim.particles().len();
         let state = state_hash(sim);
+        let stepwise = if *stepwise { " stepwise=1" } else { "" };
         println!(
-            "ours label={} cohesion={} threads={threads} particles={n} steps={} rounds={} wall_s={wall:.3} \
+            "ours label={} cohesion={} threads={threads}{stepwise} particles={n} steps={} rounds={} wall_s={wall:.3} \
              particle_steps_per_s={:.4e} best_round_particle_steps_per_s={best:.4e} bonds_per_particle={:.3} contacts_per_particle={:.3} list_per_particle={:.3} bytes_per_particle={:.0} state={state:016x}",
             a.label,
             a.cohesion,
