@@ -6,6 +6,8 @@
 //! its touched facets), in that order, whoever evaluates it; each grain writes only its own
 //! particles and keeps its own contact list. The reactions on the geometry are then summed on one
 //! thread, in particle order, from those lists, while another builds the next contact histories.
+//! Where the CPU allows, the contacts go through the contact law eight at a time
+//! ([`crate::lanes`]' `wall_law`, the scalar law's bits per lane), applied in the order they came.
 
 use crate::team::{Parts, Team};
 
@@ -148,11 +150,13 @@ struct Touch {
     hist: ContactHistory,
 }
 
-/// Accumulators of one particle (force, torque, type A rolling magnitude).
-struct Sink<'a> {
-    force: &'a mut Vec3,
-    torque: &'a mut Vec3,
-    roll: &'a mut f64,
+/// The geometry pass's results for a range of particles: per particle (from the range's first)
+/// force, torque and type A rolling magnitude, and the range's contacts in evaluation order.
+struct Acc<'a> {
+    force: &'a mut [Vec3],
+    torque: &'a mut [Vec3],
+    roll: &'a mut [f64],
+    out: &'a mut Vec<Touch>,
 }
 
 /// Everything the geometry pass reads.
@@ -166,24 +170,38 @@ pub(crate) struct GeoCtx<'a> {
     pub(crate) rmax: f64,
 }
 
-/// The particle side of a contact with a wall surface (plane, box face, cylinder or mesh facet):
-/// builds the contact at the surface point `xc = x + n·dist`, runs the contact law and adds the
-/// force, the tangential torque and the rolling resistance to `sink`. Returns the force on the
-/// particle and the contact point; the caller books the reaction on its wall.
+/// A contact of particle `i` (the range's `k`-th) with a wall surface (plane, box face, cylinder or
+/// mesh facet), ready for the contact law.
+#[derive(Clone, Copy)]
+struct Side<'a> {
+    k: usize,
+    i: usize,
+    target: Target,
+    pair: &'a PairParams,
+    input: ContactInput,
+    /// The contact point (m) and the centre–surface distance, the torque arm (m).
+    xc: Vec3,
+    arm: f64,
+    wall_omega: Vec3,
+    hist: ContactHistory,
+}
+
+/// The particle side of a contact with a wall surface: the contact at the surface point
+/// `xc = x + n·dist` of particle `i`, the surface moving as `surface_velocity` says there.
 #[allow(clippy::too_many_arguments)]
 #[inline]
-fn particle_side(
-    c: &GeoCtx<'_>,
-    i: usize,
-    sink: &mut Sink<'_>,
-    pair: &PairParams,
+fn particle_side<'a>(
+    c: &GeoCtx<'a>,
+    (k, i): (usize, usize),
+    target: Target,
+    pair: &'a PairParams,
     n: Vec3,
     dist: f64,
     r_eff_cbrt: f64,
     surface_velocity: impl Fn(Vec3) -> Vec3,
     wall_omega: Vec3,
-    hist: &mut ContactHistory,
-) -> Option<(Vec3, Vec3)> {
+    hist: ContactHistory,
+) -> Side<'a> {
     let p = &c.p;
     let ri = p.radius[i];
     let (overlap, arm) = (ri - dist, dist);
@@ -207,15 +225,37 @@ fn particle_side(
             0.0
         },
     };
-    let out = hertz_mindlin(pair, &input, c.dt, hist, &c.opts)?;
-    *sink.force += out.force;
-    *sink.torque += n.cross(out.tangential) * arm;
+    Side {
+        k,
+        i,
+        target,
+        pair,
+        input,
+        xc,
+        arm,
+        wall_omega,
+        hist,
+    }
+}
+
+/// Runs the scalar contact law on `s` and, in contact, adds the force, the tangential torque and
+/// the rolling resistance to its particle and the contact to `acc.out`.
+#[inline]
+fn scalar_side(c: &GeoCtx<'_>, s: Side<'_>, acc: &mut Acc<'_>) {
+    let (p, pair, n, arm, k) = (&c.p, s.pair, s.input.n, s.arm, s.k);
+    let mut hist = s.hist;
+    let Some(out) = hertz_mindlin(pair, &s.input, c.dt, &mut hist, &c.opts) else {
+        return;
+    };
+    acc.force[k] += out.force;
+    acc.torque[k] += n.cross(out.tangential) * arm;
     match c.opts.rolling {
-        RollingModel::ConstantTorque => *sink.roll += pair.mu_r * out.friction_normal * arm,
+        RollingModel::ConstantTorque => acc.roll[k] += pair.mu_r * out.friction_normal * arm,
         RollingModel::Epsd { viscous_damping } => {
+            let (i, ri) = (s.i, s.input.r_eff);
             let inv_ir = p.inv_mass[i] / (1.4 * ri * ri);
-            let wr = p.angular_velocity[i] - wall_omega;
-            *sink.torque += epsd_rolling_torque(
+            let wr = p.angular_velocity[i] - s.wall_omega;
+            acc.torque[k] += epsd_rolling_torque(
                 pair,
                 &out,
                 n,
@@ -224,12 +264,149 @@ fn particle_side(
                 inv_ir,
                 viscous_damping,
                 c.dt,
-                hist,
+                &mut hist,
                 c.opts.history,
             );
         }
     }
-    Some((out.force, xc))
+    acc.out.push(Touch {
+        id: p.id[s.i],
+        target: s.target,
+        force: out.force,
+        xc: s.xc,
+        hist,
+    });
+}
+
+/// The eight-lane wall law this pass may use: the widest the CPU runs (a test's choice in tests),
+/// for type A rolling without the normal-force clip.
+fn wall_lanes(opts: &ContactOptions) -> Option<crate::lanes::Isa> {
+    #[cfg(test)]
+    let isa = tests::CHOICE.get();
+    #[cfg(not(test))]
+    let isa = crate::lanes::available();
+    isa.filter(|_| !matches!(opts.rolling, RollingModel::Epsd { .. }) && !opts.clip_attractive_normal)
+}
+
+/// Wall contacts on their way to the contact law: at once by the scalar law, or eight at a time
+/// (one material pair per batch) by the eight-lane law, which gives the same bits. Batches are
+/// applied in the order their contacts came, so every particle's sums and the contact list keep
+/// their order.
+struct Laws<'a> {
+    #[cfg(target_arch = "x86_64")]
+    lanes: Option<Lanes<'a>>,
+    #[cfg(not(target_arch = "x86_64"))]
+    lanes: Option<core::marker::PhantomData<&'a ()>>,
+}
+
+/// A batch of wall contacts for the eight-lane law.
+#[cfg(target_arch = "x86_64")]
+struct Lanes<'a> {
+    isa: crate::lanes::Isa,
+    batch: crate::lanes::WallBatch,
+    out: crate::lanes::Out,
+    pair: Option<&'a PairParams>,
+    /// Per pending lane: range index, particle id, target, contact point, rolling history.
+    pend: [(usize, u32, Target, Vec3, Vec3); crate::lanes::LANES],
+    np: usize,
+}
+
+impl<'a> Laws<'a> {
+    fn new(opts: &ContactOptions) -> Self {
+        #[cfg(target_arch = "x86_64")]
+        let lanes = wall_lanes(opts).map(|isa| Lanes {
+            isa,
+            batch: Default::default(),
+            out: Default::default(),
+            pair: None,
+            pend: [(0, 0, Target::Plane(0), Vec3::ZERO, Vec3::ZERO); crate::lanes::LANES],
+            np: 0,
+        });
+        #[cfg(not(target_arch = "x86_64"))]
+        let lanes = wall_lanes(opts).map(|_| core::marker::PhantomData);
+        Laws { lanes }
+    }
+
+    /// Evaluates `s` now or queues it.
+    #[inline]
+    fn add(&mut self, c: &GeoCtx<'_>, s: Side<'a>, acc: &mut Acc<'_>) {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(q) = &mut self.lanes {
+            if q.pair.is_some_and(|p| !core::ptr::eq(p, s.pair)) {
+                q.flush(c, acc);
+            }
+            let (b, l) = (&mut q.batch, q.np);
+            for a in 0..3 {
+                b.n[a][l] = s.input.n[a];
+                b.vrel[a][l] = s.input.vrel[a];
+                b.shear[a][l] = s.hist.shear[a];
+            }
+            b.overlap[l] = s.input.overlap;
+            b.r[l] = s.input.r_eff;
+            b.r3[l] = s.input.r_eff_cbrt;
+            b.m_eff[l] = s.input.m_eff;
+            b.area[l] = s.input.cohesion_area;
+            b.arm[l] = s.arm;
+            q.pend[l] = (s.k, c.p.id[s.i], s.target, s.xc, s.hist.rolling);
+            q.pair = Some(s.pair);
+            q.np += 1;
+            if q.np == crate::lanes::LANES {
+                q.flush(c, acc);
+            }
+            return;
+        }
+        scalar_side(c, s, acc);
+    }
+
+    /// Evaluates what is queued.
+    fn finish(&mut self, c: &GeoCtx<'_>, acc: &mut Acc<'_>) {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(q) = &mut self.lanes {
+            q.flush(c, acc);
+        }
+        let _ = (c, acc);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+impl Lanes<'_> {
+    /// Runs the law on the pending lanes and applies them in order.
+    fn flush(&mut self, c: &GeoCtx<'_>, acc: &mut Acc<'_>) {
+        use crate::lanes::{x86, Isa};
+        let Some(pair) = self.pair.take() else { return };
+        let np = core::mem::take(&mut self.np);
+        self.batch.live = ((1u16 << np) - 1) as u8;
+        #[cfg(test)]
+        tests::BATCHES.add(self.isa, 1);
+        // SAFETY: `wall_lanes` found `isa` on this CPU.
+        unsafe {
+            match self.isa {
+                Isa::Avx512 => x86::avx512::wall_law(pair, &c.opts, c.dt, &self.batch, &mut self.out),
+                Isa::Avx2 => x86::avx2::wall_law(pair, &c.opts, c.dt, &self.batch, &mut self.out),
+            }
+        }
+        let o = &self.out;
+        for (l, &(k, id, target, xc, rolling)) in self.pend[..np].iter().enumerate() {
+            if o.contact >> l & 1 == 0 {
+                continue;
+            }
+            let v3 = |x: &crate::lanes::L3| Vec3::new(x[0][l], x[1][l], x[2][l]);
+            let force = v3(&o.f_a);
+            acc.force[k] += force;
+            acc.torque[k] += v3(&o.t_a);
+            acc.roll[k] += o.roll_a[l];
+            acc.out.push(Touch {
+                id,
+                target,
+                force,
+                xc,
+                hist: ContactHistory {
+                    shear: v3(&o.shear),
+                    rolling,
+                },
+            });
+        }
+    }
 }
 
 /// Whether a sphere at centre distance `dist` from a surface interacts with it (one-sided: centres
@@ -381,16 +558,18 @@ fn range_contacts_any(
     } else {
         near_walls.resize(n, u64::MAX);
     }
+    let mut acc = Acc {
+        force,
+        torque,
+        roll,
+        out,
+    };
+    let mut laws = Laws::new(&c.opts);
     for k in 0..n {
         if scratch.near[k] == 0 && scratch.near_walls[k] == 0 {
             continue;
         }
         let i = lo + k;
-        let mut sink = Sink {
-            force: &mut force[k],
-            torque: &mut torque[k],
-            roll: &mut roll[k],
-        };
         let ri = p.radius[i];
         let mut r3 = RadiusCbrt::new(ri);
         let (mut bits, mut next) = (scratch.near[k], 0);
@@ -416,28 +595,22 @@ fn range_contacts_any(
                 continue;
             }
             let key = ((p.id[i] as u64) << 32) | w_idx as u64;
-            let mut hist = plane_hist.get(&key).copied().unwrap_or_default();
+            let hist = plane_hist.get(&key).copied().unwrap_or_default();
+            let target = Target::Plane(w_idx as u32);
             let sv = |x| w.surface_velocity(x);
-            if let Some((f, xc)) = particle_side(
+            let s = particle_side(
                 c,
-                i,
-                &mut sink,
+                (k, i),
+                target,
                 pair,
                 -w.normal(),
                 dist,
                 r3.of(pair),
                 sv,
                 w.angular_velocity,
-                &mut hist,
-            ) {
-                out.push(Touch {
-                    id: p.id[i],
-                    target: Target::Plane(w_idx as u32),
-                    force: f,
-                    xc,
-                    hist,
-                });
-            }
+                hist,
+            );
+            laws.add(c, s, &mut acc);
         }
         for (w_idx, w) in walls.iter().enumerate() {
             if !w.enabled || (!many_walls && scratch.near_walls[k] & (1 << w_idx) == 0) {
@@ -467,37 +640,32 @@ fn range_contacts_any(
                 // Unit normal from the particle towards the wall, in world coordinates.
                 let n = w.axes[0] * (d.x / dist) + w.axes[1] * (d.y / dist) + w.axes[2] * (d.z / dist);
                 let key = (p.id[i], w_idx as u32, hit.facet);
-                let mut hist = match wall_hist.map.get(&key) {
+                let hist = match wall_hist.map.get(&key) {
                     Some(h) => *h,
                     None => inherit(wall_hist.map.of(key.0), &scratch.hits, &mut scratch.claimed, key),
                 };
+                let target = Target::Wall {
+                    wall: w_idx as u32,
+                    facet: hit.facet,
+                };
                 let sv = |x| w.surface_velocity(x);
-                if let Some((f, xc)) = particle_side(
+                let s = particle_side(
                     c,
-                    i,
-                    &mut sink,
+                    (k, i),
+                    target,
                     pair,
                     n,
                     dist,
                     r3.of(pair),
                     sv,
                     w.angular_velocity,
-                    &mut hist,
-                ) {
-                    out.push(Touch {
-                        id: p.id[i],
-                        target: Target::Wall {
-                            wall: w_idx as u32,
-                            facet: hit.facet,
-                        },
-                        force: f,
-                        xc,
-                        hist,
-                    });
-                }
+                    hist,
+                );
+                laws.add(c, s, &mut acc);
             }
         }
     }
+    laws.finish(c, &mut acc);
 }
 
 /// Scratch of the geometry pass, kept between evaluations.
@@ -744,6 +912,109 @@ pub(crate) fn each_grain_gathering(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::contact::{HistoryUpdate, SlidingConvention};
+    use crate::generate::Rng;
+    use crate::geometry::CylinderSide;
+    use crate::material::{Interaction, Material};
+    use crate::{ParticleSpec, SimOptions, Simulation};
+
+    /// The wall law the geometry pass uses: a test's choice of the scalar law or one instruction
+    /// set's eight lanes (all give the same bits, so other tests see no difference).
+    pub(super) static CHOICE: crate::lanes::TestChoice = crate::lanes::TestChoice::new();
+    /// Batches the eight-lane wall law has evaluated.
+    pub(super) static BATCHES: crate::lanes::PerIsa = crate::lanes::PerIsa::new();
+
+    /// 150 spheres (random radii, velocities and spins; one fixed; a second material) falling
+    /// into a rising tube on a turning floor, beside a tilted plane, for `threads`; the bits of
+    /// the particles' state and of every plane's and wall's force and torque.
+    fn tube(contact: ContactOptions, mu_s: f64, sjkr: f64, gamma: f64, threads: usize) -> Vec<u64> {
+        let mut t = MaterialTable::new();
+        let soil = t.add(Material::new("soil", 1e7, 0.3, 2500.0)).unwrap();
+        let clod = t.add(Material::new("clod", 3e7, 0.25, 2000.0)).unwrap();
+        let steel = t.add(Material::new("steel", 7e10, 0.3, 7800.0)).unwrap();
+        let it = Interaction::new(0.4, mu_s, 0.3)
+            .with_cohesion_energy_density(sjkr)
+            .with_surface_energy(gamma);
+        for (x, y) in [(soil, soil), (soil, clod), (clod, clod), (soil, steel)] {
+            t.set_interaction(x, y, it).unwrap();
+        }
+        // Clod–steel without cohesion: a second material pair against the same walls.
+        t.set_interaction(clod, steel, Interaction::new(0.6, 0.5, 0.1)).unwrap();
+        let opts = SimOptions {
+            contact,
+            threads,
+            ..SimOptions::default()
+        };
+        let mut sim = Simulation::new(t, opts).unwrap();
+        let up = Vec3::new(0.0, 0.0, 1.0);
+        let floor = Plane::new(Vec3::ZERO, up, steel)
+            .unwrap()
+            .with_angular_velocity(up * 3.0);
+        sim.add_plane(floor).unwrap();
+        let tilted = Plane::new(Vec3::new(0.0095, 0.0, 0.0), Vec3::new(-1.0, 0.0, 0.4), steel).unwrap();
+        sim.add_plane(tilted).unwrap();
+        let tube = Wall::cylinder(Vec3::ZERO, up, 0.0105, 0.05, CylinderSide::Inside, steel).unwrap();
+        sim.add_wall(tube.with_velocity(up * 0.05)).unwrap();
+        let mut rng = Rng::new(11);
+        let mut u = |s: f64| s * (2.0 * rng.uniform() - 1.0);
+        for i in 0..150 {
+            let (x, y, z) = ((i % 5) as f64 - 2.0, ((i / 5) % 5) as f64 - 2.0, (i / 25) as f64);
+            let pos = Vec3::new(x * 4.1e-3, y * 4.1e-3, 2.1e-3 + z * 4.1e-3) + Vec3::new(u(2e-4), u(2e-4), u(1e-4));
+            let mat = if i % 7 == 0 { clod } else { soil };
+            let mut p = ParticleSpec::new(pos, 2e-3 + u(1e-4), mat)
+                .with_velocity(Vec3::new(u(0.2), u(0.2), u(0.2) - 0.1))
+                .with_angular_velocity(Vec3::new(u(80.0), u(80.0), u(80.0)));
+            if i == 12 {
+                p = p.fixed();
+            }
+            sim.add_particle(p).unwrap();
+        }
+        sim.run(1000).unwrap();
+        let p = sim.particles();
+        let mut v: Vec<Vec3> = [p.positions(), p.velocities(), p.angular_velocities()].concat();
+        v.extend(sim.planes().iter().flat_map(|w| [w.force(), w.torque()]));
+        v.extend(sim.walls().iter().flat_map(|w| [w.force(), w.torque()]));
+        v.iter().flat_map(|v| [v.x, v.y, v.z]).map(f64::to_bits).collect()
+    }
+
+    #[test]
+    fn the_eight_lane_wall_law_gives_the_scalar_laws_bits() {
+        let models = [
+            (SlidingConvention::Liggghts, HistoryUpdate::Project, 0.5, 0.0, 0.0),
+            (SlidingConvention::DemEngine, HistoryUpdate::Rotate, 0.3, 2e5, 0.0),
+            (SlidingConvention::Liggghts, HistoryUpdate::Rotate, 0.0, 0.0, 0.0),
+            (SlidingConvention::Liggghts, HistoryUpdate::Project, 0.5, 0.0, 0.5),
+            (SlidingConvention::DemEngine, HistoryUpdate::Rotate, 0.3, 1e5, 2.0),
+        ];
+        let isas = crate::lanes::supported();
+        let mut batches = vec![0; isas.len()];
+        for (sliding, history, mu_s, sjkr, gamma) in models {
+            let contact = ContactOptions {
+                sliding,
+                history,
+                ..ContactOptions::default()
+            };
+            for threads in [1, 2] {
+                let scalar = {
+                    let _scalar = CHOICE.set(None);
+                    tube(contact, mu_s, sjkr, gamma, threads)
+                };
+                for (&isa, n) in isas.iter().zip(&mut batches) {
+                    let _forced = CHOICE.set(Some(isa));
+                    let before = BATCHES.get(isa);
+                    let lanes = tube(contact, mu_s, sjkr, gamma, threads);
+                    *n += BATCHES.get(isa) - before;
+                    assert!(
+                        scalar == lanes,
+                        "{sliding:?} {history:?} μs {mu_s} sjkr {sjkr} γ {gamma}, {threads} threads, {isa:?}: the laws differ"
+                    );
+                }
+            }
+        }
+        eprintln!("eight-lane wall batches evaluated, by instruction set {isas:?}: {batches:?}");
+        // Another test may add to the CPU's widest set's count, never to a narrower one's.
+        assert!(batches.iter().all(|&n| n > 0));
+    }
 
     fn h(x: f64) -> ContactHistory {
         ContactHistory {

@@ -1,10 +1,11 @@
-//! The particle–particle contact law over eight contacts at once (AVX-512, or AVX2 as two halves
-//! of four), for the common case: Hertz–Mindlin with or without JKR or `sjkr` cohesion, type A
-//! rolling, both bodies dynamic. Each lane makes exactly the scalar law's operations in the scalar
-//! law's order (`contact::hertz_mindlin` and the pair kernel around it; no fused multiply–add, and
-//! the same NaN and signed-zero behaviour of `max`), so a lane gives the scalar law's bits on
-//! either instruction set. The caller gathers the lanes and adds their contributions in list
-//! order, so the sums are unchanged too. Its eight-lane helpers (`x86`) also serve the bond step
+//! The contact law over eight contacts at once (AVX-512, or AVX2 as two halves of four), for the
+//! common case: Hertz–Mindlin with or without JKR or `sjkr` cohesion and type A rolling, between
+//! two dynamic particles (`law`) or a particle and a wall surface (`wall_law`). Each lane makes
+//! exactly the scalar law's operations in the scalar law's order (`contact::hertz_mindlin` and the
+//! pair kernel or `boundary::particle_side` around it; no fused multiply–add, and the same NaN and
+//! signed-zero behaviour of `max`), so a lane gives the scalar law's bits on either instruction
+//! set. The callers gather the lanes and add their contributions in their own order, so the sums
+//! are unchanged too. Its eight-lane helpers (`x86`) also serve the bond step
 //! ([`crate::bond_lanes`]).
 
 use crate::contact::{ContactOptions, HistoryUpdate, SlidingConvention};
@@ -50,6 +51,29 @@ pub(crate) struct Out {
     pub(crate) roll_a: L,
     pub(crate) roll_b: L,
     /// Tangential spring after the step.
+    pub(crate) shear: L3,
+}
+
+/// What the wall law reads per lane ([`x86`]'s `wall_law`): a particle's contact with a surface,
+/// as `boundary::particle_side` builds it.
+#[derive(Default)]
+pub(crate) struct WallBatch {
+    /// Bit l set for the lanes filled.
+    pub(crate) live: u8,
+    /// Unit normal from the particle towards the surface.
+    pub(crate) n: L3,
+    /// Overlap (m), the particle's radius (R*), its ∛R (read for a JKR pair), its mass.
+    pub(crate) overlap: L,
+    pub(crate) r: L,
+    pub(crate) r3: L,
+    pub(crate) m_eff: L,
+    /// Contact point velocity of the particle minus the surface's.
+    pub(crate) vrel: L3,
+    /// The `sjkr` disc area (read when the pair has a cohesion energy density).
+    pub(crate) area: L,
+    /// Centre–surface distance (m), the torque arm.
+    pub(crate) arm: L,
+    /// Tangential spring before the step.
     pub(crate) shear: L3,
 }
 
@@ -174,6 +198,116 @@ pub(crate) mod x86 {
     //! primitives (`V`, eight lanes of f64; `M`, eight lane bits; arithmetic, comparisons, `pick`)
     //! and `eight_lane_code` builds the rest on them, compiled for that set.
 
+    /// `contact::hertz_mindlin` per lane (without the normal-force clip), for the lanes of
+    /// `contact`: unit normal `n`, overlap, R*, ∛R* (read for a JKR pair), m*, relative contact
+    /// velocity, the spring before the step and the `sjkr` disc area (read when the pair has a
+    /// cohesion energy density); a `Law`. A macro, expanded into each law: as a function LLVM
+    /// would not inline, its call cost the pair law ~15 % (its vectors passed through memory).
+    macro_rules! hertz_mindlin {
+        ($p:expr, $o:expr, $dt:expr, $n:expr, $overlap:expr, $r_eff:expr, $r3:expr, $m_eff:expr, $vrel:expr, $shear:expr, $area:expr, $contact:expr $(,)?) => {{
+            let (p, o, dt): (&PairParams, &ContactOptions, f64) = ($p, $o, $dt);
+            let (n, overlap, r_eff, r3, m_eff, vrel, shear, area) =
+                ($n, $overlap, $r_eff, $r3, $m_eff, $vrel, $shear, $area);
+            let mut contact = $contact;
+            let zero = splat(0.0);
+            // JKR or Hertz.
+            let (f_el, sn, st, offset) = if p.gamma != 0.0 {
+                contact &= !lt(overlap, mul(splat(p.jkr_cutoff_unit), r3));
+                let xm = mul(splat(p.jkr_xm_unit), r3);
+                let (a, no_root) = jkr_radius(overlap, r_eff, splat(p.jkr_c), xm, contact);
+                contact &= !no_root;
+                let f = add(
+                    mul(mul(splat(p.jkr_f_unit), a), sqrt(a)),
+                    div(mul(mul(mul(splat(4.0 * p.e_eff), a), a), a), mul(splat(3.0), r_eff)),
+                );
+                (
+                    f,
+                    mul(splat(2.0 * p.e_eff), a),
+                    mul(splat(8.0 * p.g_eff), a),
+                    mul(splat(3.0 * core::f64::consts::PI * p.gamma), r_eff),
+                )
+            } else {
+                contact &= gt(overlap, zero);
+                let sq = sqrt(mul(r_eff, overlap));
+                let sn = mul(splat(2.0 * p.e_eff), sq);
+                (
+                    mul(mul(splat(2.0 / 3.0), sn), overlap),
+                    sn,
+                    mul(splat(8.0 * p.g_eff), sq),
+                    zero,
+                )
+            };
+            let un = dot(vrel, n);
+            let finite_m = lt(abs(m_eff), splat(f64::INFINITY));
+            let gn = pick(finite_m, zero, mul(splat(p.damping), sqrt(mul(sn, m_eff))));
+            let mut f = add(f_el, mul(gn, un));
+            let friction_normal = abs(add(f, offset));
+            if p.cohesion_k > 0.0 {
+                // After damping and outside the Coulomb limit, only while overlapping (a JKR
+                // pair also acts across a gap).
+                f = pick(gt(overlap, zero), f, sub(f, mul(splat(p.cohesion_k), area)));
+            }
+
+            // Tangential spring in the current tangent plane, then accumulated.
+            let vt = sub3(vrel, scale(n, un));
+            let v = shear;
+            let mut s = sub3(v, scale(n, dot(v, n)));
+            if o.history == HistoryUpdate::Rotate {
+                let (l_new, l_old) = (dot(s, s), dot(v, v));
+                let grow = gt(l_new, zero);
+                s = pick3(grow, s, scale(s, sqrt(div(l_old, l_new))));
+            }
+            s = add3(s, scale(vt, splat(dt)));
+            let ft_el = scale(s, mul(st, splat(-1.0)));
+            let gt_damp = mul(gn, splat(p.damping_t_ratio));
+            let ft_damp = scale(vt, mul(gt_damp, splat(-1.0)));
+            let limit = mul(splat(p.mu_s), friction_normal);
+            // The Coulomb-limited branch (two divisions and a root) only when a contact lane slides:
+            // in a resting bed most batches have none.
+            let (stick, m2) = match o.sliding {
+                SlidingConvention::Liggghts => (add3(ft_el, ft_damp), dot(ft_el, ft_el)),
+                SlidingConvention::DemEngine => {
+                    let trial = add3(ft_el, ft_damp);
+                    (trial, dot(trial, trial))
+                }
+            };
+            let slide = gt(m2, mul(limit, limit));
+            let mut ft = stick;
+            let z3 = V3 {
+                x: zero,
+                y: zero,
+                z: zero,
+            };
+            if slide & contact != 0 {
+                let spring = gt(st, zero);
+                let inv_st = div(splat(-1.0), st);
+                let (capped, back) = match o.sliding {
+                    SlidingConvention::Liggghts => {
+                        let capped = scale(ft_el, div(limit, sqrt(m2)));
+                        (capped, pick3(spring, z3, scale(capped, inv_st)))
+                    }
+                    SlidingConvention::DemEngine => {
+                        let capped = scale(stick, div(limit, sqrt(m2)));
+                        (capped, pick3(spring, z3, scale(sub3(capped, ft_damp), inv_st)))
+                    }
+                };
+                ft = pick3(slide, ft, capped);
+                s = pick3(slide, s, back);
+            }
+            // No friction (μs = 0 or no repulsive load): no tangential force, no spring.
+            let none = le(limit, zero);
+            ft = pick3(none, ft, z3);
+            s = pick3(none, s, z3);
+            Law {
+                contact,
+                force: sub3(ft, scale(n, f)),
+                ft,
+                friction_normal,
+                shear: s,
+            }
+        }};
+    }
+
     /// The vector helpers and the law on a module's primitives, each function compiled with
     /// `$feat`.
     macro_rules! eight_lane_code {
@@ -281,6 +415,20 @@ pub(crate) mod x86 {
                 (mul(x, x), no_root)
             }
 
+            /// What `hertz_mindlin!` gives per lane.
+            pub(crate) struct Law {
+                /// The lanes in contact.
+                pub(crate) contact: M,
+                /// Total force on the first body.
+                pub(crate) force: V3,
+                /// Its tangential part.
+                pub(crate) ft: V3,
+                /// |net normal force + JKR offset|, the Coulomb and rolling load.
+                pub(crate) friction_normal: V,
+                /// Tangential spring after the step.
+                pub(crate) shear: V3,
+            }
+
             /// The contact law of the eight lanes of `b` for pair parameters `p`, options `o` (without
             /// the normal-force clip) and step `dt`.
             #[target_feature(enable = $feat)]
@@ -299,7 +447,7 @@ pub(crate) mod x86 {
                 };
                 let reach = if jkr { sub(sum, cut) } else { sum };
                 // In reach (a NaN distance is not), not coincident.
-                let mut contact = lt(dist2, mul(reach, reach)) & ne(dist2, zero);
+                let contact = lt(dist2, mul(reach, reach)) & ne(dist2, zero);
                 let dist = sqrt(dist2);
                 let inv_m = add(load(&b.inv_mi), load(&b.inv_mj));
                 // 1/dist, R* and m* from one division (both bodies dynamic: the caller checked).
@@ -321,44 +469,8 @@ pub(crate) mod x86 {
                     cross(load3(&b.wj), scale(n, mul(arm_j, splat(-1.0)))),
                 );
                 let vrel = sub3(vi, vj);
-
-                // contact::hertz_mindlin: JKR or Hertz.
-                let (f_el, sn, st, offset) = if jkr {
-                    contact &= !lt(overlap, cut);
-                    let xm = mul(splat(p.jkr_xm_unit), r3);
-                    let (a, no_root) = jkr_radius(overlap, r_eff, splat(p.jkr_c), xm, contact);
-                    contact &= !no_root;
-                    let f = add(
-                        mul(mul(splat(p.jkr_f_unit), a), sqrt(a)),
-                        div(
-                            mul(mul(mul(splat(4.0 * p.e_eff), a), a), a),
-                            mul(splat(3.0), r_eff),
-                        ),
-                    );
-                    (
-                        f,
-                        mul(splat(2.0 * p.e_eff), a),
-                        mul(splat(8.0 * p.g_eff), a),
-                        mul(splat(3.0 * core::f64::consts::PI * p.gamma), r_eff),
-                    )
-                } else {
-                    contact &= gt(overlap, zero);
-                    let sq = sqrt(mul(r_eff, overlap));
-                    let sn = mul(splat(2.0 * p.e_eff), sq);
-                    (
-                        mul(mul(splat(2.0 / 3.0), sn), overlap),
-                        sn,
-                        mul(splat(8.0 * p.g_eff), sq),
-                        zero,
-                    )
-                };
-                let un = dot(vrel, n);
-                let finite_m = lt(abs(m_eff), splat(f64::INFINITY));
-                let gn = pick(finite_m, zero, mul(splat(p.damping), sqrt(mul(sn, m_eff))));
-                let mut f = add(f_el, mul(gn, un));
-                let friction_normal = abs(add(f, offset));
-                if p.cohesion_k > 0.0 {
-                    // sjkr_area(ri, rj, dist, inv_dist), after damping and outside the Coulomb limit.
+                // contact::sjkr_area(ri, rj, dist, inv_dist).
+                let area = if p.cohesion_k > 0.0 {
                     let a = mul(
                         mul(
                             mul(sub(add(ri, rj), dist), sub(add(dist, ri), rj)),
@@ -366,83 +478,67 @@ pub(crate) mod x86 {
                         ),
                         add(add(dist, ri), rj),
                     );
-                    let area = max(
+                    max(
                         mul(
                             mul(splat(0.25 * core::f64::consts::PI), a),
                             mul(inv_dist, inv_dist),
                         ),
                         zero,
-                    );
-                    // Only while overlapping (a JKR pair also acts across a gap).
-                    f = pick(gt(overlap, zero), f, sub(f, mul(splat(p.cohesion_k), area)));
-                }
-
-                // Tangential spring in the current tangent plane, then accumulated.
-                let vt = sub3(vrel, scale(n, un));
-                let v = load3(&b.shear);
-                let mut s = sub3(v, scale(n, dot(v, n)));
-                if o.history == HistoryUpdate::Rotate {
-                    let (l_new, l_old) = (dot(s, s), dot(v, v));
-                    let grow = gt(l_new, zero);
-                    s = pick3(grow, s, scale(s, sqrt(div(l_old, l_new))));
-                }
-                s = add3(s, scale(vt, splat(dt)));
-                let ft_el = scale(s, mul(st, splat(-1.0)));
-                let gt_damp = mul(gn, splat(p.damping_t_ratio));
-                let ft_damp = scale(vt, mul(gt_damp, splat(-1.0)));
-                let limit = mul(splat(p.mu_s), friction_normal);
-                // The Coulomb-limited branch (two divisions and a root) only when a contact lane slides:
-                // in a resting bed most batches have none.
-                let (stick, m2) = match o.sliding {
-                    SlidingConvention::Liggghts => (add3(ft_el, ft_damp), dot(ft_el, ft_el)),
-                    SlidingConvention::DemEngine => {
-                        let trial = add3(ft_el, ft_damp);
-                        (trial, dot(trial, trial))
-                    }
+                    )
+                } else {
+                    zero
                 };
-                let slide = gt(m2, mul(limit, limit));
-                let mut ft = stick;
-                if slide & contact != 0 {
-                    let spring = gt(st, zero);
-                    let inv_st = div(splat(-1.0), st);
-                    let z3 = V3 {
-                        x: zero,
-                        y: zero,
-                        z: zero,
-                    };
-                    let (capped, back) = match o.sliding {
-                        SlidingConvention::Liggghts => {
-                            let capped = scale(ft_el, div(limit, sqrt(m2)));
-                            (capped, pick3(spring, z3, scale(capped, inv_st)))
-                        }
-                        SlidingConvention::DemEngine => {
-                            let capped = scale(stick, div(limit, sqrt(m2)));
-                            (capped, pick3(spring, z3, scale(sub3(capped, ft_damp), inv_st)))
-                        }
-                    };
-                    ft = pick3(slide, ft, capped);
-                    s = pick3(slide, s, back);
-                }
-                // No friction (μs = 0 or no repulsive load): no tangential force, no spring.
-                let none = le(limit, zero);
-                let z3 = V3 {
-                    x: zero,
-                    y: zero,
-                    z: zero,
-                };
-                ft = pick3(none, ft, z3);
-                s = pick3(none, s, z3);
-
-                let force = sub3(ft, scale(n, f));
-                let tf = cross(n, ft);
-                let roll = mul(splat(p.mu_r), friction_normal);
-                out.contact = contact;
-                store3(force, &mut out.f_a);
+                let law = hertz_mindlin!(
+                    p,
+                    o,
+                    dt,
+                    n,
+                    overlap,
+                    r_eff,
+                    r3,
+                    m_eff,
+                    vrel,
+                    load3(&b.shear),
+                    area,
+                    contact
+                );
+                let tf = cross(n, law.ft);
+                let roll = mul(splat(p.mu_r), law.friction_normal);
+                out.contact = law.contact;
+                store3(law.force, &mut out.f_a);
                 store3(scale(tf, arm_i), &mut out.t_a);
                 store3(scale(tf, arm_j), &mut out.t_b);
                 store(mul(roll, arm_i), &mut out.roll_a);
                 store(mul(roll, arm_j), &mut out.roll_b);
-                store3(s, &mut out.shear);
+                store3(law.shear, &mut out.shear);
+            }
+
+            /// The particle side of the contact law of the lanes of `b.live` against walls
+            /// (`boundary::particle_side` with type A rolling): the force on the particle into
+            /// `f_a`, n × Ft · arm into `t_a`, μr Fn arm into `roll_a`, the spring into `shear`.
+            #[target_feature(enable = $feat)]
+            pub(crate) fn wall_law(p: &PairParams, o: &ContactOptions, dt: f64, b: &WallBatch, out: &mut Out) {
+                let n = load3(&b.n);
+                let arm = load(&b.arm);
+                let law = hertz_mindlin!(
+                    p,
+                    o,
+                    dt,
+                    n,
+                    load(&b.overlap),
+                    load(&b.r),
+                    load(&b.r3),
+                    load(&b.m_eff),
+                    load3(&b.vrel),
+                    load3(&b.shear),
+                    load(&b.area),
+                    b.live,
+                );
+                out.contact = law.contact;
+                store3(law.force, &mut out.f_a);
+                store3(scale(cross(n, law.ft), arm), &mut out.t_a);
+                store(mul(mul(splat(p.mu_r), law.friction_normal), arm), &mut out.roll_a);
+                store3(law.shear, &mut out.shear);
             }
         };
     }
