@@ -460,26 +460,10 @@ mod tests {
 
     #[test]
     fn the_eight_lane_bond_step_gives_the_scalar_steps_bits() {
-        let isas = crate::lanes::supported();
-        let (mut wide, mut narrow) = (vec![0; isas.len()], vec![0; isas.len()]);
+        let mut check = crate::lanes::AgainstScalar::new(&CHOICE, [&WIDE, &NARROW]);
         for (threads, calm) in [(1, false), (2, false), (1, true)] {
-            let scalar = {
-                let _scalar = CHOICE.set(None);
-                shaken(threads, calm)
-            };
-            for (k, &isa) in isas.iter().enumerate() {
-                let _forced = CHOICE.set(Some(isa));
-                let before = (WIDE.get(isa), NARROW.get(isa));
-                let lanes = shaken(threads, calm);
-                wide[k] += WIDE.get(isa) - before.0;
-                narrow[k] += NARROW.get(isa) - before.1;
-                assert!(
-                    scalar == lanes,
-                    "{threads} threads, calm {calm}, {isa:?}: the bond steps differ"
-                );
-            }
+            check.check(&format!("{threads} threads, calm {calm}"), || shaken(threads, calm));
         }
-        eprintln!("bonds in full batches, by instruction set {isas:?}: {wide:?} by eight lanes, {narrow:?} by the scalar step");
-        assert!(wide.iter().chain(&narrow).all(|&n| n > 0));
+        check.assert_each_ran("bonds in full batches by eight lanes and by the scalar step");
     }
 }

@@ -192,6 +192,80 @@ impl PerIsa {
     }
 }
 
+/// A test of eight-lane code against the scalar code: each case runs once on the scalar code and
+/// once forced onto each instruction set this CPU runs, and must give the scalar code's bits;
+/// `N` batch counters show that each forced set really ran.
+#[cfg(test)]
+pub(crate) struct AgainstScalar<'a, const N: usize> {
+    choice: &'a TestChoice,
+    counters: [&'a PerIsa; N],
+    isas: Vec<Isa>,
+    /// Per instruction set, how much each counter grew over its forced runs.
+    counts: Vec<[usize; N]>,
+}
+
+#[cfg(test)]
+impl<'a, const N: usize> AgainstScalar<'a, N> {
+    /// Checks the caller of the lanes that `choice` steers, counting its batches in `counters`.
+    pub(crate) fn new(choice: &'a TestChoice, counters: [&'a PerIsa; N]) -> Self {
+        let isas = supported();
+        let counts = vec![[0; N]; isas.len()];
+        AgainstScalar {
+            choice,
+            counters,
+            isas,
+            counts,
+        }
+    }
+
+    /// Runs `run` on the scalar code, then on each instruction set, and asserts each result is
+    /// the scalar one; `case` names the case in the failure.
+    pub(crate) fn check<T: PartialEq>(&mut self, case: &str, mut run: impl FnMut() -> T) {
+        let scalar = {
+            let _scalar = self.choice.set(None);
+            run()
+        };
+        for (&isa, counts) in self.isas.iter().zip(&mut self.counts) {
+            let _forced = self.choice.set(Some(isa));
+            let before = self.counters.map(|c| c.get(isa));
+            let lanes = run();
+            for ((n, c), b) in counts.iter_mut().zip(self.counters).zip(before) {
+                *n += c.get(isa) - b;
+            }
+            assert!(scalar == lanes, "{case}, {isa:?}: the eight-lane code differs");
+        }
+    }
+
+    /// [`check`](Self::check) for each contact model — (sliding, history, μs, sjkr energy
+    /// density, JKR γ) — and thread count 1 and 2: `run(contact, μs, sjkr, γ, threads)`.
+    pub(crate) fn check_contact_models<T: PartialEq>(
+        &mut self,
+        models: impl IntoIterator<Item = (SlidingConvention, HistoryUpdate, f64, f64, f64)>,
+        run: impl Fn(ContactOptions, f64, f64, f64, usize) -> T,
+    ) {
+        for (sliding, history, mu_s, sjkr, gamma) in models {
+            let contact = ContactOptions {
+                sliding,
+                history,
+                ..ContactOptions::default()
+            };
+            for threads in [1, 2] {
+                self.check(
+                    &format!("{sliding:?} {history:?} μs {mu_s} sjkr {sjkr} γ {gamma}, {threads} threads"),
+                    || run(contact, mu_s, sjkr, gamma, threads),
+                );
+            }
+        }
+    }
+
+    /// Prints the counts under `what` and asserts every counter grew on every instruction set.
+    /// Another test may add to the CPU's widest set's count, never to a narrower one's.
+    pub(crate) fn assert_each_ran(&self, what: &str) {
+        eprintln!("{what}, by instruction set {:?}: {:?}", self.isas, self.counts);
+        assert!(self.counts.iter().flatten().all(|&n| n > 0));
+    }
+}
+
 #[cfg(target_arch = "x86_64")]
 pub(crate) mod x86 {
     //! The eight-lane helpers and law, once per instruction set: each module below defines the

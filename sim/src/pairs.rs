@@ -1497,34 +1497,11 @@ mod tests {
             (SlidingConvention::DemEngine, HistoryUpdate::Rotate, 0.3, 1e5, 2.0),
         ];
         let models = models.iter().map(|&(a, b, c, d)| (a, b, c, d, 0.0)).chain(jkr);
-        let isas = crate::lanes::supported();
-        let mut batches = vec![0; isas.len()];
-        for (sliding, history, mu_s, sjkr, gamma) in models {
-            let contact = ContactOptions {
-                sliding,
-                history,
-                ..ContactOptions::default()
-            };
-            for threads in [1, 2] {
-                let scalar = {
-                    let _scalar = CHOICE.set(None);
-                    cluster(contact, mu_s, sjkr, gamma, threads, JOSTLE)
-                };
-                for (&isa, n) in isas.iter().zip(&mut batches) {
-                    let _forced = CHOICE.set(Some(isa));
-                    let before = BATCHES.get(isa);
-                    let lanes = cluster(contact, mu_s, sjkr, gamma, threads, JOSTLE);
-                    *n += BATCHES.get(isa) - before;
-                    assert!(
-                        scalar == lanes,
-                        "{sliding:?} {history:?} μs {mu_s} sjkr {sjkr} γ {gamma}, {threads} threads, {isa:?}: the laws differ"
-                    );
-                }
-            }
-        }
-        eprintln!("eight-lane batches evaluated, by instruction set {isas:?}: {batches:?}");
-        // Another test may add to the CPU's widest set's count, never to a narrower one's.
-        assert!(batches.iter().all(|&n| n > 0));
+        let mut check = crate::lanes::AgainstScalar::new(&CHOICE, [&BATCHES]);
+        check.check_contact_models(models, |contact, mu_s, sjkr, gamma, threads| {
+            cluster(contact, mu_s, sjkr, gamma, threads, JOSTLE)
+        });
+        check.assert_each_ran("eight-lane batches evaluated");
     }
 
     /// The two-level list (refills from the outer list between grid searches) evaluates the

@@ -146,7 +146,7 @@ pub struct ChainOptions {
     /// Relative error (%) below which a target's verification stops, > 0.
     pub tolerance_pct: f64,
     /// Prior SD of the re-aim line's slope about the surface's own (1), ≥ 0: the fitted slope is
-    /// shrunk towards 1 by how little the rounds determine it (default [`SLOPE_PRIOR_SD`]; 0
+    /// shrunk towards 1 by how little the rounds determine it (default 0.25; 0
     /// takes the fitted slope as it is, the rule of stores made before 2026-12-25).
     pub slope_prior_sd: f64,
 }
