@@ -14,13 +14,17 @@ in --rounds alternating rounds, so that a busy neighbour on a shared host slows 
 speed-up is paired (LIGGGHTS' ranks are separate runs). Output lines:
 
     ratio case=A threads=1 model=sjkr ours=5.1e6 liggghts=2.4e6 ratio=2.12 best_round_ratio=2.15
-    speedup case=A engine=ours model=sjkr threads=2 speedup=1.9 best_round_speedup=1.95
+    speedup case=A engine=ours model=sjkr threads=2 speedup=1.9 best_round_speedup=1.95 median_round_speedup=1.91
     ceiling case=A model=sjkr threads=2 host_speedup=1.93 best_round_host_speedup=1.97 efficiency=0.98
+        median_round_host_speedup=1.94 median_round_efficiency=0.98
 
 The speed-up is given over all timed steps and, as best_round_speedup, between each thread count's
 fastest round (LIGGGHTS times its steps in as many runs as we have rounds): a host that takes time
 from its guests' cores slows a two-thread round whenever it takes either core, so whole-run figures
-swing from run to run; the fastest rounds are the rates when it took none.
+swing from run to run; the fastest rounds are the rates when it took none. median_round_speedup divides the two thread
+counts' rates round by round (taken seconds apart) and takes the median over the rounds: a slow
+spell spanning a round divides out, a spike on one side moves it by one rank. It is the figure to
+read on a noisy host (more --rounds, shorter rounds, pair more finely).
 
 The ceiling line bounds the speed-up by the host itself: in every round our bench also steps two
 one-thread copies of the bed side by side, sharing nothing (`--ceiling`), so host_speedup is what
@@ -98,7 +102,7 @@ def main():
             sys.exit("compare.py: needs LIGGGHTS 3.8 (Debian: apt-get install liggghts)")
     subprocess.run(["cargo", "bench", "-p", "shovel-sim", "--bench", "bed", "--no-run"], cwd=ROOT, check=True)
     work = ROOT / "target" / "liggghts-bench"
-    rates, best = {}, {}
+    rates, best, rounds = {}, {}, {}
     for case in a.cases.split(","):
         counts, nsettle, frictionless, warm, steps = table[case]
         d = work / f"{case}-{nsettle}"
@@ -137,6 +141,7 @@ def main():
                 key = (case, "ours", model, int(kv["threads"])) if line.startswith("ours ") else (case, "ceiling", model)
                 rates[key] = float(kv["particle_steps_per_s"])
                 best[key] = float(kv["best_round_particle_steps_per_s"])
+                rounds[key] = [float(r) for r in kv["round_rates"].split(",")]
         for t in [] if a.ours_only else threads:
             lg, lgb = rates[(case, "liggghts", "sjkr", t)], best[(case, "liggghts", "sjkr", t)]
             print(f"liggghts label={case} ranks={t} particle_steps_per_s={lg:.4e} "
@@ -151,14 +156,27 @@ def main():
             for eng, models in engines:
                 for model in models:
                     k0, k1 = (case, eng, model, t0), (case, eng, model, t1)
+                    paired = (f" median_round_speedup={paired_median(rounds[k1], rounds[k0]):.2f}"
+                              if k0 in rounds else "")
                     print(f"speedup case={case} engine={eng} model={model} threads={t1} "
-                          f"speedup={rates[k1] / rates[k0]:.2f} best_round_speedup={best[k1] / best[k0]:.2f}", flush=True)
+                          f"speedup={rates[k1] / rates[k0]:.2f} best_round_speedup={best[k1] / best[k0]:.2f}{paired}", flush=True)
             for model in (m for m in a.models.split(",") if (case, "ceiling", m) in rates):
                 k0, k1, kc = (case, "ours", model, 1), (case, "ours", model, 2), (case, "ceiling", model)
                 host = rates[kc] / rates[k0]
                 print(f"ceiling case={case} model={model} threads=2 host_speedup={host:.2f} "
                       f"best_round_host_speedup={best[kc] / best[k0]:.2f} "
-                      f"efficiency={rates[k1] / rates[k0] / host:.2f}", flush=True)
+                      f"efficiency={rates[k1] / rates[k0] / host:.2f} "
+                      f"median_round_host_speedup={paired_median(rounds[kc], rounds[k0]):.2f} "
+                      f"median_round_efficiency={paired_median(rounds[k1], rounds[kc]):.2f}", flush=True)
+
+
+def paired_median(num, den):
+    """The median over rounds of num[r] / den[r]: rates of the same round, seconds apart, so a
+    slow spell of the host that spans a round divides out, and a spike that hits one side of a round
+    moves the median by one rank only."""
+    q = sorted(n / d for n, d in zip(num, den))
+    m = len(q) // 2
+    return q[m] if len(q) % 2 else (q[m - 1] + q[m]) / 2
 
 
 if __name__ == "__main__":
