@@ -195,20 +195,20 @@ fn run() -> Result<(), String> {
         sim.run(a.warm).map_err(|e| e.to_string())?;
         Ok(sim)
     };
-    // (threads, stepwise, simulation, wall time, best round's rate, each round's rate)
+    // (threads, stepwise, simulation, wall time, each round's rate)
     let mut sims = Vec::new();
     for &threads in &a.threads {
-        sims.push((threads, false, build(threads)?, 0.0, 0.0_f64, Vec::new()));
+        sims.push((threads, false, build(threads)?, 0.0, Vec::new()));
         if a.stepwise {
-            sims.push((threads, true, build(threads)?, 0.0, 0.0_f64, Vec::new()));
+            sims.push((threads, true, build(threads)?, 0.0, Vec::new()));
         }
     }
     let mut copies = if a.ceiling { Some([build(1)?, build(1)?]) } else { None };
-    let (mut ceiling_wall, mut ceiling_best, mut ceiling_rounds) = (0.0, 0.0_f64, Vec::new());
+    let (mut ceiling_wall, mut ceiling_rounds) = (0.0, Vec::new());
     for round in 0..a.rounds {
         // Round r runs steps (r+1)·S/K − r·S/K, so the rounds add up to S.
         let n = (round + 1) * a.steps / a.rounds - round * a.steps / a.rounds;
-        for (_, stepwise, sim, wall, best, rates) in &mut sims {
+        for (_, stepwise, sim, wall, rates) in &mut sims {
             let t = Instant::now();
             if *stepwise {
                 for _ in 0..n {
@@ -219,10 +219,7 @@ fn run() -> Result<(), String> {
             }
             let dt = t.elapsed().as_secs_f64();
             *wall += dt;
-            // The fastest round: the rate when the host took nothing from this run's cores.
-            let rate = (sim.particles().len() as u64 * n) as f64 / dt;
-            *best = best.max(rate);
-            rates.push(rate);
+            rates.push((sim.particles().len() as u64 * n) as f64 / dt);
         }
         if let Some(pair) = &mut copies {
             let t = Instant::now();
@@ -239,37 +236,37 @@ fn run() -> Result<(), String> {
             results.into_iter().collect::<Result<Vec<()>, String>>()?;
             let dt = t.elapsed().as_secs_f64();
             ceiling_wall += dt;
-            let rate = (2 * pair[0].particles().len() as u64 * n) as f64 / dt;
-            ceiling_best = ceiling_best.max(rate);
-            ceiling_rounds.push(rate);
+            ceiling_rounds.push((2 * pair[0].particles().len() as u64 * n) as f64 / dt);
         }
     }
     if let Some(pair) = &copies {
         let n = pair[0].particles().len();
         println!(
             "ceiling label={} cohesion={} particles={n} steps={} rounds={} wall_s={ceiling_wall:.3} \
-             particle_steps_per_s={:.4e} best_round_particle_steps_per_s={ceiling_best:.4e} round_rates={} state={:016x}",
+             particle_steps_per_s={:.4e} best_round_particle_steps_per_s={:.4e} round_rates={} state={:016x}",
             a.label,
             a.cohesion,
             a.steps,
             a.rounds,
             2.0 * n as f64 * a.steps as f64 / ceiling_wall,
+            fastest(&ceiling_rounds),
             joined(&ceiling_rounds),
             state_hash(&pair[1]),
         );
     }
-    for (threads, stepwise, sim, wall, best, rates) in &sims {
+    for (threads, stepwise, sim, wall, rates) in &sims {
         let n = sim.particles().len();
         let state = state_hash(sim);
         let stepwise = if *stepwise { " stepwise=1" } else { "" };
         println!(
             "ours label={} cohesion={} threads={threads}{stepwise} particles={n} steps={} rounds={} wall_s={wall:.3} \
-             particle_steps_per_s={:.4e} best_round_particle_steps_per_s={best:.4e} bonds_per_particle={:.3} contacts_per_particle={:.3} list_per_particle={:.3} bytes_per_particle={:.0} round_rates={} state={state:016x}",
+             particle_steps_per_s={:.4e} best_round_particle_steps_per_s={:.4e} bonds_per_particle={:.3} contacts_per_particle={:.3} list_per_particle={:.3} bytes_per_particle={:.0} round_rates={} state={state:016x}",
             a.label,
             a.cohesion,
             a.steps,
             a.rounds,
             n as f64 * a.steps as f64 / wall,
+            fastest(rates),
             sim.bonds_intact() as f64 / n as f64,
             2.0 * sim.particle_contact_count() as f64 / n as f64,
             sim.neighbour_list_len() as f64 / n as f64,
@@ -278,6 +275,11 @@ fn run() -> Result<(), String> {
         );
     }
     Ok(())
+}
+
+/// The fastest round's rate: the rate when the host took nothing from the run's cores.
+fn fastest(rates: &[f64]) -> f64 {
+    rates.iter().copied().fold(0.0, f64::max)
 }
 
 /// Each round's rate, comma-separated (the rounds pair a thread count's rate with the others' taken

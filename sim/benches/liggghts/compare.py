@@ -21,10 +21,10 @@ speed-up is paired (LIGGGHTS' ranks are separate runs). Output lines:
 The speed-up is given over all timed steps and, as best_round_speedup, between each thread count's
 fastest round (LIGGGHTS times its steps in as many runs as we have rounds): a host that takes time
 from its guests' cores slows a two-thread round whenever it takes either core, so whole-run figures
-swing from run to run; the fastest rounds are the rates when it took none. median_round_speedup divides the two thread
-counts' rates round by round (taken seconds apart) and takes the median over the rounds: a slow
-spell spanning a round divides out, a spike on one side moves it by one rank. It is the figure to
-read on a noisy host (more --rounds, shorter rounds, pair more finely).
+swing from run to run; the fastest rounds are the rates when it took none. median_round_speedup
+divides the two thread counts' rates round by round (taken seconds apart) and takes the median over
+the rounds: a slow spell spanning a round divides out, a spike on one side moves it by one rank.
+It is the figure to read on a noisy host (more --rounds: shorter rounds, paired more finely).
 
 The ceiling line bounds the speed-up by the host itself: in every round our bench also steps two
 one-thread copies of the bed side by side, sharing nothing (`--ceiling`), so host_speedup is what
